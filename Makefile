@@ -1,0 +1,111 @@
+# The one entry point. `make run` and `make test` do all the set-up they need.
+#
+#   make run       default scenario (SPEC 5 Section 4 motion) through the real C
+#                  unit over vcan0, summary and Rerun recording under runs/
+#   make test      C tests (plain, ASan+UBSan, float build), Python tests and lint,
+#                  and the HIL tests on vcan0 (host, or the VM where the kernel has no CAN)
+#   make bench     benchmarks
+#   make vcan      bring up vcan0 on a host whose kernel has CAN (root or sudo)
+#   make clean
+
+SHELL := /bin/bash
+PY ?= python3
+VENV := .venv
+VPY := $(VENV)/bin/python
+BUILD := build
+GEN := $(BUILD)/gen
+DBC := dbc/heading.dbc
+SCENARIO ?= scenarios/section4.toml
+
+CC ?= cc
+WARN := -std=c11 -Wall -Wextra -Werror -pedantic -Wconversion -Wsign-conversion -Wdouble-promotion \
+        -Wfloat-equal -Wundef -Wswitch-enum -Wmissing-declarations -Wshadow
+GENWARN := -std=c11 -Wall -Wextra -Wpedantic -Werror
+OPT := -O2 -g
+SAN := -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all
+INC := -Ifirmware_stub -I$(GEN)
+CORE_SRC := firmware_stub/hc_core.c
+CORE_HDR := firmware_stub/hc_core.h firmware_stub/hc_fixed.h $(GEN)/hc_can.h
+
+.PHONY: all gen run test test-c test-py test-vcan lint format-check bench vcan vm-deps vectors clean
+
+all: $(BUILD)/hc_unit $(BUILD)/libhc_core.so
+
+# ---------------------------------------------------------------- set-up
+$(VENV)/.stamp: pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(VENV)/bin/pip install -q --upgrade pip
+	$(VENV)/bin/pip install -q -e '.[dev]'
+	touch $@
+
+# Debian packages for the VM that runs the vcan parts where the kernel has no CAN.
+vm-deps:
+	@if [ -e /sys/class/net/vcan0 ] || ip link add dev vcan0 type vcan 2>/dev/null; then \
+	  ip link set up vcan0 2>/dev/null || true; exit 0; fi; \
+	need=""; ls /boot/vmlinuz-* >/dev/null 2>&1 || need="$$need linux-image-amd64"; \
+	command -v qemu-system-x86_64 >/dev/null || need="$$need qemu-system-x86"; \
+	command -v busybox >/dev/null || need="$$need busybox-static"; \
+	if [ -n "$$need" ]; then \
+	  if [ "$$(id -u)" != 0 ]; then echo "error: need Debian packages$$need for the vcan VM; run 'make vm-deps' as root" >&2; exit 1; fi; \
+	  apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends $$need; fi
+
+vcan:
+	sudo modprobe vcan; sudo ip link add dev vcan0 type vcan 2>/dev/null || true; sudo ip link set up vcan0
+
+# ---------------------------------------------------------------- build
+gen: $(GEN)/hc_can.c
+$(GEN)/hc_can.c $(GEN)/hc_can.h: $(DBC) $(VENV)/.stamp
+	mkdir -p $(GEN)
+	$(VENV)/bin/cantools generate_c_source --use-round --database-name hc_can -o $(GEN) $(DBC)
+
+$(BUILD)/hc_can.o: $(GEN)/hc_can.c $(GEN)/hc_can.h
+	$(CC) $(GENWARN) $(OPT) -fPIC -c -o $@ $<
+
+$(BUILD)/hc_unit: firmware_stub/main.c $(CORE_SRC) $(CORE_HDR) $(BUILD)/hc_can.o
+	$(CC) $(WARN) $(OPT) $(INC) -o $@ firmware_stub/main.c $(CORE_SRC) $(BUILD)/hc_can.o -lm
+
+$(BUILD)/libhc_core.so: $(CORE_SRC) $(CORE_HDR) $(BUILD)/hc_can.o
+	$(CC) $(WARN) $(OPT) $(INC) -fPIC -shared -o $@ $(CORE_SRC) $(BUILD)/hc_can.o -lm
+
+$(BUILD)/test_hc_core: firmware_stub/test_hc_core.c $(CORE_SRC) $(CORE_HDR) $(GEN)/hc_can.c
+	$(CC) $(WARN) $(OPT) $(INC) -o $@ firmware_stub/test_hc_core.c $(CORE_SRC) $(GEN)/hc_can.c -lm
+
+$(BUILD)/test_hc_core_san: firmware_stub/test_hc_core.c $(CORE_SRC) $(CORE_HDR) $(GEN)/hc_can.c
+	$(CC) $(WARN) -O1 -g $(SAN) $(INC) -o $@ firmware_stub/test_hc_core.c $(CORE_SRC) $(GEN)/hc_can.c -lm
+
+$(BUILD)/test_hc_core_float: firmware_stub/test_hc_core.c $(CORE_SRC) $(CORE_HDR) $(GEN)/hc_can.c
+	$(CC) $(WARN) $(OPT) -DHC_REAL=float $(INC) -o $@ firmware_stub/test_hc_core.c $(CORE_SRC) $(GEN)/hc_can.c -lm
+
+# ---------------------------------------------------------------- run
+run: $(VENV)/.stamp $(BUILD)/hc_unit vm-deps
+	$(VPY) -m compileall -q bench
+	scripts/with_vcan.sh $(CURDIR)/$(VENV)/bin/bench run $(SCENARIO) --channel vcan0 --unit $(BUILD)/hc_unit
+
+# ---------------------------------------------------------------- tests
+test: test-c test-py lint test-vcan
+
+test-c: $(BUILD)/test_hc_core $(BUILD)/test_hc_core_san $(BUILD)/test_hc_core_float
+	$(BUILD)/test_hc_core tests/vectors
+	$(BUILD)/test_hc_core_san tests/vectors
+	$(BUILD)/test_hc_core_float tests/vectors --float
+
+test-py: $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/hc_unit
+	$(VPY) -m pytest -q -p no:cacheprovider --ignore=tests/test_hil_vcan.py
+
+test-vcan: $(VENV)/.stamp $(BUILD)/hc_unit vm-deps
+	$(VPY) -m compileall -q bench tests
+	scripts/with_vcan.sh $(CURDIR)/$(VPY) -m pytest -q -p no:cacheprovider tests/test_hil_vcan.py
+
+lint: $(VENV)/.stamp
+	$(VENV)/bin/ruff check bench tests
+	$(VENV)/bin/ruff format --check bench tests
+	$(VENV)/bin/mypy
+
+vectors: $(VENV)/.stamp
+	$(VPY) -m bench.vectors tests/vectors
+
+bench: $(VENV)/.stamp $(BUILD)/libhc_core.so
+	$(VENV)/bin/bench perf loop
+
+clean:
+	rm -rf $(BUILD)

@@ -1,0 +1,105 @@
+"""The contract: ``dbc/heading.dbc``, its CRC-8, and sealed encoding and decoding.
+
+Every frame with a ``CRC`` signal carries CRC-8/SAE-J1850 (poly 0x1D, init
+0xFF, xorout 0xFF) of payload bytes 0..6 in byte 7. :func:`encode` fills it in;
+:func:`decode` checks it and the length, raising :class:`FrameError` with the
+reason so the caller can count it.
+"""
+
+from __future__ import annotations
+
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import cantools
+import cantools.database
+
+from bench.errors import LinkError
+
+DBC_PATH = Path(__file__).resolve().parent.parent / "dbc" / "heading.dbc"
+
+
+
+class FrameError(LinkError):
+    """A received frame failed its length or checksum; ``reason`` is "length" or "checksum"."""
+
+    def __init__(self, message: str, reason: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
+def _crc_table() -> list[int]:
+    table = []
+    for byte in range(256):
+        crc = byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        table.append(crc)
+    return table
+
+
+_CRC_TABLE = _crc_table()
+
+
+def crc8(data: bytes) -> int:
+    """CRC-8/SAE-J1850 of ``data``; ``crc8(b"123456789") == 0x4B``."""
+    crc = 0xFF
+    for b in data:
+        crc = _CRC_TABLE[crc ^ b]
+    return crc ^ 0xFF
+
+
+@cache
+def load(path: Path = DBC_PATH) -> cantools.database.can.Database:
+    """The database (cached). Raises :class:`LinkError` naming the file if it cannot be read."""
+    try:
+        db = cantools.database.load_file(str(path))
+    except (OSError, cantools.database.UnsupportedDatabaseFormatError) as exc:
+        raise LinkError(f"{path}: cannot load the DBC: {exc}") from exc
+    assert isinstance(db, cantools.database.can.Database)
+    return db
+
+
+def choices(message: str, signal: str) -> dict[int, str]:
+    """The VAL_ table of ``signal`` in ``message``: raw value -> name."""
+    sig = load().get_message_by_name(message).get_signal_by_name(signal)
+    return {int(k): str(v) for k, v in (sig.choices or {}).items()}
+
+
+def choice_value(message: str, signal: str, name: str) -> int:
+    """Raw value of the choice ``name`` (case-insensitive) of ``signal``; LinkError if none."""
+    for raw, label in choices(message, signal).items():
+        if label.lower() == name.lower():
+            return raw
+    known = ", ".join(v.lower() for v in choices(message, signal).values())
+    raise LinkError(f"{message}.{signal}: expected one of {known}, but got {name!r}")
+
+
+def has_crc(msg: Any) -> bool:
+    return any(s.name == "CRC" for s in msg.signals)
+
+
+def encode(msg: Any, signals: dict[str, float]) -> bytes:
+    """Encode ``signals`` of message ``msg`` (a cantools Message), sealing the CRC."""
+    values = dict(signals)
+    crc = has_crc(msg)
+    if crc:
+        values["CRC"] = 0
+    try:
+        data = bytearray(msg.encode(values, strict=True, scaling=True, padding=False))
+    except (cantools.database.EncodeError, KeyError, ValueError) as exc:
+        raise LinkError(f"encode {msg.name}: {exc}") from exc
+    if crc:
+        data[7] = crc8(bytes(data[:7]))
+    return bytes(data)
+
+
+def decode(msg: Any, data: bytes) -> dict[str, float]:
+    """Decode raw ``data`` of ``msg``, checking length and CRC; raises :class:`FrameError`."""
+    if len(data) != msg.length:
+        raise FrameError(f"{msg.name}: length {len(data)}, expected {msg.length}", "length")
+    if has_crc(msg) and crc8(bytes(data[:7])) != data[7]:
+        raise FrameError(f"{msg.name}: CRC 0x{data[7]:02x}, expected 0x{crc8(bytes(data[:7])):02x}", "checksum")
+    decoded = msg.decode(bytes(data), decode_choices=False, scaling=True)
+    return {k: float(v) for k, v in decoded.items()}

@@ -1,0 +1,61 @@
+"""Sensor errors and pulse-rebalanced integrators: sensed increments -> free-running 16-bit counts.
+
+Per axis (SPEC 1): the integrator holds angle; whenever it reaches +LSB or
+-LSB a rebalance pulse removes exactly one LSB and the counter counts +1 or
+-1. What is below one LSB stays in the integrator (the residual), so the
+counts times LSB never differ from the true integral by one LSB or more. The
+counter is read once per sample and wraps at 65536. Angles in rad.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+from bench.scenario import Scenario
+from bench.units import RAD_PER_DEG, FloatArray
+
+COUNTER_MODULUS = 1 << 16
+
+
+def apply_sensor_errors(scn: Scenario, increment_rad: FloatArray) -> FloatArray:
+    """Increments (n, 3) as the sensors report them: scale factor on everything sensed, plus bias."""
+    sf = np.array([s.scale_factor for s in scn.sensors])
+    bias_rad = np.array([s.bias_deg_h for s in scn.sensors]) * RAD_PER_DEG / 3600.0 * scn.sample_period_s
+    return np.asarray(increment_rad * sf + bias_rad, dtype=np.float64)
+
+
+def pulse_counts(increment_rad: FloatArray, lsb_rad: float) -> npt.NDArray[np.int64]:
+    """Cumulative pulse counts (n+1, 3), unwrapped, starting at 0, for increments (n, 3).
+
+    The residual r = integral - count * LSB stays in (-LSB, LSB); a sample whose
+    increment carries r past a threshold emits as many pulses as bring it back.
+    """
+    n = increment_rad.shape[0]
+    counts = np.zeros((n + 1, 3), dtype=np.int64)
+    inc = (increment_rad / lsb_rad).tolist()  # in LSB; a python loop over floats is fastest here
+    for axis in range(3):
+        r = 0.0
+        c = 0
+        col = [0] * (n + 1)
+        for k in range(n):
+            r += inc[k][axis]
+            if r >= 1.0 or r <= -1.0:
+                p = math.trunc(r)
+                c += p
+                r -= p
+            col[k + 1] = c
+        counts[:, axis] = col
+    return counts
+
+
+def wrap16(counts: npt.NDArray[np.int64]) -> npt.NDArray[np.uint16]:
+    """Free-running 16-bit counter readings of unwrapped counts."""
+    return np.asarray(np.mod(counts, COUNTER_MODULUS), dtype=np.uint16)
+
+
+def counts_for(scn: Scenario, increment_rad: FloatArray) -> npt.NDArray[np.int64]:
+    """Unwrapped cumulative counts of a scenario's sensors for true increments (n, 3)."""
+    return pulse_counts(apply_sensor_errors(scn, increment_rad), scn.lsb_deg * RAD_PER_DEG)

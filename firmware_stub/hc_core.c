@@ -1,0 +1,649 @@
+/*
+ * hc_core.c: modes, DCM update, earth rate, bias observation, frames.
+ * Pure: no syscalls, no clock, no allocation, no printing (see hc_core.h).
+ */
+#include "hc_core.h"
+
+#include <math.h>
+#include <tgmath.h> /* sin(x) follows hc_real_t */
+#include <string.h>
+
+#include "hc_can.h"
+#include "hc_fixed.h"
+
+#define R(x) ((hc_real_t)(x))
+
+static const double k_pi = 3.14159265358979323846;
+static const double k_earth_rate_rad_s = 7.292115e-5; /* SPEC 2 */
+static const double k_rad_to_deg = 180.0 / 3.14159265358979323846;
+static const double k_deg_per_raw_entry = 1e-7;       /* ALIGN_ENTRY, HC_CONFIG INTEG_LSB */
+static const double k_deg_h_per_raw_bias = 0.001;     /* HC_BIAS */
+static const double k_deg_per_raw_tilt = 360.0 / 536870912.0; /* 2^-29 turn */
+
+/* ---------------------------------------------------------------- helpers */
+
+static void mat_identity(hc_real_t m[3][3])
+{
+    for (int i = 0; i < 3; i++) {
+        for (int j = 0; j < 3; j++) {
+            m[i][j] = (i == j) ? R(1) : R(0);
+        }
+    }
+}
+
+/* Matrices are passed flat (row-major, m[3 * i + j]): C11 has no const 2-D arrays. */
+#define M(m, i, j) ((m)[3 * (i) + (j)])
+
+static void mat_mul(hc_real_t *out, const hc_real_t *a, const hc_real_t *b)
+{
+    hc_real_t t[9];
+    for (int i = 0; i < 3; i++) {
+        for (int j = 0; j < 3; j++) {
+            M(t, i, j) = M(a, i, 0) * M(b, 0, j) + M(a, i, 1) * M(b, 1, j) + M(a, i, 2) * M(b, 2, j);
+        }
+    }
+    memcpy(out, t, sizeof t);
+}
+
+static double mat_det(const hc_real_t *m)
+{
+    const double a = (double)M(m, 0, 0) * ((double)M(m, 1, 1) * (double)M(m, 2, 2) - (double)M(m, 1, 2) * (double)M(m, 2, 1));
+    const double b = (double)M(m, 0, 1) * ((double)M(m, 1, 0) * (double)M(m, 2, 2) - (double)M(m, 1, 2) * (double)M(m, 2, 0));
+    const double c = (double)M(m, 0, 2) * ((double)M(m, 1, 0) * (double)M(m, 2, 1) - (double)M(m, 1, 1) * (double)M(m, 2, 0));
+    return a - b + c;
+}
+
+static double mat_ortho_error(const hc_real_t *m)
+{
+    double worst = 0.0;
+    for (int i = 0; i < 3; i++) {
+        for (int j = 0; j < 3; j++) {
+            double dot = 0.0;
+            for (int k = 0; k < 3; k++) {
+                dot += (double)M(m, k, i) * (double)M(m, k, j);
+            }
+            const double e = fabs(dot - ((i == j) ? 1.0 : 0.0));
+            worst = (e > worst) ? e : worst;
+        }
+    }
+    return worst;
+}
+
+/* C <- C - (C C^T - I) C / 2: one step towards the nearest orthonormal matrix. */
+static void mat_orthonormalize(hc_real_t *m)
+{
+    hc_real_t e[9];
+    for (int i = 0; i < 3; i++) {
+        for (int j = 0; j < 3; j++) {
+            M(e, i, j) = (M(m, i, 0) * M(m, j, 0) + M(m, i, 1) * M(m, j, 1) + M(m, i, 2) * M(m, j, 2)) -
+                         ((i == j) ? R(1) : R(0));
+        }
+    }
+    hc_real_t d[9];
+    mat_mul(d, e, m);
+    for (int k = 0; k < 9; k++) {
+        m[k] -= R(0.5) * d[k];
+    }
+}
+
+/* Phi of SPEC 2 for the increment dth (rad) with the configured algorithm. */
+static void update_matrix(hc_real_t *phi, const hc_real_t dth[3], uint8_t algorithm)
+{
+    const hc_real_t dx = dth[0], dy = dth[1], dz = dth[2];
+    const hc_real_t w[9] = {R(0), -dz, dy, dz, R(0), -dx, -dy, dx, R(0)};
+    hc_real_t w2[9];
+    mat_mul(w2, w, w);
+    hc_real_t s = R(1), q = R(0);
+    switch ((hc_algorithm_t)algorithm) {
+    case HC_ALG_FIRST_ORDER:
+        q = R(0);
+        break;
+    case HC_ALG_SECOND_ORDER:
+        q = R(0.5);
+        break;
+    case HC_ALG_EXACT: {
+        const hc_real_t b2 = dx * dx + dy * dy + dz * dz;
+        if (b2 < R(1e-6)) { /* series: error below b^6/5040 */
+            s = R(1) - b2 / R(6) + b2 * b2 / R(120);
+            q = R(0.5) - b2 / R(24) + b2 * b2 / R(720);
+        } else {
+            const hc_real_t b = sqrt(b2);
+            const hc_real_t h = sin(b * R(0.5));
+            s = sin(b) / b;
+            q = R(2) * h * h / b2;
+        }
+        break;
+    }
+    case HC_ALG_COUNT_IMPLEMENTED:
+    default:
+        q = R(0.5);
+        break;
+    }
+    for (int k = 0; k < 9; k++) {
+        phi[k] = ((k % 4 == 0) ? R(1) : R(0)) + s * w[k] + q * w2[k];
+    }
+}
+
+static void matrix_from_entry(hc_real_t m[3][3], double pitch, double roll, double heading)
+{
+    const double cp = cos(pitch), sp = sin(pitch);
+    const double cr = cos(roll), sr = sin(roll);
+    const double ch = cos(heading), sh = sin(heading);
+    m[0][0] = R(cp * ch);
+    m[0][1] = R(sr * sp * ch - cr * sh);
+    m[0][2] = R(cr * sp * ch + sr * sh);
+    m[1][0] = R(cp * sh);
+    m[1][1] = R(sr * sp * sh + cr * ch);
+    m[1][2] = R(cr * sp * sh - sr * ch);
+    m[2][0] = R(-sp);
+    m[2][1] = R(sr * cp);
+    m[2][2] = R(cr * cp);
+}
+
+/* Earth rate seen in body axes: C^T * Omega_n (rad/s). */
+static void earth_rate_body(const hc_state_t *s, double out[3])
+{
+    for (int i = 0; i < 3; i++) {
+        out[i] = (double)(s->mat_nb[0][i] * s->earth_rate_n_rad_s[0] + s->mat_nb[1][i] * s->earth_rate_n_rad_s[1] +
+                          s->mat_nb[2][i] * s->earth_rate_n_rad_s[2]);
+    }
+}
+
+static uint32_t rad_to_bam(double rad)
+{
+    double turns = rad / (2.0 * k_pi);
+    turns -= floor(turns);
+    const long long v = llround(turns * 4294967296.0);
+    return (uint32_t)((unsigned long long)v & 0xFFFFFFFFull);
+}
+
+static int32_t clamp_i32(long long v, int32_t lo, int32_t hi)
+{
+    return (v < lo) ? lo : (v > hi) ? hi : (int32_t)v;
+}
+
+static void count(hc_state_t *s, hc_counter_id_t id)
+{
+    s->counters[id]++;
+}
+
+/* ---------------------------------------------------------------- numeric API */
+
+size_t hc_state_size(void)
+{
+    return sizeof(hc_state_t);
+}
+
+void hc_init(hc_state_t *s, hc_us_t now_us)
+{
+    memset(s, 0, sizeof *s);
+    s->cfg.sample_period_us = 10000u;
+    s->cfg.lsb_rad = R(0.06 / k_rad_to_deg);
+    s->cfg.algorithm = HC_ALG_SECOND_ORDER;
+    s->cfg.arithmetic = HC_ARITH_DOUBLE;
+    s->cfg.rounding = 1u;
+    s->cfg.orthonormalize = 0u;
+    s->cfg.update_divider = 1u;
+    s->mode = HC_MODE_IDLE;
+    s->restarted = true;
+    mat_identity(s->mat_nb);
+    s->boot_us = now_us;
+    s->next_health_us = now_us;
+    s->next_heartbeat_us = now_us;
+    s->next_config_us = now_us;
+}
+
+bool hc_configure(hc_state_t *s, const hc_config_t *cfg)
+{
+    const bool ok = s->mode == HC_MODE_IDLE && cfg->sample_period_us >= 100u && cfg->sample_period_us <= 1000000u &&
+                    cfg->lsb_rad > R(0) && cfg->algorithm < HC_ALG_COUNT_IMPLEMENTED &&
+                    cfg->arithmetic == HC_ARITH_DOUBLE && cfg->rounding <= 1u && cfg->orthonormalize <= 1u &&
+                    cfg->update_divider == 1u;
+    s->config_error = !ok;
+    if (!ok) {
+        count(s, HC_CNT_CONFIGS_REFUSED);
+        return false;
+    }
+    s->cfg = *cfg;
+    s->restarted = false;
+    return true;
+}
+
+bool hc_set_entry(hc_state_t *s, uint8_t item, double value_rad)
+{
+    static const double limit_deg[4][2] = {{-90.0, 90.0}, {-90.0, 90.0}, {-180.0, 180.0}, {0.0, 360.0}};
+    const double deg = value_rad * k_rad_to_deg;
+    if (item > 3u || !(deg >= limit_deg[item][0] && deg <= limit_deg[item][1])) {
+        count(s, HC_CNT_ENTRIES_REJECTED);
+        return false;
+    }
+    s->entry_rad[item] = value_rad;
+    s->entry_have = (uint8_t)(s->entry_have | (1u << item));
+    return true;
+}
+
+static void start_observation(hc_state_t *s, uint8_t bias_est)
+{
+    s->bias_est = bias_est;
+    memset(s->obs_angle_rad, 0, sizeof s->obs_angle_rad);
+    s->obs_time_s = 0.0;
+    if (bias_est != HC_BIAS_EST_NONE) {
+        s->bias_state = HC_BIAS_STATE_OBSERVING;
+    }
+}
+
+static void finish_observation(hc_state_t *s)
+{
+    if (s->bias_est == HC_BIAS_EST_NONE || s->obs_time_s <= 0.0) {
+        if (s->bias_state == HC_BIAS_STATE_OBSERVING) {
+            s->bias_state = HC_BIAS_STATE_NONE;
+        }
+        return;
+    }
+    for (int i = 0; i < 3; i++) {
+        s->bias_rad_s[i] = R(s->obs_angle_rad[i] / s->obs_time_s);
+    }
+    s->bias_applied = true;
+    s->bias_state = HC_BIAS_STATE_VALID;
+}
+
+bool hc_command(hc_state_t *s, uint8_t mode, uint8_t bias_est)
+{
+    const uint8_t from = s->mode;
+    bool ok = bias_est <= HC_BIAS_EST_BIAS; /* bias-rate estimation is not built yet */
+    if (ok) {
+        switch ((hc_mode_t)mode) {
+        case HC_MODE_IDLE:
+            s->have_prev = false;
+            break;
+        case HC_MODE_ALIGN:
+            ok = s->entry_have == 0x0Fu;
+            if (ok) {
+                const double lat = s->entry_rad[0];
+                matrix_from_entry(s->mat_nb, s->entry_rad[1], s->entry_rad[2], s->entry_rad[3]);
+                s->earth_rate_n_rad_s[0] = R(k_earth_rate_rad_s * cos(lat));
+                s->earth_rate_n_rad_s[1] = R(0);
+                s->earth_rate_n_rad_s[2] = R(-k_earth_rate_rad_s * sin(lat));
+                memset(s->bias_rad_s, 0, sizeof s->bias_rad_s);
+                s->bias_applied = false;
+                s->bias_state = HC_BIAS_STATE_NONE;
+                s->valid = true;
+                s->numeric_fault = false;
+                s->have_prev = false;
+                start_observation(s, bias_est);
+            }
+            break;
+        case HC_MODE_NAVIGATE:
+            ok = from == HC_MODE_ALIGN || from == HC_MODE_STOP || from == HC_MODE_NAVIGATE;
+            if (ok && from != HC_MODE_NAVIGATE) {
+                finish_observation(s);
+            }
+            break;
+        case HC_MODE_STOP:
+            ok = from == HC_MODE_NAVIGATE || from == HC_MODE_STOP;
+            if (ok && from == HC_MODE_NAVIGATE) {
+                start_observation(s, bias_est);
+            }
+            break;
+        default:
+            ok = false;
+            break;
+        }
+    }
+    if (!ok) {
+        count(s, HC_CNT_COMMANDS_REFUSED);
+        return false;
+    }
+    s->mode = mode;
+    s->restarted = false;
+    return true;
+}
+
+static void navigate(hc_state_t *s, const int32_t delta[3], double dt_s)
+{
+    double earth_b[3];
+    earth_rate_body(s, earth_b);
+    hc_real_t dth[3];
+    for (int i = 0; i < 3; i++) {
+        dth[i] = R((double)delta[i] * (double)s->cfg.lsb_rad - (double)s->bias_rad_s[i] * dt_s - earth_b[i] * dt_s);
+    }
+    hc_real_t phi[9];
+    update_matrix(phi, dth, s->cfg.algorithm);
+    mat_mul(&s->mat_nb[0][0], &s->mat_nb[0][0], phi);
+    if (s->cfg.orthonormalize) {
+        mat_orthonormalize(&s->mat_nb[0][0]);
+    }
+    const double det = mat_det(&s->mat_nb[0][0]);
+    if (!(fabs(det - 1.0) <= 0.1)) {
+        s->numeric_fault = true;
+    }
+}
+
+/* ALIGN and STOP: the vehicle stands still, the matrix holds, and what the
+ * sensors report beyond the expected earth rate is bias. */
+static void observe(hc_state_t *s, const int32_t delta[3], double dt_s)
+{
+    double earth_b[3];
+    earth_rate_body(s, earth_b);
+    for (int i = 0; i < 3; i++) {
+        s->obs_angle_rad[i] += (double)delta[i] * (double)s->cfg.lsb_rad - earth_b[i] * dt_s;
+    }
+    s->obs_time_s += dt_s;
+}
+
+bool hc_ingest_counts(hc_state_t *s, const uint16_t count_now[3], uint8_t seq)
+{
+    s->gap_before = false;
+    if (!s->have_prev) {
+        s->have_prev = true;
+    } else {
+        const uint8_t gap = hc_seq_distance(seq, s->seq_prev);
+        if (gap == 0u || gap > 128u) {
+            count(s, HC_CNT_REJECTED_STALE);
+            return false;
+        }
+        if (gap > 1u) {
+            s->gap_before = true;
+            s->counters[HC_CNT_SAMPLES_LOST] += (uint32_t)(gap - 1u);
+            count(s, HC_CNT_GAP_EVENTS);
+        }
+        const int32_t delta[3] = {hc_count_delta(count_now[0], s->count_prev[0]),
+                                  hc_count_delta(count_now[1], s->count_prev[1]),
+                                  hc_count_delta(count_now[2], s->count_prev[2])};
+        const double dt_s = (double)gap * (double)s->cfg.sample_period_us * 1e-6;
+        switch ((hc_mode_t)s->mode) {
+        case HC_MODE_NAVIGATE:
+            navigate(s, delta, dt_s);
+            break;
+        case HC_MODE_ALIGN:
+        case HC_MODE_STOP:
+            observe(s, delta, dt_s);
+            break;
+        case HC_MODE_IDLE:
+        default:
+            break;
+        }
+    }
+    memcpy(s->count_prev, count_now, sizeof s->count_prev);
+    s->seq_prev = seq;
+    s->seq_last_accepted = seq;
+    count(s, HC_CNT_SAMPLES_ACCEPTED);
+    return true;
+}
+
+void hc_attitude(const hc_state_t *s, hc_attitude_t *out)
+{
+    const double c11 = (double)s->mat_nb[0][0], c21 = (double)s->mat_nb[1][0];
+    const double c31 = (double)s->mat_nb[2][0], c32 = (double)s->mat_nb[2][1], c33 = (double)s->mat_nb[2][2];
+    const double sp = (c31 > 1.0) ? 1.0 : (c31 < -1.0) ? -1.0 : c31;
+    out->heading_rad = atan2(c21, c11);
+    out->pitch_rad = asin(-sp);
+    out->roll_rad = atan2(c32, c33);
+    out->heading_bam = rad_to_bam(out->heading_rad);
+    out->det_minus_one = mat_det(&s->mat_nb[0][0]) - 1.0;
+    out->ortho_error = mat_ortho_error(&s->mat_nb[0][0]);
+}
+
+uint32_t hc_counter(const hc_state_t *s, uint8_t id)
+{
+    return (id < HC_CNT_COUNT) ? s->counters[id] : 0u;
+}
+
+size_t hc_run_counts(hc_state_t *s, size_t n, const uint16_t *counts, const uint8_t *seq, uint32_t *heading_bam,
+                     double *mat_nb)
+{
+    size_t accepted = 0;
+    for (size_t k = 0; k < n; k++) {
+        if (hc_ingest_counts(s, &counts[3u * k], seq[k])) {
+            accepted++;
+        }
+        if (heading_bam != NULL) {
+            heading_bam[k] = rad_to_bam(atan2((double)s->mat_nb[1][0], (double)s->mat_nb[0][0]));
+        }
+        if (mat_nb != NULL) {
+            for (int i = 0; i < 3; i++) {
+                for (int j = 0; j < 3; j++) {
+                    mat_nb[9u * k + (size_t)(3 * i + j)] = (double)s->mat_nb[i][j];
+                }
+            }
+        }
+    }
+    return accepted;
+}
+
+/* ---------------------------------------------------------------- frames */
+
+typedef struct {
+    hc_state_t *s;
+    hc_frame_t *tx;
+    size_t max;
+    size_t n;
+} outbox_t;
+
+/* Seal a packed payload with its CRC (if the frame has one) and queue it. */
+static void emit(outbox_t *o, uint32_t id, const uint8_t data[8], bool has_crc)
+{
+    if (o->n >= o->max) {
+        count(o->s, HC_CNT_TX_OVERFLOW);
+        return;
+    }
+    hc_frame_t *f = &o->tx[o->n++];
+    f->id = id;
+    f->len = 8u;
+    memcpy(f->data, data, 8u);
+    if (has_crc) {
+        f->data[7] = hc_frame_crc(f->data);
+    }
+}
+
+static void emit_attitude(outbox_t *o)
+{
+    hc_state_t *s = o->s;
+    hc_attitude_t att;
+    hc_attitude(s, &att);
+    uint8_t data[8];
+
+    struct hc_can_attitude_t a;
+    hc_can_attitude_init(&a);
+    a.heading = att.heading_bam;
+    a.sequence_echo = s->seq_last_accepted;
+    a.mode = s->mode;
+    a.attitude_valid = s->valid ? 1u : 0u;
+    a.bias_applied = s->bias_applied ? 1u : 0u;
+    a.config_error = s->config_error ? 1u : 0u;
+    a.numeric_fault = s->numeric_fault ? 1u : 0u;
+    a.gap_before = s->gap_before ? 1u : 0u;
+    a.attitude_counter = s->tx_counter[0]++;
+    (void)hc_can_attitude_pack(data, &a, sizeof data);
+    emit(o, HC_CAN_ATTITUDE_FRAME_ID, data, true);
+
+    struct hc_can_attitude_tilt_t t;
+    hc_can_attitude_tilt_init(&t);
+    t.pitch = clamp_i32(llround(att.pitch_rad * k_rad_to_deg / k_deg_per_raw_tilt), -(1 << 27), (1 << 27) - 1);
+    t.roll = clamp_i32(llround(att.roll_rad * k_rad_to_deg / k_deg_per_raw_tilt), -(1 << 28), (1 << 28) - 1);
+    t.sequence_echo_low = (uint8_t)(s->seq_last_accepted & 0x7Fu);
+    (void)hc_can_attitude_tilt_pack(data, &t, sizeof data);
+    emit(o, HC_CAN_ATTITUDE_TILT_FRAME_ID, data, false);
+}
+
+static void emit_config_report(outbox_t *o)
+{
+    const hc_config_t *c = &o->s->cfg;
+    uint8_t data[8];
+    struct hc_can_hc_config_report_t r;
+    hc_can_hc_config_report_init(&r);
+    r.sample_period = c->sample_period_us;
+    r.integ_lsb = (uint32_t)llround((double)c->lsb_rad * k_rad_to_deg / k_deg_per_raw_entry);
+    r.algorithm = c->algorithm;
+    r.arithmetic = c->arithmetic;
+    r.rounding = c->rounding;
+    r.orthonormalize = c->orthonormalize;
+    r.update_divider = (uint8_t)(c->update_divider - 1u);
+    (void)hc_can_hc_config_report_pack(data, &r, sizeof data);
+    emit(o, HC_CAN_HC_CONFIG_REPORT_FRAME_ID, data, true);
+}
+
+static void emit_health(outbox_t *o)
+{
+    hc_state_t *s = o->s;
+    hc_attitude_t att;
+    hc_attitude(s, &att);
+    uint8_t data[8];
+
+    struct hc_can_hc_health_t h;
+    hc_can_hc_health_init(&h);
+    h.det_minus_one = (float)att.det_minus_one;
+    h.mode = s->mode;
+    h.bias_state = s->bias_state;
+    h.ortho_error = (uint16_t)clamp_i32(llround(att.ortho_error * 1e6), 0, 2047);
+    h.health_counter = s->tx_counter[1]++;
+    (void)hc_can_hc_health_pack(data, &h, sizeof data);
+    emit(o, HC_CAN_HC_HEALTH_FRAME_ID, data, true);
+
+    struct hc_can_hc_bias_t b;
+    hc_can_hc_bias_init(&b);
+    int32_t raw[3];
+    for (int i = 0; i < 3; i++) {
+        raw[i] = clamp_i32(llround((double)s->bias_rad_s[i] * k_rad_to_deg * 3600.0 / k_deg_h_per_raw_bias), -131072,
+                           131071);
+    }
+    b.bias_x = raw[0];
+    b.bias_y = raw[1];
+    b.bias_z = raw[2];
+    b.bias_state = s->bias_state;
+    (void)hc_can_hc_bias_pack(data, &b, sizeof data);
+    emit(o, HC_CAN_HC_BIAS_FRAME_ID, data, true);
+
+    for (uint8_t id = 0; id < HC_CNT_COUNT; id++) {
+        struct hc_can_hc_counters_t c;
+        hc_can_hc_counters_init(&c);
+        c.counter_id = id;
+        c.counter_value = s->counters[id];
+        c.counters_counter = s->tx_counter[2]++;
+        (void)hc_can_hc_counters_pack(data, &c, sizeof data);
+        emit(o, HC_CAN_HC_COUNTERS_FRAME_ID, data, true);
+    }
+}
+
+static void emit_heartbeat(outbox_t *o, hc_us_t now_us)
+{
+    hc_state_t *s = o->s;
+    uint8_t data[8];
+    struct hc_can_hc_heartbeat_t h;
+    hc_can_hc_heartbeat_init(&h);
+    h.uptime = (uint32_t)((uint64_t)((now_us - s->boot_us) / 1000) & 0xFFFFFFFFu);
+    h.mode = s->mode;
+    h.restarted = s->restarted ? 1u : 0u;
+    h.protocol_version = HC_PROTOCOL_VERSION;
+    h.heartbeat_counter = s->tx_counter[3]++;
+    (void)hc_can_hc_heartbeat_pack(data, &h, sizeof data);
+    emit(o, HC_CAN_HC_HEARTBEAT_FRAME_ID, data, true);
+}
+
+static void on_counts(outbox_t *o, const uint8_t *data)
+{
+    struct hc_can_integ_counts_t m;
+    (void)hc_can_integ_counts_unpack(&m, data, 8u);
+    const uint16_t c[3] = {m.count_x, m.count_y, m.count_z};
+    if (hc_ingest_counts(o->s, c, m.sequence)) {
+        emit_attitude(o);
+    }
+}
+
+static void on_command(outbox_t *o, const uint8_t *data)
+{
+    struct hc_can_hc_command_t m;
+    (void)hc_can_hc_command_unpack(&m, data, 8u);
+    if (m.reset_counters) {
+        memset(o->s->counters, 0, sizeof o->s->counters);
+    }
+    (void)hc_command(o->s, m.mode_request, m.bias_estimation);
+    if (m.report_request) {
+        emit_config_report(o);
+        emit_health(o);
+    }
+}
+
+static void on_entry(outbox_t *o, const uint8_t *data)
+{
+    struct hc_can_align_entry_t m;
+    (void)hc_can_align_entry_unpack(&m, data, 8u);
+    double deg;
+    switch (m.entry_item) {
+    case 0u: deg = (double)m.latitude * k_deg_per_raw_entry; break;
+    case 1u: deg = (double)m.pitch * k_deg_per_raw_entry; break;
+    case 2u: deg = (double)m.roll * k_deg_per_raw_entry; break;
+    case 3u: deg = (double)m.heading * k_deg_per_raw_entry; break;
+    default: deg = NAN; break;
+    }
+    (void)hc_set_entry(o->s, m.entry_item, deg / k_rad_to_deg);
+}
+
+static void on_config(outbox_t *o, const uint8_t *data)
+{
+    struct hc_can_hc_config_t m;
+    (void)hc_can_hc_config_unpack(&m, data, 8u);
+    const hc_config_t cfg = {
+        .sample_period_us = m.sample_period,
+        .lsb_rad = R((double)m.integ_lsb * k_deg_per_raw_entry / k_rad_to_deg),
+        .algorithm = m.algorithm,
+        .arithmetic = m.arithmetic,
+        .rounding = m.rounding,
+        .orthonormalize = m.orthonormalize,
+        .update_divider = (uint8_t)(m.update_divider + 1u),
+    };
+    (void)hc_configure(o->s, &cfg);
+    emit_config_report(o);
+}
+
+size_t hc_handle_frame(hc_state_t *s, hc_us_t now_us, uint32_t id, const uint8_t *data, size_t len, hc_frame_t *tx,
+                       size_t tx_max)
+{
+    (void)now_us;
+    outbox_t o = {s, tx, tx_max, 0u};
+    void (*handler)(outbox_t *, const uint8_t *) = NULL;
+    switch (id) {
+    case HC_CAN_INTEG_COUNTS_FRAME_ID: handler = on_counts; break;
+    case HC_CAN_HC_COMMAND_FRAME_ID: handler = on_command; break;
+    case HC_CAN_ALIGN_ENTRY_FRAME_ID: handler = on_entry; break;
+    case HC_CAN_HC_CONFIG_FRAME_ID: handler = on_config; break;
+    default:
+        count(s, HC_CNT_UNKNOWN_ID);
+        return 0u;
+    }
+    if (len != 8u || data == NULL) {
+        count(s, HC_CNT_REJECTED_LENGTH);
+        return 0u;
+    }
+    if (hc_frame_crc(data) != data[7]) {
+        count(s, HC_CNT_REJECTED_CHECKSUM);
+        return 0u;
+    }
+    handler(&o, data);
+    return o.n;
+}
+
+/* Next deadline one period on; a caller that fell behind resynchronises. */
+static hc_us_t next_deadline(hc_us_t deadline, hc_us_t now_us, hc_us_t period)
+{
+    deadline += period;
+    return (deadline <= now_us) ? now_us + period : deadline;
+}
+
+size_t hc_poll(hc_state_t *s, hc_us_t now_us, hc_frame_t *tx, size_t tx_max)
+{
+    outbox_t o = {s, tx, tx_max, 0u};
+    if (now_us >= s->next_heartbeat_us) {
+        emit_heartbeat(&o, now_us);
+        s->next_heartbeat_us = next_deadline(s->next_heartbeat_us, now_us, HC_HEARTBEAT_PERIOD_US);
+    }
+    if (now_us >= s->next_health_us) {
+        emit_health(&o);
+        s->next_health_us = next_deadline(s->next_health_us, now_us, HC_HEALTH_PERIOD_US);
+    }
+    if (now_us >= s->next_config_us) {
+        emit_config_report(&o);
+        s->next_config_us = next_deadline(s->next_config_us, now_us, HC_CONFIG_PERIOD_US);
+    }
+    return o.n;
+}

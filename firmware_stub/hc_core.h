@@ -1,0 +1,165 @@
+/*
+ * hc_core.h: the pure core of the heading computer (report HDL-CR-80-384-1).
+ *
+ * The core never reads a clock or a socket, never prints and never allocates:
+ * the caller passes time (monotonic microseconds, used only to schedule the
+ * periodic report frames) and frames in, and gets frames out. Problems are
+ * reported through counters (hc_counter_id_t), never by failing.
+ *
+ * Conventions, said once here:
+ *   frames  body X, Y, Z = forward, right, down; NAV = north, east, down.
+ *   mat_nb  the direction-cosine matrix C of SPEC 2, body -> NAV:
+ *           v_n = mat_nb * v_b; heading = atan2(C21, C11).
+ *   angles  radians inside the core; degrees only where dbc/heading.dbc says so.
+ *   time    the core's navigation time is counted in samples (a sequence gap
+ *           of n stands for n sample periods), never taken from now_us.
+ *
+ * Two ways to drive it:
+ *   - frames:  hc_handle_frame() for every received frame, hc_poll() often;
+ *              both write reply frames into a caller array of HC_TX_MAX.
+ *   - numbers: hc_configure(), hc_set_entry(), hc_command(), hc_ingest_counts()
+ *              and hc_run_counts() (a batch, for in-process studies).
+ */
+#ifndef HC_CORE_H
+#define HC_CORE_H
+
+#include <stdbool.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#ifndef HC_REAL
+#define HC_REAL double
+#endif
+typedef HC_REAL hc_real_t;
+typedef int64_t hc_us_t; /* monotonic microseconds */
+
+#define HC_PROTOCOL_VERSION 1u
+#define HC_TX_MAX 16u /* reply frames one call can produce, at most */
+
+#define HC_HEALTH_PERIOD_US 100000
+#define HC_HEARTBEAT_PERIOD_US 500000
+#define HC_CONFIG_PERIOD_US 1000000
+
+/* Values of the DBC's enumerations (VAL_ tables of dbc/heading.dbc). */
+typedef enum { HC_MODE_IDLE = 0, HC_MODE_ALIGN = 1, HC_MODE_NAVIGATE = 2, HC_MODE_STOP = 3 } hc_mode_t;
+
+typedef enum { HC_BIAS_EST_NONE = 0, HC_BIAS_EST_BIAS = 1, HC_BIAS_EST_BIAS_AND_RATE = 2 } hc_bias_est_t;
+
+typedef enum { HC_BIAS_STATE_NONE = 0, HC_BIAS_STATE_OBSERVING = 1, HC_BIAS_STATE_VALID = 2 } hc_bias_state_t;
+
+typedef enum {
+    HC_ALG_FIRST_ORDER = 0,  /* Phi = I + W */
+    HC_ALG_SECOND_ORDER = 1, /* Phi = I + W + W^2/2, the report's choice */
+    HC_ALG_EXACT = 2,        /* Phi = I + S W + Q W^2 (SPEC 2) */
+    HC_ALG_COUNT_IMPLEMENTED = 3
+} hc_algorithm_t;
+
+typedef enum { HC_ARITH_DOUBLE = 0, HC_ARITH_FLOAT = 1, HC_ARITH_FIXED32 = 2, HC_ARITH_FIXED24 = 3 } hc_arithmetic_t;
+
+typedef enum {
+    HC_CNT_SAMPLES_ACCEPTED = 0,
+    HC_CNT_REJECTED_CHECKSUM = 1, /* any frame whose CRC failed */
+    HC_CNT_REJECTED_LENGTH = 2,   /* any known frame whose DLC is not 8 */
+    HC_CNT_REJECTED_STALE = 3,    /* INTEG_COUNTS repeating or older than the last */
+    HC_CNT_SAMPLES_LOST = 4,      /* samples missing in sequence gaps, total */
+    HC_CNT_GAP_EVENTS = 5,        /* sequence gaps */
+    HC_CNT_UNKNOWN_ID = 6,        /* frames with an id the unit does not receive */
+    HC_CNT_COMMANDS_REFUSED = 7,  /* mode requests not allowed from the mode in force */
+    HC_CNT_CONFIGS_REFUSED = 8,   /* HC_CONFIG outside IDLE or asking for what is not built */
+    HC_CNT_ENTRIES_REJECTED = 9,  /* ALIGN_ENTRY items out of range */
+    HC_CNT_TX_OVERFLOW = 10,      /* reply frames that did not fit the caller's array */
+    HC_CNT_COUNT = 11
+} hc_counter_id_t;
+
+typedef struct {
+    uint32_t sample_period_us;
+    hc_real_t lsb_rad; /* angle of one count */
+    uint8_t algorithm; /* hc_algorithm_t */
+    uint8_t arithmetic; /* hc_arithmetic_t */
+    uint8_t rounding;   /* 0 truncate, 1 nearest */
+    uint8_t orthonormalize;
+    uint8_t update_divider; /* 1..8 */
+} hc_config_t;
+
+typedef struct {
+    uint32_t id;
+    uint8_t len;
+    uint8_t data[8];
+} hc_frame_t;
+
+typedef struct {
+    hc_config_t cfg;
+    uint8_t mode;      /* hc_mode_t */
+    uint8_t bias_est;  /* hc_bias_est_t, as last commanded */
+    uint8_t bias_state; /* hc_bias_state_t */
+    bool valid;        /* matrix built from an alignment entry */
+    bool bias_applied;
+    bool config_error;
+    bool numeric_fault;
+    bool gap_before;
+    bool restarted; /* true from hc_init until the first accepted command */
+
+    hc_real_t mat_nb[3][3];
+    hc_real_t earth_rate_n_rad_s[3];
+    hc_real_t bias_rad_s[3];
+
+    /* bias observation (ALIGN, STOP): sensed angle net of expected earth rate */
+    double obs_angle_rad[3];
+    double obs_time_s;
+
+    /* alignment entry, radians: latitude, pitch, roll, heading */
+    double entry_rad[4];
+    uint8_t entry_have; /* bit i set: item i received */
+
+    bool have_prev;
+    uint16_t count_prev[3];
+    uint8_t seq_prev;
+    uint8_t seq_last_accepted;
+
+    uint32_t counters[HC_CNT_COUNT];
+
+    hc_us_t boot_us;
+    hc_us_t next_health_us;
+    hc_us_t next_heartbeat_us;
+    hc_us_t next_config_us;
+    uint8_t tx_counter[4]; /* rolling counters: attitude, health, counters, heartbeat */
+} hc_state_t;
+
+typedef struct {
+    double heading_rad; /* atan2(C21, C11), -pi..pi */
+    double pitch_rad;   /* asin(-C31) */
+    double roll_rad;    /* atan2(C32, C33) */
+    uint32_t heading_bam;
+    double det_minus_one;
+    double ortho_error; /* max |(C^T C - I)ij| */
+} hc_attitude_t;
+
+/* Start (or restart) the unit: IDLE, default configuration (10 ms, 0.06 deg,
+ * second order, double), all counters zero, RESTARTED set. */
+void hc_init(hc_state_t *s, hc_us_t now_us);
+size_t hc_state_size(void);
+
+/* Numeric API. Each returns false, counting the reason, when refused. */
+bool hc_configure(hc_state_t *s, const hc_config_t *cfg);
+bool hc_set_entry(hc_state_t *s, uint8_t item, double value_rad);
+bool hc_command(hc_state_t *s, uint8_t mode, uint8_t bias_est);
+/* One sample of the three counters. Returns false if rejected (stale). */
+bool hc_ingest_counts(hc_state_t *s, const uint16_t count[3], uint8_t seq);
+void hc_attitude(const hc_state_t *s, hc_attitude_t *out);
+/* Value of one cumulative counter (0 for an unknown id). */
+uint32_t hc_counter(const hc_state_t *s, uint8_t id);
+
+/* Batch: n samples; counts is n x 3, seq n. heading_bam (n) and mat_nb
+ * (n x 9, row-major) receive the state after each sample (either may be NULL;
+ * a rejected sample repeats the previous output). Returns samples accepted. */
+size_t hc_run_counts(hc_state_t *s, size_t n, const uint16_t *counts, const uint8_t *seq,
+                     uint32_t *heading_bam, double *mat_nb);
+
+/* Frame API. data holds len bytes (len <= 64). Writes at most tx_max reply
+ * frames into tx and returns how many; frames beyond tx_max are counted in
+ * HC_CNT_TX_OVERFLOW and dropped. */
+size_t hc_handle_frame(hc_state_t *s, hc_us_t now_us, uint32_t id, const uint8_t *data, size_t len,
+                       hc_frame_t *tx, size_t tx_max);
+size_t hc_poll(hc_state_t *s, hc_us_t now_us, hc_frame_t *tx, size_t tx_max);
+
+#endif /* HC_CORE_H */

@@ -1,0 +1,160 @@
+/*
+ * main.c: the SocketCAN shell around the pure core (hc_core.h).
+ *
+ * usage: hc_unit [CHANNEL]      (default vcan0)
+ *
+ * Reads every frame on CHANNEL, hands it to the core with the monotonic time,
+ * writes the core's replies, polls the core for its periodic frames, and runs
+ * until SIGINT or SIGTERM. All policy is in the core; this file only moves
+ * frames and checks every system call.
+ */
+#define _GNU_SOURCE
+#include <errno.h>
+#include <net/if.h>
+#include <poll.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/ioctl.h>
+#include <sys/socket.h>
+#include <time.h>
+#include <unistd.h>
+
+#include <linux/can.h>
+#include <linux/can/raw.h>
+
+#include "hc_core.h"
+
+static volatile sig_atomic_t g_running = 1;
+
+static void on_signal(int sig)
+{
+    (void)sig;
+    g_running = 0;
+}
+
+static hc_us_t monotonic_us(void)
+{
+    struct timespec ts;
+    if (clock_gettime(CLOCK_MONOTONIC, &ts) != 0) {
+        perror("clock_gettime");
+        exit(1);
+    }
+    return (hc_us_t)ts.tv_sec * 1000000 + (hc_us_t)(ts.tv_nsec / 1000);
+}
+
+static int open_can(const char *channel)
+{
+    const int fd = socket(PF_CAN, SOCK_RAW, CAN_RAW);
+    if (fd < 0) {
+        perror("socket(PF_CAN)");
+        return -1;
+    }
+    struct ifreq ifr;
+    memset(&ifr, 0, sizeof ifr);
+    if (strlen(channel) >= sizeof ifr.ifr_name) {
+        fprintf(stderr, "hc_unit: channel name too long: %s\n", channel);
+        close(fd);
+        return -1;
+    }
+    strncpy(ifr.ifr_name, channel, sizeof ifr.ifr_name - 1u);
+    if (ioctl(fd, SIOCGIFINDEX, &ifr) < 0) {
+        fprintf(stderr, "hc_unit: SIOCGIFINDEX %s: %s\n", channel, strerror(errno));
+        close(fd);
+        return -1;
+    }
+    struct sockaddr_can addr;
+    memset(&addr, 0, sizeof addr);
+    addr.can_family = AF_CAN;
+    addr.can_ifindex = ifr.ifr_ifindex;
+    if (bind(fd, (struct sockaddr *)&addr, sizeof addr) < 0) {
+        perror("bind");
+        close(fd);
+        return -1;
+    }
+    return fd;
+}
+
+static unsigned long g_write_errors = 0;
+
+static void send_frames(int fd, const hc_frame_t *tx, size_t n)
+{
+    for (size_t i = 0; i < n; i++) {
+        struct can_frame f;
+        memset(&f, 0, sizeof f);
+        f.can_id = tx[i].id;
+        f.len = tx[i].len;
+        memcpy(f.data, tx[i].data, tx[i].len);
+        const ssize_t w = write(fd, &f, sizeof f);
+        if (w != (ssize_t)sizeof f) {
+            if (g_write_errors++ == 0) {
+                perror("write");
+            }
+        }
+    }
+}
+
+int main(int argc, char **argv)
+{
+    const char *channel = (argc > 1) ? argv[1] : "vcan0";
+    if (argc > 2 || (argc == 2 && (strcmp(argv[1], "-h") == 0 || strcmp(argv[1], "--help") == 0))) {
+        fprintf(stderr, "usage: %s [CHANNEL]   (default vcan0)\n", argv[0]);
+        return (argc > 2) ? 2 : 0;
+    }
+
+    struct sigaction sa;
+    memset(&sa, 0, sizeof sa);
+    sa.sa_handler = on_signal;
+    if (sigaction(SIGINT, &sa, NULL) != 0 || sigaction(SIGTERM, &sa, NULL) != 0) {
+        perror("sigaction");
+        return 1;
+    }
+
+    const int fd = open_can(channel);
+    if (fd < 0) {
+        return 1;
+    }
+
+    static hc_state_t hc;
+    hc_init(&hc, monotonic_us());
+    hc_frame_t tx[HC_TX_MAX];
+    fprintf(stderr, "hc_unit: listening on %s\n", channel);
+
+    while (g_running) {
+        struct pollfd pfd = {.fd = fd, .events = POLLIN, .revents = 0};
+        const int pr = poll(&pfd, 1, 10);
+        if (pr < 0 && errno != EINTR) {
+            perror("poll");
+            break;
+        }
+        if (pr > 0 && (pfd.revents & POLLIN)) {
+            struct can_frame f;
+            const ssize_t r = read(fd, &f, sizeof f);
+            if (r < 0) {
+                if (errno != EINTR && errno != EAGAIN) {
+                    perror("read");
+                    break;
+                }
+            } else if (r == (ssize_t)sizeof f && !(f.can_id & (CAN_ERR_FLAG | CAN_RTR_FLAG))) {
+                const uint32_t id = f.can_id & ((f.can_id & CAN_EFF_FLAG) ? CAN_EFF_MASK : CAN_SFF_MASK);
+                const uint32_t key = (f.can_id & CAN_EFF_FLAG) ? (id | 0x80000000u) : id;
+                const size_t n = hc_handle_frame(&hc, monotonic_us(), key, f.data, f.len, tx, HC_TX_MAX);
+                send_frames(fd, tx, n);
+            }
+        }
+        send_frames(fd, tx, hc_poll(&hc, monotonic_us(), tx, HC_TX_MAX));
+    }
+
+    fprintf(stderr,
+            "hc_unit: stopped; accepted %u, rejected checksum %u length %u stale %u, lost %u in %u gaps, "
+            "unknown id %u, write errors %lu\n",
+            hc.counters[HC_CNT_SAMPLES_ACCEPTED], hc.counters[HC_CNT_REJECTED_CHECKSUM],
+            hc.counters[HC_CNT_REJECTED_LENGTH], hc.counters[HC_CNT_REJECTED_STALE], hc.counters[HC_CNT_SAMPLES_LOST],
+            hc.counters[HC_CNT_GAP_EVENTS], hc.counters[HC_CNT_UNKNOWN_ID], g_write_errors);
+    if (close(fd) != 0) {
+        perror("close");
+        return 1;
+    }
+    return 0;
+}
