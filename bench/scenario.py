@@ -13,6 +13,7 @@ Motion is given per body axis as a sum of sine terms of the axis angle
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -289,6 +290,17 @@ def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = 
         sensors=(sensors[0], sensors[1], sensors[2]),
         limits=limits,
     )
+
+
+def with_duration(scn: Scenario, duration_s: float) -> Scenario:
+    """The scenario with another motion duration (checked like the file's)."""
+    n = duration_s / scn.sample_period_s
+    if not duration_s > 0 or abs(n - round(n)) > 1e-6:
+        raise ScenarioError(
+            f"{scn.path or scn.name}: duration {duration_s:g} s: expected a positive whole number of "
+            f"{scn.sample_period_s:g} s samples"
+        )
+    return dataclasses.replace(scn, duration_s=duration_s)
 
 
 def load(path: str | Path) -> Scenario:

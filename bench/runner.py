@@ -1,0 +1,220 @@
+"""The procedure and pacing of a run over a bus (SPEC 1):
+
+heartbeat -> HC_CONFIG, checked against HC_CONFIG_REPORT -> ALIGN_ENTRY x 4 ->
+ALIGN (stationary samples) -> NAVIGATE (the motion) -> IDLE, final report.
+
+Pacing: ``lockstep`` sends sample k and waits for the unit's reply to k (with a
+timeout), for CI and long runs; ``realtime`` sends on absolute deadlines t0 + k T
+and receives between them. Wall time in seconds (``time.perf_counter``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from bench import dbc
+from bench.emulator import Stimulus
+from bench.errors import UnitError
+from bench.monitor import Monitor
+from bench.transport import CanLink
+from bench.units import round_away
+
+HEARTBEAT_TIMEOUT_S = 3.0
+ACK_TIMEOUT_S = 2.0
+MAX_CONSECUTIVE_MISSING = 20
+
+
+@dataclass
+class RunStats:
+    pacing: str
+    wall_s: float = 0.0
+    late_sends: int = 0
+    send_interval_s: list[float] | None = None
+
+
+class Runner:
+    """Drives one scenario through ``link``; replies go to ``monitor``."""
+
+    def __init__(
+        self,
+        stim: Stimulus,
+        link: CanLink,
+        monitor: Monitor,
+        *,
+        pacing: str = "lockstep",
+        reply_timeout_s: float = 1.0,
+        on_progress: Callable[[int], None] | None = None,
+    ) -> None:
+        if pacing not in ("lockstep", "realtime"):
+            raise ValueError(f"pacing: expected lockstep or realtime, but got {pacing!r}")
+        self.stim, self.link, self.monitor = stim, link, monitor
+        self.pacing = pacing
+        self.reply_timeout_s = reply_timeout_s
+        self.on_progress = on_progress
+        self.stats = RunStats(pacing)
+        self._cmd_counter = 0
+
+    # ------------------------------------------------------------- receiving
+    def pump(self, timeout_s: float) -> bool:
+        """Receive one frame (waiting up to ``timeout_s``) into the monitor; False if none came."""
+        got = self.link.recv(max(0.0, timeout_s))
+        if got is None:
+            return False
+        _, decoded = got
+        if decoded is not None:
+            self.monitor.handle(decoded)
+        return True
+
+    def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
+        deadline = time.perf_counter() + timeout_s
+        while not predicate():
+            left = deadline - time.perf_counter()
+            if left <= 0:
+                return False
+            self.pump(min(left, 0.05))
+        return True
+
+    # ------------------------------------------------------------- commands
+    def command(self, mode: str, bias_estimation: str = "none") -> None:
+        """Send HC_COMMAND with a report request; wait for a health report in that mode."""
+        want = dbc.choice_value("HC_COMMAND", "MODE_REQUEST", mode)
+        rounds = self.monitor.unit.counter_rounds
+        self._cmd_counter = (self._cmd_counter + 1) % 256
+        self.link.send(
+            "HC_COMMAND",
+            MODE_REQUEST=want,
+            BIAS_ESTIMATION=dbc.choice_value("HC_COMMAND", "BIAS_ESTIMATION", bias_estimation),
+            REPORT_REQUEST=1,
+            RESET_COUNTERS=0,
+            COMMAND_COUNTER=self._cmd_counter,
+        )
+        u = self.monitor.unit
+        if not self.wait_for(lambda: u.mode == want and u.counter_rounds > rounds, ACK_TIMEOUT_S):
+            raise UnitError(f"the unit did not enter {mode} within {ACK_TIMEOUT_S} s (mode in force: {u.mode})")
+        self.monitor.events.append((time.time(), f"bench commanded {mode}"))
+
+    def expected_config(self) -> dict[str, float]:
+        scn = self.stim.scenario
+        return {
+            "SAMPLE_PERIOD": scn.sample_period_us,
+            "INTEG_LSB": round_away(scn.lsb_deg / 1e-7) * 1e-7,
+            "ALGORITHM": dbc.choice_value("HC_CONFIG", "ALGORITHM", scn.algorithm),
+            "ARITHMETIC": dbc.choice_value("HC_CONFIG", "ARITHMETIC", scn.arithmetic),
+            "ROUNDING": 1,
+            "ORTHONORMALIZE": 0,
+            "UPDATE_DIVIDER": 1,
+        }
+
+    def configure(self) -> None:
+        """Send the scenario's configuration and refuse to run unless the unit reports it back."""
+        want = self.expected_config()
+        reports = self.monitor.unit.config_reports
+        self.link.send("HC_CONFIG", **want)
+        u = self.monitor.unit
+        if not self.wait_for(lambda: u.config_reports > reports, ACK_TIMEOUT_S):
+            raise UnitError(f"the unit sent no HC_CONFIG_REPORT within {ACK_TIMEOUT_S} s of HC_CONFIG")
+        got = u.config or {}
+        wrong = [f"{k} {got.get(k)} (want {v})" for k, v in want.items() if not math.isclose(got.get(k, -1), v,
+                                                                                               abs_tol=1e-9)]
+        if wrong:
+            raise UnitError("the unit is not set up for this scenario: " + ", ".join(wrong))
+
+    def enter_alignment(self) -> None:
+        scn = self.stim.scenario
+        items = (("LATITUDE", scn.latitude_deg), ("PITCH", scn.pitch_deg), ("ROLL", scn.roll_deg),
+                 ("HEADING", scn.heading_deg))
+        for i, (name, value) in enumerate(items):
+            self.link.send("ALIGN_ENTRY", ENTRY_ITEM=i, ENTRY_COUNTER=i, **{name: value})
+
+    # ------------------------------------------------------------- samples
+    def _counts_frame(self, k: int) -> object:
+        c = self.stim.readings[k]
+        return self.link.frame(
+            "INTEG_COUNTS", COUNT_X=int(c[0]), COUNT_Y=int(c[1]), COUNT_Z=int(c[2]), SEQUENCE=self.stim.seq(k)
+        )
+
+    def send_sample(self, k: int) -> None:
+        frame = self._counts_frame(k)
+        t = self.link.send_frame(frame)  # type: ignore[arg-type]
+        self.link.sent["INTEG_COUNTS"] += 1
+        self.monitor.note_sent(k, t)
+
+    def samples_lockstep(self, k0: int, k1: int) -> None:
+        missing = 0
+        for k in range(k0, k1 + 1):
+            self.send_sample(k)
+            if self.wait_for(lambda k=k: self.monitor.has_reply(k), self.reply_timeout_s):  # type: ignore[misc]
+                missing = 0
+            else:
+                missing += 1
+                if missing >= MAX_CONSECUTIVE_MISSING:
+                    raise UnitError(f"the unit stopped replying: no reply to samples {k - missing + 1}..{k}")
+            if self.on_progress is not None and k % 100 == 0:
+                self.on_progress(k)
+
+    def samples_realtime(self, k0: int, k1: int) -> None:
+        period = self.stim.scenario.sample_period_s
+        t0 = time.perf_counter() + 0.01
+        last_send = math.nan
+        intervals = self.stats.send_interval_s if self.stats.send_interval_s is not None else []
+        self.stats.send_interval_s = intervals
+        for k in range(k0, k1 + 1):
+            deadline = t0 + (k - k0) * period
+            frame = self._counts_frame(k)
+            while True:  # receive until 1 ms before the deadline, then spin
+                left = deadline - time.perf_counter()
+                if left <= 0.001:
+                    break
+                self.pump(left - 0.001)
+            while time.perf_counter() < deadline:
+                pass
+            now = time.perf_counter()
+            if now - deadline > period / 2:
+                self.stats.late_sends += 1
+            t = self.link.send_frame(frame)  # type: ignore[arg-type]
+            self.link.sent["INTEG_COUNTS"] += 1
+            self.monitor.note_sent(k, t)
+            if not math.isnan(last_send):
+                intervals.append(now - last_send)
+            last_send = now
+            if self.on_progress is not None and k % 100 == 0:
+                self.on_progress(k)
+        self.wait_for(lambda: self.monitor.has_reply(k1), self.reply_timeout_s)
+
+    def samples(self, k0: int, k1: int) -> None:
+        if self.pacing == "lockstep":
+            self.samples_lockstep(k0, k1)
+        else:
+            self.samples_realtime(k0, k1)
+
+    # ------------------------------------------------------------- procedure
+    def run(self) -> RunStats:
+        scn = self.stim.scenario
+        t_start = time.perf_counter()
+        u = self.monitor.unit
+        if not self.wait_for(lambda: u.heartbeats > 0, HEARTBEAT_TIMEOUT_S):
+            raise UnitError(
+                f"no HC_HEARTBEAT from the unit on {self.link.bus.channel_info} within {HEARTBEAT_TIMEOUT_S} s"
+            )
+        if u.mode != dbc.choice_value("HC_COMMAND", "MODE_REQUEST", "IDLE"):
+            self.command("IDLE")
+        self.configure()
+        self.enter_alignment()
+        self.command("ALIGN", scn.bias_estimation)
+        self.samples(0, scn.n_align)
+        self.command("NAVIGATE", scn.bias_estimation)
+        self.samples(scn.n_align + 1, self.stim.n)
+        self.stats.wall_s = time.perf_counter() - t_start
+        self.command("IDLE")
+        return self.stats
+
+    def abort_to_idle(self) -> None:
+        """Best effort: leave the unit in IDLE after a failed or interrupted run."""
+        try:
+            self.link.send("HC_COMMAND", MODE_REQUEST=0, BIAS_ESTIMATION=0, REPORT_REQUEST=1, RESET_COUNTERS=0,
+                           COMMAND_COUNTER=0)
+        except Exception:  # noqa: BLE001 - the bus may be what failed
+            pass

@@ -1,0 +1,91 @@
+"""CanLink: DBC-named frames over any python-can bus. Owns no configuration.
+
+python-can is the backend layer (socketcan, virtual, PCAN, Kvaser, slcan ...);
+this module only speaks in the names of ``dbc/heading.dbc``. A frame that
+cannot be decoded is counted by reason and returned as ``None``, never raised.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from typing import Any, NamedTuple
+
+import can
+
+from bench import dbc
+from bench.errors import LinkError
+
+
+class Decoded(NamedTuple):
+    name: str
+    signals: dict[str, float]
+    t_s: float  # the frame's timestamp (python-can: seconds, epoch-based)
+
+
+class CanLink:
+    """Send and receive DBC-named frames on ``bus``; ``rejected`` counts bad frames by reason."""
+
+    def __init__(self, bus: can.BusABC, db: Any | None = None) -> None:
+        self._bus = bus
+        self._db = db if db is not None else dbc.load()
+        self._by_name = {m.name: m for m in self._db.messages}
+        self._by_id = {m.frame_id: m for m in self._db.messages}
+        self.rejected: Counter[str] = Counter()  # "unknown_id", "length", "checksum"
+        self.sent: Counter[str] = Counter()
+        self.received: Counter[str] = Counter()
+
+    @property
+    def bus(self) -> can.BusABC:
+        return self._bus
+
+    def message(self, name: str) -> Any:
+        try:
+            return self._by_name[name]
+        except KeyError:
+            raise LinkError(f"{name}: no such message in the DBC") from None
+
+    def frame(self, name: str, **signals: float) -> can.Message:
+        """The can.Message for ``name`` with its CRC sealed (nothing is sent)."""
+        msg = self.message(name)
+        return can.Message(
+            arbitration_id=msg.frame_id, data=dbc.encode(msg, signals), is_extended_id=msg.is_extended_frame
+        )
+
+    def send_frame(self, frame: can.Message) -> float:
+        """Send a prepared frame; returns the wall time just before sending."""
+        t_s = time.time()
+        try:
+            self._bus.send(frame, timeout=0.2)
+        except can.CanError as exc:
+            raise LinkError(f"send 0x{frame.arbitration_id:03x} on {self._bus.channel_info}: {exc}") from exc
+        return t_s
+
+    def send(self, name: str, **signals: float) -> float:
+        t_s = self.send_frame(self.frame(name, **signals))
+        self.sent[name] += 1
+        return t_s
+
+    def decode(self, frame: can.Message) -> Decoded | None:
+        """Decode a received frame, or count why it cannot be and return None."""
+        if frame.is_error_frame or frame.is_remote_frame:
+            self.rejected["error_or_remote"] += 1
+            return None
+        msg = self._by_id.get(frame.arbitration_id)
+        if msg is None or frame.is_extended_id != msg.is_extended_frame:
+            self.rejected["unknown_id"] += 1
+            return None
+        try:
+            signals = dbc.decode(msg, bytes(frame.data))
+        except dbc.FrameError as exc:
+            self.rejected[exc.reason] += 1
+            return None
+        self.received[msg.name] += 1
+        return Decoded(msg.name, signals, float(frame.timestamp))
+
+    def recv(self, timeout: float) -> tuple[can.Message, Decoded | None] | None:
+        """The next frame (raw, decoded-or-None), or None if none came within ``timeout`` s."""
+        frame = self._bus.recv(timeout)
+        if frame is None:
+            return None
+        return frame, self.decode(frame)
