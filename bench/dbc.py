@@ -14,6 +14,8 @@ from typing import Any
 
 import cantools
 import cantools.database
+import numpy as np
+import numpy.typing as npt
 
 from bench.errors import LinkError
 
@@ -97,9 +99,74 @@ def encode(msg: Any, signals: dict[str, float]) -> bytes:
 
 def decode(msg: Any, data: bytes) -> dict[str, float]:
     """Decode raw ``data`` of ``msg``, checking length and CRC; raises :class:`FrameError`."""
+    check(msg, data)
+    decoded = msg.decode(bytes(data), decode_choices=False, scaling=True)
+    return {k: float(v) for k, v in decoded.items()}
+
+
+def check(msg: Any, data: bytes) -> None:
+    """Raise :class:`FrameError` if ``data`` has the wrong length or a bad CRC for ``msg``."""
     if len(data) != msg.length:
         raise FrameError(f"{msg.name}: length {len(data)}, expected {msg.length}", "length")
     if has_crc(msg) and crc8(bytes(data[:7])) != data[7]:
         raise FrameError(f"{msg.name}: CRC 0x{data[7]:02x}, expected 0x{crc8(bytes(data[:7])):02x}", "checksum")
-    decoded = msg.decode(bytes(data), decode_choices=False, scaling=True)
-    return {k: float(v) for k, v in decoded.items()}
+
+
+class Layout:
+    """A fast codec for one message, built from its DBC signal definitions.
+
+    For messages whose signals are all little-endian integers, not multiplexed
+    (every frame of the per-sample path): decoding is one ``int.from_bytes``
+    and a shift and mask per signal, encoding the reverse, and
+    :meth:`encode_many` packs whole arrays with numpy. It gives the same values
+    as cantools (tests/test_dbc.py checks it on the shared vectors and on random
+    frames); :func:`layout` returns None for a message it cannot serve.
+    """
+
+    def __init__(self, msg: Any) -> None:
+        self.msg = msg
+        self.name: str = msg.name
+        self.crc = has_crc(msg)
+        self.fields: list[tuple[str, int, int, bool, float, float]] = [
+            (s.name, s.start, s.length, s.is_signed, float(s.scale), float(s.offset)) for s in msg.signals
+        ]
+
+    @staticmethod
+    def supports(msg: Any) -> bool:
+        return msg.length == 8 and not msg.is_multiplexed() and all(
+            s.byte_order == "little_endian" and not s.is_float for s in msg.signals
+        )
+
+    def decode(self, data: bytes) -> dict[str, float]:
+        if len(data) != 8 or (self.crc and crc8(data[:7]) != data[7]):
+            check(self.msg, data)  # raises FrameError with the reason
+        v = int.from_bytes(data, "little")
+        out = {}
+        for name, start, length, signed, scale, offset in self.fields:
+            raw = (v >> start) & ((1 << length) - 1)
+            if signed and raw >> (length - 1):
+                raw -= 1 << length
+            out[name] = raw * scale + offset
+        return out
+
+    def encode_many(self, columns: dict[str, npt.NDArray[np.integer]]) -> npt.NDArray[np.uint8]:
+        """Pack raw integer columns (one per signal but CRC) into (n, 8) payloads, CRC sealed."""
+        n = len(next(iter(columns.values())))
+        word = np.zeros(n, dtype=np.uint64)
+        for name, start, length, _signed, _scale, _offset in self.fields:
+            if name == "CRC" and self.crc:
+                continue
+            raw = np.asarray(columns[name], dtype=np.int64) & ((1 << length) - 1)
+            word |= raw.astype(np.uint64) << np.uint64(start)
+        data = word.astype("<u8").view(np.uint8).reshape(n, 8).copy()
+        if self.crc:
+            crc = np.full(n, 0xFF, dtype=np.uint8)
+            table = np.asarray(_CRC_TABLE, dtype=np.uint8)
+            for i in range(7):
+                crc = table[crc ^ data[:, i]]
+            data[:, 7] = crc ^ 0xFF
+        return data
+
+
+def layout(msg: Any) -> Layout | None:
+    return Layout(msg) if Layout.supports(msg) else None

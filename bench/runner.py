@@ -15,6 +15,9 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import can
+import numpy as np
+
 from bench import dbc
 from bench.emulator import Stimulus
 from bench.errors import UnitError
@@ -56,6 +59,9 @@ class Runner:
         self.on_progress = on_progress
         self.stats = RunStats(pacing)
         self._cmd_counter = 0
+        self._counts_payloads: list[bytes] | None = None
+        self._counts_id = 0
+        self._payloads()
 
     # ------------------------------------------------------------- receiving
     def pump(self, timeout_s: float) -> bool:
@@ -130,15 +136,25 @@ class Runner:
             self.link.send("ALIGN_ENTRY", ENTRY_ITEM=i, ENTRY_COUNTER=i, **{name: value})
 
     # ------------------------------------------------------------- samples
-    def _counts_frame(self, k: int) -> object:
-        c = self.stim.readings[k]
-        return self.link.frame(
-            "INTEG_COUNTS", COUNT_X=int(c[0]), COUNT_Y=int(c[1]), COUNT_Z=int(c[2]), SEQUENCE=self.stim.seq(k)
-        )
+    def _payloads(self) -> list[bytes]:
+        """Every INTEG_COUNTS payload of the run, packed by the DBC layout before the run starts."""
+        if self._counts_payloads is None:
+            msg = self.link.message("INTEG_COUNTS")
+            fast = dbc.layout(msg)
+            assert fast is not None, "INTEG_COUNTS must stay a plain integer frame"
+            r = self.stim.readings
+            k = np.arange(r.shape[0])
+            data = fast.encode_many({"COUNT_X": r[:, 0], "COUNT_Y": r[:, 1], "COUNT_Z": r[:, 2], "SEQUENCE": k % 256})
+            self._counts_id = msg.frame_id
+            self._counts_payloads = [row.tobytes() for row in data]
+        return self._counts_payloads
+
+    def _counts_frame(self, k: int) -> can.Message:
+        return can.Message(arbitration_id=self._counts_id, data=self._payloads()[k], is_extended_id=False)
 
     def send_sample(self, k: int) -> None:
         frame = self._counts_frame(k)
-        t = self.link.send_frame(frame)  # type: ignore[arg-type]
+        t = self.link.send_frame(frame)
         self.link.sent["INTEG_COUNTS"] += 1
         self.monitor.note_sent(k, t)
 
@@ -174,7 +190,7 @@ class Runner:
             now = time.perf_counter()
             if now - deadline > period / 2:
                 self.stats.late_sends += 1
-            t = self.link.send_frame(frame)  # type: ignore[arg-type]
+            t = self.link.send_frame(frame)
             self.link.sent["INTEG_COUNTS"] += 1
             self.monitor.note_sent(k, t)
             if not math.isnan(last_send):

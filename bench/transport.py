@@ -31,6 +31,7 @@ class CanLink:
         self._db = db if db is not None else dbc.load()
         self._by_name = {m.name: m for m in self._db.messages}
         self._by_id = {m.frame_id: m for m in self._db.messages}
+        self._fast = {m.frame_id: dbc.layout(m) for m in self._db.messages}
         self.rejected: Counter[str] = Counter()  # "unknown_id", "length", "checksum"
         self.sent: Counter[str] = Counter()
         self.received: Counter[str] = Counter()
@@ -75,8 +76,9 @@ class CanLink:
         if msg is None or frame.is_extended_id != msg.is_extended_frame:
             self.rejected["unknown_id"] += 1
             return None
+        fast = self._fast[frame.arbitration_id]
         try:
-            signals = dbc.decode(msg, bytes(frame.data))
+            signals = fast.decode(bytes(frame.data)) if fast is not None else dbc.decode(msg, bytes(frame.data))
         except dbc.FrameError as exc:
             self.rejected[exc.reason] += 1
             return None

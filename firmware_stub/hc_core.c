@@ -189,6 +189,7 @@ void hc_init(hc_state_t *s, hc_us_t now_us)
     mat_identity(s->mat_nb);
     s->boot_us = now_us;
     s->next_health_us = now_us;
+    s->next_counters_us = now_us;
     s->next_heartbeat_us = now_us;
     s->next_config_us = now_us;
 }
@@ -514,6 +515,12 @@ static void emit_health(outbox_t *o)
     (void)hc_can_hc_bias_pack(data, &b, sizeof data);
     emit(o, HC_CAN_HC_BIAS_FRAME_ID, data, true);
 
+}
+
+static void emit_counters(outbox_t *o)
+{
+    hc_state_t *s = o->s;
+    uint8_t data[8];
     for (uint8_t id = 0; id < HC_CNT_COUNT; id++) {
         struct hc_can_hc_counters_t c;
         hc_can_hc_counters_init(&c);
@@ -561,6 +568,7 @@ static void on_command(outbox_t *o, const uint8_t *data)
     if (m.report_request) {
         emit_config_report(o);
         emit_health(o);
+        emit_counters(o);
     }
 }
 
@@ -640,6 +648,10 @@ size_t hc_poll(hc_state_t *s, hc_us_t now_us, hc_frame_t *tx, size_t tx_max)
     if (now_us >= s->next_health_us) {
         emit_health(&o);
         s->next_health_us = next_deadline(s->next_health_us, now_us, HC_HEALTH_PERIOD_US);
+    }
+    if (now_us >= s->next_counters_us) {
+        emit_counters(&o);
+        s->next_counters_us = next_deadline(s->next_counters_us, now_us, HC_COUNTERS_PERIOD_US);
     }
     if (now_us >= s->next_config_us) {
         emit_config_report(&o);

@@ -36,7 +36,8 @@ typedef int64_t hc_us_t; /* monotonic microseconds */
 #define HC_PROTOCOL_VERSION 1u
 #define HC_TX_MAX 16u /* reply frames one call can produce, at most */
 
-#define HC_HEALTH_PERIOD_US 100000
+#define HC_HEALTH_PERIOD_US 100000   /* HC_HEALTH, HC_BIAS */
+#define HC_COUNTERS_PERIOD_US 1000000 /* all HC_COUNTERS */
 #define HC_HEARTBEAT_PERIOD_US 500000
 #define HC_CONFIG_PERIOD_US 1000000
 
@@ -120,6 +121,7 @@ typedef struct {
 
     hc_us_t boot_us;
     hc_us_t next_health_us;
+    hc_us_t next_counters_us;
     hc_us_t next_heartbeat_us;
     hc_us_t next_config_us;
     uint8_t tx_counter[4]; /* rolling counters: attitude, health, counters, heartbeat */

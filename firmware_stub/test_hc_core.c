@@ -479,10 +479,11 @@ static void test_periodic(void)
     hc_can_hc_heartbeat_unpack(&hb, tx[0].data, 8u);
     CHECK(hb.restarted == 1u && hb.protocol_version == HC_PROTOCOL_VERSION, "heartbeat says restarted");
     CHECK(hc_poll(&s, 1000 + 50000, tx, HC_TX_MAX) == 0u, "nothing due at 50 ms");
-    CHECK(hc_poll(&s, 1000 + 100000, tx, HC_TX_MAX) == 2u + HC_CNT_COUNT, "health at 100 ms");
+    CHECK(hc_poll(&s, 1000 + 100000, tx, HC_TX_MAX) == 2u, "health and bias at 100 ms");
     CHECK(hc_poll(&s, 1000 + 100000, tx, 4u) == 0u, "not twice");
-    CHECK(hc_poll(&s, 1000 + 200000, tx, 4u) == 4u, "truncated to the caller's array");
-    CHECK(s.counters[HC_CNT_TX_OVERFLOW] == 2u + HC_CNT_COUNT - 4u, "overflow counted %u",
+    CHECK(hc_poll(&s, 1000 + 1000000, tx, HC_TX_MAX) == 4u + HC_CNT_COUNT, "all at 1 s");
+    CHECK(hc_poll(&s, 1000 + 2000000, tx, 4u) == 4u, "truncated to the caller's array");
+    CHECK(s.counters[HC_CNT_TX_OVERFLOW] == HC_CNT_COUNT, "overflow counted %u",
           s.counters[HC_CNT_TX_OVERFLOW]);
 }
 

@@ -40,7 +40,7 @@ inner=$(mktemp "$here/runs/.vcan-inner.XXXXXX.sh")
 trap 'rm -f "$inner"' EXIT
 {
   echo "set -e"
-  echo "export PATH=$here/.venv/bin:$PATH HOME=/tmp PYTHONDONTWRITEBYTECODE=1 PYTHONPYCACHEPREFIX=/tmp/pycache"
+  echo "export PATH=$here/.venv/bin:$PATH HOME=/tmp PYTHONDONTWRITEBYTECODE=1"
   [ -n "${CI:-}" ] && echo "export CI=$CI"
   # 9p with cache=loose on the read-only trees that hold Python: imports ~4x faster.
   for d in /root/.pyenv "$here/.venv"; do
