@@ -50,6 +50,7 @@ class Runner:
         pacing: str = "lockstep",
         reply_timeout_s: float = 1.0,
         on_progress: Callable[[int], None] | None = None,
+        extra_frames: dict[int, list[can.Message]] | None = None,
     ) -> None:
         if pacing not in ("lockstep", "realtime"):
             raise ValueError(f"pacing: expected lockstep or realtime, but got {pacing!r}")
@@ -57,6 +58,7 @@ class Runner:
         self.pacing = pacing
         self.reply_timeout_s = reply_timeout_s
         self.on_progress = on_progress
+        self.extra_frames = extra_frames or {}  # sent just before sample k (fault injection, tests)
         self.stats = RunStats(pacing)
         self._cmd_counter = 0
         self._counts_payloads: list[bytes] | None = None
@@ -153,6 +155,8 @@ class Runner:
         return can.Message(arbitration_id=self._counts_id, data=self._payloads()[k], is_extended_id=False)
 
     def send_sample(self, k: int) -> None:
+        for extra in self.extra_frames.get(k, ()):
+            self.link.send_frame(extra)
         frame = self._counts_frame(k)
         t = self.link.send_frame(frame)
         self.link.sent["INTEG_COUNTS"] += 1
@@ -187,6 +191,8 @@ class Runner:
                 self.pump(left - 0.001)
             while time.perf_counter() < deadline:
                 pass
+            for extra in self.extra_frames.get(k, ()):
+                self.link.send_frame(extra)
             now = time.perf_counter()
             if now - deadline > period / 2:
                 self.stats.late_sends += 1

@@ -130,7 +130,10 @@ class _Table:
         self.used.add(key)
         if key not in self.data:
             if default is None:
-                raise self.error(key, "missing (expected a number)")
+                stem = key.rsplit("_", 1)[0]
+                other = [k for k in self.data if k.startswith(stem + "_")]
+                hint = f"; got {other[0]}: the unit is part of the name, expected {key}" if other else ""
+                raise self.error(key, f"missing (expected a number){hint}")
             return default
         v = self.data[key]
         if isinstance(v, bool) or not isinstance(v, int | float):

@@ -124,7 +124,7 @@ def load_scenario_vector(path: Path) -> tuple[dict[str, str], np.ndarray]:
                 break
             key, _, value = line[1:].strip().partition("=")
             header[key] = value
-    rows = np.loadtxt(path, delimiter=",", dtype=np.int64, comments="#", skiprows=1)
+    rows = np.loadtxt(path, delimiter=",", dtype=np.int64, skiprows=len(header) + 1)
     return header, rows
 
 

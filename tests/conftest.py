@@ -1,0 +1,54 @@
+"""Shared fixtures: the database, scenarios, an in-process unit on a virtual bus, a leak check."""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import can
+import pytest
+
+from bench import scenario
+from bench.virtual_unit import VirtualUnit
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIOS = ROOT / "scenarios"
+VECTORS = ROOT / "tests" / "vectors"
+
+
+def load_scenario(name: str, duration_s: float | None = None, **changes: object) -> scenario.Scenario:
+    scn = scenario.load(SCENARIOS / f"{name}.toml")
+    if duration_s is not None:
+        scn = scenario.with_duration(scn, duration_s)
+    return dataclasses.replace(scn, **changes) if changes else scn
+
+
+@pytest.fixture(autouse=True)
+def no_leaked_threads() -> Iterator[None]:
+    """Every test must stop the threads it starts (python-can's conftest does the same for buses)."""
+    before = {t.ident for t in threading.enumerate()}
+    yield
+    deadline = time.monotonic() + 2.0
+    while time.monotonic() < deadline:
+        leaked = [t for t in threading.enumerate() if t.ident not in before and t.is_alive()]
+        if not leaked:
+            return
+        time.sleep(0.01)
+    pytest.fail(f"threads leaked: {[t.name for t in leaked]}")
+
+
+@pytest.fixture
+def unit_bus() -> Iterator[tuple[can.BusABC, VirtualUnit]]:
+    """The bench's end of a virtual bus, with the C core answering in-process on the other end."""
+    channel = f"test-{time.monotonic_ns()}"
+    unit = VirtualUnit(can.Bus(interface="virtual", channel=channel)).start()
+    bus = can.Bus(interface="virtual", channel=channel)
+    try:
+        yield bus, unit
+    finally:
+        bus.shutdown()
+        unit.stop()
+    assert not unit.errors, unit.errors

@@ -1,0 +1,105 @@
+"""HIL on vcan0: the real C process (build/hc_unit) and the bench over SocketCAN.
+
+Needs vcan0: `make test-vcan` brings it up on a host whose kernel has CAN, or
+runs this file inside a small VM where it has none (our build machines). If
+vcan0 cannot be had these tests fail, saying so; they never skip.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+from collections.abc import Iterator
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+
+from bench import cli, emulator
+from bench.monitor import Monitor
+from bench.runner import Runner
+from bench.transport import CanLink
+from conftest import ROOT, load_scenario
+
+CHANNEL = os.environ.get("HIL_CHANNEL", "vcan0")
+UNIT = ROOT / "build" / "hc_unit"
+LSB_RAD = math.radians(0.06)
+# SPEC 3 coning through 0.06 deg counters: the attitude error rotation is below one LSB per body
+# axis, so |C_ij(unit) - C_ij(truth)| < |eps| < sqrt(3) LSB; the second-order update adds ~4e-6
+# over 40 s (SPEC 3) and the reply's 2^-29-turn resolution ~2e-8.
+CONING_BOUND = math.sqrt(3.0) * LSB_RAD + 1e-5
+
+
+def require_vcan() -> None:
+    if not Path(f"/sys/class/net/{CHANNEL}").exists():
+        pytest.fail(
+            f"{CHANNEL} is not available on this machine (no CAN in the kernel, or the link is not up): "
+            "run these tests with `make test-vcan`, which brings vcan0 up on the host or runs them in a VM"
+        )
+    try:
+        socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()
+    except OSError as exc:
+        pytest.fail(f"SocketCAN is not usable here ({exc}): run `make test-vcan`")
+    if not UNIT.exists():
+        pytest.fail(f"{UNIT} is not built: run make")
+
+
+@pytest.fixture
+def unit_on_vcan() -> Iterator[can.BusABC]:
+    require_vcan()
+    with cli.unit_process(str(UNIT), CHANNEL) as proc:
+        bus = can.Bus(interface="socketcan", channel=CHANNEL, ignore_config=True)
+        try:
+            yield bus
+        finally:
+            bus.shutdown()
+        assert proc is not None and proc.poll() is None, "the unit process died during the test"
+
+
+def run(bus: can.BusABC, name: str, duration_s: float, **kw: object) -> Monitor:
+    stim = emulator.stimulus(load_scenario(name, duration_s=duration_s))
+    link = CanLink(bus)
+    mon = Monitor(stim, link)
+    Runner(stim, link, mon, **kw).run()  # type: ignore[arg-type]
+    return mon
+
+
+def test_section4_60_s_over_vcan(unit_on_vcan: can.BusABC) -> None:
+    mon = run(unit_on_vcan, "section4", 60.0)
+    s = mon.summary()
+    print(s)
+    assert s["verdict"] == "pass", s["failures"]
+    assert s["frames_sent"] == s["replies"] == 6201
+    assert s["max_abs_heading_error_deg"] <= 0.1
+    assert s["max_tilt_error_deg"] <= 0.1
+
+
+def test_coning_closed_form_over_vcan(unit_on_vcan: can.BusABC) -> None:
+    mon = run(unit_on_vcan, "coning", 40.0)
+    h, p = np.radians(mon.heading_deg), np.radians(mon.pitch_deg)
+    t = mon.stim.truth.t_s
+    c11 = 0.9 * np.cos(0.05 * np.pi * t) + 0.1 * np.cos(0.45 * np.pi * t)
+    c21 = 0.36 * np.sin(0.2 * np.pi * t) - 0.08 * np.sin(0.45 * np.pi * t) - 0.72 * np.sin(0.05 * np.pi * t)
+    err11 = np.abs(np.cos(p) * np.cos(h) - c11)
+    err21 = np.abs(np.cos(p) * np.sin(h) - c21)
+    print(f"coning over vcan: max |C11 err| {err11.max():.3e}, |C21 err| {err21.max():.3e}, bound {CONING_BOUND:.3e}")
+    assert np.isfinite(err11).all()
+    assert err11.max() < CONING_BOUND
+    assert err21.max() < CONING_BOUND
+
+
+def test_bad_frames_over_vcan_are_counted_and_the_run_goes_on(unit_on_vcan: can.BusABC) -> None:
+    link = CanLink(unit_on_vcan)
+    good = link.frame("INTEG_COUNTS", COUNT_X=0, COUNT_Y=0, COUNT_Z=0, SEQUENCE=9)
+    bad_crc = can.Message(arbitration_id=good.arbitration_id, data=bytes(good.data[:7]) + bytes([good.data[7] ^ 0x5A]),
+                          is_extended_id=False)
+    short = can.Message(arbitration_id=good.arbitration_id, data=bytes(good.data[:3]), is_extended_id=False)
+    unknown = can.Message(arbitration_id=0x7E5, data=bytes(8), is_extended_id=False)
+    mon = run(unit_on_vcan, "section4", 3.0, extra_frames={50: [bad_crc], 120: [short], 200: [unknown, unknown]})
+    s = mon.summary({"rejected_checksum": 1, "rejected_length": 1, "unknown_id": 2})
+    assert s["verdict"] == "pass", s["failures"]
+    assert (s["unit_counters"]["rejected_checksum"], s["unit_counters"]["rejected_length"],
+            s["unit_counters"]["unknown_id"]) == (1, 1, 2)
+    assert s["missing_replies"] == 0

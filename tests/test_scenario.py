@@ -1,0 +1,85 @@
+"""Scenario files: the shipped ones load; each kind of bad file gets one clear error."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from bench import scenario
+from bench.errors import ScenarioError
+from conftest import SCENARIOS
+
+GOOD = """
+name = "t"
+[mission]
+duration_s = 10.0
+[[motion.sine]]
+axis = "x"
+amplitude_deg = 3.0
+period_s = 1.5
+"""
+
+
+@pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.toml")), ids=lambda p: p.stem)
+def test_shipped_scenarios_load(path: Path) -> None:
+    scn = scenario.load(path)
+    assert scn.n_samples > 0
+    assert scn.terms
+
+
+def test_section4_reads_as_spec() -> None:
+    scn = scenario.load(SCENARIOS / "section4.toml")
+    yaw = next(t for t in scn.terms if t.axis == 2)
+    assert (yaw.amplitude_rad, yaw.period_s, yaw.end_s) == (1.5, 384.0, 192.0)
+    assert scn.pattern_s == 600.0
+    assert scn.lsb_deg == 0.06 and scn.sample_period_s == 0.01
+
+
+def test_degrees_become_radians(tmp_path: Path) -> None:
+    p = tmp_path / "s.toml"
+    p.write_text(GOOD)
+    scn = scenario.load(p)
+    assert scn.terms[0].amplitude_rad == pytest.approx(math.radians(3.0))
+    assert math.isinf(scn.terms[0].end_s)
+
+
+@pytest.mark.parametrize(
+    "text,match",
+    [
+        (GOOD.replace('name = "t"\n', ""), r"s\.toml: name: missing"),
+        (GOOD.replace("duration_s = 10.0", "duration_ms = 10.0"), r"mission\.duration_s: missing .*got duration_ms: the unit is part of the name"),
+        (GOOD.replace("period_s = 1.5", "period_s = -1.5"), r"motion\.sine\[0\]\.period_s: expected a positive"),
+        (GOOD.replace("amplitude_deg = 3.0", "amplitude_deg = 3.0\namplitude_rad = 0.05"), "not both"),
+        (GOOD.replace('axis = "x"', 'axis = "w"'), r"axis: expected one of x, y, z"),
+        (GOOD.replace("duration_s = 10.0", 'duration_s = "ten"'), r"duration_s: expected a number"),
+        (GOOD.replace("duration_s = 10.0", "duration_s = 10.005"), "whole number of samples"),
+        (GOOD + "start_s = 5.0\nend_s = 2.0\n", r"end_s: expected end_s > start_s"),
+        (GOOD + "[unit]\nalgorithm = \"fourth\"\n", r"unit\.algorithm: expected one of"),
+        (GOOD + "[mission2]\n", r"mission2: unknown key"),
+        (GOOD.replace("period_s = 1.5", "period_s = 1.5\nperiod_ms = 3"), r"period_ms: unknown key"),
+        (GOOD + "[mission\n", "not valid TOML"),
+        (GOOD.replace("[mission]", "[mission]\nlatitude_deg = 95"), r"latitude_deg: expected a number in"),
+    ],
+    ids=["missing", "wrong-unit", "negative-period", "both-units", "bad-axis", "not-a-number", "fraction",
+         "reversed-window", "bad-algorithm", "unknown-table", "extra-unit", "bad-toml", "out-of-range"],
+)
+def test_bad_scenario_is_rejected_with_file_and_key(tmp_path: Path, text: str, match: str) -> None:
+    p = tmp_path / "s.toml"
+    p.write_text(text)
+    with pytest.raises(ScenarioError, match=match) as exc:
+        scenario.load(p)
+    assert str(p) in str(exc.value)
+
+
+def test_missing_file() -> None:
+    with pytest.raises(ScenarioError, match="nope.toml: cannot read"):
+        scenario.load("nope.toml")
+
+
+def test_duration_override_is_checked() -> None:
+    scn = scenario.load(SCENARIOS / "coning.toml")
+    assert scenario.with_duration(scn, 5.0).n_samples == 500
+    with pytest.raises(ScenarioError, match="whole number"):
+        scenario.with_duration(scn, 0.005)

@@ -1,0 +1,73 @@
+"""Truth propagator against closed forms (SPEC 3) and the earth rate."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from bench import motion, truth
+from bench.units import EARTH_RATE_RAD_S
+from conftest import load_scenario
+
+TOL_RAD = 1e-9
+
+
+def test_closed_form_coning_400_s() -> None:
+    scn = load_scenario("coning", duration_s=400.0)
+    tr = truth.propagate(scn)
+    t, pi = tr.t_s, math.pi
+    c11 = 0.9 * np.cos(0.05 * pi * t) + 0.1 * np.cos(0.45 * pi * t)
+    c21 = 0.36 * np.sin(0.2 * pi * t) - 0.08 * np.sin(0.45 * pi * t) - 0.72 * np.sin(0.05 * pi * t)
+    c33 = 0.64 + 0.36 * np.cos(0.25 * pi * t)
+    assert np.abs(tr.mat_nb[:, 0, 0] - c11).max() < TOL_RAD
+    assert np.abs(tr.mat_nb[:, 1, 0] - c21).max() < TOL_RAD
+    assert np.abs(tr.mat_nb[:, 2, 2] - c33).max() < TOL_RAD
+    # SPEC 3: heading -90 deg at 10 s, 180 deg at 20 s
+    heading = np.degrees(tr.heading_rad)
+    assert abs(heading[1000] + 90.0) < 1e-6
+    assert abs(abs(heading[2000]) - 180.0) < 1e-6
+
+
+def test_full_matrix_matches_rotating_frame_solution() -> None:
+    # C(t) = exp(t [(a - B e_z) x]) Rz(B t) with a = (0, A, 0): the general form behind SPEC 3.
+    scn = load_scenario("coning", duration_s=40.0)
+    tr = truth.propagate(scn)
+    a_rad_s, b_rad_s = 0.15 * math.pi, 0.2 * math.pi
+    axis = np.array([0.0, a_rad_s, -b_rad_s])
+    rate = np.linalg.norm(axis)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]]) / rate
+    for i in range(0, 4001, 97):
+        t = tr.t_s[i]
+        f = np.eye(3) + math.sin(rate * t) * k + (1 - math.cos(rate * t)) * (k @ k)
+        c, s = math.cos(b_rad_s * t), math.sin(b_rad_s * t)
+        rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+        assert np.abs(tr.mat_nb[i] - f @ rz).max() < TOL_RAD
+
+
+def test_stationary_unit_sees_exactly_the_earth_rate() -> None:
+    scn = load_scenario("section4", duration_s=1.0, heading_deg=30.0, pitch_deg=5.0, roll_deg=-10.0)
+    tr = truth.propagate(scn, n_samples=scn.n_align)
+    lat = math.radians(scn.latitude_deg)
+    omega_n = EARTH_RATE_RAD_S * np.array([math.cos(lat), 0.0, -math.sin(lat)])
+    want = tr.mat_nb[0].T @ omega_n * scn.sample_period_s
+    assert np.abs(tr.increment_rad - want).max() < 1e-15
+    assert np.abs(tr.mat_nb - tr.mat_nb[0]).max() == 0.0
+
+
+def test_increments_integrate_the_rates() -> None:
+    scn = load_scenario("section4", duration_s=30.0)
+    h = 1e-4
+    t = np.arange(320001) * h
+    rate_mid = motion.body_rate_rad_s(scn, t[:-1] + h / 2)  # midpoint rule: exact across rate steps at grid points
+    integral = np.concatenate((np.zeros((1, 3)), np.cumsum(rate_mid * h, axis=0)))
+    assert np.abs(motion.body_angle_rad(scn, t) - integral).max() < 1e-7
+
+
+def test_prefix_product_equals_sequential_product() -> None:
+    rng = np.random.default_rng(5)
+    dq = truth.rotvec_to_quat(rng.normal(0.0, 0.3, (1000, 3)))
+    seq = [dq[0]]
+    for q in dq[1:]:
+        seq.append(truth.qmul(seq[-1], q))
+    assert np.abs(truth.prefix_product(dq) - np.array(seq)).max() < 1e-13
