@@ -27,7 +27,7 @@ INC := -Ifirmware_stub -I$(GEN)
 CORE_SRC := firmware_stub/hc_core.c
 CORE_HDR := firmware_stub/hc_core.h firmware_stub/hc_fixed.h $(GEN)/hc_can.h
 
-.PHONY: all gen run test test-c test-py test-vcan lint format-check bench vcan vm-deps vectors clean
+.PHONY: all gen run test test-c test-py test-vcan lint bench deps vcan vectors clean
 
 all: $(BUILD)/hc_unit $(BUILD)/libhc_core.so
 
@@ -38,19 +38,28 @@ $(VENV)/.stamp: pyproject.toml
 	$(VENV)/bin/pip install -q -e '.[dev]'
 	touch $@
 
-# Debian packages for the VM that runs the vcan parts where the kernel has no CAN.
-vm-deps:
-	@if [ -e /sys/class/net/vcan0 ] || ip link add dev vcan0 type vcan 2>/dev/null; then \
-	  ip link set up vcan0 2>/dev/null || true; exit 0; fi; \
-	need=""; ls /boot/vmlinuz-* >/dev/null 2>&1 || need="$$need linux-image-amd64"; \
-	command -v qemu-system-x86_64 >/dev/null || need="$$need qemu-system-x86"; \
-	command -v busybox >/dev/null || need="$$need busybox-static"; \
+# Debian packages (installed when root): clang-format for the C format check, and
+# where the kernel has no CAN, what the VM that runs the vcan parts needs.
+deps:
+	@need=""; command -v clang-format >/dev/null || need="$$need clang-format"; \
+	if [ -e /sys/class/net/vcan0 ] || ip link add dev vcan0 type vcan 2>/dev/null; then \
+	  ip link set up vcan0 2>/dev/null || true; \
+	else \
+	  ls /boot/vmlinuz-* >/dev/null 2>&1 || need="$$need linux-image-amd64"; \
+	  command -v qemu-system-x86_64 >/dev/null || need="$$need qemu-system-x86"; \
+	  command -v busybox >/dev/null || need="$$need busybox-static"; \
+	fi; \
 	if [ -n "$$need" ]; then \
-	  if [ "$$(id -u)" != 0 ]; then echo "error: need Debian packages$$need for the vcan VM; run 'make vm-deps' as root" >&2; exit 1; fi; \
-	  apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends $$need; fi
+	  if [ "$$(id -u)" != 0 ]; then echo "error: Debian packages needed:$$need (run 'sudo make deps')" >&2; exit 1; fi; \
+	  echo "installing Debian packages:$$need"; \
+	  apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends $$need; \
+	fi
 
+SUDO := $(if $(filter 0,$(shell id -u)),,sudo)
 vcan:
-	sudo modprobe vcan; sudo ip link add dev vcan0 type vcan 2>/dev/null || true; sudo ip link set up vcan0
+	$(SUDO) modprobe vcan
+	$(SUDO) ip link add dev vcan0 type vcan 2>/dev/null || true
+	$(SUDO) ip link set up vcan0
 
 # ---------------------------------------------------------------- build
 gen: $(GEN)/hc_can.c
@@ -77,7 +86,7 @@ $(BUILD)/test_hc_core_float: firmware_stub/test_hc_core.c $(CORE_SRC) $(CORE_HDR
 	$(CC) $(WARN) $(OPT) -DHC_REAL=float $(INC) -o $@ firmware_stub/test_hc_core.c $(CORE_SRC) $(GEN)/hc_can.c -lm
 
 # ---------------------------------------------------------------- run
-run: $(VENV)/.stamp $(BUILD)/hc_unit vm-deps
+run: deps $(VENV)/.stamp $(BUILD)/hc_unit
 	$(VPY) -m compileall -q bench
 	scripts/with_vcan.sh $(CURDIR)/$(VENV)/bin/bench run $(SCENARIO) --channel vcan0 --unit $(BUILD)/hc_unit
 
@@ -92,11 +101,12 @@ test-c: $(BUILD)/test_hc_core $(BUILD)/test_hc_core_san $(BUILD)/test_hc_core_fl
 test-py: $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/hc_unit
 	$(VPY) -m pytest -q -p no:cacheprovider --ignore=tests/test_hil_vcan.py
 
-test-vcan: $(VENV)/.stamp $(BUILD)/hc_unit vm-deps
+test-vcan: deps $(VENV)/.stamp $(BUILD)/hc_unit
 	$(VPY) -m compileall -q bench tests
 	scripts/with_vcan.sh $(CURDIR)/$(VPY) -m pytest -q -p no:cacheprovider tests/test_hil_vcan.py
 
-lint: $(VENV)/.stamp
+lint: deps $(VENV)/.stamp
+	clang-format --dry-run --Werror firmware_stub/*.c firmware_stub/*.h
 	$(VENV)/bin/ruff check bench tests
 	$(VENV)/bin/ruff format --check bench tests
 	$(VENV)/bin/mypy
@@ -105,7 +115,10 @@ vectors: $(VENV)/.stamp
 	$(VPY) -m bench.vectors tests/vectors
 
 bench: $(VENV)/.stamp $(BUILD)/libhc_core.so
-	$(VENV)/bin/bench perf loop
+	$(VENV)/bin/bench perf all
 
 clean:
 	rm -rf $(BUILD)
+
+distclean: clean
+	rm -rf $(VENV)

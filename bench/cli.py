@@ -134,8 +134,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     rrd = None if args.no_rrd else Path(args.rrd or ROOT / "runs" / f"{scn.name}-{stamp}.rrd")
     rec = viz.open_recording(f"{scn.name}-{stamp}", rrd, spawn=args.spawn, connect_url=args.connect)
     channel = "in-process" if args.in_process else args.channel
-    print(f"bench: {scn.name}: {stim.n + 1} samples ({scn.align_s:g} s ALIGN + {scn.duration_s:g} s motion) "
-          f"over {channel}, {args.pacing}", file=sys.stderr)
+    print(
+        f"bench: {scn.name}: {stim.n + 1} samples ({scn.align_s:g} s ALIGN + {scn.duration_s:g} s motion) "
+        f"over {channel}, {args.pacing}",
+        file=sys.stderr,
+    )
     with unit_process(None if args.in_process else args.unit, args.channel) as proc, open_bus(args) as bus:
         link = CanLink(bus)
         monitor = Monitor(stim, link)
@@ -149,8 +152,14 @@ def cmd_run(args: argparse.Namespace) -> int:
             if k % 2000 == 0:
                 rec.flush()
 
-        runner = Runner(stim, link, monitor, pacing=args.pacing, reply_timeout_s=args.reply_timeout_s,
-                        on_progress=progress)
+        runner = Runner(
+            stim,
+            link,
+            monitor,
+            pacing=args.pacing,
+            reply_timeout_s=args.reply_timeout_s,
+            on_progress=progress,
+        )
         aborted: str | None = None
         try:
             stats = runner.run()
@@ -237,8 +246,14 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--rrd", default=None, help="recording path (default: runs/<scenario>-<time>.rrd)")
     r.add_argument("--no-rrd", action="store_true", help="do not save a recording")
     r.add_argument("--spawn", action="store_true", help="also stream live to a new Rerun viewer")
-    r.add_argument("--connect", nargs="?", const="", default=None, metavar="URL",
-                   help="also stream live to a running Rerun viewer")
+    r.add_argument(
+        "--connect",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="URL",
+        help="also stream live to a running Rerun viewer",
+    )
     r.add_argument("--json", default=None, help="also write the summary here")
     r.set_defaults(func=cmd_run)
 

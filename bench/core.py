@@ -26,7 +26,7 @@ N_COUNTERS = 11
 
 
 class _Config(ctypes.Structure):
-    _fields_ = [  # noqa: RUF012 (ctypes layout)
+    _fields_ = [
         ("sample_period_us", ctypes.c_uint32),
         ("lsb_rad", ctypes.c_double),
         ("algorithm", ctypes.c_uint8),
@@ -38,7 +38,7 @@ class _Config(ctypes.Structure):
 
 
 class _Attitude(ctypes.Structure):
-    _fields_ = [  # noqa: RUF012
+    _fields_ = [
         ("heading_rad", ctypes.c_double),
         ("pitch_rad", ctypes.c_double),
         ("roll_rad", ctypes.c_double),
@@ -49,7 +49,7 @@ class _Attitude(ctypes.Structure):
 
 
 class _Frame(ctypes.Structure):
-    _fields_ = [("id", ctypes.c_uint32), ("len", ctypes.c_uint8), ("data", ctypes.c_uint8 * 8)]  # noqa: RUF012
+    _fields_ = [("id", ctypes.c_uint32), ("len", ctypes.c_uint8), ("data", ctypes.c_uint8 * 8)]
 
 
 _lib: ctypes.CDLL | None = None
@@ -62,8 +62,9 @@ def library() -> ctypes.CDLL:
         if not LIB_PATH.exists():
             raise UnitError(f"{LIB_PATH}: the C core is not built (run make)")
         lib = ctypes.CDLL(str(LIB_PATH))
-        u8p, u16p, u32p, dp = (ctypes.POINTER(t) for t in (ctypes.c_uint8, ctypes.c_uint16, ctypes.c_uint32,
-                                                           ctypes.c_double))
+        u8p, u16p, u32p, dp = (
+            ctypes.POINTER(t) for t in (ctypes.c_uint8, ctypes.c_uint16, ctypes.c_uint32, ctypes.c_double)
+        )
         lib.hc_state_size.restype = ctypes.c_size_t
         lib.hc_init.argtypes = [ctypes.c_void_p, ctypes.c_int64]
         lib.hc_configure.argtypes = [ctypes.c_void_p, ctypes.POINTER(_Config)]
@@ -75,8 +76,15 @@ def library() -> ctypes.CDLL:
         lib.hc_attitude.argtypes = [ctypes.c_void_p, ctypes.POINTER(_Attitude)]
         lib.hc_run_counts.argtypes = [ctypes.c_void_p, ctypes.c_size_t, u16p, u8p, u32p, dp]
         lib.hc_run_counts.restype = ctypes.c_size_t
-        lib.hc_handle_frame.argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.c_uint32, u8p, ctypes.c_size_t,
-                                        ctypes.POINTER(_Frame), ctypes.c_size_t]
+        lib.hc_handle_frame.argtypes = [
+            ctypes.c_void_p,
+            ctypes.c_int64,
+            ctypes.c_uint32,
+            u8p,
+            ctypes.c_size_t,
+            ctypes.POINTER(_Frame),
+            ctypes.c_size_t,
+        ]
         lib.hc_handle_frame.restype = ctypes.c_size_t
         lib.hc_poll.argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.POINTER(_Frame), ctypes.c_size_t]
         lib.hc_poll.restype = ctypes.c_size_t
@@ -100,8 +108,16 @@ class Core:
         self._lib.hc_init(self._state, now_us)
 
     # -- numbers
-    def configure(self, sample_period_us: int, lsb_rad: float, algorithm: int, arithmetic: int = 0,
-                  rounding: int = 1, orthonormalize: int = 0, update_divider: int = 1) -> bool:
+    def configure(
+        self,
+        sample_period_us: int,
+        lsb_rad: float,
+        algorithm: int,
+        arithmetic: int = 0,
+        rounding: int = 1,
+        orthonormalize: int = 0,
+        update_divider: int = 1,
+    ) -> bool:
         cfg = _Config(sample_period_us, lsb_rad, algorithm, arithmetic, rounding, orthonormalize, update_divider)
         return bool(self._lib.hc_configure(self._state, ctypes.byref(cfg)))
 
@@ -114,7 +130,10 @@ class Core:
     def attitude(self) -> dict[str, float]:
         a = _Attitude()
         self._lib.hc_attitude(self._state, ctypes.byref(a))
-        return {name: float(getattr(a, name)) for name, _ in _Attitude._fields_}
+        return {
+            name: float(getattr(a, name))
+            for name in ("heading_rad", "pitch_rad", "roll_rad", "heading_bam", "det_minus_one", "ortho_error")
+        }
 
     def counter(self, counter_id: int) -> int:
         return int(self._lib.hc_counter(self._state, counter_id))
@@ -129,7 +148,11 @@ class Core:
         heading = np.empty(n, dtype=np.uint32)
         mats = np.empty((n, 3, 3), dtype=np.float64) if with_matrices else None
         accepted = self._lib.hc_run_counts(
-            self._state, n, _ptr(c, ctypes.c_uint16), _ptr(s, ctypes.c_uint8), _ptr(heading, ctypes.c_uint32),
+            self._state,
+            n,
+            _ptr(c, ctypes.c_uint16),
+            _ptr(s, ctypes.c_uint8),
+            _ptr(heading, ctypes.c_uint32),
             _ptr(mats, ctypes.c_double) if mats is not None else None,
         )
         return int(accepted), heading, mats

@@ -8,6 +8,7 @@ reason so the caller can count it.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -16,11 +17,11 @@ import cantools
 import cantools.database
 import numpy as np
 import numpy.typing as npt
+from cantools.database.errors import UnsupportedDatabaseFormatError
 
 from bench.errors import LinkError
 
 DBC_PATH = Path(__file__).resolve().parent.parent / "dbc" / "heading.dbc"
-
 
 
 class FrameError(LinkError):
@@ -57,7 +58,7 @@ def load(path: Path = DBC_PATH) -> cantools.database.can.Database:
     """The database (cached). Raises :class:`LinkError` naming the file if it cannot be read."""
     try:
         db = cantools.database.load_file(str(path))
-    except (OSError, cantools.database.UnsupportedDatabaseFormatError) as exc:
+    except (OSError, UnsupportedDatabaseFormatError) as exc:
         raise LinkError(f"{path}: cannot load the DBC: {exc}") from exc
     assert isinstance(db, cantools.database.can.Database)
     return db
@@ -100,8 +101,14 @@ def encode(msg: Any, signals: dict[str, float]) -> bytes:
 def decode(msg: Any, data: bytes) -> dict[str, float]:
     """Decode raw ``data`` of ``msg``, checking length and CRC; raises :class:`FrameError`."""
     check(msg, data)
-    decoded = msg.decode(bytes(data), decode_choices=False, scaling=True)
-    return {k: float(v) for k, v in decoded.items()}
+    return raw_signals(msg, bytes(data), scaling=True)
+
+
+def raw_signals(msg: Any, data: bytes, *, scaling: bool) -> dict[str, float]:
+    """cantools' decode of ``data`` as plain numbers (no CRC or length check)."""
+    decoded = msg.decode(data, decode_choices=False, scaling=scaling)
+    assert isinstance(decoded, dict)
+    return {str(k): float(v) for k, v in decoded.items()}
 
 
 def check(msg: Any, data: bytes) -> None:
@@ -133,8 +140,10 @@ class Layout:
 
     @staticmethod
     def supports(msg: Any) -> bool:
-        return msg.length == 8 and not msg.is_multiplexed() and all(
-            s.byte_order == "little_endian" and not s.is_float for s in msg.signals
+        return (
+            msg.length == 8
+            and not msg.is_multiplexed()
+            and all(s.byte_order == "little_endian" and not s.is_float for s in msg.signals)
         )
 
     def decode(self, data: bytes) -> dict[str, float]:
@@ -149,7 +158,7 @@ class Layout:
             out[name] = raw * scale + offset
         return out
 
-    def encode_many(self, columns: dict[str, npt.NDArray[np.integer]]) -> npt.NDArray[np.uint8]:
+    def encode_many(self, columns: Mapping[str, npt.NDArray[Any]]) -> npt.NDArray[np.uint8]:
         """Pack raw integer columns (one per signal but CRC) into (n, 8) payloads, CRC sealed."""
         n = len(next(iter(columns.values())))
         word = np.zeros(n, dtype=np.uint64)

@@ -42,7 +42,7 @@ class UnitReport:
     counter_rounds: int = 0
 
 
-class Monitor(can.Listener):  # type: ignore[misc]
+class Monitor(can.Listener):
     """Collects replies for the samples of ``stim``; thread-safe for a Notifier."""
 
     def __init__(self, stim: Stimulus, link: CanLink) -> None:
@@ -263,4 +263,3 @@ def format_summary(s: dict[str, Any]) -> str:
         lines.append(f"  throughput      {s['throughput_samples_s']:.0f} samples/s ({s['pacing']})")
     lines.append(f"verdict: {s['verdict'].upper()}" + "".join(f"\n  - {f}" for f in s["failures"]))
     return "\n".join(lines)
-

@@ -31,8 +31,13 @@ def _core_batch() -> dict[str, Any]:
     t0 = time.perf_counter()
     c.run_counts(rest, seq)
     dt = time.perf_counter() - t0
-    return {"benchmark": "core batch (ctypes, second order, double)", "samples": len(rest),
-            "seconds": dt, "samples_per_s": len(rest) / dt, "ns_per_update": dt / len(rest) * 1e9}
+    return {
+        "benchmark": "core batch (ctypes, second order, double)",
+        "samples": len(rest),
+        "seconds": dt,
+        "samples_per_s": len(rest) / dt,
+        "ns_per_update": dt / len(rest) * 1e9,
+    }
 
 
 def _frame_loop() -> dict[str, Any]:
@@ -54,9 +59,14 @@ def _frame_loop() -> dict[str, Any]:
         stats = runner.run()
         bus.shutdown()
     s = mon.summary()
-    return {"benchmark": "lockstep frame loop (python-can virtual bus, C core in-process)",
-            "samples": stim.n + 1, "seconds": stats.wall_s, "samples_per_s": (stim.n + 1) / stats.wall_s,
-            "latency_p50_ms": s["latency_ms"]["p50"], "verdict": s["verdict"]}
+    return {
+        "benchmark": "lockstep frame loop (python-can virtual bus, C core in-process)",
+        "samples": stim.n + 1,
+        "seconds": stats.wall_s,
+        "samples_per_s": (stim.n + 1) / stats.wall_s,
+        "latency_p50_ms": s["latency_ms"]["p50"],
+        "verdict": s["verdict"],
+    }
 
 
 def _truth() -> dict[str, Any]:
@@ -66,8 +76,12 @@ def _truth() -> dict[str, Any]:
     t1 = time.perf_counter()
     integrator.counts_for(scn, tr.increment_rad)
     t2 = time.perf_counter()
-    return {"benchmark": "truth + increments, 3 h at 100 Hz", "samples": scn.n_samples + 1,
-            "seconds": t1 - t0, "integrator_seconds": t2 - t1}
+    return {
+        "benchmark": "truth + increments, 3 h at 100 Hz",
+        "samples": scn.n_samples + 1,
+        "seconds": t1 - t0,
+        "integrator_seconds": t2 - t1,
+    }
 
 
 def run(what: str) -> list[dict[str, Any]]:
@@ -82,7 +96,8 @@ def run(what: str) -> list[dict[str, Any]]:
 def table(rows: list[dict[str, Any]]) -> str:
     out = []
     for r in rows:
-        extra = ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
-                          for k, v in r.items() if k not in ("benchmark",))
+        extra = ", ".join(
+            f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in r.items() if k not in ("benchmark",)
+        )
         out.append(f"{r['benchmark']}: {extra}")
     return "\n".join(out)

@@ -10,6 +10,7 @@ and receives between them. Wall time in seconds (``time.perf_counter``).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections.abc import Callable
@@ -125,15 +126,20 @@ class Runner:
         if not self.wait_for(lambda: u.config_reports > reports, ACK_TIMEOUT_S):
             raise UnitError(f"the unit sent no HC_CONFIG_REPORT within {ACK_TIMEOUT_S} s of HC_CONFIG")
         got = u.config or {}
-        wrong = [f"{k} {got.get(k)} (want {v})" for k, v in want.items() if not math.isclose(got.get(k, -1), v,
-                                                                                               abs_tol=1e-9)]
+        wrong = [
+            f"{k} {got.get(k)} (want {v})" for k, v in want.items() if not math.isclose(got.get(k, -1), v, abs_tol=1e-9)
+        ]
         if wrong:
             raise UnitError("the unit is not set up for this scenario: " + ", ".join(wrong))
 
     def enter_alignment(self) -> None:
         scn = self.stim.scenario
-        items = (("LATITUDE", scn.latitude_deg), ("PITCH", scn.pitch_deg), ("ROLL", scn.roll_deg),
-                 ("HEADING", scn.heading_deg))
+        items = (
+            ("LATITUDE", scn.latitude_deg),
+            ("PITCH", scn.pitch_deg),
+            ("ROLL", scn.roll_deg),
+            ("HEADING", scn.heading_deg),
+        )
         for i, (name, value) in enumerate(items):
             self.link.send("ALIGN_ENTRY", ENTRY_ITEM=i, ENTRY_COUNTER=i, **{name: value})
 
@@ -234,9 +240,8 @@ class Runner:
         return self.stats
 
     def abort_to_idle(self) -> None:
-        """Best effort: leave the unit in IDLE after a failed or interrupted run."""
-        try:
-            self.link.send("HC_COMMAND", MODE_REQUEST=0, BIAS_ESTIMATION=0, REPORT_REQUEST=1, RESET_COUNTERS=0,
-                           COMMAND_COUNTER=0)
-        except Exception:  # noqa: BLE001 - the bus may be what failed
-            pass
+        """Best effort: leave the unit in IDLE after a failed or interrupted run (the bus may be what failed)."""
+        with contextlib.suppress(Exception):
+            self.link.send(
+                "HC_COMMAND", MODE_REQUEST=0, BIAS_ESTIMATION=0, REPORT_REQUEST=1, RESET_COUNTERS=0, COMMAND_COUNTER=0
+            )

@@ -36,16 +36,45 @@ FRAME_CASES: tuple[tuple[str, dict[str, float]], ...] = (
     ("INTEG_COUNTS", {"COUNT_X": 0, "COUNT_Y": 0, "COUNT_Z": 0, "SEQUENCE": 0}),
     ("INTEG_COUNTS", {"COUNT_X": 65535, "COUNT_Y": 1, "COUNT_Z": 32768, "SEQUENCE": 255}),
     ("INTEG_COUNTS", {"COUNT_X": 4660, "COUNT_Y": 65000, "COUNT_Z": 7, "SEQUENCE": 17}),
-    ("HC_COMMAND", {"MODE_REQUEST": 2, "BIAS_ESTIMATION": 1, "REPORT_REQUEST": 1, "RESET_COUNTERS": 0,
-                    "COMMAND_COUNTER": 9}),
+    (
+        "HC_COMMAND",
+        {
+            "MODE_REQUEST": 2,
+            "BIAS_ESTIMATION": 1,
+            "REPORT_REQUEST": 1,
+            "RESET_COUNTERS": 0,
+            "COMMAND_COUNTER": 9,
+        },
+    ),
     ("ALIGN_ENTRY", {"ENTRY_ITEM": 0, "LATITUDE": -45.1234567, "ENTRY_COUNTER": 1}),
     ("ALIGN_ENTRY", {"ENTRY_ITEM": 2, "ROLL": -179.9999999, "ENTRY_COUNTER": 3}),
     ("ALIGN_ENTRY", {"ENTRY_ITEM": 3, "HEADING": 359.9999999, "ENTRY_COUNTER": 4}),
-    ("HC_CONFIG", {"SAMPLE_PERIOD": 10000, "INTEG_LSB": 0.06, "ALGORITHM": 1, "ARITHMETIC": 0, "ROUNDING": 1,
-                   "ORTHONORMALIZE": 0, "UPDATE_DIVIDER": 1}),
-    ("ATTITUDE", {"HEADING": 359.99999991618097, "SEQUENCE_ECHO": 200, "MODE": 2, "ATTITUDE_VALID": 1,
-                  "BIAS_APPLIED": 0, "CONFIG_ERROR": 0, "NUMERIC_FAULT": 0, "GAP_BEFORE": 1,
-                  "ATTITUDE_COUNTER": 77}),
+    (
+        "HC_CONFIG",
+        {
+            "SAMPLE_PERIOD": 10000,
+            "INTEG_LSB": 0.06,
+            "ALGORITHM": 1,
+            "ARITHMETIC": 0,
+            "ROUNDING": 1,
+            "ORTHONORMALIZE": 0,
+            "UPDATE_DIVIDER": 1,
+        },
+    ),
+    (
+        "ATTITUDE",
+        {
+            "HEADING": 359.99999991618097,
+            "SEQUENCE_ECHO": 200,
+            "MODE": 2,
+            "ATTITUDE_VALID": 1,
+            "BIAS_APPLIED": 0,
+            "CONFIG_ERROR": 0,
+            "NUMERIC_FAULT": 0,
+            "GAP_BEFORE": 1,
+            "ATTITUDE_COUNTER": 77,
+        },
+    ),
     ("ATTITUDE_TILT", {"PITCH": -90.0, "ROLL": 179.99999932944775, "SEQUENCE_ECHO_LOW": 127}),
     ("ATTITUDE_TILT", {"PITCH": 3.4377467707849396, "ROLL": -0.0000006705522537, "SEQUENCE_ECHO_LOW": 5}),
 )
@@ -57,7 +86,7 @@ def frame_rows() -> list[str]:
     for name, values in FRAME_CASES:
         msg = db.get_message_by_name(name)
         data = dbc.encode(msg, values)
-        raw = msg.decode(data, decode_choices=False, scaling=False)
+        raw = dbc.raw_signals(msg, data, scaling=False)
         fields = ";".join(f"{k}={int(v)}" for k, v in raw.items())
         rows.append(f"{name},{fields},{data.hex()}")
     return rows
@@ -101,8 +130,9 @@ COLUMNS = "t_us,count_x,count_y,count_z,seq,heading_bam,tol_bam"
 def write(out_dir: Path) -> list[Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     written = [out_dir / "frames.csv"]
-    written[0].write_text("# message,SIGNAL=raw;...,payload_hex (written by make vectors)\n"
-                          + "\n".join(frame_rows()) + "\n")
+    written[0].write_text(
+        "# message,SIGNAL=raw;...,payload_hex (written by make vectors)\n" + "\n".join(frame_rows()) + "\n"
+    )
     for file, seconds in SCENARIO_VECTORS:
         scn = scenario.load(SCENARIO_DIR / file)
         scn = dataclasses.replace(scn, duration_s=seconds)

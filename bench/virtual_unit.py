@@ -46,7 +46,7 @@ class VirtualUnit:
                     key = msg.arbitration_id | (0x80000000 if msg.is_extended_id else 0)
                     self._send(self.core.handle_frame(_now_us(), key, bytes(msg.data)))
                 self._send(self.core.poll(_now_us()))
-        except Exception as exc:  # noqa: BLE001 - reported by stop()
+        except Exception as exc:
             self.errors.append(repr(exc))
 
     def stop(self) -> None:

@@ -75,7 +75,11 @@ class Recorder:
         for who, color, y in (("truth", TRUTH_COLOR, 0.0), ("unit", UNIT_COLOR, 3.0)):
             rec.log(f"world/{who}", rr.Transform3D(translation=[0.0, y, 0.0]), static=True)
             rec.log(f"world/{who}/vehicle", rr.Boxes3D(half_sizes=[[2.0, 1.0, 0.5]], colors=[color]), static=True)
-            rec.log(f"world/{who}/vehicle/nose", rr.Arrows3D(vectors=[[3.0, 0.0, 0.0]], colors=[color]), static=True)
+            rec.log(
+                f"world/{who}/vehicle/nose",
+                rr.Arrows3D(vectors=[[3.0, 0.0, 0.0]], colors=[color]),
+                static=True,
+            )
         for path, color, name in (
             ("heading/truth", TRUTH_COLOR, "truth"),
             ("heading/unit", UNIT_COLOR, "unit"),
@@ -170,4 +174,3 @@ def open_recording(
     if sinks:
         rec.set_sinks(*sinks)
     return rec
-

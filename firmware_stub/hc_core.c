@@ -16,8 +16,8 @@
 static const double k_pi = 3.14159265358979323846;
 static const double k_earth_rate_rad_s = 7.292115e-5; /* SPEC 2 */
 static const double k_rad_to_deg = 180.0 / 3.14159265358979323846;
-static const double k_deg_per_raw_entry = 1e-7;       /* ALIGN_ENTRY, HC_CONFIG INTEG_LSB */
-static const double k_deg_h_per_raw_bias = 0.001;     /* HC_BIAS */
+static const double k_deg_per_raw_entry = 1e-7;               /* ALIGN_ENTRY, HC_CONFIG INTEG_LSB */
+static const double k_deg_h_per_raw_bias = 0.001;             /* HC_BIAS */
 static const double k_deg_per_raw_tilt = 360.0 / 536870912.0; /* 2^-29 turn */
 
 /* ---------------------------------------------------------------- helpers */
@@ -47,9 +47,12 @@ static void mat_mul(hc_real_t *out, const hc_real_t *a, const hc_real_t *b)
 
 static double mat_det(const hc_real_t *m)
 {
-    const double a = (double)M(m, 0, 0) * ((double)M(m, 1, 1) * (double)M(m, 2, 2) - (double)M(m, 1, 2) * (double)M(m, 2, 1));
-    const double b = (double)M(m, 0, 1) * ((double)M(m, 1, 0) * (double)M(m, 2, 2) - (double)M(m, 1, 2) * (double)M(m, 2, 0));
-    const double c = (double)M(m, 0, 2) * ((double)M(m, 1, 0) * (double)M(m, 2, 1) - (double)M(m, 1, 1) * (double)M(m, 2, 0));
+    const double a =
+        (double)M(m, 0, 0) * ((double)M(m, 1, 1) * (double)M(m, 2, 2) - (double)M(m, 1, 2) * (double)M(m, 2, 1));
+    const double b =
+        (double)M(m, 0, 1) * ((double)M(m, 1, 0) * (double)M(m, 2, 2) - (double)M(m, 1, 2) * (double)M(m, 2, 0));
+    const double c =
+        (double)M(m, 0, 2) * ((double)M(m, 1, 0) * (double)M(m, 2, 1) - (double)M(m, 1, 1) * (double)M(m, 2, 0));
     return a - b + c;
 }
 
@@ -95,12 +98,8 @@ static void update_matrix(hc_real_t *phi, const hc_real_t dth[3], uint8_t algori
     mat_mul(w2, w, w);
     hc_real_t s = R(1), q = R(0);
     switch ((hc_algorithm_t)algorithm) {
-    case HC_ALG_FIRST_ORDER:
-        q = R(0);
-        break;
-    case HC_ALG_SECOND_ORDER:
-        q = R(0.5);
-        break;
+    case HC_ALG_FIRST_ORDER: q = R(0); break;
+    case HC_ALG_SECOND_ORDER: q = R(0.5); break;
     case HC_ALG_EXACT: {
         const hc_real_t b2 = dx * dx + dy * dy + dz * dz;
         if (b2 < R(1e-6)) { /* series: error below b^6/5040 */
@@ -115,9 +114,7 @@ static void update_matrix(hc_real_t *phi, const hc_real_t dth[3], uint8_t algori
         break;
     }
     case HC_ALG_COUNT_IMPLEMENTED:
-    default:
-        q = R(0.5);
-        break;
+    default: q = R(0.5); break;
     }
     for (int k = 0; k < 9; k++) {
         phi[k] = ((k % 4 == 0) ? R(1) : R(0)) + s * w[k] + q * w2[k];
@@ -254,9 +251,7 @@ bool hc_command(hc_state_t *s, uint8_t mode, uint8_t bias_est)
     bool ok = bias_est <= HC_BIAS_EST_BIAS; /* bias-rate estimation is not built yet */
     if (ok) {
         switch ((hc_mode_t)mode) {
-        case HC_MODE_IDLE:
-            s->have_prev = false;
-            break;
+        case HC_MODE_IDLE: s->have_prev = false; break;
         case HC_MODE_ALIGN:
             ok = s->entry_have == 0x0Fu;
             if (ok) {
@@ -286,9 +281,7 @@ bool hc_command(hc_state_t *s, uint8_t mode, uint8_t bias_est)
                 start_observation(s, bias_est);
             }
             break;
-        default:
-            ok = false;
-            break;
+        default: ok = false; break;
         }
     }
     if (!ok) {
@@ -353,16 +346,11 @@ bool hc_ingest_counts(hc_state_t *s, const uint16_t count_now[3], uint8_t seq)
                                   hc_count_delta(count_now[2], s->count_prev[2])};
         const double dt_s = (double)gap * (double)s->cfg.sample_period_us * 1e-6;
         switch ((hc_mode_t)s->mode) {
-        case HC_MODE_NAVIGATE:
-            navigate(s, delta, dt_s);
-            break;
+        case HC_MODE_NAVIGATE: navigate(s, delta, dt_s); break;
         case HC_MODE_ALIGN:
-        case HC_MODE_STOP:
-            observe(s, delta, dt_s);
-            break;
+        case HC_MODE_STOP: observe(s, delta, dt_s); break;
         case HC_MODE_IDLE:
-        default:
-            break;
+        default: break;
         }
     }
     memcpy(s->count_prev, count_now, sizeof s->count_prev);
@@ -514,7 +502,6 @@ static void emit_health(outbox_t *o)
     b.bias_state = s->bias_state;
     (void)hc_can_hc_bias_pack(data, &b, sizeof data);
     emit(o, HC_CAN_HC_BIAS_FRAME_ID, data, true);
-
 }
 
 static void emit_counters(outbox_t *o)
@@ -615,9 +602,7 @@ size_t hc_handle_frame(hc_state_t *s, hc_us_t now_us, uint32_t id, const uint8_t
     case HC_CAN_HC_COMMAND_FRAME_ID: handler = on_command; break;
     case HC_CAN_ALIGN_ENTRY_FRAME_ID: handler = on_entry; break;
     case HC_CAN_HC_CONFIG_FRAME_ID: handler = on_config; break;
-    default:
-        count(s, HC_CNT_UNKNOWN_ID);
-        return 0u;
+    default: count(s, HC_CNT_UNKNOWN_ID); return 0u;
     }
     if (len != 8u || data == NULL) {
         count(s, HC_CNT_REJECTED_LENGTH);

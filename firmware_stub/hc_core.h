@@ -34,12 +34,12 @@ typedef HC_REAL hc_real_t;
 typedef int64_t hc_us_t; /* monotonic microseconds */
 
 #define HC_PROTOCOL_VERSION 1u
-#define HC_TX_MAX 16u /* reply frames one call can produce, at most */
+#define HC_TX_MAX           16u /* reply frames one call can produce, at most */
 
-#define HC_HEALTH_PERIOD_US 100000   /* HC_HEALTH, HC_BIAS */
-#define HC_COUNTERS_PERIOD_US 1000000 /* all HC_COUNTERS */
+#define HC_HEALTH_PERIOD_US    100000  /* HC_HEALTH, HC_BIAS */
+#define HC_COUNTERS_PERIOD_US  1000000 /* all HC_COUNTERS */
 #define HC_HEARTBEAT_PERIOD_US 500000
-#define HC_CONFIG_PERIOD_US 1000000
+#define HC_CONFIG_PERIOD_US    1000000
 
 /* Values of the DBC's enumerations (VAL_ tables of dbc/heading.dbc). */
 typedef enum { HC_MODE_IDLE = 0, HC_MODE_ALIGN = 1, HC_MODE_NAVIGATE = 2, HC_MODE_STOP = 3 } hc_mode_t;
@@ -74,8 +74,8 @@ typedef enum {
 
 typedef struct {
     uint32_t sample_period_us;
-    hc_real_t lsb_rad; /* angle of one count */
-    uint8_t algorithm; /* hc_algorithm_t */
+    hc_real_t lsb_rad;  /* angle of one count */
+    uint8_t algorithm;  /* hc_algorithm_t */
     uint8_t arithmetic; /* hc_arithmetic_t */
     uint8_t rounding;   /* 0 truncate, 1 nearest */
     uint8_t orthonormalize;
@@ -90,10 +90,10 @@ typedef struct {
 
 typedef struct {
     hc_config_t cfg;
-    uint8_t mode;      /* hc_mode_t */
-    uint8_t bias_est;  /* hc_bias_est_t, as last commanded */
+    uint8_t mode;       /* hc_mode_t */
+    uint8_t bias_est;   /* hc_bias_est_t, as last commanded */
     uint8_t bias_state; /* hc_bias_state_t */
-    bool valid;        /* matrix built from an alignment entry */
+    bool valid;         /* matrix built from an alignment entry */
     bool bias_applied;
     bool config_error;
     bool numeric_fault;
@@ -154,14 +154,14 @@ uint32_t hc_counter(const hc_state_t *s, uint8_t id);
 /* Batch: n samples; counts is n x 3, seq n. heading_bam (n) and mat_nb
  * (n x 9, row-major) receive the state after each sample (either may be NULL;
  * a rejected sample repeats the previous output). Returns samples accepted. */
-size_t hc_run_counts(hc_state_t *s, size_t n, const uint16_t *counts, const uint8_t *seq,
-                     uint32_t *heading_bam, double *mat_nb);
+size_t hc_run_counts(hc_state_t *s, size_t n, const uint16_t *counts, const uint8_t *seq, uint32_t *heading_bam,
+                     double *mat_nb);
 
 /* Frame API. data holds len bytes (len <= 64). Writes at most tx_max reply
  * frames into tx and returns how many; frames beyond tx_max are counted in
  * HC_CNT_TX_OVERFLOW and dropped. */
-size_t hc_handle_frame(hc_state_t *s, hc_us_t now_us, uint32_t id, const uint8_t *data, size_t len,
-                       hc_frame_t *tx, size_t tx_max);
+size_t hc_handle_frame(hc_state_t *s, hc_us_t now_us, uint32_t id, const uint8_t *data, size_t len, hc_frame_t *tx,
+                       size_t tx_max);
 size_t hc_poll(hc_state_t *s, hc_us_t now_us, hc_frame_t *tx, size_t tx_max);
 
 #endif /* HC_CORE_H */

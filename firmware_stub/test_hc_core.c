@@ -80,8 +80,9 @@ static int pack_row(const char *name, const char *kv, uint8_t out[8], char *chec
         KV(m.sequence, "SEQUENCE");
         hc_can_integ_counts_pack(out, &m, 8u);
         hc_can_integ_counts_unpack(&back, out, 8u);
-        snprintf(check, check_len, "%d", back.count_x == m.count_x && back.count_y == m.count_y &&
-                                              back.count_z == m.count_z && back.sequence == m.sequence);
+        snprintf(check, check_len, "%d",
+                 back.count_x == m.count_x && back.count_y == m.count_y && back.count_z == m.count_z &&
+                     back.sequence == m.sequence);
         return 1;
     }
     if (strcmp(name, "HC_COMMAND") == 0) {
@@ -94,7 +95,8 @@ static int pack_row(const char *name, const char *kv, uint8_t out[8], char *chec
         KV(m.command_counter, "COMMAND_COUNTER");
         hc_can_hc_command_pack(out, &m, 8u);
         hc_can_hc_command_unpack(&back, out, 8u);
-        snprintf(check, check_len, "%d", back.mode_request == m.mode_request && back.command_counter == m.command_counter);
+        snprintf(check, check_len, "%d",
+                 back.mode_request == m.mode_request && back.command_counter == m.command_counter);
         return 1;
     }
     if (strcmp(name, "ALIGN_ENTRY") == 0) {
@@ -109,8 +111,9 @@ static int pack_row(const char *name, const char *kv, uint8_t out[8], char *chec
         hc_can_align_entry_pack(out, &m, 8u);
         hc_can_align_entry_init(&back);
         hc_can_align_entry_unpack(&back, out, 8u);
-        snprintf(check, check_len, "%d", back.entry_item == m.entry_item && back.latitude == m.latitude &&
-                                              back.roll == m.roll && back.heading == m.heading);
+        snprintf(check, check_len, "%d",
+                 back.entry_item == m.entry_item && back.latitude == m.latitude && back.roll == m.roll &&
+                     back.heading == m.heading);
         return 1;
     }
     if (strcmp(name, "HC_CONFIG") == 0) {
@@ -125,8 +128,9 @@ static int pack_row(const char *name, const char *kv, uint8_t out[8], char *chec
         KV(m.update_divider, "UPDATE_DIVIDER");
         hc_can_hc_config_pack(out, &m, 8u);
         hc_can_hc_config_unpack(&back, out, 8u);
-        snprintf(check, check_len, "%d", back.sample_period == m.sample_period && back.integ_lsb == m.integ_lsb &&
-                                              back.update_divider == m.update_divider);
+        snprintf(check, check_len, "%d",
+                 back.sample_period == m.sample_period && back.integ_lsb == m.integ_lsb &&
+                     back.update_divider == m.update_divider);
         return 1;
     }
     if (strcmp(name, "ATTITUDE") == 0) {
@@ -229,14 +233,22 @@ static int load_vector(const char *path, vector_t *v)
         char val[64];
         if (line[0] == '#') {
             if (sscanf(line, "# %63[^=]=%63s", key, val) == 2) {
-                if (strcmp(key, "sample_period_us") == 0) v->sample_period_us = (uint32_t)strtoul(val, NULL, 10);
-                if (strcmp(key, "lsb_rad") == 0) v->lsb_rad = strtod(val, NULL);
-                if (strcmp(key, "algorithm") == 0) v->algorithm = atoi(val);
-                if (strcmp(key, "latitude_rad") == 0) v->lat = strtod(val, NULL);
-                if (strcmp(key, "pitch_rad") == 0) v->pitch = strtod(val, NULL);
-                if (strcmp(key, "roll_rad") == 0) v->roll = strtod(val, NULL);
-                if (strcmp(key, "heading_rad") == 0) v->heading = strtod(val, NULL);
-                if (strcmp(key, "navigate_after_row") == 0) v->navigate_after_row = atol(val);
+                if (strcmp(key, "sample_period_us") == 0)
+                    v->sample_period_us = (uint32_t)strtoul(val, NULL, 10);
+                if (strcmp(key, "lsb_rad") == 0)
+                    v->lsb_rad = strtod(val, NULL);
+                if (strcmp(key, "algorithm") == 0)
+                    v->algorithm = atoi(val);
+                if (strcmp(key, "latitude_rad") == 0)
+                    v->lat = strtod(val, NULL);
+                if (strcmp(key, "pitch_rad") == 0)
+                    v->pitch = strtod(val, NULL);
+                if (strcmp(key, "roll_rad") == 0)
+                    v->roll = strtod(val, NULL);
+                if (strcmp(key, "heading_rad") == 0)
+                    v->heading = strtod(val, NULL);
+                if (strcmp(key, "navigate_after_row") == 0)
+                    v->navigate_after_row = atol(val);
             }
             continue;
         }
@@ -483,8 +495,7 @@ static void test_periodic(void)
     CHECK(hc_poll(&s, 1000 + 100000, tx, 4u) == 0u, "not twice");
     CHECK(hc_poll(&s, 1000 + 1000000, tx, HC_TX_MAX) == 4u + HC_CNT_COUNT, "all at 1 s");
     CHECK(hc_poll(&s, 1000 + 2000000, tx, 4u) == 4u, "truncated to the caller's array");
-    CHECK(s.counters[HC_CNT_TX_OVERFLOW] == HC_CNT_COUNT, "overflow counted %u",
-          s.counters[HC_CNT_TX_OVERFLOW]);
+    CHECK(s.counters[HC_CNT_TX_OVERFLOW] == HC_CNT_COUNT, "overflow counted %u", s.counters[HC_CNT_TX_OVERFLOW]);
 }
 
 int main(int argc, char **argv)

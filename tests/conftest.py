@@ -7,6 +7,7 @@ import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import can
 import pytest
@@ -19,7 +20,7 @@ SCENARIOS = ROOT / "scenarios"
 VECTORS = ROOT / "tests" / "vectors"
 
 
-def load_scenario(name: str, duration_s: float | None = None, **changes: object) -> scenario.Scenario:
+def load_scenario(name: str, duration_s: float | None = None, **changes: Any) -> scenario.Scenario:
     scn = scenario.load(SCENARIOS / f"{name}.toml")
     if duration_s is not None:
         scn = scenario.with_duration(scn, duration_s)

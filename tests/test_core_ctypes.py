@@ -72,7 +72,11 @@ def test_frame_entry_counts_bad_frames_and_goes_on() -> None:
     assert c.handle_frame(0, fid, bytes([good[0] ^ 0x80]) + good[1:]) == []
     assert c.handle_frame(0, 0x555, good) == []
     assert c.handle_frame(0, fid, good + b"\0" * 8) == []  # a CAN FD-sized frame is the wrong length
-    assert (counter(c, "REJECTED_LENGTH"), counter(c, "REJECTED_CHECKSUM"), counter(c, "UNKNOWN_ID")) == (2, 1, 1)
+    assert (counter(c, "REJECTED_LENGTH"), counter(c, "REJECTED_CHECKSUM"), counter(c, "UNKNOWN_ID")) == (
+        2,
+        1,
+        1,
+    )
     fid2, nxt = frame("INTEG_COUNTS", COUNT_X=1, COUNT_Y=2, COUNT_Z=3, SEQUENCE=1)
     assert len(c.handle_frame(0, fid2, nxt)) == 2
     assert counter(c, "SAMPLES_ACCEPTED") == 2
@@ -80,14 +84,30 @@ def test_frame_entry_counts_bad_frames_and_goes_on() -> None:
 
 def test_config_report_and_refusal_over_frames() -> None:
     c = core.Core()
-    fid, cfg = frame("HC_CONFIG", SAMPLE_PERIOD=10000, INTEG_LSB=0.04, ALGORITHM=2, ARITHMETIC=0, ROUNDING=1,
-                     ORTHONORMALIZE=0, UPDATE_DIVIDER=1)
-    (rid, data), = c.handle_frame(0, fid, cfg)
+    fid, cfg = frame(
+        "HC_CONFIG",
+        SAMPLE_PERIOD=10000,
+        INTEG_LSB=0.04,
+        ALGORITHM=2,
+        ARITHMETIC=0,
+        ROUNDING=1,
+        ORTHONORMALIZE=0,
+        UPDATE_DIVIDER=1,
+    )
+    ((rid, data),) = c.handle_frame(0, fid, cfg)
     report = dbc.decode(dbc.load().get_message_by_frame_id(rid), data)
     assert report["ALGORITHM"] == 2 and math.isclose(report["INTEG_LSB"], 0.04)
-    _, bad = frame("HC_CONFIG", SAMPLE_PERIOD=10000, INTEG_LSB=0.06, ALGORITHM=1, ARITHMETIC=3, ROUNDING=0,
-                   ORTHONORMALIZE=0, UPDATE_DIVIDER=1)
-    (_, data2), = c.handle_frame(0, fid, bad)
+    _, bad = frame(
+        "HC_CONFIG",
+        SAMPLE_PERIOD=10000,
+        INTEG_LSB=0.06,
+        ALGORITHM=1,
+        ARITHMETIC=3,
+        ROUNDING=0,
+        ORTHONORMALIZE=0,
+        UPDATE_DIVIDER=1,
+    )
+    ((_, data2),) = c.handle_frame(0, fid, bad)
     report2 = dbc.decode(dbc.load().get_message_by_frame_id(rid), data2)
     assert report2["ARITHMETIC"] == 0 and math.isclose(report2["INTEG_LSB"], 0.04)  # the old one stays
     assert counter(c, "CONFIGS_REFUSED") == 1

@@ -29,8 +29,8 @@ def test_crc_check_value() -> None:
 @pytest.mark.parametrize("name,raw,payload", frame_vectors())
 def test_vector_round_trips_through_cantools(name: str, raw: dict[str, int], payload: bytes) -> None:
     msg = dbc.load().get_message_by_name(name)
-    assert msg.decode(payload, decode_choices=False, scaling=False) == raw
-    physical = msg.decode(payload, decode_choices=False)
+    assert dbc.raw_signals(msg, payload, scaling=False) == raw
+    physical = dbc.raw_signals(msg, payload, scaling=True)
     assert dbc.encode(msg, {k: v for k, v in physical.items() if k != "CRC"}) == payload
     if dbc.has_crc(msg):
         assert payload[7] == dbc.crc8(payload[:7])
@@ -46,7 +46,7 @@ def test_layout_codec_matches_cantools(name: str) -> None:
         data = bytearray(rng.integers(0, 256, 8, dtype=np.uint8).tobytes())
         if fast.crc:
             data[7] = dbc.crc8(bytes(data[:7]))
-        want = msg.decode(bytes(data), decode_choices=False)
+        want = dbc.raw_signals(msg, bytes(data), scaling=True)
         got = fast.decode(bytes(data))
         assert got.keys() == want.keys()
         for k in want:

@@ -20,7 +20,7 @@ def test_counts_track_the_integral_within_one_lsb_across_wraps() -> None:
     assert np.abs(integral - counts * LSB_RAD).max() < LSB_RAD
     assert np.abs(counts).max() > 65536
     readings = integrator.wrap16(counts)
-    deltas = (np.diff(readings.astype(np.int64), axis=0) + 32768) % 65536 - 32768
+    deltas = np.mod(np.diff(readings.astype(np.int64), axis=0) + 32768, 65536) - 32768
     assert np.array_equal(deltas, np.diff(counts, axis=0))
 
 

@@ -41,12 +41,17 @@ def test_section4_through_the_loop(unit_bus: tuple[can.BusABC, VirtualUnit]) -> 
     assert mon.unit.mode == 0  # left in IDLE
 
 
-def test_bad_frames_are_counted_by_the_unit_and_the_run_goes_on(unit_bus: tuple[can.BusABC, VirtualUnit]) -> None:
+def test_bad_frames_are_counted_by_the_unit_and_the_run_goes_on(
+    unit_bus: tuple[can.BusABC, VirtualUnit],
+) -> None:
     bus, _ = unit_bus
     link = CanLink(bus)
     good = link.frame("INTEG_COUNTS", COUNT_X=0, COUNT_Y=0, COUNT_Z=0, SEQUENCE=3)
-    bad_crc = can.Message(arbitration_id=good.arbitration_id, data=bytes(good.data[:7]) + bytes([good.data[7] ^ 0xFF]),
-                          is_extended_id=False)
+    bad_crc = can.Message(
+        arbitration_id=good.arbitration_id,
+        data=bytes(good.data[:7]) + bytes([good.data[7] ^ 0xFF]),
+        is_extended_id=False,
+    )
     short = can.Message(arbitration_id=good.arbitration_id, data=bytes(good.data[:5]), is_extended_id=False)
     unknown = can.Message(arbitration_id=0x6AB, data=bytes(8), is_extended_id=False)
     extra = {300: [bad_crc], 400: [short, short], 500: [unknown]}

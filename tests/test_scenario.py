@@ -49,21 +49,40 @@ def test_degrees_become_radians(tmp_path: Path) -> None:
     "text,match",
     [
         (GOOD.replace('name = "t"\n', ""), r"s\.toml: name: missing"),
-        (GOOD.replace("duration_s = 10.0", "duration_ms = 10.0"), r"mission\.duration_s: missing .*got duration_ms: the unit is part of the name"),
-        (GOOD.replace("period_s = 1.5", "period_s = -1.5"), r"motion\.sine\[0\]\.period_s: expected a positive"),
+        (
+            GOOD.replace("duration_s = 10.0", "duration_ms = 10.0"),
+            r"mission\.duration_s: missing .*got duration_ms: the unit is part of the name",
+        ),
+        (
+            GOOD.replace("period_s = 1.5", "period_s = -1.5"),
+            r"motion\.sine\[0\]\.period_s: expected a positive",
+        ),
         (GOOD.replace("amplitude_deg = 3.0", "amplitude_deg = 3.0\namplitude_rad = 0.05"), "not both"),
         (GOOD.replace('axis = "x"', 'axis = "w"'), r"axis: expected one of x, y, z"),
         (GOOD.replace("duration_s = 10.0", 'duration_s = "ten"'), r"duration_s: expected a number"),
         (GOOD.replace("duration_s = 10.0", "duration_s = 10.005"), "whole number of samples"),
         (GOOD + "start_s = 5.0\nend_s = 2.0\n", r"end_s: expected end_s > start_s"),
-        (GOOD + "[unit]\nalgorithm = \"fourth\"\n", r"unit\.algorithm: expected one of"),
+        (GOOD + '[unit]\nalgorithm = "fourth"\n', r"unit\.algorithm: expected one of"),
         (GOOD + "[mission2]\n", r"mission2: unknown key"),
         (GOOD.replace("period_s = 1.5", "period_s = 1.5\nperiod_ms = 3"), r"period_ms: unknown key"),
         (GOOD + "[mission\n", "not valid TOML"),
         (GOOD.replace("[mission]", "[mission]\nlatitude_deg = 95"), r"latitude_deg: expected a number in"),
     ],
-    ids=["missing", "wrong-unit", "negative-period", "both-units", "bad-axis", "not-a-number", "fraction",
-         "reversed-window", "bad-algorithm", "unknown-table", "extra-unit", "bad-toml", "out-of-range"],
+    ids=[
+        "missing",
+        "wrong-unit",
+        "negative-period",
+        "both-units",
+        "bad-axis",
+        "not-a-number",
+        "fraction",
+        "reversed-window",
+        "bad-algorithm",
+        "unknown-table",
+        "extra-unit",
+        "bad-toml",
+        "out-of-range",
+    ],
 )
 def test_bad_scenario_is_rejected_with_file_and_key(tmp_path: Path, text: str, match: str) -> None:
     p = tmp_path / "s.toml"
@@ -74,7 +93,7 @@ def test_bad_scenario_is_rejected_with_file_and_key(tmp_path: Path, text: str, m
 
 
 def test_missing_file() -> None:
-    with pytest.raises(ScenarioError, match="nope.toml: cannot read"):
+    with pytest.raises(ScenarioError, match=r"nope\.toml: cannot read"):
         scenario.load("nope.toml")
 
 

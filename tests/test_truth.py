@@ -58,7 +58,7 @@ def test_stationary_unit_sees_exactly_the_earth_rate() -> None:
 def test_increments_integrate_the_rates() -> None:
     scn = load_scenario("section4", duration_s=30.0)
     h = 1e-4
-    t = np.arange(320001) * h
+    t = np.arange(320001, dtype=np.float64) * h
     rate_mid = motion.body_rate_rad_s(scn, t[:-1] + h / 2)  # midpoint rule: exact across rate steps at grid points
     integral = np.concatenate((np.zeros((1, 3)), np.cumsum(rate_mid * h, axis=0)))
     assert np.abs(motion.body_angle_rad(scn, t) - integral).max() < 1e-7
