@@ -107,3 +107,17 @@ def test_cli_rejects_bad_scenario_before_sending(tmp_path: Path, capsys: pytest.
     assert cli.main(["run", str(bad), "--in-process", "--no-rrd"]) == 1
     err = capsys.readouterr().err
     assert f"error: {bad}: mission.duration_s: expected a positive number" in err
+
+
+def test_unit_not_set_up_for_the_scenario_is_refused(
+    unit_bus: tuple[can.BusABC, VirtualUnit], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    bus, _ = unit_bus
+    stim = emulator.stimulus(load_scenario("section4", duration_s=1.0))
+    link = CanLink(bus)
+    runner = Runner(stim, link, Monitor(stim, link))
+    want = {**runner.expected_config(), "ARITHMETIC": 3}  # FIXED24: the unit does not have it
+    monkeypatch.setattr(runner, "expected_config", lambda: want)
+    with pytest.raises(UnitError, match=r"not set up for this scenario: ARITHMETIC 0\.0 \(want 3\)"):
+        runner.run()
+    assert link.sent["INTEG_COUNTS"] == 0  # refused before any sample was sent
