@@ -142,8 +142,8 @@ class Core:
         self, counts: npt.NDArray[np.integer], seq: npt.NDArray[np.integer], with_matrices: bool = False
     ) -> tuple[int, npt.NDArray[np.uint32], npt.NDArray[np.float64] | None]:
         """Feed n samples (counts (n, 3) wrapped to 16 bits, seq (n,)); returns (accepted, heading_bam, mats)."""
-        c = np.ascontiguousarray(np.mod(counts, 1 << 16), dtype=np.uint16)
-        s = np.ascontiguousarray(np.mod(seq, 256), dtype=np.uint8)
+        c = np.ascontiguousarray(np.mod(np.asarray(counts, dtype=np.int64), 1 << 16), dtype=np.uint16)
+        s = np.ascontiguousarray(np.mod(np.asarray(seq, dtype=np.int64), 256), dtype=np.uint8)
         n = c.shape[0]
         heading = np.empty(n, dtype=np.uint32)
         mats = np.empty((n, 3, 3), dtype=np.float64) if with_matrices else None
