@@ -2,7 +2,7 @@
 #
 #   make run       default scenario (SPEC 5 Section 4 motion) through the real C
 #                  unit over vcan0, summary and Rerun recording under runs/
-#   make test      C tests (plain, ASan+UBSan, float build), Python tests and lint,
+#   make test      C tests (plain and ASan+UBSan), Python tests and lint,
 #                  and the HIL tests on vcan0 (host, or the VM where the kernel has no CAN)
 #   make bench     benchmarks
 #   make vcan      bring up vcan0 on a host whose kernel has CAN (root or sudo)
@@ -24,8 +24,8 @@ GENWARN := -std=c11 -Wall -Wextra -Wpedantic -Werror
 OPT := -O2 -g
 SAN := -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all
 INC := -Ifirmware_stub -I$(GEN)
-CORE_SRC := firmware_stub/hc_core.c
-CORE_HDR := firmware_stub/hc_core.h firmware_stub/hc_fixed.h $(GEN)/hc_can.h
+CORE_SRC := firmware_stub/hc_core.c firmware_stub/hc_attitude.c
+CORE_HDR := firmware_stub/hc_core.h firmware_stub/hc_attitude.h firmware_stub/hc_att_real.inc firmware_stub/hc_fixed.h $(GEN)/hc_can.h
 
 .PHONY: all gen run test test-c test-py test-vcan lint bench deps vcan vectors clean
 
@@ -82,9 +82,6 @@ $(BUILD)/test_hc_core: firmware_stub/test_hc_core.c $(CORE_SRC) $(CORE_HDR) $(GE
 $(BUILD)/test_hc_core_san: firmware_stub/test_hc_core.c $(CORE_SRC) $(CORE_HDR) $(GEN)/hc_can.c
 	$(CC) $(WARN) -O1 -g $(SAN) $(INC) -o $@ firmware_stub/test_hc_core.c $(CORE_SRC) $(GEN)/hc_can.c -lm
 
-$(BUILD)/test_hc_core_float: firmware_stub/test_hc_core.c $(CORE_SRC) $(CORE_HDR) $(GEN)/hc_can.c
-	$(CC) $(WARN) $(OPT) -DHC_REAL=float $(INC) -o $@ firmware_stub/test_hc_core.c $(CORE_SRC) $(GEN)/hc_can.c -lm
-
 # ---------------------------------------------------------------- run
 run: deps $(VENV)/.stamp $(BUILD)/hc_unit
 	$(VPY) -m compileall -q bench
@@ -93,10 +90,9 @@ run: deps $(VENV)/.stamp $(BUILD)/hc_unit
 # ---------------------------------------------------------------- tests
 test: test-c test-py lint test-vcan
 
-test-c: $(BUILD)/test_hc_core $(BUILD)/test_hc_core_san $(BUILD)/test_hc_core_float
+test-c: $(BUILD)/test_hc_core $(BUILD)/test_hc_core_san
 	$(BUILD)/test_hc_core tests/vectors
 	$(BUILD)/test_hc_core_san tests/vectors
-	$(BUILD)/test_hc_core_float tests/vectors --float
 
 test-py: $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/hc_unit
 	$(VPY) -m pytest -q -p no:cacheprovider --ignore=tests/test_hil_vcan.py

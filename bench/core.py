@@ -88,6 +88,10 @@ def library() -> ctypes.CDLL:
         lib.hc_handle_frame.restype = ctypes.c_size_t
         lib.hc_poll.argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.POINTER(_Frame), ctypes.c_size_t]
         lib.hc_poll.restype = ctypes.c_size_t
+        lib.hc_ingest_angles.argtypes = [ctypes.c_void_p, dp, ctypes.c_uint32]
+        lib.hc_ingest_angles.restype = ctypes.c_bool
+        lib.hc_run_angles.argtypes = [ctypes.c_void_p, ctypes.c_size_t, dp, dp]
+        lib.hc_run_angles.restype = ctypes.c_size_t
         lib.hc_counter.argtypes = [ctypes.c_void_p, ctypes.c_uint8]
         lib.hc_counter.restype = ctypes.c_uint32
         _lib = lib
@@ -135,6 +139,21 @@ class Core:
             for name in ("heading_rad", "pitch_rad", "roll_rad", "heading_bam", "det_minus_one", "ortho_error")
         }
 
+    def ingest_angles(self, dtheta_rad: npt.NDArray[np.float64], gap: int = 1) -> bool:
+        """One sample of exact sensed increments (rad, body axes); NAVIGATE only."""
+        d = np.ascontiguousarray(dtheta_rad, dtype=np.float64)
+        return bool(self._lib.hc_ingest_angles(self._state, _ptr(d, ctypes.c_double), gap))
+
+    def run_angles(self, dtheta_rad: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        """Feed exact increments (n, 3) one sample each; returns the matrices after each, (n, 3, 3)."""
+        d = np.ascontiguousarray(dtheta_rad, dtype=np.float64)
+        n = d.shape[0]
+        mats = np.empty((n, 3, 3), dtype=np.float64)
+        done = self._lib.hc_run_angles(self._state, n, _ptr(d, ctypes.c_double), _ptr(mats, ctypes.c_double))
+        if done != n:
+            raise UnitError(f"the core took {done} of {n} increments (not in NAVIGATE?)")
+        return mats
+
     def counter(self, counter_id: int) -> int:
         return int(self._lib.hc_counter(self._state, counter_id))
 
@@ -174,7 +193,16 @@ def setup_for(core: Core, scn: Scenario) -> None:
     """Configure, enter the alignment and command ALIGN as the scenario says (numeric API)."""
     algorithm = dbc.choice_value("HC_CONFIG", "ALGORITHM", scn.algorithm)
     arithmetic = dbc.choice_value("HC_CONFIG", "ARITHMETIC", scn.arithmetic)
-    if not core.configure(scn.sample_period_us, scn.lsb_deg * RAD_PER_DEG, algorithm, arithmetic):
+    rounding = dbc.choice_value("HC_CONFIG", "ROUNDING", scn.rounding)
+    if not core.configure(
+        scn.sample_period_us,
+        scn.lsb_deg * RAD_PER_DEG,
+        algorithm,
+        arithmetic,
+        rounding,
+        int(scn.orthonormalize),
+        scn.update_divider,
+    ):
         raise UnitError(f"{scn.name}: the core refused the configuration {scn.algorithm}/{scn.arithmetic}")
     entry = (scn.latitude_deg, scn.pitch_deg, scn.roll_deg, scn.heading_deg)
     for item, deg in enumerate(entry):

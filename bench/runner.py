@@ -112,9 +112,9 @@ class Runner:
             "INTEG_LSB": round_away(scn.lsb_deg / 1e-7) * 1e-7,
             "ALGORITHM": dbc.choice_value("HC_CONFIG", "ALGORITHM", scn.algorithm),
             "ARITHMETIC": dbc.choice_value("HC_CONFIG", "ARITHMETIC", scn.arithmetic),
-            "ROUNDING": 1,
-            "ORTHONORMALIZE": 0,
-            "UPDATE_DIVIDER": 1,
+            "ROUNDING": dbc.choice_value("HC_CONFIG", "ROUNDING", scn.rounding),
+            "ORTHONORMALIZE": int(scn.orthonormalize),
+            "UPDATE_DIVIDER": scn.update_divider,
         }
 
     def configure(self) -> None:

@@ -23,8 +23,9 @@ from typing import Any
 from bench.errors import ScenarioError
 
 AXES = ("x", "y", "z")
-ALGORITHMS = ("first_order", "second_order", "exact")
-ARITHMETICS = ("double",)
+ALGORITHMS = ("first_order", "second_order", "exact", "coning_1_12", "coning_two_previous", "inertial_appendix_b")
+ARITHMETICS = ("double", "float", "fixed32", "fixed24")
+ROUNDINGS = ("truncate", "nearest")
 BIAS_ESTIMATIONS = ("none", "bias")
 
 
@@ -76,6 +77,9 @@ class Scenario:
     algorithm: str
     arithmetic: str
     lsb_deg: float
+    rounding: str
+    orthonormalize: bool
+    update_divider: int
     pattern_s: float
     terms: tuple[SineTerm, ...]
     sensors: tuple[SensorErrors, SensorErrors, SensorErrors] = field(
@@ -160,6 +164,13 @@ class _Table:
             raise self.error(key, f"expected one of {', '.join(choices)}, but got {v!r}")
         return v
 
+    def flag(self, key: str, default: bool) -> bool:
+        self.used.add(key)
+        v = self.data.get(key, default)
+        if not isinstance(v, bool):
+            raise self.error(key, f"expected true or false, but got {v!r}")
+        return v
+
     def table(self, key: str) -> _Table:
         self.used.add(key)
         return _Table(self.data.get(key, {}), self._key(key), self.source)
@@ -241,6 +252,11 @@ def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = 
     algorithm = unit.text("algorithm", "second_order", choices=ALGORITHMS)
     arithmetic = unit.text("arithmetic", "double", choices=ARITHMETICS)
     lsb_deg = unit.number("lsb_deg", 0.06, positive=True, hi=1.6777215)
+    rounding = unit.text("rounding", "nearest", choices=ROUNDINGS)
+    orthonormalize = unit.flag("orthonormalize", False)
+    divider = unit.number("update_divider", 1, lo=1, hi=8)
+    if divider != int(divider):
+        raise unit.error("update_divider", f"expected a whole number of samples 1..8, but got {divider:g}")
     unit.done()
 
     motion = top.table("motion")
@@ -286,8 +302,11 @@ def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = 
         align_s=align_s,
         bias_estimation=bias_estimation,
         algorithm=algorithm,
-        arithmetic=arithmetic,
+                arithmetic=arithmetic,
         lsb_deg=lsb_deg,
+        rounding=rounding,
+        orthonormalize=orthonormalize,
+        update_divider=int(divider),
         pattern_s=pattern_s,
         terms=terms,
         sensors=(sensors[0], sensors[1], sensors[2]),

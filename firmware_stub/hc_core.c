@@ -5,66 +5,32 @@
 #include "hc_core.h"
 
 #include <math.h>
-#include <tgmath.h> /* sin(x) follows hc_real_t */
 #include <string.h>
 
 #include "hc_can.h"
 #include "hc_fixed.h"
 
-#define R(x) ((hc_real_t)(x))
-
 static const double k_pi = 3.14159265358979323846;
 static const double k_earth_rate_rad_s = 7.292115e-5; /* SPEC 2 */
 static const double k_rad_to_deg = 180.0 / 3.14159265358979323846;
-static const double k_deg_per_raw_entry = 1e-7;               /* ALIGN_ENTRY, HC_CONFIG INTEG_LSB */
-static const double k_deg_h_per_raw_bias = 0.001;             /* HC_BIAS */
+static const double k_deg_per_raw_entry = 1e-7;                /* ALIGN_ENTRY, HC_CONFIG INTEG_LSB */
+static const double k_deg_h_per_raw_bias = 0.001;              /* HC_BIAS */
 static const double k_deg_per_raw_tilt = 360.0 / 536870912.0; /* 2^-29 turn */
 
 /* ---------------------------------------------------------------- helpers */
 
-static void mat_identity(hc_real_t m[3][3])
+/* Matrices are row-major double[9]: m[3 * i + j] is C_(i+1)(j+1). */
+static double mat_det(const double *m)
 {
-    for (int i = 0; i < 3; i++) {
-        for (int j = 0; j < 3; j++) {
-            m[i][j] = (i == j) ? R(1) : R(0);
-        }
-    }
+    return m[0] * (m[4] * m[8] - m[5] * m[7]) - m[1] * (m[3] * m[8] - m[5] * m[6]) + m[2] * (m[3] * m[7] - m[4] * m[6]);
 }
 
-/* Matrices are passed flat (row-major, m[3 * i + j]): C11 has no const 2-D arrays. */
-#define M(m, i, j) ((m)[3 * (i) + (j)])
-
-static void mat_mul(hc_real_t *out, const hc_real_t *a, const hc_real_t *b)
-{
-    hc_real_t t[9];
-    for (int i = 0; i < 3; i++) {
-        for (int j = 0; j < 3; j++) {
-            M(t, i, j) = M(a, i, 0) * M(b, 0, j) + M(a, i, 1) * M(b, 1, j) + M(a, i, 2) * M(b, 2, j);
-        }
-    }
-    memcpy(out, t, sizeof t);
-}
-
-static double mat_det(const hc_real_t *m)
-{
-    const double a =
-        (double)M(m, 0, 0) * ((double)M(m, 1, 1) * (double)M(m, 2, 2) - (double)M(m, 1, 2) * (double)M(m, 2, 1));
-    const double b =
-        (double)M(m, 0, 1) * ((double)M(m, 1, 0) * (double)M(m, 2, 2) - (double)M(m, 1, 2) * (double)M(m, 2, 0));
-    const double c =
-        (double)M(m, 0, 2) * ((double)M(m, 1, 0) * (double)M(m, 2, 1) - (double)M(m, 1, 1) * (double)M(m, 2, 0));
-    return a - b + c;
-}
-
-static double mat_ortho_error(const hc_real_t *m)
+static double mat_ortho_error(const double *m)
 {
     double worst = 0.0;
     for (int i = 0; i < 3; i++) {
         for (int j = 0; j < 3; j++) {
-            double dot = 0.0;
-            for (int k = 0; k < 3; k++) {
-                dot += (double)M(m, k, i) * (double)M(m, k, j);
-            }
+            const double dot = m[i] * m[j] + m[3 + i] * m[3 + j] + m[6 + i] * m[6 + j];
             const double e = fabs(dot - ((i == j) ? 1.0 : 0.0));
             worst = (e > worst) ? e : worst;
         }
@@ -72,77 +38,30 @@ static double mat_ortho_error(const hc_real_t *m)
     return worst;
 }
 
-/* C <- C - (C C^T - I) C / 2: one step towards the nearest orthonormal matrix. */
-static void mat_orthonormalize(hc_real_t *m)
-{
-    hc_real_t e[9];
-    for (int i = 0; i < 3; i++) {
-        for (int j = 0; j < 3; j++) {
-            M(e, i, j) = (M(m, i, 0) * M(m, j, 0) + M(m, i, 1) * M(m, j, 1) + M(m, i, 2) * M(m, j, 2)) -
-                         ((i == j) ? R(1) : R(0));
-        }
-    }
-    hc_real_t d[9];
-    mat_mul(d, e, m);
-    for (int k = 0; k < 9; k++) {
-        m[k] -= R(0.5) * d[k];
-    }
-}
-
-/* Phi of SPEC 2 for the increment dth (rad) with the configured algorithm. */
-static void update_matrix(hc_real_t *phi, const hc_real_t dth[3], uint8_t algorithm)
-{
-    const hc_real_t dx = dth[0], dy = dth[1], dz = dth[2];
-    const hc_real_t w[9] = {R(0), -dz, dy, dz, R(0), -dx, -dy, dx, R(0)};
-    hc_real_t w2[9];
-    mat_mul(w2, w, w);
-    hc_real_t s = R(1), q = R(0);
-    switch ((hc_algorithm_t)algorithm) {
-    case HC_ALG_FIRST_ORDER: q = R(0); break;
-    case HC_ALG_SECOND_ORDER: q = R(0.5); break;
-    case HC_ALG_EXACT: {
-        const hc_real_t b2 = dx * dx + dy * dy + dz * dz;
-        if (b2 < R(1e-6)) { /* series: error below b^6/5040 */
-            s = R(1) - b2 / R(6) + b2 * b2 / R(120);
-            q = R(0.5) - b2 / R(24) + b2 * b2 / R(720);
-        } else {
-            const hc_real_t b = sqrt(b2);
-            const hc_real_t h = sin(b * R(0.5));
-            s = sin(b) / b;
-            q = R(2) * h * h / b2;
-        }
-        break;
-    }
-    case HC_ALG_COUNT_IMPLEMENTED:
-    default: q = R(0.5); break;
-    }
-    for (int k = 0; k < 9; k++) {
-        phi[k] = ((k % 4 == 0) ? R(1) : R(0)) + s * w[k] + q * w2[k];
-    }
-}
-
-static void matrix_from_entry(hc_real_t m[3][3], double pitch, double roll, double heading)
+/* C = Rz(heading) Ry(pitch) Rx(roll). */
+static void matrix_from_entry(double m[9], double pitch, double roll, double heading)
 {
     const double cp = cos(pitch), sp = sin(pitch);
     const double cr = cos(roll), sr = sin(roll);
     const double ch = cos(heading), sh = sin(heading);
-    m[0][0] = R(cp * ch);
-    m[0][1] = R(sr * sp * ch - cr * sh);
-    m[0][2] = R(cr * sp * ch + sr * sh);
-    m[1][0] = R(cp * sh);
-    m[1][1] = R(sr * sp * sh + cr * ch);
-    m[1][2] = R(cr * sp * sh - sr * ch);
-    m[2][0] = R(-sp);
-    m[2][1] = R(sr * cp);
-    m[2][2] = R(cr * cp);
+    m[0] = cp * ch;
+    m[1] = sr * sp * ch - cr * sh;
+    m[2] = cr * sp * ch + sr * sh;
+    m[3] = cp * sh;
+    m[4] = sr * sp * sh + cr * ch;
+    m[5] = cr * sp * sh - sr * ch;
+    m[6] = -sp;
+    m[7] = sr * cp;
+    m[8] = cr * cp;
 }
 
 /* Earth rate seen in body axes: C^T * Omega_n (rad/s). */
 static void earth_rate_body(const hc_state_t *s, double out[3])
 {
+    double m[9];
+    hc_att_matrix(&s->att, m);
     for (int i = 0; i < 3; i++) {
-        out[i] = (double)(s->mat_nb[0][i] * s->earth_rate_n_rad_s[0] + s->mat_nb[1][i] * s->earth_rate_n_rad_s[1] +
-                          s->mat_nb[2][i] * s->earth_rate_n_rad_s[2]);
+        out[i] = m[i] * s->earth_rate_n_rad_s[0] + m[3 + i] * s->earth_rate_n_rad_s[1] + m[6 + i] * s->earth_rate_n_rad_s[2];
     }
 }
 
@@ -175,15 +94,17 @@ void hc_init(hc_state_t *s, hc_us_t now_us)
 {
     memset(s, 0, sizeof *s);
     s->cfg.sample_period_us = 10000u;
-    s->cfg.lsb_rad = R(0.06 / k_rad_to_deg);
+    s->cfg.lsb_rad = 0.06 / k_rad_to_deg;
     s->cfg.algorithm = HC_ALG_SECOND_ORDER;
     s->cfg.arithmetic = HC_ARITH_DOUBLE;
     s->cfg.rounding = 1u;
     s->cfg.orthonormalize = 0u;
     s->cfg.update_divider = 1u;
     s->mode = HC_MODE_IDLE;
-    s->restarted = true;
-    mat_identity(s->mat_nb);
+        s->restarted = true;
+    const double identity[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+    const double no_earth[3] = {0.0, 0.0, 0.0};
+    hc_att_init(&s->att, &s->cfg, identity, no_earth, 0.0);
     s->boot_us = now_us;
     s->next_health_us = now_us;
     s->next_counters_us = now_us;
@@ -193,10 +114,7 @@ void hc_init(hc_state_t *s, hc_us_t now_us)
 
 bool hc_configure(hc_state_t *s, const hc_config_t *cfg)
 {
-    const bool ok = s->mode == HC_MODE_IDLE && cfg->sample_period_us >= 100u && cfg->sample_period_us <= 1000000u &&
-                    cfg->lsb_rad > R(0) && cfg->algorithm < HC_ALG_COUNT_IMPLEMENTED &&
-                    cfg->arithmetic == HC_ARITH_DOUBLE && cfg->rounding <= 1u && cfg->orthonormalize <= 1u &&
-                    cfg->update_divider == 1u;
+        const bool ok = s->mode == HC_MODE_IDLE && hc_att_supported(cfg);
     s->config_error = !ok;
     if (!ok) {
         count(s, HC_CNT_CONFIGS_REFUSED);
@@ -239,7 +157,7 @@ static void finish_observation(hc_state_t *s)
         return;
     }
     for (int i = 0; i < 3; i++) {
-        s->bias_rad_s[i] = R(s->obs_angle_rad[i] / s->obs_time_s);
+        s->bias_rad_s[i] = s->obs_angle_rad[i] / s->obs_time_s;
     }
     s->bias_applied = true;
     s->bias_state = HC_BIAS_STATE_VALID;
@@ -255,11 +173,13 @@ bool hc_command(hc_state_t *s, uint8_t mode, uint8_t bias_est)
         case HC_MODE_ALIGN:
             ok = s->entry_have == 0x0Fu;
             if (ok) {
-                const double lat = s->entry_rad[0];
-                matrix_from_entry(s->mat_nb, s->entry_rad[1], s->entry_rad[2], s->entry_rad[3]);
-                s->earth_rate_n_rad_s[0] = R(k_earth_rate_rad_s * cos(lat));
-                s->earth_rate_n_rad_s[1] = R(0);
-                s->earth_rate_n_rad_s[2] = R(-k_earth_rate_rad_s * sin(lat));
+                                const double lat = s->entry_rad[0];
+                double m[9];
+                matrix_from_entry(m, s->entry_rad[1], s->entry_rad[2], s->entry_rad[3]);
+                s->earth_rate_n_rad_s[0] = k_earth_rate_rad_s * cos(lat);
+                s->earth_rate_n_rad_s[1] = 0.0;
+                s->earth_rate_n_rad_s[2] = -k_earth_rate_rad_s * sin(lat);
+                hc_att_init(&s->att, &s->cfg, m, s->earth_rate_n_rad_s, lat);
                 memset(s->bias_rad_s, 0, sizeof s->bias_rad_s);
                 s->bias_applied = false;
                 s->bias_state = HC_BIAS_STATE_NONE;
@@ -293,21 +213,22 @@ bool hc_command(hc_state_t *s, uint8_t mode, uint8_t bias_est)
     return true;
 }
 
-static void navigate(hc_state_t *s, const int32_t delta[3], double dt_s)
+/* NAVIGATE: the sensed increment less the bias correction goes to the attitude update. After a
+ * sequence gap the angle of the lost samples is in this increment: it is spread evenly over the gap's
+ * sample periods (constant rate over the gap), one update each, so every update sees one period. */
+static void navigate(hc_state_t *s, const double sensed_rad[3], uint32_t gap)
 {
-    double earth_b[3];
-    earth_rate_body(s, earth_b);
-    hc_real_t dth[3];
+    const double dt_s = (double)s->cfg.sample_period_us * 1e-6;
+    double dth[3];
     for (int i = 0; i < 3; i++) {
-        dth[i] = R((double)delta[i] * (double)s->cfg.lsb_rad - (double)s->bias_rad_s[i] * dt_s - earth_b[i] * dt_s);
+        dth[i] = sensed_rad[i] / (double)gap - s->bias_rad_s[i] * dt_s;
     }
-    hc_real_t phi[9];
-    update_matrix(phi, dth, s->cfg.algorithm);
-    mat_mul(&s->mat_nb[0][0], &s->mat_nb[0][0], phi);
-    if (s->cfg.orthonormalize) {
-        mat_orthonormalize(&s->mat_nb[0][0]);
+    for (uint32_t k = 0; k < gap; k++) {
+        hc_att_step(&s->att, dth, 1u);
     }
-    const double det = mat_det(&s->mat_nb[0][0]);
+    double m[9];
+    hc_att_matrix(&s->att, m);
+    const double det = mat_det(m);
     if (!(fabs(det - 1.0) <= 0.1)) {
         s->numeric_fault = true;
     }
@@ -320,7 +241,7 @@ static void observe(hc_state_t *s, const int32_t delta[3], double dt_s)
     double earth_b[3];
     earth_rate_body(s, earth_b);
     for (int i = 0; i < 3; i++) {
-        s->obs_angle_rad[i] += (double)delta[i] * (double)s->cfg.lsb_rad - earth_b[i] * dt_s;
+        s->obs_angle_rad[i] += (double)delta[i] * s->cfg.lsb_rad - earth_b[i] * dt_s;
     }
     s->obs_time_s += dt_s;
 }
@@ -346,7 +267,12 @@ bool hc_ingest_counts(hc_state_t *s, const uint16_t count_now[3], uint8_t seq)
                                   hc_count_delta(count_now[2], s->count_prev[2])};
         const double dt_s = (double)gap * (double)s->cfg.sample_period_us * 1e-6;
         switch ((hc_mode_t)s->mode) {
-        case HC_MODE_NAVIGATE: navigate(s, delta, dt_s); break;
+                case HC_MODE_NAVIGATE: {
+            const double sensed[3] = {(double)delta[0] * s->cfg.lsb_rad, (double)delta[1] * s->cfg.lsb_rad,
+                                      (double)delta[2] * s->cfg.lsb_rad};
+            navigate(s, sensed, gap);
+            break;
+        }
         case HC_MODE_ALIGN:
         case HC_MODE_STOP: observe(s, delta, dt_s); break;
         case HC_MODE_IDLE:
@@ -360,17 +286,40 @@ bool hc_ingest_counts(hc_state_t *s, const uint16_t count_now[3], uint8_t seq)
     return true;
 }
 
+bool hc_ingest_angles(hc_state_t *s, const double dtheta_rad[3], uint32_t gap)
+{
+    if (s->mode != HC_MODE_NAVIGATE || gap == 0u) {
+        return false;
+    }
+    navigate(s, dtheta_rad, gap);
+    return true;
+}
+
+size_t hc_run_angles(hc_state_t *s, size_t n, const double *dtheta_rad, double *mat_nb)
+{
+    for (size_t k = 0; k < n; k++) {
+        if (!hc_ingest_angles(s, &dtheta_rad[3u * k], 1u)) {
+            return k;
+        }
+        if (mat_nb != NULL) {
+            hc_att_matrix(&s->att, &mat_nb[9u * k]);
+        }
+    }
+    return n;
+}
+
 void hc_attitude(const hc_state_t *s, hc_attitude_t *out)
 {
-    const double c11 = (double)s->mat_nb[0][0], c21 = (double)s->mat_nb[1][0];
-    const double c31 = (double)s->mat_nb[2][0], c32 = (double)s->mat_nb[2][1], c33 = (double)s->mat_nb[2][2];
+    double m[9];
+    hc_att_matrix(&s->att, m);
+    const double c11 = m[0], c21 = m[3], c31 = m[6], c32 = m[7], c33 = m[8];
     const double sp = (c31 > 1.0) ? 1.0 : (c31 < -1.0) ? -1.0 : c31;
     out->heading_rad = atan2(c21, c11);
     out->pitch_rad = asin(-sp);
     out->roll_rad = atan2(c32, c33);
     out->heading_bam = rad_to_bam(out->heading_rad);
-    out->det_minus_one = mat_det(&s->mat_nb[0][0]) - 1.0;
-    out->ortho_error = mat_ortho_error(&s->mat_nb[0][0]);
+        out->det_minus_one = mat_det(m) - 1.0;
+    out->ortho_error = mat_ortho_error(m);
 }
 
 uint32_t hc_counter(const hc_state_t *s, uint8_t id)
@@ -386,14 +335,14 @@ size_t hc_run_counts(hc_state_t *s, size_t n, const uint16_t *counts, const uint
         if (hc_ingest_counts(s, &counts[3u * k], seq[k])) {
             accepted++;
         }
-        if (heading_bam != NULL) {
-            heading_bam[k] = rad_to_bam(atan2((double)s->mat_nb[1][0], (double)s->mat_nb[0][0]));
-        }
-        if (mat_nb != NULL) {
-            for (int i = 0; i < 3; i++) {
-                for (int j = 0; j < 3; j++) {
-                    mat_nb[9u * k + (size_t)(3 * i + j)] = (double)s->mat_nb[i][j];
-                }
+                if (heading_bam != NULL || mat_nb != NULL) {
+            double m[9];
+            hc_att_matrix(&s->att, m);
+            if (heading_bam != NULL) {
+                heading_bam[k] = rad_to_bam(atan2(m[3], m[0]));
+            }
+            if (mat_nb != NULL) {
+                memcpy(&mat_nb[9u * k], m, sizeof m);
             }
         }
     }
@@ -462,7 +411,7 @@ static void emit_config_report(outbox_t *o)
     struct hc_can_hc_config_report_t r;
     hc_can_hc_config_report_init(&r);
     r.sample_period = c->sample_period_us;
-    r.integ_lsb = (uint32_t)llround((double)c->lsb_rad * k_rad_to_deg / k_deg_per_raw_entry);
+    r.integ_lsb = (uint32_t)llround(c->lsb_rad * k_rad_to_deg / k_deg_per_raw_entry);
     r.algorithm = c->algorithm;
     r.arithmetic = c->arithmetic;
     r.rounding = c->rounding;
@@ -493,8 +442,7 @@ static void emit_health(outbox_t *o)
     hc_can_hc_bias_init(&b);
     int32_t raw[3];
     for (int i = 0; i < 3; i++) {
-        raw[i] = clamp_i32(llround((double)s->bias_rad_s[i] * k_rad_to_deg * 3600.0 / k_deg_h_per_raw_bias), -131072,
-                           131071);
+        raw[i] = clamp_i32(llround(s->bias_rad_s[i] * k_rad_to_deg * 3600.0 / k_deg_h_per_raw_bias), -131072, 131071);
     }
     b.bias_x = raw[0];
     b.bias_y = raw[1];
@@ -580,7 +528,7 @@ static void on_config(outbox_t *o, const uint8_t *data)
     (void)hc_can_hc_config_unpack(&m, data, 8u);
     const hc_config_t cfg = {
         .sample_period_us = m.sample_period,
-        .lsb_rad = R((double)m.integ_lsb * k_deg_per_raw_entry / k_rad_to_deg),
+        .lsb_rad = (double)m.integ_lsb * k_deg_per_raw_entry / k_rad_to_deg,
         .algorithm = m.algorithm,
         .arithmetic = m.arithmetic,
         .rounding = m.rounding,

@@ -27,10 +27,8 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#ifndef HC_REAL
-#define HC_REAL double
-#endif
-typedef HC_REAL hc_real_t;
+#include "hc_attitude.h"
+
 typedef int64_t hc_us_t; /* monotonic microseconds */
 
 #define HC_PROTOCOL_VERSION 1u
@@ -49,15 +47,6 @@ typedef enum { HC_BIAS_EST_NONE = 0, HC_BIAS_EST_BIAS = 1, HC_BIAS_EST_BIAS_AND_
 typedef enum { HC_BIAS_STATE_NONE = 0, HC_BIAS_STATE_OBSERVING = 1, HC_BIAS_STATE_VALID = 2 } hc_bias_state_t;
 
 typedef enum {
-    HC_ALG_FIRST_ORDER = 0,  /* Phi = I + W */
-    HC_ALG_SECOND_ORDER = 1, /* Phi = I + W + W^2/2, the report's choice */
-    HC_ALG_EXACT = 2,        /* Phi = I + S W + Q W^2 (SPEC 2) */
-    HC_ALG_COUNT_IMPLEMENTED = 3
-} hc_algorithm_t;
-
-typedef enum { HC_ARITH_DOUBLE = 0, HC_ARITH_FLOAT = 1, HC_ARITH_FIXED32 = 2, HC_ARITH_FIXED24 = 3 } hc_arithmetic_t;
-
-typedef enum {
     HC_CNT_SAMPLES_ACCEPTED = 0,
     HC_CNT_REJECTED_CHECKSUM = 1, /* any frame whose CRC failed */
     HC_CNT_REJECTED_LENGTH = 2,   /* any known frame whose DLC is not 8 */
@@ -71,16 +60,6 @@ typedef enum {
     HC_CNT_TX_OVERFLOW = 10,      /* reply frames that did not fit the caller's array */
     HC_CNT_COUNT = 11
 } hc_counter_id_t;
-
-typedef struct {
-    uint32_t sample_period_us;
-    hc_real_t lsb_rad;  /* angle of one count */
-    uint8_t algorithm;  /* hc_algorithm_t */
-    uint8_t arithmetic; /* hc_arithmetic_t */
-    uint8_t rounding;   /* 0 truncate, 1 nearest */
-    uint8_t orthonormalize;
-    uint8_t update_divider; /* 1..8 */
-} hc_config_t;
 
 typedef struct {
     uint32_t id;
@@ -100,9 +79,9 @@ typedef struct {
     bool gap_before;
     bool restarted; /* true from hc_init until the first accepted command */
 
-    hc_real_t mat_nb[3][3];
-    hc_real_t earth_rate_n_rad_s[3];
-    hc_real_t bias_rad_s[3];
+    hc_att_t att; /* the matrix, in the configured algorithm and arithmetic */
+    double earth_rate_n_rad_s[3];
+    double bias_rad_s[3];
 
     /* bias observation (ALIGN, STOP): sensed angle net of expected earth rate */
     double obs_angle_rad[3];
@@ -147,6 +126,12 @@ bool hc_set_entry(hc_state_t *s, uint8_t item, double value_rad);
 bool hc_command(hc_state_t *s, uint8_t mode, uint8_t bias_est);
 /* One sample of the three counters. Returns false if rejected (stale). */
 bool hc_ingest_counts(hc_state_t *s, const uint16_t count[3], uint8_t seq);
+/* Exact angle increments (rad, body axes, as sensed: earth rate included) standing for gap
+ * samples, bypassing the counters (benchmarks, studies). NAVIGATE only; false otherwise. */
+bool hc_ingest_angles(hc_state_t *s, const double dtheta_rad[3], uint32_t gap);
+/* Batch of n exact increments (n x 3), one sample each; mat_nb (n x 9 or NULL) receives the
+ * matrix after each. Returns how many were taken (stops at the first refused). */
+size_t hc_run_angles(hc_state_t *s, size_t n, const double *dtheta_rad, double *mat_nb);
 void hc_attitude(const hc_state_t *s, hc_attitude_t *out);
 /* Value of one cumulative counter (0 for an unknown id). */
 uint32_t hc_counter(const hc_state_t *s, uint8_t id);

@@ -2,7 +2,7 @@
  * test_hc_core.c: host tests of the pure core and the generated codec,
  * replaying the shared vectors of tests/vectors (written by `make vectors`).
  *
- * usage: test_hc_core VECTOR_DIR [--float]
+ * usage: test_hc_core VECTOR_DIR
  */
 #include <math.h>
 #include <stdio.h>
@@ -266,10 +266,14 @@ static int load_vector(const char *path, vector_t *v)
     return v->n > 0;
 }
 
+static uint8_t g_arithmetic = HC_ARITH_DOUBLE; /* of the vector replays */
+static uint8_t g_algorithm = 0xFFu;           /* 0xFF: the vector's own */
+
 static void setup_unit(hc_state_t *s, const vector_t *v)
 {
     hc_init(s, 0);
-    const hc_config_t cfg = {v->sample_period_us, (hc_real_t)v->lsb_rad, (uint8_t)v->algorithm, 0u, 1u, 0u, 1u};
+    const uint8_t alg = (g_algorithm == 0xFFu) ? (uint8_t)v->algorithm : g_algorithm;
+    const hc_config_t cfg = {v->sample_period_us, v->lsb_rad, alg, g_arithmetic, 1u, 0u, 1u};
     CHECK(hc_configure(s, &cfg), "configure");
     CHECK(hc_set_entry(s, 0u, v->lat) && hc_set_entry(s, 1u, v->pitch) && hc_set_entry(s, 2u, v->roll) &&
               hc_set_entry(s, 3u, v->heading),
@@ -340,7 +344,7 @@ static void test_vector(const char *dir, const char *name)
 {
     char path[512];
     snprintf(path, sizeof path, "%s/%s.csv", dir, name);
-    vector_t v;
+    vector_t v = {0};
     CHECK(load_vector(path, &v), "load %s", path);
     if (v.n == 0) {
         return;
@@ -442,8 +446,12 @@ static void test_modes(void)
     CHECK(!hc_set_entry(&s, 3u, -1.0 * k_deg), "heading -1 refused");
     CHECK(s.counters[HC_CNT_ENTRIES_REJECTED] == 2u, "entry rejections counted");
     hc_config_t cfg = s.cfg;
-    cfg.algorithm = 9u;
+        cfg.algorithm = 9u;
     CHECK(!hc_configure(&s, &cfg), "unknown algorithm refused");
+    cfg.algorithm = HC_ALG_SECOND_ORDER;
+    cfg.update_divider = 9u;
+    CHECK(!hc_configure(&s, &cfg), "divider 9 refused");
+    cfg.update_divider = 1u;
     CHECK(s.config_error, "config error flagged");
     cfg.algorithm = HC_ALG_EXACT;
     CHECK(hc_configure(&s, &cfg), "exact accepted");
@@ -461,7 +469,7 @@ static void test_modes(void)
      * net of the earth rate the unit expects, within one count over the observation. */
     const uint16_t zero[3] = {0u, 0u, 0u};
     CHECK(hc_ingest_counts(&s, zero, 0u), "baseline");
-    const double lsb = (double)s.cfg.lsb_rad;
+    const double lsb = s.cfg.lsb_rad;
     const double earth_z = -7.292115e-5 * sin(45.0 * k_deg); /* body Z is down */
     for (uint32_t k = 1; k <= 1000u; k++) {
         const double t = (double)k * 0.01;
@@ -471,9 +479,8 @@ static void test_modes(void)
     }
     CHECK(hc_command(&s, HC_MODE_NAVIGATE, HC_BIAS_EST_BIAS), "NAVIGATE");
     CHECK(s.bias_state == HC_BIAS_STATE_VALID && s.bias_applied, "bias valid");
-    CHECK(fabs((double)s.bias_rad_s[2] - 1e-3) <= lsb / 10.0, "bias z %.9g (bound %.3g)", (double)s.bias_rad_s[2],
-          lsb / 10.0);
-    CHECK(fabs((double)s.bias_rad_s[0]) < 1e-6, "earth rate on X not taken for bias: %.3g", (double)s.bias_rad_s[0]);
+    CHECK(fabs(s.bias_rad_s[2] - 1e-3) <= lsb / 10.0, "bias z %.9g (bound %.3g)", s.bias_rad_s[2], lsb / 10.0);
+    CHECK(fabs(s.bias_rad_s[0]) < 1e-6, "earth rate on X not taken for bias: %.3g", s.bias_rad_s[0]);
     CHECK(hc_command(&s, HC_MODE_STOP, HC_BIAS_EST_BIAS), "STOP from NAVIGATE");
     CHECK(hc_command(&s, HC_MODE_IDLE, 0u), "IDLE");
     CHECK(!s.restarted, "restarted cleared by commands");
@@ -501,14 +508,25 @@ static void test_periodic(void)
 int main(int argc, char **argv)
 {
     if (argc < 2) {
-        fprintf(stderr, "usage: %s VECTOR_DIR [--float]\n", argv[0]);
+        fprintf(stderr, "usage: %s VECTOR_DIR\n", argv[0]);
         return 2;
     }
-    printf("test_hc_core (hc_real_t of %zu bytes)\n", sizeof(hc_real_t));
+        setvbuf(stdout, NULL, _IONBF, 0);
+    printf("test_hc_core\n");
     test_fixed();
     test_frames(argv[1]);
-    test_vector(argv[1], "coning");
-    test_vector(argv[1], "section4");
+    /* Every algorithm in every arithmetic but 24-bit meets the quantisation tolerance of the vectors. */
+    for (uint8_t arith = HC_ARITH_DOUBLE; arith <= HC_ARITH_FIXED32; arith++) {
+        for (uint8_t alg = 0; alg < HC_ALG_COUNT; alg++) {
+            g_arithmetic = arith;
+            g_algorithm = alg;
+            printf(" arithmetic %u, algorithm %u:\n", arith, alg);
+            test_vector(argv[1], "coning");
+            test_vector(argv[1], "section4");
+        }
+    }
+    g_arithmetic = HC_ARITH_DOUBLE;
+    g_algorithm = 0xFFu;
     test_rejections();
     test_modes();
     test_periodic();

@@ -116,8 +116,8 @@ def test_unit_not_set_up_for_the_scenario_is_refused(
     stim = emulator.stimulus(load_scenario("section4", duration_s=1.0))
     link = CanLink(bus)
     runner = Runner(stim, link, Monitor(stim, link))
-    want = {**runner.expected_config(), "ARITHMETIC": 3}  # FIXED24: the unit does not have it
+    want = {**runner.expected_config(), "ALGORITHM": 9}  # the unit has no such algorithm
     monkeypatch.setattr(runner, "expected_config", lambda: want)
-    with pytest.raises(UnitError, match=r"not set up for this scenario: ARITHMETIC 0\.0 \(want 3\)"):
+    with pytest.raises(UnitError, match=r"not set up for this scenario: ALGORITHM 1\.0 \(want 9\)"):
         runner.run()
     assert link.sent["INTEG_COUNTS"] == 0  # refused before any sample was sent

@@ -1,0 +1,342 @@
+/*
+ * hc_attitude.c: attitude update in every algorithm and arithmetic (see hc_attitude.h).
+ */
+#include "hc_attitude.h"
+
+#include <math.h>
+#include <string.h>
+#include <tgmath.h> /* sin(x) follows the type of x in the templates */
+
+static const double k_earth_rate_rad_s = 7.292115e-5;
+
+/* ---------------------------------------------------------------- double and float */
+
+#define T double
+#define ST d
+#define FN(name) name##_d
+#include "hc_att_real.inc"
+#undef T
+#undef ST
+#undef FN
+
+#define T float
+#define ST f
+#define FN(name) name##_f
+#include "hc_att_real.inc"
+#undef T
+#undef ST
+#undef FN
+
+/* ---------------------------------------------------------------- fixed point */
+
+/* floor(v / 2^s), or v / 2^s to nearest (ties up) when rounding; no shift of negative values. */
+static int64_t q_shift(const hc_att_t *a, int64_t v, int s)
+{
+    if (s <= 0) {
+        return v * ((int64_t)1 << -s);
+    }
+    if (s > 62) {
+        return (v < 0) ? -1 : 0;
+    }
+    if (a->cfg.rounding) {
+        v += (int64_t)1 << (s - 1);
+    }
+    return (v >= 0) ? (v >> s) : ~((~v) >> s);
+}
+
+static int64_t q_sat(hc_att_t *a, int64_t v)
+{
+    const int64_t hi = ((int64_t)1 << (a->word_bits - 1u)) - 1;
+    if (v > hi) {
+        a->saturations++;
+        return hi;
+    }
+    if (v < -hi - 1) {
+        a->saturations++;
+        return -hi - 1;
+    }
+    return v;
+}
+
+/* A product sum rounded once into the word: (v / 2^s) in W bits. */
+static int64_t q_round(hc_att_t *a, int64_t v, int s)
+{
+    return q_sat(a, q_shift(a, v, s));
+}
+
+static int fc_of(const hc_att_t *a)
+{
+    return (int)a->word_bits - 2;
+}
+
+static int fd_of(const hc_att_t *a)
+{
+    return (int)a->word_bits + 4;
+}
+
+static int64_t q_from(hc_att_t *a, double x, int frac_bits)
+{
+    return q_sat(a, (int64_t)llround(x * ldexp(1.0, frac_bits)));
+}
+
+static void init_q(hc_att_t *a, const double mat_nb[9])
+{
+    memset(&a->q, 0, sizeof a->q);
+    const int fc = fc_of(a);
+    double e_max = 0.0;
+    for (int i = 0; i < 3; i++) {
+        const double e = fabs(a->earth_rate_n_rad_s[i] * a->period_s);
+        e_max = (e > e_max) ? e : e_max;
+    }
+    int fe = 0;
+    while (fe < 60 && e_max * ldexp(1.0, fe + 1) < ldexp(1.0, fc)) {
+        fe++;
+    }
+    a->fe = (uint8_t)fe;
+    for (int k = 0; k < 9; k++) {
+        a->q.c[k] = q_from(a, mat_nb[k], fc);
+    }
+    for (int i = 0; i < 3; i++) {
+        a->q.e[i] = q_from(a, a->earth_rate_n_rad_s[i] * a->period_s, fe);
+    }
+}
+
+static void cross_q(hc_att_t *a, int64_t out[3], const int64_t u[3], const int64_t v[3], int s)
+{
+    out[0] = q_round(a, u[1] * v[2] - u[2] * v[1], s);
+    out[1] = q_round(a, u[2] * v[0] - u[0] * v[2], s);
+    out[2] = q_round(a, u[0] * v[1] - u[1] * v[0], s);
+}
+
+static void step_q(hc_att_t *a, const double dtheta_rad[3], uint32_t gap)
+{
+    const uint8_t alg = a->cfg.algorithm;
+    const bool coning = alg == HC_ALG_CONING_1_12 || alg == HC_ALG_CONING_TWO_PREVIOUS;
+    const int fc = fc_of(a), fd = fd_of(a), fe = (int)a->fe;
+    const int64_t one = (int64_t)1 << fc;
+    const int64_t d_max = (int64_t)1 << (a->word_bits - 3u); /* +-2^-7 rad */
+    int64_t *c = a->q.c;
+    int64_t d[3];
+    for (int i = 0; i < 3; i++) {
+        const int64_t v = q_from(a, dtheta_rad[i], fd);
+        if (v > d_max || v < -d_max) {
+            a->saturations++;
+        }
+        d[i] = (v > d_max) ? d_max : (v < -d_max) ? -d_max : v;
+    }
+    if (coning) {
+        int64_t t[3];
+        if (a->have_prev >= 1u) {
+            const int64_t k1 = (int64_t)llround(ldexp((alg == HC_ALG_CONING_1_12) ? 1.0 / 12.0 : 7.0 / 60.0, fc));
+            cross_q(a, t, a->q.p1, d, fd);
+            for (int i = 0; i < 3; i++) {
+                a->q.beta[i] += q_round(a, k1 * t[i], fc);
+            }
+        }
+        if (alg == HC_ALG_CONING_TWO_PREVIOUS && a->have_prev >= 2u) {
+            const int64_t k2 = (int64_t)llround(ldexp(1.0 / 60.0, fc));
+            cross_q(a, t, a->q.p2, d, fd);
+            for (int i = 0; i < 3; i++) {
+                a->q.beta[i] -= q_round(a, k2 * t[i], fc);
+            }
+        }
+        cross_q(a, t, a->q.alpha, d, fd + 1); /* alpha x d / 2 */
+        for (int i = 0; i < 3; i++) {
+            a->q.beta[i] += t[i];
+            a->q.p2[i] = a->q.p1[i];
+            a->q.p1[i] = d[i];
+        }
+        a->have_prev = (uint8_t)((a->have_prev < 2u) ? a->have_prev + 1u : 2u);
+    }
+    for (int i = 0; i < 3; i++) {
+        a->q.alpha[i] += d[i];
+    }
+    a->minor_gaps += gap;
+    a->minor_count++;
+    if (a->minor_count < a->cfg.update_divider) {
+        return;
+    }
+
+    const int64_t g = (int64_t)a->minor_gaps;
+    int64_t phi[3];
+    for (int i = 0; i < 3; i++) {
+        phi[i] = a->q.alpha[i] + (coning ? a->q.beta[i] : 0);
+    }
+    if (!coning && alg != HC_ALG_INERTIAL_APPENDIX_B) {
+        for (int i = 0; i < 3; i++) {
+            const int64_t eb = q_round(a, c[i] * a->q.e[0] + c[3 + i] * a->q.e[1] + c[6 + i] * a->q.e[2], fc + fe - fd);
+            phi[i] -= eb * g;
+        }
+    }
+    /* W in Q1.(W-2), W^2 from it */
+    int64_t w[3];
+    for (int i = 0; i < 3; i++) {
+        w[i] = q_round(a, phi[i], fd - fc);
+    }
+    const int64_t wm[9] = {0, -w[2], w[1], w[2], 0, -w[0], -w[1], w[0], 0};
+    const int64_t xx = w[0] * w[0], yy = w[1] * w[1], zz = w[2] * w[2];
+    const int64_t w2[9] = {-(yy + zz), w[0] * w[1], w[0] * w[2], w[0] * w[1], -(xx + zz), w[1] * w[2],
+                           w[0] * w[2], w[1] * w[2], -(xx + yy)}; /* 2 fc fraction bits */
+    int64_t p[9];
+    if (alg == HC_ALG_FIRST_ORDER) {
+        memcpy(p, wm, sizeof p);
+    } else if (alg == HC_ALG_SECOND_ORDER || alg == HC_ALG_INERTIAL_APPENDIX_B) {
+        for (int k = 0; k < 9; k++) {
+            p[k] = wm[k] + q_round(a, w2[k], fc + 1);
+        }
+    } else { /* exact: S and Q by their series in b^2 (|b| < 2^-4 here) */
+        const int64_t b2 = q_round(a, xx + yy + zz, fc);
+        const int64_t b4 = q_round(a, b2 * b2, fc);
+        const int64_t c6 = llround(ldexp(1.0 / 6.0, fc)), c120 = llround(ldexp(1.0 / 120.0, fc));
+        const int64_t c24 = llround(ldexp(1.0 / 24.0, fc)), c720 = llround(ldexp(1.0 / 720.0, fc));
+        const int64_t s = one - q_round(a, b2 * c6, fc) + q_round(a, b4 * c120, fc);
+        const int64_t q = one / 2 - q_round(a, b2 * c24, fc) + q_round(a, b4 * c720, fc);
+        for (int k = 0; k < 9; k++) {
+            p[k] = q_round(a, s * wm[k], fc) + q_round(a, q * q_round(a, w2[k], fc), fc);
+        }
+    }
+    int64_t t[9];
+    for (int i = 0; i < 3; i++) {
+        for (int j = 0; j < 3; j++) {
+            t[3 * i + j] = q_round(a, c[3 * i] * p[j] + c[3 * i + 1] * p[3 + j] + c[3 * i + 2] * p[6 + j], fc);
+        }
+    }
+    for (int k = 0; k < 9; k++) {
+        c[k] = q_sat(a, c[k] + t[k]);
+    }
+    if (coning) { /* NAV turns by eps = e g: C <- C + M C g + M^2 C g^2 / 2, M = -[e x] */
+        const int64_t *e = a->q.e;
+        const int64_t m[9] = {0, e[2], -e[1], -e[2], 0, e[0], e[1], -e[0], 0};
+        int64_t t1[9], t2[9];
+        for (int i = 0; i < 3; i++) {
+            for (int j = 0; j < 3; j++) {
+                t1[3 * i + j] = q_round(a, m[3 * i] * c[j] + m[3 * i + 1] * c[3 + j] + m[3 * i + 2] * c[6 + j], fe);
+            }
+        }
+        for (int i = 0; i < 3; i++) {
+            for (int j = 0; j < 3; j++) {
+                t2[3 * i + j] =
+                    q_round(a, m[3 * i] * t1[j] + m[3 * i + 1] * t1[3 + j] + m[3 * i + 2] * t1[6 + j], fe + 1);
+            }
+        }
+        for (int k = 0; k < 9; k++) {
+            c[k] = q_sat(a, c[k] + g * t1[k] + g * g * t2[k]);
+        }
+    }
+    if (a->cfg.orthonormalize) {
+        int64_t e[9];
+        for (int i = 0; i < 3; i++) {
+            for (int j = 0; j < 3; j++) {
+                e[3 * i + j] = q_round(a, c[3 * i] * c[3 * j] + c[3 * i + 1] * c[3 * j + 1] + c[3 * i + 2] * c[3 * j + 2],
+                                       fc) -
+                               ((i == j) ? one : 0);
+            }
+        }
+        for (int i = 0; i < 3; i++) {
+            for (int j = 0; j < 3; j++) {
+                t[3 * i + j] = q_round(a, e[3 * i] * c[j] + e[3 * i + 1] * c[3 + j] + e[3 * i + 2] * c[6 + j], fc + 1);
+            }
+        }
+        for (int k = 0; k < 9; k++) {
+            c[k] = q_sat(a, c[k] - t[k]);
+        }
+    }
+    memset(a->q.alpha, 0, sizeof a->q.alpha);
+    memset(a->q.beta, 0, sizeof a->q.beta);
+    a->minor_gaps = 0u;
+    a->minor_count = 0u;
+}
+
+static void matrix_q(const hc_att_t *a, double mat_nb[9])
+{
+    for (int k = 0; k < 9; k++) {
+        mat_nb[k] = ldexp((double)a->q.c[k], -fc_of(a));
+    }
+}
+
+/* ---------------------------------------------------------------- dispatch */
+
+bool hc_att_supported(const hc_config_t *cfg)
+{
+    return cfg->algorithm < HC_ALG_COUNT && cfg->arithmetic < HC_ARITH_COUNT && cfg->rounding <= 1u &&
+           cfg->orthonormalize <= 1u && cfg->update_divider >= 1u && cfg->update_divider <= 8u &&
+           cfg->sample_period_us >= 100u && cfg->sample_period_us <= 1000000u && cfg->lsb_rad > 0.0;
+}
+
+void hc_att_init(hc_att_t *a, const hc_config_t *cfg, const double mat_nb[9], const double earth_rate_n_rad_s[3],
+                 double lat_rad)
+{
+    memset(a, 0, sizeof *a);
+    a->cfg = *cfg;
+    a->period_s = (double)cfg->sample_period_us * 1e-6;
+    memcpy(a->earth_rate_n_rad_s, earth_rate_n_rad_s, sizeof a->earth_rate_n_rad_s);
+    a->lat_rad = lat_rad;
+    a->word_bits = (cfg->arithmetic == HC_ARITH_FIXED24) ? 24u : 32u;
+    switch ((hc_arithmetic_t)cfg->arithmetic) {
+    case HC_ARITH_FLOAT: init_f(a, mat_nb); break;
+    case HC_ARITH_FIXED32:
+    case HC_ARITH_FIXED24: init_q(a, mat_nb); break;
+    case HC_ARITH_DOUBLE:
+    case HC_ARITH_COUNT:
+    default: init_d(a, mat_nb); break;
+    }
+}
+
+void hc_att_step(hc_att_t *a, const double dtheta_rad[3], uint32_t gap)
+{
+    a->t_nav_s += (double)gap * a->period_s;
+    switch ((hc_arithmetic_t)a->cfg.arithmetic) {
+    case HC_ARITH_FLOAT: step_f(a, dtheta_rad, gap); break;
+    case HC_ARITH_FIXED32:
+    case HC_ARITH_FIXED24: step_q(a, dtheta_rad, gap); break;
+    case HC_ARITH_DOUBLE:
+    case HC_ARITH_COUNT:
+    default: step_d(a, dtheta_rad, gap); break;
+    }
+}
+
+/* Appendix B: NAV at time t relative to the inertial frame NAV was at t = 0: the report's
+ * +L about Y, +Omega t about the new X, -L about the new Y, composed as R = Ry(L) Rx(-Omega t) Ry(-L)
+ * (a rotation by -Omega t about the earth's axis, which is Ry(L) e_x in NAV). */
+static void inertial_to_nav(const hc_att_t *a, double r[9])
+{
+    const double cl = cos(a->lat_rad), sl = sin(a->lat_rad);
+    const double w = -k_earth_rate_rad_s * a->t_nav_s;
+    const double cw = cos(w), sw = sin(w);
+    const double ry[9] = {cl, 0.0, sl, 0.0, 1.0, 0.0, -sl, 0.0, cl};
+    const double rx[9] = {1.0, 0.0, 0.0, 0.0, cw, -sw, 0.0, sw, cw};
+    const double ryt[9] = {cl, 0.0, -sl, 0.0, 1.0, 0.0, sl, 0.0, cl};
+    double t[9];
+    for (int i = 0; i < 3; i++) {
+        for (int j = 0; j < 3; j++) {
+            t[3 * i + j] = ry[3 * i] * rx[j] + ry[3 * i + 1] * rx[3 + j] + ry[3 * i + 2] * rx[6 + j];
+        }
+    }
+    for (int i = 0; i < 3; i++) {
+        for (int j = 0; j < 3; j++) {
+            r[3 * i + j] = t[3 * i] * ryt[j] + t[3 * i + 1] * ryt[3 + j] + t[3 * i + 2] * ryt[6 + j];
+        }
+    }
+}
+
+void hc_att_matrix(const hc_att_t *a, double mat_nb[9])
+{
+    switch ((hc_arithmetic_t)a->cfg.arithmetic) {
+    case HC_ARITH_FLOAT: matrix_f(a, mat_nb); break;
+    case HC_ARITH_FIXED32:
+    case HC_ARITH_FIXED24: matrix_q(a, mat_nb); break;
+    case HC_ARITH_DOUBLE:
+    case HC_ARITH_COUNT:
+    default: matrix_d(a, mat_nb); break;
+    }
+    if (a->cfg.algorithm == HC_ALG_INERTIAL_APPENDIX_B) {
+        double r[9], m[9];
+        inertial_to_nav(a, r);
+        memcpy(m, mat_nb, sizeof m);
+        for (int i = 0; i < 3; i++) {
+            for (int j = 0; j < 3; j++) {
+                mat_nb[3 * i + j] = r[3 * i] * m[j] + r[3 * i + 1] * m[3 + j] + r[3 * i + 2] * m[6 + j];
+            }
+        }
+    }
+}
