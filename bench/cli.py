@@ -213,8 +213,8 @@ def cmd_review(args: argparse.Namespace) -> int:
 def cmd_perf(args: argparse.Namespace) -> int:
     from bench import perf
 
-    rows = perf.run(args.what)
-    print(perf.table(rows))
+    text, rows = perf.report(args.what)
+    print(text)
     if args.json:
         write_json(Path(args.json), rows)
     return 0
@@ -263,7 +263,7 @@ def parser() -> argparse.ArgumentParser:
     v.set_defaults(func=cmd_review)
 
     f = sub.add_parser("perf", help="benchmarks")
-    f.add_argument("what", choices=("loop", "truth", "all"), nargs="?", default="all")
+    f.add_argument("what", choices=("coning", "loop", "truth", "all"), nargs="?", default="all")
     f.add_argument("--json", default=None)
     f.set_defaults(func=cmd_perf)
 

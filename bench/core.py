@@ -144,12 +144,14 @@ class Core:
         d = np.ascontiguousarray(dtheta_rad, dtype=np.float64)
         return bool(self._lib.hc_ingest_angles(self._state, _ptr(d, ctypes.c_double), gap))
 
-    def run_angles(self, dtheta_rad: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-        """Feed exact increments (n, 3) one sample each; returns the matrices after each, (n, 3, 3)."""
+    def run_angles(self, dtheta_rad: npt.NDArray[np.float64], with_matrices: bool = True) -> npt.NDArray[np.float64]:
+        """Feed exact increments (n, 3) one sample each; returns the matrices after each, (n, 3, 3)
+        (an empty array without ``with_matrices``, for timing the update alone)."""
         d = np.ascontiguousarray(dtheta_rad, dtype=np.float64)
         n = d.shape[0]
-        mats = np.empty((n, 3, 3), dtype=np.float64)
-        done = self._lib.hc_run_angles(self._state, n, _ptr(d, ctypes.c_double), _ptr(mats, ctypes.c_double))
+        mats = np.empty((n, 3, 3) if with_matrices else (0, 3, 3), dtype=np.float64)
+        out = _ptr(mats, ctypes.c_double) if with_matrices else None
+        done = self._lib.hc_run_angles(self._state, n, _ptr(d, ctypes.c_double), out)
         if done != n:
             raise UnitError(f"the core took {done} of {n} increments (not in NAVIGATE?)")
         return mats

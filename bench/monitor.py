@@ -35,6 +35,7 @@ class UnitReport:
     det_minus_one: float = math.nan
     ortho_error: float = math.nan
     bias_deg_h: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    bias_rate_deg_h2: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     bias_state: int | None = None
     config: dict[str, float] | None = None
     config_reports: int = 0
@@ -133,6 +134,8 @@ class Monitor(can.Listener):
             self._set_mode(int(s["MODE"]), d.t_s)
         elif d.name == "HC_BIAS":
             u.bias_deg_h = (s["BIAS_X"], s["BIAS_Y"], s["BIAS_Z"])
+        elif d.name == "HC_BIAS_RATE":
+            u.bias_rate_deg_h2 = (s["RATE_X"], s["RATE_Y"], s["RATE_Z"])
         elif d.name == "HC_COUNTERS":
             cid = int(s["COUNTER_ID"])
             u.counters[self._counter_names.get(cid, f"ID_{cid}").lower()] = int(s["COUNTER_VALUE"])
@@ -207,6 +210,7 @@ class Monitor(can.Listener):
             "drift_deg_h": drift,
             "det_minus_one": self.unit.det_minus_one,
             "bias_deg_h": list(self.unit.bias_deg_h),
+            "bias_rate_deg_h2": list(self.unit.bias_rate_deg_h2),
             "latency_ms": {"p50": pct(50), "p95": pct(95), "p99": pct(99), "max": pct(100)},
         }
         summary["failures"] = self.judge(summary, bench_injected or {})

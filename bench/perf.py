@@ -1,5 +1,11 @@
 """Benchmarks (``bench perf``, run by ``make bench``); never timed unit tests.
 
+* ``coning``: for each update algorithm x arithmetic (and the two-speed and
+  orthonormalised variants), the heading drift under classic coning (3 deg
+  half-angle, 1.5 s period, 100 Hz, exact angle increments, whole cone periods,
+  45 deg latitude with earth rate; truth in closed form, SPEC 3) and the cost of
+  one update in ns.
+
 * ``loop``: lockstep throughput, samples per second, of the C core driven
   in-process by the batch API, and of the whole frame loop (DBC encode, python-can
   virtual bus, the C core behind it, decode, monitor).
@@ -8,6 +14,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -84,6 +91,158 @@ def _truth() -> dict[str, Any]:
     }
 
 
+CONING_HALF_ANGLE_DEG = 3.0
+CONING_PERIOD_S = 1.5
+CONING_SAMPLE_S = 0.01
+CONING_PERIODS = 400  # 600 s
+CONING_LATITUDE_DEG = 45.0
+
+#: The bars of the heading-computer issue: (label, predicate over rows, limit text).
+ALGORITHMS = ("first_order", "second_order", "exact", "coning_1_12", "coning_two_previous", "inertial_appendix_b")
+ARITHMETICS = ("double", "float", "fixed32", "fixed24")
+
+
+def coning_stimulus() -> tuple[Any, int]:
+    b_rad_s = 2.0 * math.pi / CONING_PERIOD_S
+    a_rad_s = math.radians(CONING_HALF_ANGLE_DEG) * b_rad_s
+    per_period = round(CONING_PERIOD_S / CONING_SAMPLE_S)
+    n = CONING_PERIODS * per_period
+    return truth.coning_truth(a_rad_s, b_rad_s, CONING_LATITUDE_DEG, CONING_SAMPLE_S, n), per_period
+
+
+def coning_drift(
+    tr: Any,
+    per_period: int,
+    algorithm: str,
+    arithmetic: str,
+    rounding: str = "nearest",
+    update_divider: int = 1,
+    orthonormalize: bool = False,
+    timed: bool = True,
+) -> dict[str, Any]:
+    """Heading drift (deg/h, least squares over whole cone periods) of one configuration."""
+    from bench import dbc
+
+    def unit() -> core.Core:
+        c = core.Core()
+        ok = c.configure(
+            round(CONING_SAMPLE_S * 1e6),
+            math.radians(0.06),
+            dbc.choice_value("HC_CONFIG", "ALGORITHM", algorithm),
+            dbc.choice_value("HC_CONFIG", "ARITHMETIC", arithmetic),
+            dbc.choice_value("HC_CONFIG", "ROUNDING", rounding),
+            int(orthonormalize),
+            update_divider,
+        )
+        assert ok, (algorithm, arithmetic)
+        for item, deg in enumerate((CONING_LATITUDE_DEG, 0.0, 0.0, 0.0)):
+            c.set_entry(item, math.radians(deg))
+        c.command(1)
+        c.command(2)
+        return c
+
+    mats = unit().run_angles(tr.increment_rad)
+    n = tr.increment_rad.shape[0]
+    ns = math.nan
+    if timed:
+        best = math.inf
+        for _ in range(3):
+            c = unit()
+            t0 = time.perf_counter()
+            c.run_angles(tr.increment_rad, with_matrices=False)
+            best = min(best, time.perf_counter() - t0)
+        ns = best / n * 1e9
+    heading = np.degrees(np.arctan2(mats[:, 1, 0], mats[:, 0, 0]))
+    err = (heading - np.degrees(tr.heading_rad[1:]) + 180.0) % 360.0 - 180.0
+    step = math.lcm(per_period, update_divider)
+    k = np.arange(step, n + 1, step)
+    drift = float(np.polyfit(tr.t_s[k] / 3600.0, err[k - 1], 1)[0])
+    return {
+        "algorithm": algorithm,
+        "arithmetic": arithmetic,
+        "rounding": rounding,
+        "update_divider": update_divider,
+        "orthonormalize": orthonormalize,
+        "drift_deg_h": drift,
+        "det_minus_one": float(np.linalg.det(mats[-1]) - 1.0),
+        "ns_per_update": ns,
+    }
+
+
+def coning_rows() -> list[dict[str, Any]]:
+    tr, per_period = coning_stimulus()
+    rows = []
+    for arith in ARITHMETICS:
+        roundings = ("nearest", "truncate") if arith.startswith("fixed") else ("nearest",)
+        for alg in ALGORITHMS:
+            for rnd in roundings:
+                rows.append(coning_drift(tr, per_period, alg, arith, rnd))
+        if arith != "double":
+            for alg in ("coning_1_12", "coning_two_previous"):
+                for div in (2, 4, 8):
+                    for ortho in (False, True):
+                        rows.append(coning_drift(tr, per_period, alg, arith, "nearest", div, ortho))
+    return rows
+
+
+def coning_bars(rows: list[dict[str, Any]]) -> list[tuple[str, float, str, bool]]:
+    """(bar, measured, limit, met) for the issue's bars."""
+
+    def best(arith: str, two_speed: bool = False) -> float:
+        vals = [
+            abs(r["drift_deg_h"])
+            for r in rows
+            if r["arithmetic"] == arith and (not two_speed or r["update_divider"] > 1)
+        ]
+        return float(min(vals))
+
+    def one(alg: str) -> float:
+        return float(next(r["drift_deg_h"] for r in rows if r["algorithm"] == alg and r["arithmetic"] == "double"))
+
+    second = one("second_order")
+    return [
+        ("second order, double: 0.34 +/- 5 %", second, "0.323..0.357", 0.323 <= second <= 0.357),
+        (
+            "exact + 1/12 previous-sample term, double",
+            abs(one("coning_1_12")),
+            "<= 2e-4",
+            abs(one("coning_1_12")) <= 2e-4,
+        ),
+        (
+            "two-previous-sample coning term, double",
+            abs(one("coning_two_previous")),
+            "<= 1e-6",
+            abs(one("coning_two_previous")) <= 1e-6,
+        ),
+        ("best two-speed variant, float", best("float", True), "<= 1e-3", best("float", True) <= 1e-3),
+        ("best two-speed variant, fixed32", best("fixed32", True), "<= 1e-3", best("fixed32", True) <= 1e-3),
+        ("best variant, fixed24", best("fixed24"), "<= 0.6", best("fixed24") <= 0.6),
+    ]
+
+
+def coning_table(rows: list[dict[str, Any]]) -> str:
+    head = (
+        f"{'algorithm':<22}{'arithmetic':<10}{'rounding':<10}{'N':>2}{'ortho':>6}{'drift deg/h':>14}"
+        f"{'det(C)-1':>11}{'ns/update':>11}"
+    )
+    lines = [
+        f"classic coning: {CONING_HALF_ANGLE_DEG} deg half-angle, {CONING_PERIOD_S} s period, "
+        f"{1 / CONING_SAMPLE_S:.0f} Hz, {CONING_PERIODS} periods, latitude {CONING_LATITUDE_DEG} deg, "
+        "exact increments",
+        head,
+    ]
+    for r in rows:
+        lines.append(
+            f"{r['algorithm']:<22}{r['arithmetic']:<10}{r['rounding']:<10}{r['update_divider']:>2}"
+            f"{'yes' if r['orthonormalize'] else '':>6}{r['drift_deg_h']:>+14.3e}{r['det_minus_one']:>+11.1e}"
+            f"{r['ns_per_update']:>11.0f}"
+        )
+    lines.append("bars:")
+    for label, value, limit, ok in coning_bars(rows):
+        lines.append(f"  {'met ' if ok else 'MISSED'} {label}: {value:.3e} deg/h ({limit})")
+    return "\n".join(lines)
+
+
 def run(what: str) -> list[dict[str, Any]]:
     rows = []
     if what in ("loop", "all"):
@@ -91,6 +250,20 @@ def run(what: str) -> list[dict[str, Any]]:
     if what in ("truth", "all"):
         rows.append(_truth())
     return rows
+
+
+def report(what: str) -> tuple[str, list[dict[str, Any]]]:
+    """(printable text, rows) of the benchmarks named by ``what`` (loop, truth, coning, all)."""
+    texts, rows = [], []
+    if what in ("coning", "all"):
+        coning = coning_rows()
+        texts.append(coning_table(coning))
+        rows += coning
+    if what in ("loop", "truth", "all"):
+        other = run(what)
+        texts.append(table(other))
+        rows += other
+    return "\n\n".join(texts), rows
 
 
 def table(rows: list[dict[str, Any]]) -> str:

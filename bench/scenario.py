@@ -26,7 +26,7 @@ AXES = ("x", "y", "z")
 ALGORITHMS = ("first_order", "second_order", "exact", "coning_1_12", "coning_two_previous", "inertial_appendix_b")
 ARITHMETICS = ("double", "float", "fixed32", "fixed24")
 ROUNDINGS = ("truncate", "nearest")
-BIAS_ESTIMATIONS = ("none", "bias")
+BIAS_ESTIMATIONS = ("none", "bias", "bias_and_rate")
 
 
 @dataclass(frozen=True)
@@ -302,7 +302,7 @@ def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = 
         align_s=align_s,
         bias_estimation=bias_estimation,
         algorithm=algorithm,
-                arithmetic=arithmetic,
+        arithmetic=arithmetic,
         lsb_deg=lsb_deg,
         rounding=rounding,
         orthonormalize=orthonormalize,

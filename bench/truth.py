@@ -115,34 +115,132 @@ class Truth:
         return attitude_angles(self.mat_nb)[0]
 
 
+Quat = tuple[FloatArray, FloatArray, FloatArray, FloatArray]  # (w, x, y, z) component arrays
+
+
+def _qmul_soa(a: Quat, b: Quat) -> Quat:
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    )
+
+
+def _prefix_soa(q: Quat) -> Quat:
+    p = [c.copy() for c in q]
+    d, n = 1, len(p[0])
+    while d < n:
+        new = _qmul_soa((p[0][:-d], p[1][:-d], p[2][:-d], p[3][:-d]), (p[0][d:], p[1][d:], p[2][d:], p[3][d:]))
+        for c, v in zip(p, new, strict=True):
+            c[d:] = v
+        d *= 2
+    return p[0], p[1], p[2], p[3]
+
+
+def _rotate_inverse_soa(q: Quat, v: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Body components q* v q of the NAV vector v."""
+    w, ux, uy, uz = q[0], -q[1], -q[2], -q[3]
+    tx, ty, tz = 2.0 * (uy * v[2] - uz * v[1]), 2.0 * (uz * v[0] - ux * v[2]), 2.0 * (ux * v[1] - uy * v[0])
+    return (
+        v[0] + w * tx + (uy * tz - uz * ty),
+        v[1] + w * ty + (uz * tx - ux * tz),
+        v[2] + w * tz + (ux * ty - uy * tx),
+    )
+
+
 def propagate(scn: Scenario, n_samples: int | None = None) -> Truth:
-    """Truth for ``n_samples`` samples (default: the whole scenario)."""
+    """Truth for ``n_samples`` samples (default: the whole scenario).
+
+    The m substep rotations of each sample are composed within the sample (m
+    vectorised products), the samples by the parallel prefix product; the
+    earth-rate integral of each sample is Simpson's rule on its start, middle
+    and end attitudes (m is even, so the middle is a substep boundary).
+    """
     n = scn.n_samples if n_samples is None else n_samples
     period = scn.sample_period_s
-    m = max(1, math.ceil(period / MAX_SUBSTEP_S - 1e-9))
+    m = max(2, 2 * math.ceil(period / MAX_SUBSTEP_S / 2 - 1e-9))
     h = period / m
-    j = np.arange(n * m, dtype=np.float64)
     c = math.sqrt(3.0) / 6.0
+    s3 = math.sqrt(3.0) / 12.0 * h * h
+    j = np.arange(n * m, dtype=np.float64).reshape(n, m).T.copy()  # (m, n): substep i of every sample
     w1 = motion.body_rate_rad_s(scn, (j + 0.5 - c) * h)
     w2 = motion.body_rate_rad_s(scn, (j + 0.5 + c) * h)
-    phi = 0.5 * h * (w1 + w2) + (math.sqrt(3.0) / 12.0) * h * h * np.cross(w1, w2)
+    del j
+    ph = [0.5 * h * (w1[..., i] + w2[..., i]) for i in range(3)]
+    ph[0] += s3 * (w1[..., 1] * w2[..., 2] - w1[..., 2] * w2[..., 1])
+    ph[1] += s3 * (w1[..., 2] * w2[..., 0] - w1[..., 0] * w2[..., 2])
+    ph[2] += s3 * (w1[..., 0] * w2[..., 1] - w1[..., 1] * w2[..., 0])
     del w1, w2
+    ang = np.sqrt(ph[0] ** 2 + ph[1] ** 2 + ph[2] ** 2)
+    small = ang < 1e-8
+    k = np.where(small, 0.5 - ang**2 / 48.0, np.sin(0.5 * ang) / np.where(small, 1.0, ang))
+    dq = (np.cos(0.5 * ang), ph[0] * k, ph[1] * k, ph[2] * k)  # each (m, n)
+    del ph, ang, k, small
+    part: Quat = (dq[0][0], dq[1][0], dq[2][0], dq[3][0])
+    mid: Quat = part
+    for i in range(1, m):
+        part = _qmul_soa(part, (dq[0][i], dq[1][i], dq[2][i], dq[3][i]))
+        if i == m // 2 - 1:
+            mid = part
+    del dq
     q0 = euler_to_quat(scn.heading_deg * RAD_PER_DEG, scn.pitch_deg * RAD_PER_DEG, scn.roll_deg * RAD_PER_DEG)
-    q_sub = np.empty((n * m + 1, 4))
-    q_sub[0] = q0
-    q_sub[1:] = qmul(q0, prefix_product(rotvec_to_quat(phi)))
-    del phi
-    q_sub /= np.linalg.norm(q_sub, axis=1, keepdims=True)
+    q0s: Quat = (np.array([q0[0]]), np.array([q0[1]]), np.array([q0[2]]), np.array([q0[3]]))
+    steps = _prefix_soa(part)
+    ends = _qmul_soa(q0s, steps)
+    qs = [np.concatenate(([q0[i]], ends[i])) for i in range(4)]
+    norm = np.sqrt(qs[0] ** 2 + qs[1] ** 2 + qs[2] ** 2 + qs[3] ** 2)
+    q = np.stack([c_ / norm for c_ in qs], axis=1)
+    starts: Quat = (q[:-1, 0], q[:-1, 1], q[:-1, 2], q[:-1, 3])
+    mids = _qmul_soa(starts, mid)
 
-    # Earth rate in body axes at every substep boundary: C^T Omega_n, trapezoid per substep.
     omega_n = earth_rate_n_rad_s(scn.latitude_deg)
-    mats_sub = quat_to_mat(q_sub)
-    earth_b = np.einsum("kij,i->kj", mats_sub, omega_n)
-    earth_sub = 0.5 * h * (earth_b[:-1] + earth_b[1:])
-    earth_inc = earth_sub.reshape(n, m, 3).sum(axis=1)
+    e0 = _rotate_inverse_soa(starts, omega_n)
+    em = _rotate_inverse_soa(mids, omega_n)
+    e1 = _rotate_inverse_soa((q[1:, 0], q[1:, 1], q[1:, 2], q[1:, 3]), omega_n)
+    earth_inc = np.column_stack([period / 6.0 * (e0[i] + 4.0 * em[i] + e1[i]) for i in range(3)])
 
     t = np.arange(n + 1, dtype=np.float64) * period
     angles = motion.body_angle_rad(scn, t)
     increment = np.diff(angles, axis=0) + earth_inc
-    q = q_sub[::m]
-    return Truth(t_s=t, quat_nb=q, mat_nb=mats_sub[::m].copy(), increment_rad=increment)
+    return Truth(t_s=t, quat_nb=q, mat_nb=quat_to_mat(q), increment_rad=increment)
+
+
+def coning_matrix(a_rad_s: float, b_rad_s: float, t_s: FloatArray) -> FloatArray:
+    """Closed-form attitude (SPEC 3) for body rates (A sin Bt, A cos Bt, 0) from C = I, (n, 3, 3).
+
+    In a frame turning at B about body Z the rate is the constant (0, A, 0), so
+    C(t) = exp(t [(0, A, -B) x]) Rz(B t) (Rodrigues for the exponential).
+    """
+    t = np.asarray(t_s, dtype=np.float64)
+    axis = np.array([0.0, a_rad_s, -b_rad_s])
+    rate = float(np.linalg.norm(axis))
+    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]]) / rate
+    s, c = np.sin(rate * t), np.cos(rate * t)
+    f = np.eye(3) + s[:, None, None] * k + (1.0 - c)[:, None, None] * (k @ k)
+    cb, sb = np.cos(b_rad_s * t), np.sin(b_rad_s * t)
+    rz = np.zeros((len(t), 3, 3))
+    rz[:, 0, 0], rz[:, 0, 1], rz[:, 1, 0], rz[:, 1, 1], rz[:, 2, 2] = cb, -sb, sb, cb, 1.0
+    return np.asarray(f @ rz, dtype=np.float64)
+
+
+def coning_truth(a_rad_s: float, b_rad_s: float, latitude_deg: float, period_s: float, n: int) -> Truth:
+    """Closed-form truth and exact sensed increments for SPEC 3's coning, with earth rate.
+
+    The body-rate part of each increment is closed form; the earth-rate part,
+    the integral of C(t)^T Omega_n, is an 8-point Gauss-Legendre rule per sample.
+    """
+    t = np.arange(n + 1, dtype=np.float64) * period_s
+    mats = coning_matrix(a_rad_s, b_rad_s, t)
+    r = a_rad_s / b_rad_s
+    body = np.column_stack((r * (1.0 - np.cos(b_rad_s * t)), r * np.sin(b_rad_s * t), np.zeros_like(t)))
+    nodes, weights = np.polynomial.legendre.leggauss(8)
+    omega_n = earth_rate_n_rad_s(latitude_deg)
+    earth = np.zeros((n, 3))
+    for x, w in zip(nodes, weights, strict=True):
+        tq = t[:-1] + 0.5 * period_s * (x + 1.0)
+        earth += 0.5 * period_s * w * np.einsum("kij,i->kj", coning_matrix(a_rad_s, b_rad_s, tq), omega_n)
+    quat = np.zeros((n + 1, 4))  # not needed by the coning studies
+    return Truth(t_s=t, quat_nb=quat, mat_nb=mats, increment_rad=np.diff(body, axis=0) + earth)

@@ -11,16 +11,16 @@ static const double k_earth_rate_rad_s = 7.292115e-5;
 
 /* ---------------------------------------------------------------- double and float */
 
-#define T double
-#define ST d
+#define T        double
+#define ST       d
 #define FN(name) name##_d
 #include "hc_att_real.inc"
 #undef T
 #undef ST
 #undef FN
 
-#define T float
-#define ST f
+#define T        float
+#define ST       f
 #define FN(name) name##_f
 #include "hc_att_real.inc"
 #undef T
@@ -175,8 +175,8 @@ static void step_q(hc_att_t *a, const double dtheta_rad[3], uint32_t gap)
     }
     const int64_t wm[9] = {0, -w[2], w[1], w[2], 0, -w[0], -w[1], w[0], 0};
     const int64_t xx = w[0] * w[0], yy = w[1] * w[1], zz = w[2] * w[2];
-    const int64_t w2[9] = {-(yy + zz), w[0] * w[1], w[0] * w[2], w[0] * w[1], -(xx + zz), w[1] * w[2],
-                           w[0] * w[2], w[1] * w[2], -(xx + yy)}; /* 2 fc fraction bits */
+    const int64_t w2[9] = {-(yy + zz),  w[0] * w[1], w[0] * w[2], w[0] * w[1], -(xx + zz),
+                           w[1] * w[2], w[0] * w[2], w[1] * w[2], -(xx + yy)}; /* 2 fc fraction bits */
     int64_t p[9];
     if (alg == HC_ALG_FIRST_ORDER) {
         memcpy(p, wm, sizeof p);
@@ -227,9 +227,9 @@ static void step_q(hc_att_t *a, const double dtheta_rad[3], uint32_t gap)
         int64_t e[9];
         for (int i = 0; i < 3; i++) {
             for (int j = 0; j < 3; j++) {
-                e[3 * i + j] = q_round(a, c[3 * i] * c[3 * j] + c[3 * i + 1] * c[3 * j + 1] + c[3 * i + 2] * c[3 * j + 2],
-                                       fc) -
-                               ((i == j) ? one : 0);
+                e[3 * i + j] =
+                    q_round(a, c[3 * i] * c[3 * j] + c[3 * i + 1] * c[3 * j + 1] + c[3 * i + 2] * c[3 * j + 2], fc) -
+                    ((i == j) ? one : 0);
             }
         }
         for (int i = 0; i < 3; i++) {

@@ -89,7 +89,7 @@ typedef struct {
     double period_s;
     double earth_rate_n_rad_s[3];
     double lat_rad;
-    double t_nav_s; /* time since the matrix was built (Appendix B output rotation) */
+    double t_nav_s;      /* time since the matrix was built (Appendix B output rotation) */
     uint32_t minor_gaps; /* sample periods summed since the last matrix update */
     uint8_t minor_count; /* samples summed since the last matrix update */
     uint8_t have_prev;   /* previous increments known: 0, 1 or 2 */

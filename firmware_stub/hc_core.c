@@ -13,8 +13,8 @@
 static const double k_pi = 3.14159265358979323846;
 static const double k_earth_rate_rad_s = 7.292115e-5; /* SPEC 2 */
 static const double k_rad_to_deg = 180.0 / 3.14159265358979323846;
-static const double k_deg_per_raw_entry = 1e-7;                /* ALIGN_ENTRY, HC_CONFIG INTEG_LSB */
-static const double k_deg_h_per_raw_bias = 0.001;              /* HC_BIAS */
+static const double k_deg_per_raw_entry = 1e-7;               /* ALIGN_ENTRY, HC_CONFIG INTEG_LSB */
+static const double k_deg_h_per_raw_bias = 0.001;             /* HC_BIAS */
 static const double k_deg_per_raw_tilt = 360.0 / 536870912.0; /* 2^-29 turn */
 
 /* ---------------------------------------------------------------- helpers */
@@ -61,7 +61,8 @@ static void earth_rate_body(const hc_state_t *s, double out[3])
     double m[9];
     hc_att_matrix(&s->att, m);
     for (int i = 0; i < 3; i++) {
-        out[i] = m[i] * s->earth_rate_n_rad_s[0] + m[3 + i] * s->earth_rate_n_rad_s[1] + m[6 + i] * s->earth_rate_n_rad_s[2];
+        out[i] =
+            m[i] * s->earth_rate_n_rad_s[0] + m[3 + i] * s->earth_rate_n_rad_s[1] + m[6 + i] * s->earth_rate_n_rad_s[2];
     }
 }
 
@@ -101,7 +102,7 @@ void hc_init(hc_state_t *s, hc_us_t now_us)
     s->cfg.orthonormalize = 0u;
     s->cfg.update_divider = 1u;
     s->mode = HC_MODE_IDLE;
-        s->restarted = true;
+    s->restarted = true;
     const double identity[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
     const double no_earth[3] = {0.0, 0.0, 0.0};
     hc_att_init(&s->att, &s->cfg, identity, no_earth, 0.0);
@@ -114,7 +115,7 @@ void hc_init(hc_state_t *s, hc_us_t now_us)
 
 bool hc_configure(hc_state_t *s, const hc_config_t *cfg)
 {
-        const bool ok = s->mode == HC_MODE_IDLE && hc_att_supported(cfg);
+    const bool ok = s->mode == HC_MODE_IDLE && hc_att_supported(cfg);
     s->config_error = !ok;
     if (!ok) {
         count(s, HC_CNT_CONFIGS_REFUSED);
@@ -142,7 +143,10 @@ static void start_observation(hc_state_t *s, uint8_t bias_est)
 {
     s->bias_est = bias_est;
     memset(s->obs_angle_rad, 0, sizeof s->obs_angle_rad);
+    memset(s->obs_sum_at, 0, sizeof s->obs_sum_at);
+    memset(s->obs_sum_at2, 0, sizeof s->obs_sum_at2);
     s->obs_time_s = 0.0;
+    s->obs_sum_t2 = s->obs_sum_t3 = s->obs_sum_t4 = 0.0;
     if (bias_est != HC_BIAS_EST_NONE) {
         s->bias_state = HC_BIAS_STATE_OBSERVING;
     }
@@ -156,9 +160,24 @@ static void finish_observation(hc_state_t *s)
         }
         return;
     }
+    /* BIAS: b = A(T) / T, within 2 LSB / T of the true bias (the integrator residuals at both ends
+     * are below one LSB). BIAS_AND_RATE: least squares of A(t) = b t + r t^2 / 2 over the
+     * observation; the bias at its end is b + r T. */
+    const double det = s->obs_sum_t2 * s->obs_sum_t4 / 4.0 - s->obs_sum_t3 * s->obs_sum_t3 / 4.0;
+    const bool rate = s->bias_est == HC_BIAS_EST_BIAS_AND_RATE && det > 0.0;
     for (int i = 0; i < 3; i++) {
-        s->bias_rad_s[i] = s->obs_angle_rad[i] / s->obs_time_s;
+        if (rate) {
+            const double a = s->obs_sum_at[i], b = s->obs_sum_at2[i] / 2.0;
+            const double b0 = (a * s->obs_sum_t4 / 4.0 - b * s->obs_sum_t3 / 2.0) / det;
+            const double r = (b * s->obs_sum_t2 - a * s->obs_sum_t3 / 2.0) / det;
+            s->bias_rad_s[i] = b0 + r * s->obs_time_s;
+            s->bias_rate_rad_s2[i] = r;
+        } else {
+            s->bias_rad_s[i] = s->obs_angle_rad[i] / s->obs_time_s;
+            s->bias_rate_rad_s2[i] = 0.0;
+        }
     }
+    s->since_obs_s = 0.0;
     s->bias_applied = true;
     s->bias_state = HC_BIAS_STATE_VALID;
 }
@@ -166,14 +185,14 @@ static void finish_observation(hc_state_t *s)
 bool hc_command(hc_state_t *s, uint8_t mode, uint8_t bias_est)
 {
     const uint8_t from = s->mode;
-    bool ok = bias_est <= HC_BIAS_EST_BIAS; /* bias-rate estimation is not built yet */
+    bool ok = bias_est <= HC_BIAS_EST_BIAS_AND_RATE;
     if (ok) {
         switch ((hc_mode_t)mode) {
         case HC_MODE_IDLE: s->have_prev = false; break;
         case HC_MODE_ALIGN:
             ok = s->entry_have == 0x0Fu;
             if (ok) {
-                                const double lat = s->entry_rad[0];
+                const double lat = s->entry_rad[0];
                 double m[9];
                 matrix_from_entry(m, s->entry_rad[1], s->entry_rad[2], s->entry_rad[3]);
                 s->earth_rate_n_rad_s[0] = k_earth_rate_rad_s * cos(lat);
@@ -181,6 +200,7 @@ bool hc_command(hc_state_t *s, uint8_t mode, uint8_t bias_est)
                 s->earth_rate_n_rad_s[2] = -k_earth_rate_rad_s * sin(lat);
                 hc_att_init(&s->att, &s->cfg, m, s->earth_rate_n_rad_s, lat);
                 memset(s->bias_rad_s, 0, sizeof s->bias_rad_s);
+                memset(s->bias_rate_rad_s2, 0, sizeof s->bias_rate_rad_s2);
                 s->bias_applied = false;
                 s->bias_state = HC_BIAS_STATE_NONE;
                 s->valid = true;
@@ -219,12 +239,14 @@ bool hc_command(hc_state_t *s, uint8_t mode, uint8_t bias_est)
 static void navigate(hc_state_t *s, const double sensed_rad[3], uint32_t gap)
 {
     const double dt_s = (double)s->cfg.sample_period_us * 1e-6;
-    double dth[3];
-    for (int i = 0; i < 3; i++) {
-        dth[i] = sensed_rad[i] / (double)gap - s->bias_rad_s[i] * dt_s;
-    }
     for (uint32_t k = 0; k < gap; k++) {
+        const double t_mid = s->since_obs_s + 0.5 * dt_s; /* the bias at mid-sample, when it drifts */
+        double dth[3];
+        for (int i = 0; i < 3; i++) {
+            dth[i] = sensed_rad[i] / (double)gap - (s->bias_rad_s[i] + s->bias_rate_rad_s2[i] * t_mid) * dt_s;
+        }
         hc_att_step(&s->att, dth, 1u);
+        s->since_obs_s += dt_s;
     }
     double m[9];
     hc_att_matrix(&s->att, m);
@@ -244,6 +266,14 @@ static void observe(hc_state_t *s, const int32_t delta[3], double dt_s)
         s->obs_angle_rad[i] += (double)delta[i] * s->cfg.lsb_rad - earth_b[i] * dt_s;
     }
     s->obs_time_s += dt_s;
+    const double t = s->obs_time_s, t2 = t * t;
+    s->obs_sum_t2 += t2;
+    s->obs_sum_t3 += t2 * t;
+    s->obs_sum_t4 += t2 * t2;
+    for (int i = 0; i < 3; i++) {
+        s->obs_sum_at[i] += s->obs_angle_rad[i] * t;
+        s->obs_sum_at2[i] += s->obs_angle_rad[i] * t2;
+    }
 }
 
 bool hc_ingest_counts(hc_state_t *s, const uint16_t count_now[3], uint8_t seq)
@@ -267,7 +297,7 @@ bool hc_ingest_counts(hc_state_t *s, const uint16_t count_now[3], uint8_t seq)
                                   hc_count_delta(count_now[2], s->count_prev[2])};
         const double dt_s = (double)gap * (double)s->cfg.sample_period_us * 1e-6;
         switch ((hc_mode_t)s->mode) {
-                case HC_MODE_NAVIGATE: {
+        case HC_MODE_NAVIGATE: {
             const double sensed[3] = {(double)delta[0] * s->cfg.lsb_rad, (double)delta[1] * s->cfg.lsb_rad,
                                       (double)delta[2] * s->cfg.lsb_rad};
             navigate(s, sensed, gap);
@@ -318,7 +348,7 @@ void hc_attitude(const hc_state_t *s, hc_attitude_t *out)
     out->pitch_rad = asin(-sp);
     out->roll_rad = atan2(c32, c33);
     out->heading_bam = rad_to_bam(out->heading_rad);
-        out->det_minus_one = mat_det(m) - 1.0;
+    out->det_minus_one = mat_det(m) - 1.0;
     out->ortho_error = mat_ortho_error(m);
 }
 
@@ -335,7 +365,7 @@ size_t hc_run_counts(hc_state_t *s, size_t n, const uint16_t *counts, const uint
         if (hc_ingest_counts(s, &counts[3u * k], seq[k])) {
             accepted++;
         }
-                if (heading_bam != NULL || mat_nb != NULL) {
+        if (heading_bam != NULL || mat_nb != NULL) {
             double m[9];
             hc_att_matrix(&s->att, m);
             if (heading_bam != NULL) {
@@ -450,6 +480,19 @@ static void emit_health(outbox_t *o)
     b.bias_state = s->bias_state;
     (void)hc_can_hc_bias_pack(data, &b, sizeof data);
     emit(o, HC_CAN_HC_BIAS_FRAME_ID, data, true);
+
+    struct hc_can_hc_bias_rate_t br;
+    hc_can_hc_bias_rate_init(&br);
+    for (int i = 0; i < 3; i++) {
+        raw[i] = clamp_i32(llround(s->bias_rate_rad_s2[i] * k_rad_to_deg * 3600.0 * 3600.0 / k_deg_h_per_raw_bias),
+                           -131072, 131071);
+    }
+    br.rate_x = raw[0];
+    br.rate_y = raw[1];
+    br.rate_z = raw[2];
+    br.bias_state = s->bias_state;
+    (void)hc_can_hc_bias_rate_pack(data, &br, sizeof data);
+    emit(o, HC_CAN_HC_BIAS_RATE_FRAME_ID, data, true);
 }
 
 static void emit_counters(outbox_t *o)

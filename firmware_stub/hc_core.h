@@ -32,9 +32,10 @@
 typedef int64_t hc_us_t; /* monotonic microseconds */
 
 #define HC_PROTOCOL_VERSION 1u
+#define HC_HEALTH_FRAMES    3u  /* HC_HEALTH, HC_BIAS, HC_BIAS_RATE */
 #define HC_TX_MAX           16u /* reply frames one call can produce, at most */
 
-#define HC_HEALTH_PERIOD_US    100000  /* HC_HEALTH, HC_BIAS */
+#define HC_HEALTH_PERIOD_US    100000  /* HC_HEALTH, HC_BIAS, HC_BIAS_RATE */
 #define HC_COUNTERS_PERIOD_US  1000000 /* all HC_COUNTERS */
 #define HC_HEARTBEAT_PERIOD_US 500000
 #define HC_CONFIG_PERIOD_US    1000000
@@ -83,9 +84,14 @@ typedef struct {
     double earth_rate_n_rad_s[3];
     double bias_rad_s[3];
 
-    /* bias observation (ALIGN, STOP): sensed angle net of expected earth rate */
+    /* bias observation (ALIGN, STOP): A(t), the sensed angle net of the expected earth rate,
+     * and the sums of the least-squares fit A(t) = b t + r t^2 / 2 */
     double obs_angle_rad[3];
     double obs_time_s;
+    double obs_sum_t2, obs_sum_t3, obs_sum_t4;
+    double obs_sum_at[3], obs_sum_at2[3];
+    double bias_rate_rad_s2[3]; /* BIAS_AND_RATE: the bias changes by this per second */
+    double since_obs_s;         /* NAVIGATE time since the observation ended */
 
     /* alignment entry, radians: latitude, pitch, roll, heading */
     double entry_rad[4];

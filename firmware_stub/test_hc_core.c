@@ -267,7 +267,8 @@ static int load_vector(const char *path, vector_t *v)
 }
 
 static uint8_t g_arithmetic = HC_ARITH_DOUBLE; /* of the vector replays */
-static uint8_t g_algorithm = 0xFFu;           /* 0xFF: the vector's own */
+static double g_worst = 0.0;                   /* worst |heading error| / tolerance seen */
+static uint8_t g_algorithm = 0xFFu;            /* 0xFF: the vector's own */
 
 static void setup_unit(hc_state_t *s, const vector_t *v)
 {
@@ -352,12 +353,15 @@ static void test_vector(const char *dir, const char *name)
     static hc_state_t s;
 
     const double worst = replay_frames(path, &v, 0, &s);
-    printf("  %s: %ld samples through frames, worst |heading error| = %.3f of tolerance\n", name, v.n, worst);
+    if (worst > g_worst) {
+        g_worst = worst;
+    }
     CHECK(s.counters[HC_CNT_SAMPLES_ACCEPTED] == (uint32_t)v.n, "accepted %u of %ld", s.counters[0], v.n);
 
     const double worst_gaps = replay_frames(path, &v, 7, &s);
-    printf("  %s: every 7th frame dropped, worst = %.3f of tolerance, %u samples lost\n", name, worst_gaps,
-           s.counters[HC_CNT_SAMPLES_LOST]);
+    if (worst_gaps > g_worst) {
+        g_worst = worst_gaps;
+    }
 
     /* The numeric batch API gives the same headings as the frame API. */
     setup_unit(&s, &v);
@@ -446,7 +450,7 @@ static void test_modes(void)
     CHECK(!hc_set_entry(&s, 3u, -1.0 * k_deg), "heading -1 refused");
     CHECK(s.counters[HC_CNT_ENTRIES_REJECTED] == 2u, "entry rejections counted");
     hc_config_t cfg = s.cfg;
-        cfg.algorithm = 9u;
+    cfg.algorithm = 9u;
     CHECK(!hc_configure(&s, &cfg), "unknown algorithm refused");
     cfg.algorithm = HC_ALG_SECOND_ORDER;
     cfg.update_divider = 9u;
@@ -492,17 +496,18 @@ static void test_periodic(void)
     hc_init(&s, 1000);
     hc_frame_t tx[HC_TX_MAX];
     const size_t n0 = hc_poll(&s, 1000, tx, HC_TX_MAX);
-    CHECK(n0 == 3u + HC_CNT_COUNT + 1u, "boot burst %zu", n0);
+    CHECK(n0 == 2u + HC_HEALTH_FRAMES + HC_CNT_COUNT, "boot burst %zu", n0);
     CHECK(tx[0].id == HC_CAN_HC_HEARTBEAT_FRAME_ID, "heartbeat first");
     struct hc_can_hc_heartbeat_t hb;
     hc_can_hc_heartbeat_unpack(&hb, tx[0].data, 8u);
     CHECK(hb.restarted == 1u && hb.protocol_version == HC_PROTOCOL_VERSION, "heartbeat says restarted");
     CHECK(hc_poll(&s, 1000 + 50000, tx, HC_TX_MAX) == 0u, "nothing due at 50 ms");
-    CHECK(hc_poll(&s, 1000 + 100000, tx, HC_TX_MAX) == 2u, "health and bias at 100 ms");
+    CHECK(hc_poll(&s, 1000 + 100000, tx, HC_TX_MAX) == HC_HEALTH_FRAMES, "health and bias at 100 ms");
     CHECK(hc_poll(&s, 1000 + 100000, tx, 4u) == 0u, "not twice");
-    CHECK(hc_poll(&s, 1000 + 1000000, tx, HC_TX_MAX) == 4u + HC_CNT_COUNT, "all at 1 s");
+    CHECK(hc_poll(&s, 1000 + 1000000, tx, HC_TX_MAX) == 2u + HC_HEALTH_FRAMES + HC_CNT_COUNT, "all at 1 s");
     CHECK(hc_poll(&s, 1000 + 2000000, tx, 4u) == 4u, "truncated to the caller's array");
-    CHECK(s.counters[HC_CNT_TX_OVERFLOW] == HC_CNT_COUNT, "overflow counted %u", s.counters[HC_CNT_TX_OVERFLOW]);
+    CHECK(s.counters[HC_CNT_TX_OVERFLOW] == 2u + HC_HEALTH_FRAMES + HC_CNT_COUNT - 4u, "overflow counted %u",
+          s.counters[HC_CNT_TX_OVERFLOW]);
 }
 
 int main(int argc, char **argv)
@@ -511,7 +516,7 @@ int main(int argc, char **argv)
         fprintf(stderr, "usage: %s VECTOR_DIR\n", argv[0]);
         return 2;
     }
-        setvbuf(stdout, NULL, _IONBF, 0);
+    setvbuf(stdout, NULL, _IONBF, 0);
     printf("test_hc_core\n");
     test_fixed();
     test_frames(argv[1]);
@@ -520,11 +525,13 @@ int main(int argc, char **argv)
         for (uint8_t alg = 0; alg < HC_ALG_COUNT; alg++) {
             g_arithmetic = arith;
             g_algorithm = alg;
-            printf(" arithmetic %u, algorithm %u:\n", arith, alg);
             test_vector(argv[1], "coning");
             test_vector(argv[1], "section4");
         }
     }
+    printf("  vectors: every algorithm in double, float and fixed32, with and without lost frames: "
+           "worst |heading error| %.3f of the tolerance\n",
+           g_worst);
     g_arithmetic = HC_ARITH_DOUBLE;
     g_algorithm = 0xFFu;
     test_rejections();

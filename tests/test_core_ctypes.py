@@ -109,5 +109,7 @@ def test_config_report_and_refusal_over_frames() -> None:
     )
     ((_, data2),) = c.handle_frame(0, fid, bad)
     report2 = dbc.decode(dbc.load().get_message_by_frame_id(rid), data2)
-    assert report2["ALGORITHM"] == 2 and report2["ARITHMETIC"] == 0 and math.isclose(report2["INTEG_LSB"], 0.04)  # the old one stays
+    assert (
+        report2["ALGORITHM"] == 2 and report2["ARITHMETIC"] == 0 and math.isclose(report2["INTEG_LSB"], 0.04)
+    )  # the old one stays
     assert counter(c, "CONFIGS_REFUSED") == 1

@@ -1,0 +1,161 @@
+"""The heading computer through its counters: ALIGN bias estimation and the report's Section 4 findings.
+
+The emulator's truth and integrator counts (0.06 deg LSB, 10 ms) go into the C
+core in-process. Bias bound: the integrator keeps its residual below one LSB,
+so over an observation of T seconds the counted angle errs by less than one
+LSB at each end, and the estimate b = A(T)/T by less than 2 LSB / T per axis.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from bench import core, dbc, emulator, scenario
+from bench.scenario import SensorErrors
+from bench.units import RAD_PER_DEG, wrap_deg
+from conftest import load_scenario
+
+BIASES_DEG_H = (3.0, -7.0, 10.0)
+
+
+def run(scn: scenario.Scenario, stim: emulator.Stimulus) -> tuple[core.Core, np.ndarray]:
+    """ALIGN over the scenario's alignment samples, NAVIGATE over the rest; the matrices of NAVIGATE."""
+    c = core.Core()
+    core.setup_for(c, scn)
+    na = scn.n_align
+    c.run_counts(stim.readings[: na + 1], np.arange(na + 1))
+    assert c.command(2, dbc.choice_value("HC_COMMAND", "BIAS_ESTIMATION", scn.bias_estimation))
+    _, _, mats = c.run_counts(stim.readings[na + 1 :], np.arange(na + 1, stim.n + 1), with_matrices=True)
+    assert mats is not None
+    return c, mats
+
+
+def reported_bias_deg_h(c: core.Core) -> np.ndarray:
+    msg = dbc.load().get_message_by_name("HC_COMMAND")
+    frame = dbc.encode(
+        msg, {"MODE_REQUEST": 2, "BIAS_ESTIMATION": 1, "REPORT_REQUEST": 1, "RESET_COUNTERS": 0, "COMMAND_COUNTER": 1}
+    )
+    for frame_id, data in c.handle_frame(0, msg.frame_id, frame):
+        reply = dbc.load().get_message_by_frame_id(frame_id)
+        if reply.name == "HC_BIAS":
+            s = dbc.decode(reply, data)
+            assert s["BIAS_STATE"] == 2
+            return np.array([s["BIAS_X"], s["BIAS_Y"], s["BIAS_Z"]])
+    raise AssertionError("no HC_BIAS in the report")
+
+
+def biased(name: str, align_s: float, duration_s: float, estimation: str = "bias") -> scenario.Scenario:
+    return load_scenario(
+        name,
+        duration_s=duration_s,
+        align_s=align_s,
+        bias_estimation=estimation,
+        sensors=tuple(SensorErrors(bias_deg_h=b) for b in BIASES_DEG_H),
+    )
+
+
+@pytest.mark.parametrize("observation_s", [300.0, 1800.0])
+def test_align_bias_estimate_within_quantisation_bound(observation_s: float) -> None:
+    scn = biased("section4", observation_s, 1.0)
+    c, _ = run(scn, emulator.stimulus(scn))
+    got = reported_bias_deg_h(c)
+    bound_deg_h = 2.0 * scn.lsb_deg / observation_s * 3600.0 + 0.0005  # + the frame's resolution
+    assert np.abs(got - BIASES_DEG_H).max() < bound_deg_h, (got, bound_deg_h)
+
+
+def test_bias_and_rate_estimate_tracks_a_drifting_bias() -> None:
+    # SPEC 4: 9 deg/h per hour of drift; a ramp added as a bias in the sensed increments.
+    scn = biased("section4", 1800.0, 1.0, "bias_and_rate")
+    stim = emulator.stimulus(scn)
+    t = stim.truth.t_s
+    ramp_rad = np.radians(9.0 / 3600.0 / 3600.0) * t**2 / 2.0  # integral of 9 deg/h/h * t
+    counts = stim.counts.astype(np.float64)
+    from bench import integrator
+
+    inc = integrator.apply_sensor_errors(scn, stim.truth.increment_rad)
+    inc[:, 2] += np.diff(ramp_rad)
+    readings = integrator.wrap16(integrator.pulse_counts(inc, scn.lsb_deg * RAD_PER_DEG))
+    c = core.Core()
+    core.setup_for(c, scn)
+    c.run_counts(readings, np.arange(len(readings)))
+    assert c.command(2, 2)
+    got = reported_bias_deg_h(c)
+    assert got[2] == pytest.approx(BIASES_DEG_H[2] + 9.0 * 0.5, abs=0.3)  # the bias at the end of ALIGN
+    assert counts.shape == readings.shape
+
+
+def test_section4_heading_with_estimated_biases_is_perfect_plus_residual() -> None:
+    perfect = load_scenario("section4", duration_s=1800.0, align_s=600.0)
+    scn = biased("section4", 600.0, 1800.0)
+    errs = []
+    for s in (perfect, scn):
+        stim = emulator.stimulus(s)
+        c, mats = run(s, stim)
+        heading = np.degrees(np.arctan2(mats[:, 1, 0], mats[:, 0, 0]))
+        truth_heading = np.degrees(stim.truth.heading_rad[s.n_align + 1 :])
+        errs.append(wrap_deg(heading - truth_heading))
+    residual_deg_h = np.abs(reported_bias_deg_h(c) - BIASES_DEG_H)
+    allowed = np.linalg.norm(residual_deg_h) * 0.5 + 0.06  # residual over 30 min, plus one LSB
+    assert abs(errs[1][-1]) <= abs(errs[0][-1]) + allowed, (errs[1][-1], errs[0][-1], allowed)
+
+
+@pytest.fixture(scope="module")
+def section4_30_min() -> tuple[scenario.Scenario, emulator.Stimulus]:
+    scn = load_scenario("section4", duration_s=1800.0)
+    return scn, emulator.stimulus(scn)
+
+
+def findings(base: tuple[scenario.Scenario, emulator.Stimulus], **unit: str) -> dict[str, float]:
+    scn, stim = base
+    _, mats = run(dataclasses.replace(scn, **unit), stim)  # type: ignore[arg-type]
+    tr = stim.truth.mat_nb[scn.n_align + 1 :]
+    heading_err = wrap_deg(np.degrees(np.arctan2(mats[:, 1, 0], mats[:, 0, 0]) - np.arctan2(tr[:, 1, 0], tr[:, 0, 0])))
+    down = mats[:, 2, :] / np.linalg.norm(mats[:, 2, :], axis=1, keepdims=True)
+    tilt_err = np.degrees(np.arccos(np.clip(np.einsum("kj,kj->k", down, tr[:, 2, :]), -1.0, 1.0)))
+    det = np.linalg.det(mats) - 1.0
+    i10 = round(600.0 / scn.sample_period_s) - 1
+    return {
+        "h10": heading_err[i10],
+        "h30": heading_err[-1],
+        "hmax": float(np.abs(heading_err).max()),
+        "t10": tilt_err[i10],
+        "t30": tilt_err[-1],
+        "d10": det[i10],
+        "d30": det[-1],
+    }
+
+
+def test_report_32_bit_second_order_is_adequate(section4_30_min: tuple[scenario.Scenario, emulator.Stimulus]) -> None:
+    f = findings(section4_30_min, algorithm="second_order", arithmetic="fixed32", rounding="truncate")
+    assert f["hmax"] < 0.2  # no long-term heading error trend
+    assert abs(f["h30"] - f["h10"]) < 0.1
+    assert f["t10"] < f["t30"] < 0.2  # tilt error grows slowly over 30 minutes (0.053 -> 0.060 deg measured)
+    assert abs(f["d30"]) < 1e-3
+
+
+def test_report_24_bit_deteriorates_badly(section4_30_min: tuple[scenario.Scenario, emulator.Stimulus]) -> None:
+    f = findings(section4_30_min, algorithm="second_order", arithmetic="fixed24", rounding="truncate")
+    assert abs(f["h30"]) > 1.0 and abs(f["h30"]) > abs(f["h10"])  # heading error accumulates
+    assert f["t30"] > 2.0 and f["t30"] > 2 * f["t10"]  # large, growing tilt error (3.1 deg measured)
+    assert abs(f["d30"]) > 0.05  # determinant far from 1
+
+
+def test_report_first_order_determinant_far_from_1_within_10_min(
+    section4_30_min: tuple[scenario.Scenario, emulator.Stimulus],
+) -> None:
+    f = findings(section4_30_min, algorithm="first_order", arithmetic="fixed32", rounding="truncate")
+    assert abs(f["d10"]) > 0.1
+
+
+def test_modern_variants_hold_where_the_report_failed(
+    section4_30_min: tuple[scenario.Scenario, emulator.Stimulus],
+) -> None:
+    f = findings(section4_30_min, algorithm="coning_two_previous", arithmetic="fixed24", rounding="nearest")
+    assert f["hmax"] < 0.5 and f["t30"] < 0.5
+    g = findings(section4_30_min, algorithm="coning_two_previous", arithmetic="double")
+    assert g["hmax"] < 0.1 and abs(g["d30"]) < 1e-12
+    _ = math
