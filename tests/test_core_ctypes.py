@@ -7,24 +7,31 @@ import math
 import numpy as np
 import pytest
 
-from bench import core, dbc, vectors
+from bench import core, dbc, integrator, truth, vectors
 from bench.units import bam_diff
 from conftest import VECTORS
 
 
-def unit_for(header: dict[str, str]) -> core.Core:
+def unit_for(header: dict[str, str], algorithm: int | None = None, arithmetic: int = 0) -> core.Core:
     c = core.Core()
-    assert c.configure(int(header["sample_period_us"]), float(header["lsb_rad"]), int(header["algorithm"]))
+    alg = int(header["algorithm"]) if algorithm is None else algorithm
+    assert c.configure(int(header["sample_period_us"]), float(header["lsb_rad"]), alg, arithmetic)
     for item, key in enumerate(("latitude_rad", "pitch_rad", "roll_rad", "heading_rad")):
         assert c.set_entry(item, float(header[key]))
     assert c.command(1)
     return c
 
 
+@pytest.mark.parametrize("arithmetic", ["double", "float", "fixed32"])
+@pytest.mark.parametrize("algorithm", ["second_order", "exact", "coning_two_previous", "inertial_appendix_b"])
 @pytest.mark.parametrize("name", ["coning", "section4"])
-def test_core_replays_vector(name: str) -> None:
+def test_core_replays_vector(name: str, algorithm: str, arithmetic: str) -> None:
     header, rows = vectors.load_scenario_vector(VECTORS / f"{name}.csv")
-    c = unit_for(header)
+    c = unit_for(
+        header,
+        dbc.choice_value("HC_CONFIG", "ALGORITHM", algorithm),
+        dbc.choice_value("HC_CONFIG", "ARITHMETIC", arithmetic),
+    )
     split = int(header["navigate_after_row"]) + 1
     acc1, h1, _ = c.run_counts(rows[:split, 1:4], rows[:split, 4])
     assert c.command(2)
@@ -34,7 +41,7 @@ def test_core_replays_vector(name: str) -> None:
     assert (np.abs(err) <= rows[:, 6]).all()
     assert mats is not None
     det = np.linalg.det(mats)
-    assert np.abs(det - 1.0).max() < 1e-6
+    assert np.abs(det - 1.0).max() < 1e-4
 
 
 def test_gaps_lose_no_angle() -> None:
@@ -113,3 +120,44 @@ def test_config_report_and_refusal_over_frames() -> None:
         report2["ALGORITHM"] == 2 and report2["ARITHMETIC"] == 0 and math.isclose(report2["INTEG_LSB"], 0.04)
     )  # the old one stays
     assert counter(c, "CONFIGS_REFUSED") == 1
+
+
+def test_vehicle_stop_refreshes_the_bias_and_keeps_the_attitude() -> None:
+    header, rows = vectors.load_scenario_vector(VECTORS / "section4.csv")
+    c = unit_for(header)
+    split = int(header["navigate_after_row"]) + 1
+    c.run_counts(rows[:split, 1:4], rows[:split, 4])
+    assert c.command(2)
+    c.run_counts(rows[split:, 1:4], rows[split:, 4])
+    before = c.attitude()
+    assert c.command(3, 1)  # STOP, observe the bias
+    # stationary: earth rate as the unit expects it, plus a Z bias of 36 deg/h, counted by a residual-keeping
+    # integrator from the last counter reading
+    lat = float(header["latitude_rad"])
+    mat = np.array(
+        truth.quat_to_mat(truth.euler_to_quat(before["heading_rad"], before["pitch_rad"], before["roll_rad"]))
+    )
+    rate_b = mat.T @ truth.earth_rate_n_rad_s(math.degrees(lat)) + np.array([0.0, 0.0, math.radians(36.0 / 3600.0)])
+    inc = np.tile(rate_b * 0.01, (6000, 1))
+    counts = rows[-1, 1:4] + integrator.pulse_counts(inc, float(header["lsb_rad"]))[1:]
+    seq = rows[-1, 4] + 1 + np.arange(6000)
+    c.run_counts(counts, seq)
+    held = c.attitude()
+    assert held["heading_rad"] == before["heading_rad"] and held["pitch_rad"] == before["pitch_rad"]
+    assert c.command(2, 1)
+    bias_state = dbc.choice_value("HC_BIAS", "BIAS_STATE", "VALID")
+    msg = dbc.load().get_message_by_name("HC_COMMAND")
+    replies = c.handle_frame(
+        0,
+        msg.frame_id,
+        dbc.encode(
+            msg,
+            {"MODE_REQUEST": 2, "BIAS_ESTIMATION": 1, "REPORT_REQUEST": 1, "RESET_COUNTERS": 0, "COMMAND_COUNTER": 0},
+        ),
+    )
+    bias = next(dbc.decode(dbc.load().get_message_by_frame_id(i), d) for i, d in replies if i == 0x301)
+    assert bias["BIAS_STATE"] == bias_state
+    # the estimate is within 2 LSB / 60 s of the 36 deg/h on Z, and near zero on X and Y
+    bound_deg_h = 2 * math.degrees(float(header["lsb_rad"])) / 60.0 * 3600.0
+    assert abs(bias["BIAS_Z"] - 36.0) < bound_deg_h
+    assert abs(bias["BIAS_X"]) < bound_deg_h and abs(bias["BIAS_Y"]) < bound_deg_h
