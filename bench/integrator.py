@@ -14,17 +14,12 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+from bench import sensors
 from bench.scenario import Scenario
+from bench.truth import Truth
 from bench.units import RAD_PER_DEG, FloatArray
 
 COUNTER_MODULUS = 1 << 16
-
-
-def apply_sensor_errors(scn: Scenario, increment_rad: FloatArray) -> FloatArray:
-    """Increments (n, 3) as the sensors report them: scale factor on everything sensed, plus bias."""
-    sf = np.array([s.scale_factor for s in scn.sensors])
-    bias_rad = np.array([s.bias_deg_h for s in scn.sensors]) * RAD_PER_DEG / 3600.0 * scn.sample_period_s
-    return np.asarray(increment_rad * sf + bias_rad, dtype=np.float64)
 
 
 def pulse_counts(increment_rad: FloatArray, lsb_rad: float) -> npt.NDArray[np.int64]:
@@ -56,6 +51,7 @@ def wrap16(counts: npt.NDArray[np.int64]) -> npt.NDArray[np.uint16]:
     return np.asarray(np.mod(counts, COUNTER_MODULUS), dtype=np.uint16)
 
 
-def counts_for(scn: Scenario, increment_rad: FloatArray) -> npt.NDArray[np.int64]:
-    """Unwrapped cumulative counts of a scenario's sensors for true increments (n, 3)."""
-    return pulse_counts(apply_sensor_errors(scn, increment_rad), scn.lsb_deg * RAD_PER_DEG)
+def counts_for(scn: Scenario, tr: Truth) -> npt.NDArray[np.int64]:
+    """Unwrapped cumulative counts of a scenario's sensors (bench.sensors) for its truth."""
+    sensed = sensors.sense(scn.sensors, tr.increment_rad, tr.t_s, tr.mat_nb)
+    return pulse_counts(sensed, scn.lsb_deg * RAD_PER_DEG)

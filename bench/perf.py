@@ -81,7 +81,7 @@ def _truth() -> dict[str, Any]:
     t0 = time.perf_counter()
     tr = truth.propagate(scn)
     t1 = time.perf_counter()
-    integrator.counts_for(scn, tr.increment_rad)
+    integrator.counts_for(scn, tr)
     t2 = time.perf_counter()
     return {
         "benchmark": "truth + increments, 3 h at 100 Hz",

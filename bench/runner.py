@@ -231,10 +231,9 @@ class Runner:
             self.command("IDLE")
         self.configure()
         self.enter_alignment()
-        self.command("ALIGN", scn.bias_estimation)
-        self.samples(0, scn.n_align)
-        self.command("NAVIGATE", scn.bias_estimation)
-        self.samples(scn.n_align + 1, self.stim.n)
+        for mode, k0, k1 in self.stim.phases():
+            self.command(mode, scn.bias_estimation)
+            self.samples(k0, k1)
         self.stats.wall_s = time.perf_counter() - t_start
         self.command("IDLE")
         return self.stats

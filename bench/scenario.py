@@ -14,6 +14,7 @@ Motion is given per body axis as a sum of sine terms of the axis angle
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -21,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from bench.errors import ScenarioError
+from bench.sensors import SensorErrors, SensorModel, Vibration
 
 AXES = ("x", "y", "z")
 ALGORITHMS = ("first_order", "second_order", "exact", "coning_1_12", "coning_two_previous", "inertial_appendix_b")
@@ -47,11 +49,20 @@ class SineTerm:
 
 
 @dataclass(frozen=True)
-class SensorErrors:
-    """Per-axis sensor errors (issue 4 extends these)."""
+class Stop:
+    """A vehicle stop: ``duration_s`` standing still from motion time ``start_s`` (the bench commands STOP)."""
 
-    bias_deg_h: float = 0.0
-    scale_factor: float = 1.0
+    start_s: float
+    duration_s: float
+
+
+@dataclass(frozen=True)
+class Quantize:
+    """The report's quantized motion (SPEC 5): at each sampling instant every axis steps to its sine
+    value if the step is at least ``min_step_rad``; truth and unit update only by those steps."""
+
+    interval_s: float
+    min_step_rad: float
 
 
 @dataclass(frozen=True)
@@ -82,9 +93,10 @@ class Scenario:
     update_divider: int
     pattern_s: float
     terms: tuple[SineTerm, ...]
-    sensors: tuple[SensorErrors, SensorErrors, SensorErrors] = field(
-        default=(SensorErrors(), SensorErrors(), SensorErrors())
-    )
+    sensors: SensorModel = field(default_factory=SensorModel)
+    stops: tuple[Stop, ...] = ()
+    quantize: Quantize | None = None
+    variant: str = ""
     limits: Limits = Limits()
 
     @property
@@ -95,7 +107,8 @@ class Scenario:
     @property
     def n_samples(self) -> int:
         """Samples after the baseline sample at t = 0: alignment plus motion."""
-        return self.n_align + round(self.duration_s / self.sample_period_s)
+        stopped = sum(s.duration_s for s in self.stops)
+        return self.n_align + round((self.duration_s + stopped) / self.sample_period_s)
 
     @property
     def sample_period_us(self) -> int:
@@ -171,6 +184,17 @@ class _Table:
             raise self.error(key, f"expected true or false, but got {v!r}")
         return v
 
+    def vector(self, key: str, default: tuple[float, float, float]) -> tuple[float, float, float]:
+        self.used.add(key)
+        v = self.data.get(key, list(default))
+        if not (
+            isinstance(v, list)
+            and len(v) == 3
+            and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
+        ):
+            raise self.error(key, f"expected three numbers [x, y, z], but got {v!r}")
+        return (float(v[0]), float(v[1]), float(v[2]))
+
     def table(self, key: str) -> _Table:
         self.used.add(key)
         return _Table(self.data.get(key, {}), self._key(key), self.source)
@@ -216,13 +240,37 @@ def _sine(t: _Table) -> SineTerm:
     return term
 
 
-def _sensor(t: _Table) -> SensorErrors:
+def _sensor(t: _Table, base: SensorErrors) -> SensorErrors:
     s = SensorErrors(
-        bias_deg_h=t.number("bias_deg_h", 0.0),
-        scale_factor=t.number("scale_factor", 1.0, positive=True),
+        bias_deg_h=t.number("bias_deg_h", base.bias_deg_h),
+        bias_drift_deg_h_h=t.number("bias_drift_deg_h_h", base.bias_drift_deg_h_h),
+        scale_factor=t.number("scale_factor", base.scale_factor, positive=True),
+        asymmetry=t.number("asymmetry", base.asymmetry, lo=-1.0, hi=1.0),
+        nonlinearity=t.number("nonlinearity", base.nonlinearity, lo=-1.0, hi=1.0),
+        full_scale_deg_s=t.number("full_scale_deg_s", base.full_scale_deg_s, positive=True),
+        hysteresis_deg_s=t.number("hysteresis_deg_s", base.hysteresis_deg_s, lo=0.0),
+        cross_axis=t.vector("cross_axis", base.cross_axis),
+        g_sensitivity_deg_h_g=t.vector("g_sensitivity_deg_h_g", base.g_sensitivity_deg_h_g),
+        arw_deg_rt_h=t.number("arw_deg_rt_h", base.arw_deg_rt_h, lo=0.0),
     )
     t.done()
     return s
+
+
+def _sensor_model(t: _Table) -> SensorModel:
+    base = _sensor(t.table("all"), SensorErrors())
+    axes = tuple(_sensor(t.table(a), base) for a in AXES)
+    vt = t.table("vibration")
+    pair = vt.text("axes", "xy", choices=("xy", "yz", "xz"))
+    vibration = Vibration(
+        amplitude_deg=vt.number("amplitude_deg", 0.0, lo=0.0),
+        frequency_hz=vt.number("frequency_hz", 0.0, lo=0.0),
+        axes=(AXES.index(pair[0]), AXES.index(pair[1])),
+    )
+    vt.done()
+    seed = t.number("seed", 0.0, lo=0.0)
+    t.done()
+    return SensorModel(axes=(axes[0], axes[1], axes[2]), vibration=vibration, seed=int(seed))
 
 
 def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = None) -> Scenario:
@@ -262,7 +310,28 @@ def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = 
     motion = top.table("motion")
     pattern_s = motion.number("pattern_s", math.inf, positive=True)
     terms = tuple(_sine(t) for t in motion.tables("sine"))
+    quantize = None
+    if motion.has("quantized"):
+        q = motion.table("quantized")
+        quantize = Quantize(
+            interval_s=q.number("interval_s", positive=True, hi=1.0), min_step_rad=q.angle_rad("min_step", 0.0)
+        )
+        q.done()
+        if abs(quantize.interval_s - sample_period_s) > 1e-12:
+            raise q.error(
+                "interval_s",
+                f"expected mission.sample_period_s = {sample_period_s:g} (the unit samples "
+                f"at the quantizing interval), but got {quantize.interval_s:g}",
+            )
     motion.done()
+    stops = []
+    for t in top.tables("stop"):
+        stops.append(Stop(start_s=t.number("start_s", lo=0.0), duration_s=t.number("duration_s", positive=True)))
+        t.done()
+    stops.sort(key=lambda st: st.start_s)
+    for a, b in itertools.pairwise(stops):
+        if b.start_s < a.start_s + a.duration_s:
+            raise ScenarioError(f"{source}: stop: the stop at {b.start_s:g} s overlaps the one at {a.start_s:g} s")
     for i, term in enumerate(terms):
         if term.clock == "pattern" and math.isfinite(term.end_s) and term.end_s > pattern_s:
             raise ScenarioError(
@@ -270,9 +339,7 @@ def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = 
                 f"but got {term.end_s:g}"
             )
 
-    sensor = top.table("sensor")
-    sensors = tuple(_sensor(sensor.table(a)) for a in AXES)
-    sensor.done()
+    sensors = _sensor_model(top.table("sensor"))
 
     lim = top.table("limits")
     limits = Limits(
@@ -283,7 +350,9 @@ def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = 
     lim.done()
     top.done()
 
-    for key, value in (("mission.duration_s", duration_s), ("align.duration_s", align_s)):
+    timed = [("mission.duration_s", duration_s), ("align.duration_s", align_s)]
+    timed += [("stop.start_s", st.start_s) for st in stops] + [("stop.duration_s", st.duration_s) for st in stops]
+    for key, value in timed:
         if abs(value / sample_period_s - round(value / sample_period_s)) > 1e-6:
             raise ScenarioError(
                 f"{source}: {key}: expected a whole number of samples of {sample_period_s:g} s, but got {value:g}"
@@ -309,8 +378,10 @@ def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = 
         update_divider=int(divider),
         pattern_s=pattern_s,
         terms=terms,
-        sensors=(sensors[0], sensors[1], sensors[2]),
+        sensors=sensors,
         limits=limits,
+        stops=tuple(stops),
+        quantize=quantize,
     )
 
 
@@ -325,9 +396,27 @@ def with_duration(scn: Scenario, duration_s: float) -> Scenario:
     return dataclasses.replace(scn, duration_s=duration_s)
 
 
-def load(path: str | Path) -> Scenario:
-    """Read and validate a scenario file."""
-    p = Path(path)
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def variants(path: str | Path) -> list[str]:
+    """Names of the variants a scenario file defines (its ``[variant.NAME]`` tables)."""
+    data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    v = data.get("variant", {})
+    return sorted(v) if isinstance(v, dict) else []
+
+
+def load(path: str | Path, variant: str | None = None) -> Scenario:
+    """Read and validate a scenario file, or one of its variants: ``[variant.NAME]`` tables
+    override the base document key by key (``path.toml:NAME`` names one too)."""
+    text_path = str(path)
+    if variant is None and ":" in Path(text_path).name:
+        text_path, _, variant = text_path.rpartition(":")
+    p = Path(text_path)
     try:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
@@ -336,4 +425,14 @@ def load(path: str | Path) -> Scenario:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{p}: not valid TOML: {exc}") from exc
-    return parse(data, str(p), p)
+    table = data.pop("variant", {})
+    if not isinstance(table, dict):
+        raise ScenarioError(f"{p}: variant: expected tables [variant.NAME]")
+    source = str(p)
+    if variant:
+        if variant not in table:
+            raise ScenarioError(f"{p}: no variant {variant!r} (it has: {', '.join(sorted(table)) or 'none'})")
+        data = _merge(data, table[variant])
+        source = f"{p} variant {variant}"
+    scn = parse(data, source, p)
+    return dataclasses.replace(scn, variant=variant or "")

@@ -160,6 +160,8 @@ def propagate(scn: Scenario, n_samples: int | None = None) -> Truth:
     and end attitudes (m is even, so the middle is a substep boundary).
     """
     n = scn.n_samples if n_samples is None else n_samples
+    if scn.quantize is not None:
+        return quantized(scn, n)
     period = scn.sample_period_s
     m = max(2, 2 * math.ceil(period / MAX_SUBSTEP_S / 2 - 1e-9))
     h = period / m
@@ -206,6 +208,42 @@ def propagate(scn: Scenario, n_samples: int | None = None) -> Truth:
     angles = motion.body_angle_rad(scn, t)
     increment = np.diff(angles, axis=0) + earth_inc
     return Truth(t_s=t, quat_nb=q, mat_nb=quat_to_mat(q), increment_rad=increment)
+
+
+def quantized_steps(target_rad: FloatArray, min_step_rad: float) -> FloatArray:
+    """The report's quantized motion: per axis, the step at each instant is the target angle minus the
+    angle already applied, applied only if it is at least ``min_step_rad`` (else it waits). (n, 3)."""
+    n = target_rad.shape[0] - 1
+    steps = np.zeros((n, 3))
+    for axis in range(3):
+        col = target_rad[:, axis].tolist()
+        applied = col[0]
+        out = [0.0] * n
+        for k in range(1, n + 1):
+            step = col[k] - applied
+            if abs(step) >= min_step_rad and step != 0.0:
+                out[k - 1] = step
+                applied += step
+        steps[:, axis] = out
+    return steps
+
+
+def quantized(scn: Scenario, n: int) -> Truth:
+    """Truth of the report's quantized motion (SPEC 5): the attitude holds between sampling instants
+    and turns at each by the exact rotation of that instant's steps; the sensors see the steps plus the
+    earth rate through the attitude held over the interval."""
+    assert scn.quantize is not None
+    period = scn.sample_period_s
+    t = np.arange(n + 1, dtype=np.float64) * period
+    steps = quantized_steps(motion.sine_angle_rad(scn, t), scn.quantize.min_step_rad)
+    q0 = euler_to_quat(scn.heading_deg * RAD_PER_DEG, scn.pitch_deg * RAD_PER_DEG, scn.roll_deg * RAD_PER_DEG)
+    q = np.empty((n + 1, 4))
+    q[0] = q0
+    q[1:] = qmul(q0, prefix_product(rotvec_to_quat(steps)))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    mats = quat_to_mat(q)
+    earth = np.einsum("kij,i->kj", mats[:-1], earth_rate_n_rad_s(scn.latitude_deg)) * period
+    return Truth(t_s=t, quat_nb=q, mat_nb=mats, increment_rad=steps + earth)
 
 
 def coning_matrix(a_rad_s: float, b_rad_s: float, t_s: FloatArray) -> FloatArray:

@@ -95,7 +95,7 @@ def frame_rows() -> list[str]:
 def scenario_vector(scn: scenario.Scenario) -> tuple[dict[str, Any], np.ndarray]:
     """Header and integer rows (t_us, counts, seq, heading_bam, tol_bam) for a scenario."""
     tr = truth.propagate(scn)
-    counts = integrator.wrap16(integrator.counts_for(scn, tr.increment_rad))
+    counts = integrator.wrap16(integrator.counts_for(scn, tr))
     n = counts.shape[0]
     lsb_rad = scn.lsb_deg * RAD_PER_DEG
     horiz = np.hypot(tr.mat_nb[:, 0, 0], tr.mat_nb[:, 1, 0])

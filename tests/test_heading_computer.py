@@ -11,12 +11,14 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import can
 import numpy as np
 import pytest
 
 from bench import core, dbc, emulator, scenario
-from bench.scenario import SensorErrors
-from bench.units import RAD_PER_DEG, wrap_deg
+from bench.sensors import SensorErrors, SensorModel
+from bench.units import wrap_deg
+from bench.virtual_unit import VirtualUnit
 from conftest import load_scenario
 
 BIASES_DEG_H = (3.0, -7.0, 10.0)
@@ -54,7 +56,7 @@ def biased(name: str, align_s: float, duration_s: float, estimation: str = "bias
         duration_s=duration_s,
         align_s=align_s,
         bias_estimation=estimation,
-        sensors=tuple(SensorErrors(bias_deg_h=b) for b in BIASES_DEG_H),
+        sensors=SensorModel(axes=tuple(SensorErrors(bias_deg_h=b) for b in BIASES_DEG_H)),  # type: ignore[arg-type]
     )
 
 
@@ -68,24 +70,19 @@ def test_align_bias_estimate_within_quantisation_bound(observation_s: float) -> 
 
 
 def test_bias_and_rate_estimate_tracks_a_drifting_bias() -> None:
-    # SPEC 4: 9 deg/h per hour of drift; a ramp added as a bias in the sensed increments.
-    scn = biased("section4", 1800.0, 1.0, "bias_and_rate")
-    stim = emulator.stimulus(scn)
-    t = stim.truth.t_s
-    ramp_rad = np.radians(9.0 / 3600.0 / 3600.0) * t**2 / 2.0  # integral of 9 deg/h/h * t
-    counts = stim.counts.astype(np.float64)
-    from bench import integrator
-
-    inc = integrator.apply_sensor_errors(scn, stim.truth.increment_rad)
-    inc[:, 2] += np.diff(ramp_rad)
-    readings = integrator.wrap16(integrator.pulse_counts(inc, scn.lsb_deg * RAD_PER_DEG))
-    c = core.Core()
-    core.setup_for(c, scn)
-    c.run_counts(readings, np.arange(len(readings)))
-    assert c.command(2, 2)
+    # SPEC 4: the bias drifts by 9 deg/h per hour; observed for 30 min, then NAVIGATE corrects bias + rate * t.
+    drifting = SensorModel(
+        axes=(
+            SensorErrors(bias_deg_h=BIASES_DEG_H[0]),
+            SensorErrors(bias_deg_h=BIASES_DEG_H[1]),
+            SensorErrors(bias_deg_h=BIASES_DEG_H[2], bias_drift_deg_h_h=9.0),
+        )
+    )
+    scn = dataclasses.replace(biased("section4", 1800.0, 1.0, "bias_and_rate"), sensors=drifting)
+    c, _ = run(scn, emulator.stimulus(scn))
     got = reported_bias_deg_h(c)
     assert got[2] == pytest.approx(BIASES_DEG_H[2] + 9.0 * 0.5, abs=0.3)  # the bias at the end of ALIGN
-    assert counts.shape == readings.shape
+    assert got[0] == pytest.approx(BIASES_DEG_H[0], abs=0.3)
 
 
 def test_section4_heading_with_estimated_biases_is_perfect_plus_residual() -> None:
@@ -159,3 +156,34 @@ def test_modern_variants_hold_where_the_report_failed(
     g = findings(section4_30_min, algorithm="coning_two_previous", arithmetic="double")
     assert g["hmax"] < 0.1 and abs(g["d30"]) < 1e-12
     _ = math
+
+
+def test_single_axis_z_bias_at_the_pole_gives_3_deg_in_3_hours() -> None:
+    scn = scenario.load("scenarios/report_3_4_1.toml", "d")  # SPEC 5: 3.00 deg
+    stim = emulator.stimulus(scn)
+    _, mats = run(scn, stim)
+    err = wrap_deg(np.degrees(np.arctan2(mats[-1, 1, 0], mats[-1, 0, 0]) - stim.truth.heading_rad[-1]))
+    assert err == pytest.approx(3.00, abs=0.005)
+
+
+def test_vehicle_stop_in_a_scenario_refreshes_the_bias(unit_bus: tuple[can.BusABC, VirtualUnit]) -> None:
+    from bench.monitor import Monitor
+    from bench.runner import Runner
+    from bench.scenario import Stop
+    from bench.transport import CanLink
+
+    scn = dataclasses.replace(
+        load_scenario("section4", duration_s=20.0, align_s=2.0),
+        stops=(Stop(start_s=5.0, duration_s=60.0),),
+        bias_estimation="bias",
+        sensors=SensorModel(axes=(SensorErrors(), SensorErrors(), SensorErrors(bias_deg_h=90.0))),
+    )
+    stim = emulator.stimulus(scn)
+    assert [p[0] for p in stim.phases()] == ["ALIGN", "NAVIGATE", "STOP", "NAVIGATE"]
+    bus, _ = unit_bus
+    link = CanLink(bus)
+    mon = Monitor(stim, link)
+    Runner(stim, link, mon).run()
+    # ALIGN's 2 s could not see a 90 deg/h bias to better than 2 LSB / 2 s; the 60 s stop sees it to 7.2 deg/h
+    assert abs(mon.unit.bias_deg_h[2] - 90.0) < 2 * 0.06 / 60.0 * 3600.0
+    assert mon.summary()["replies"] == stim.n + 1

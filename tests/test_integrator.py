@@ -7,7 +7,6 @@ import math
 import numpy as np
 
 from bench import integrator
-from conftest import load_scenario
 
 LSB_RAD = math.radians(0.06)
 
@@ -31,12 +30,22 @@ def test_rebalance_is_symmetric_and_keeps_the_residual() -> None:
     assert counts[:, 1].tolist() == [0, 0, -1, -1, 0]
 
 
-def test_bias_and_scale_factor() -> None:
-    scn = load_scenario("section4", duration_s=1.0)
-    scn2 = load_scenario("section4", duration_s=1.0)
-    from bench.scenario import SensorErrors
+def test_three_hour_scenario_counts_within_one_lsb_across_wraps() -> None:
+    import dataclasses
 
-    scn2 = type(scn)(**{**scn.__dict__, "sensors": (SensorErrors(bias_deg_h=3600.0, scale_factor=1.02),) * 3})
-    inc = np.full((10, 3), 1e-3)
-    out = integrator.apply_sensor_errors(scn2, inc)
-    assert np.allclose(out, 1.02e-3 + math.radians(1.0) * scn.sample_period_s)
+    from bench import emulator, scenario, sensors
+    from bench.sensors import SensorErrors, SensorModel
+
+    base = scenario.load("scenarios/report_3_4_4.toml")
+    scn = dataclasses.replace(
+        base,
+        lsb_deg=0.06,
+        sensors=SensorModel(axes=(SensorErrors(bias_deg_h=-1500.0), SensorErrors(), SensorErrors(bias_deg_h=2000.0))),
+    )
+    stim = emulator.stimulus(scn)
+    assert stim.truth.t_s[-1] == 10800.0
+    sensed = sensors.sense(scn.sensors, stim.truth.increment_rad, stim.truth.t_s)
+    integral = np.vstack((np.zeros(3), np.cumsum(sensed, axis=0)))
+    lsb = math.radians(0.06)
+    assert np.abs(integral - stim.counts * lsb).max() < lsb
+    assert stim.counts[:, 2].max() > 65536 and stim.counts[:, 0].min() < -65536  # wrapped both ways

@@ -102,3 +102,38 @@ def test_duration_override_is_checked() -> None:
     assert scenario.with_duration(scn, 5.0).n_samples == 500
     with pytest.raises(ScenarioError, match="whole number"):
         scenario.with_duration(scn, 0.005)
+
+
+def test_variants_override_the_base(tmp_path: Path) -> None:
+    p = tmp_path / "v.toml"
+    p.write_text(GOOD + "[variant.fast]\nmission.sample_period_s = 0.005\nsensor.z.bias_deg_h = 2.0\n")
+    base, fast = scenario.load(p), scenario.load(f"{p}:fast")
+    assert base.sample_period_s == 0.01 and fast.sample_period_s == 0.005
+    assert fast.sensors.axes[2].bias_deg_h == 2.0 and fast.variant == "fast"
+    assert scenario.variants(p) == ["fast"]
+    with pytest.raises(ScenarioError, match="no variant 'slow'"):
+        scenario.load(p, "slow")
+
+
+def test_report_scenarios_have_their_cases() -> None:
+    assert scenario.variants(SCENARIOS / "report_3_4_1.toml") == ["a", "b", "c", "d", "e", "g"]
+    d = scenario.load(SCENARIOS / "report_3_4_1.toml", "d")
+    assert d.latitude_deg == 90.0 and d.sensors.axes[2].bias_deg_h == 1.0
+    assert d.quantize is not None and d.quantize.interval_s == 1.0
+
+
+@pytest.mark.parametrize(
+    "extra,match",
+    [
+        ("[[stop]]\nstart_s = 2.0\nduration_s = 3.0\n[[stop]]\nstart_s = 4.0\nduration_s = 1.0\n", "overlaps"),
+        ("[motion.quantized]\ninterval_s = 0.5\nmin_step_deg = 1.0\n", r"interval_s: expected mission.sample_period"),
+        ("[sensor.x]\ncross_axis = [1, 2]\n", r"sensor\.x\.cross_axis: expected three numbers"),
+        ('[sensor.vibration]\naxes = "xx"\n', r"sensor\.vibration\.axes: expected one of"),
+    ],
+    ids=["overlapping-stops", "quantize-interval", "cross-axis", "vibration-axes"],
+)
+def test_more_bad_scenarios(tmp_path: Path, extra: str, match: str) -> None:
+    p = tmp_path / "s.toml"
+    p.write_text(GOOD + extra)
+    with pytest.raises(ScenarioError, match=match):
+        scenario.load(p)

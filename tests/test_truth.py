@@ -71,3 +71,41 @@ def test_prefix_product_equals_sequential_product() -> None:
     for q in dq[1:]:
         seq.append(truth.qmul(seq[-1], q))
     assert np.abs(truth.prefix_product(dq) - np.array(seq)).max() < 1e-13
+
+
+def test_quantized_steps_wait_for_the_minimum_step() -> None:
+    target = np.radians(np.array([[0.0, 0, 0], [0.4, 0, 0], [0.9, 0, 0], [1.2, 0, 0], [0.1, 0, 0]]))
+    steps = np.degrees(truth.quantized_steps(target, np.radians(1.0)))
+    assert np.allclose(steps[:, 0], [0.0, 0.0, 1.2, -1.1])
+
+
+def test_quantized_truth_turns_only_by_its_steps() -> None:
+    scn = load_scenario("section4", duration_s=1.0)
+    from bench import scenario
+
+    q = scenario.load("scenarios/report_3_4_2.toml", "a")
+    tr = truth.propagate(q, n_samples=600)
+    lat = math.radians(q.latitude_deg)
+    omega_n = EARTH_RATE_RAD_S * np.array([math.cos(lat), 0.0, -math.sin(lat)])
+    earth = np.einsum("kij,i->kj", tr.mat_nb[:-1], omega_n) * q.sample_period_s
+    steps = tr.increment_rad - earth
+    moved = np.abs(steps).max(axis=1) > 0
+    assert moved.any() and (~moved).any()
+    assert np.abs(steps[moved]).max(axis=1).min() >= math.radians(1.0) - 1e-12  # only steps of a degree or more
+    still = np.flatnonzero(~moved)
+    assert np.abs(tr.mat_nb[still + 1] - tr.mat_nb[still]).max() < 1e-14  # roundoff of the prefix product
+    _ = scn
+
+
+def test_stops_freeze_the_motion_clock() -> None:
+    import dataclasses
+
+    from bench.scenario import Stop
+
+    scn = dataclasses.replace(load_scenario("section4", duration_s=10.0), stops=(Stop(start_s=3.0, duration_s=2.0),))
+    t = np.array([2.0 + 3.0, 2.0 + 4.0, 2.0 + 5.0, 2.0 + 6.0])
+    assert np.allclose(motion.motion_time_s(scn, t), [3.0, 3.0, 3.0, 4.0])
+    assert np.abs(motion.body_rate_rad_s(scn, t[1:2])).max() == 0.0
+    tr = truth.propagate(scn)
+    k0, k1 = round(5.0 / 0.01), round(7.0 / 0.01)
+    assert np.abs(tr.mat_nb[k0:k1] - tr.mat_nb[k0]).max() < 1e-15
