@@ -123,14 +123,22 @@ class Runner:
         reports = self.monitor.unit.config_reports
         self.link.send("HC_CONFIG", **want)
         u = self.monitor.unit
-        if not self.wait_for(lambda: u.config_reports > reports, ACK_TIMEOUT_S):
+
+        def wrong() -> list[str]:
+            got = u.config or {}
+            return [
+                f"{k} {got.get(k)} (want {v})"
+                for k, v in want.items()
+                if not math.isclose(got.get(k, -1), v, abs_tol=1e-9)
+            ]
+
+        # The unit answers HC_CONFIG with a report at once, but a periodic one sent before it may come
+        # first: wait for a report in agreement; after the timeout the last report is the unit's word.
+        self.wait_for(lambda: u.config_reports > reports and not wrong(), ACK_TIMEOUT_S)
+        if u.config_reports == reports:
             raise UnitError(f"the unit sent no HC_CONFIG_REPORT within {ACK_TIMEOUT_S} s of HC_CONFIG")
-        got = u.config or {}
-        wrong = [
-            f"{k} {got.get(k)} (want {v})" for k, v in want.items() if not math.isclose(got.get(k, -1), v, abs_tol=1e-9)
-        ]
-        if wrong:
-            raise UnitError("the unit is not set up for this scenario: " + ", ".join(wrong))
+        if wrong():
+            raise UnitError("the unit is not set up for this scenario: " + ", ".join(wrong()))
 
     def enter_alignment(self) -> None:
         scn = self.stim.scenario

@@ -94,6 +94,7 @@ class Scenario:
     pattern_s: float
     terms: tuple[SineTerm, ...]
     sensors: SensorModel = field(default_factory=SensorModel)
+    gimbal: tuple[SineTerm, ...] = ()  # rate-table gimbal angles (axis 0 inner/roll, 1 middle/pitch, 2 outer/yaw)
     stops: tuple[Stop, ...] = ()
     quantize: Quantize | None = None
     variant: str = ""
@@ -223,10 +224,13 @@ class _Table:
             raise self.error(unknown[0], f"unknown key (expected one of {', '.join(sorted(self.used))})")
 
 
-def _sine(t: _Table) -> SineTerm:
-    axis = t.text("axis", choices=AXES)
+GIMBALS = ("inner", "middle", "outer")
+
+
+def _sine(t: _Table, axes: tuple[str, ...] = AXES) -> SineTerm:
+    axis = t.text("axis", choices=axes)
     term = SineTerm(
-        axis=AXES.index(axis),
+        axis=axes.index(axis),
         amplitude_rad=t.angle_rad("amplitude"),
         period_s=t.number("period_s", positive=True),
         phase_rad=t.angle_rad("phase", 0.0),
@@ -310,6 +314,19 @@ def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = 
     motion = top.table("motion")
     pattern_s = motion.number("pattern_s", math.inf, positive=True)
     terms = tuple(_sine(t) for t in motion.tables("sine"))
+    gimbal = tuple(_sine(t, GIMBALS) for t in motion.tables("gimbal"))
+    if gimbal and terms:
+        raise motion.error("gimbal", "give body-axis sine terms or rate-table gimbal angles, not both")
+    for i, g in enumerate(gimbal):
+        for edge in (g.start_s, g.end_s):
+            if not math.isfinite(edge) or (edge == 0 and not g.phase_rad):
+                continue
+            value_deg = math.degrees(g.amplitude_rad * math.sin(2 * math.pi * edge / g.period_s + g.phase_rad))
+            if abs(value_deg) > 1e-7:
+                raise ScenarioError(
+                    f"{source}: motion.gimbal[{i}]: a gimbal angle cannot jump: expected the sine to be 0 at "
+                    f"{edge:g} s (the window edge), but it is {value_deg:.6g} deg"
+                )
     quantize = None
     if motion.has("quantized"):
         q = motion.table("quantized")
@@ -382,6 +399,7 @@ def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = 
         limits=limits,
         stops=tuple(stops),
         quantize=quantize,
+        gimbal=gimbal,
     )
 
 

@@ -15,6 +15,7 @@ passes). The body-rate part of each increment is the closed-form integral of
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -162,6 +163,8 @@ def propagate(scn: Scenario, n_samples: int | None = None) -> Truth:
     n = scn.n_samples if n_samples is None else n_samples
     if scn.quantize is not None:
         return quantized(scn, n)
+    if scn.gimbal:
+        return gimbal(scn, n)
     period = scn.sample_period_s
     m = max(2, 2 * math.ceil(period / MAX_SUBSTEP_S / 2 - 1e-9))
     h = period / m
@@ -244,6 +247,60 @@ def quantized(scn: Scenario, n: int) -> Truth:
     mats = quat_to_mat(q)
     earth = np.einsum("kij,i->kj", mats[:-1], earth_rate_n_rad_s(scn.latitude_deg)) * period
     return Truth(t_s=t, quat_nb=q, mat_nb=mats, increment_rad=steps + earth)
+
+
+def euler_matrix(heading: FloatArray, pitch: FloatArray, roll: FloatArray) -> FloatArray:
+    """C = Rz(heading) Ry(pitch) Rx(roll), (n, 3, 3)."""
+    ch, sh, cp, sp, cr, sr = np.cos(heading), np.sin(heading), np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
+    m = np.empty((*np.shape(heading), 3, 3))
+    m[..., 0, 0], m[..., 0, 1], m[..., 0, 2] = cp * ch, sr * sp * ch - cr * sh, cr * sp * ch + sr * sh
+    m[..., 1, 0], m[..., 1, 1], m[..., 1, 2] = cp * sh, sr * sp * sh + cr * ch, cr * sp * sh - sr * ch
+    m[..., 2, 0], m[..., 2, 1], m[..., 2, 2] = -sp, sr * cp, cr * cp
+    return m
+
+
+def gimbal_state(scn: Scenario, t_s: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Gimbal angles (outer = heading, middle = pitch, inner = roll, rad) and the body rate they make (rad/s).
+
+    A three-axis rate table's attitude is closed form: C = Rz(outer) Ry(middle) Rx(inner) on top of the
+    scenario's initial attitude angles; the body rate follows from the Euler rates:
+    p = r' - y' sin(b), q = b' cos(r) + y' cos(b) sin(r), r = -b' sin(r) + y' cos(b) cos(r).
+    """
+    as_body = dataclasses.replace(scn, terms=scn.gimbal)
+    angles = motion.sine_angle_rad(as_body, t_s)  # continuous by validation
+    rates = motion.body_rate_rad_s(as_body, t_s)
+    roll = scn.roll_deg * RAD_PER_DEG + angles[..., 0]
+    pitch = scn.pitch_deg * RAD_PER_DEG + angles[..., 1]
+    yaw = scn.heading_deg * RAD_PER_DEG + angles[..., 2]
+    dr, dp, dy = rates[..., 0], rates[..., 1], rates[..., 2]
+    body = np.stack(
+        (
+            dr - dy * np.sin(pitch),
+            dp * np.cos(roll) + dy * np.cos(pitch) * np.sin(roll),
+            -dp * np.sin(roll) + dy * np.cos(pitch) * np.cos(roll),
+        ),
+        axis=-1,
+    )
+    return np.stack((yaw, pitch, roll), axis=-1), body
+
+
+def gimbal(scn: Scenario, n: int) -> Truth:
+    """Truth of a rate-table profile: closed-form attitude; the increments (body rate plus earth rate
+    through the attitude) by an 8-point Gauss-Legendre rule per sample."""
+    period = scn.sample_period_s
+    t = np.arange(n + 1, dtype=np.float64) * period
+    ang, _ = gimbal_state(scn, t)
+    mats = euler_matrix(ang[:, 0], ang[:, 1], ang[:, 2])
+    nodes, weights = np.polynomial.legendre.leggauss(8)
+    omega_n = earth_rate_n_rad_s(scn.latitude_deg)
+    inc = np.zeros((n, 3))
+    for x, w in zip(nodes, weights, strict=True):
+        tq = t[:-1] + 0.5 * period * (x + 1.0)
+        a, body = gimbal_state(scn, tq)
+        earth = np.einsum("kij,i->kj", euler_matrix(a[:, 0], a[:, 1], a[:, 2]), omega_n)
+        inc += 0.5 * period * w * (body + earth)
+    q = np.zeros((n + 1, 4))
+    return Truth(t_s=t, quat_nb=q, mat_nb=mats, increment_rad=inc)
 
 
 def coning_matrix(a_rad_s: float, b_rad_s: float, t_s: FloatArray) -> FloatArray:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from bench import motion, truth
 from bench.units import EARTH_RATE_RAD_S
@@ -109,3 +110,36 @@ def test_stops_freeze_the_motion_clock() -> None:
     tr = truth.propagate(scn)
     k0, k1 = round(5.0 / 0.01), round(7.0 / 0.01)
     assert np.abs(tr.mat_nb[k0:k1] - tr.mat_nb[k0]).max() < 1e-15
+
+
+def test_rate_table_increments_integrate_to_the_closed_form_attitude() -> None:
+    from bench import core, scenario
+
+    scn = scenario.load("scenarios/rate_table.toml")
+    tr = truth.propagate(scn)
+    c = core.Core()
+    core.setup_for(c, scn)  # coning_two_previous, double: its own error over 60 s is ~1e-8
+    assert c.command(2)
+    mats = c.run_angles(tr.increment_rad)
+    assert np.abs(mats - tr.mat_nb[1:]).max() < 1e-7
+    heading = np.degrees(tr.heading_rad)
+    assert heading[0] == pytest.approx(30.0)
+    lat = math.radians(scn.latitude_deg)
+    omega_n = EARTH_RATE_RAD_S * np.array([math.cos(lat), 0.0, -math.sin(lat)])
+    k = scn.n_align  # at rest during ALIGN: only the earth rate
+    assert np.abs(tr.increment_rad[:k] - tr.mat_nb[0].T @ omega_n * scn.sample_period_s).max() < 1e-17
+
+
+def test_rate_table_angles_cannot_jump(tmp_path: object) -> None:
+    from pathlib import Path
+
+    from bench import scenario
+    from bench.errors import ScenarioError
+
+    p = Path(str(tmp_path)) / "g.toml"
+    p.write_text(
+        'name = "g"\n[mission]\nduration_s = 10.0\n[[motion.gimbal]]\naxis = "outer"\n'
+        "amplitude_deg = 10.0\nperiod_s = 4.0\nend_s = 3.0\n"
+    )
+    with pytest.raises(ScenarioError, match=r"motion.gimbal\[0\]: a gimbal angle cannot jump"):
+        scenario.load(p)
