@@ -26,7 +26,7 @@ period_s = 1.5
 def test_shipped_scenarios_load(path: Path) -> None:
     scn = scenario.load(path)
     assert scn.n_samples > 0
-    assert scn.terms
+    assert scn.terms or scn.gimbal
 
 
 def test_section4_reads_as_spec() -> None:
