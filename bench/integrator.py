@@ -14,7 +14,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from bench import sensors
+from bench import motion, sensors
 from bench.scenario import Scenario
 from bench.truth import Truth
 from bench.units import RAD_PER_DEG, FloatArray
@@ -53,5 +53,6 @@ def wrap16(counts: npt.NDArray[np.int64]) -> npt.NDArray[np.uint16]:
 
 def counts_for(scn: Scenario, tr: Truth) -> npt.NDArray[np.int64]:
     """Unwrapped cumulative counts of a scenario's sensors (bench.sensors) for its truth."""
-    sensed = sensors.sense(scn.sensors, tr.increment_rad, tr.t_s, tr.mat_nb)
+    accel = motion.accel_n_g(scn, 0.5 * (tr.t_s[1:] + tr.t_s[:-1])) if scn.accel else None
+    sensed = sensors.sense(scn.sensors, tr.increment_rad, tr.t_s, tr.mat_nb, accel)
     return pulse_counts(sensed, scn.lsb_deg * RAD_PER_DEG)

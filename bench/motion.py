@@ -13,6 +13,7 @@ return to zero at its window's end simply leaves its angle there.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -104,3 +105,11 @@ def body_angle_rad(scn: Scenario, t_s: FloatArray) -> FloatArray:
     for term in scn.terms:
         out[..., term.axis] += _term_integral(term, scn.pattern_s, tm)
     return out
+
+
+G_M_S2 = 9.80665
+
+
+def accel_n_g(scn: Scenario, t_s: FloatArray) -> FloatArray:
+    """The vehicle's acceleration in NAV (north, east, down) at ``t_s``, in g (0 where none is given)."""
+    return sine_angle_rad(dataclasses.replace(scn, terms=scn.accel), t_s) / G_M_S2

@@ -95,6 +95,7 @@ class Scenario:
     terms: tuple[SineTerm, ...]
     sensors: SensorModel = field(default_factory=SensorModel)
     gimbal: tuple[SineTerm, ...] = ()  # rate-table gimbal angles (axis 0 inner/roll, 1 middle/pitch, 2 outer/yaw)
+    accel: tuple[SineTerm, ...] = ()  # vehicle acceleration in NAV (north, east, down); amplitude_rad holds m/s^2
     stops: tuple[Stop, ...] = ()
     quantize: Quantize | None = None
     variant: str = ""
@@ -244,6 +245,24 @@ def _sine(t: _Table, axes: tuple[str, ...] = AXES) -> SineTerm:
     return term
 
 
+NAV_AXES = ("north", "east", "down")
+
+
+def _accel(t: _Table) -> SineTerm:
+    """A vehicle acceleration term, amplitude_m_s2 sin(2 pi tau / period_s + phase) along a NAV axis."""
+    term = SineTerm(
+        axis=NAV_AXES.index(t.text("axis", choices=NAV_AXES)),
+        amplitude_rad=t.number("amplitude_m_s2"),
+        period_s=t.number("period_s", positive=True),
+        phase_rad=t.angle_rad("phase", 0.0),
+        start_s=t.number("start_s", 0.0, lo=0.0),
+        end_s=t.number("end_s", math.inf),
+        clock=t.text("clock", "pattern", choices=("pattern", "mission")),
+    )
+    t.done()
+    return term
+
+
 def _sensor(t: _Table, base: SensorErrors) -> SensorErrors:
     s = SensorErrors(
         bias_deg_h=t.number("bias_deg_h", base.bias_deg_h),
@@ -315,6 +334,7 @@ def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = 
     pattern_s = motion.number("pattern_s", math.inf, positive=True)
     terms = tuple(_sine(t) for t in motion.tables("sine"))
     gimbal = tuple(_sine(t, GIMBALS) for t in motion.tables("gimbal"))
+    accel = tuple(_accel(t) for t in motion.tables("accel"))
     if gimbal and terms:
         raise motion.error("gimbal", "give body-axis sine terms or rate-table gimbal angles, not both")
     for i, g in enumerate(gimbal):
@@ -400,6 +420,7 @@ def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = 
         stops=tuple(stops),
         quantize=quantize,
         gimbal=gimbal,
+        accel=accel,
     )
 
 

@@ -82,11 +82,12 @@ def sense(
     increment_rad: FloatArray,
     t_s: FloatArray,
     mat_nb: FloatArray | None = None,
+    accel_n_g: FloatArray | None = None,
 ) -> FloatArray:
     """Reported increments (n, 3) for true inertial increments (n, 3) over samples ending at ``t_s[1:]``.
 
-    ``t_s`` (n+1,) are the sample times; ``mat_nb`` (n+1, 3, 3) the true attitude, needed for
-    g-sensitivity only.
+    ``t_s`` (n+1,) are the sample times; ``mat_nb`` (n+1, 3, 3) the true attitude and ``accel_n_g``
+    (n, 3) the vehicle's acceleration in NAV at mid-sample, in g, are needed for g-sensitivity only.
     """
     n = increment_rad.shape[0]
     if model.perfect:
@@ -106,7 +107,8 @@ def sense(
     if any(any(ax.g_sensitivity_deg_h_g) for ax in model.axes):
         if mat_nb is None:
             raise ValueError("g-sensitivity needs the true attitude")
-        f_b = -np.einsum("kij,i->kj", mat_nb[:-1], G_N)  # level at rest: (0, 0, -1)
+        f_n = -G_N if accel_n_g is None else np.asarray(accel_n_g) - G_N
+        f_b = np.einsum("kij,ki->kj", mat_nb[:-1], np.broadcast_to(f_n, (n, 3)))  # level at rest: (0, 0, -1)
     for i, ax in enumerate(model.axes):
         r = rate[:, i]
         if ax.hysteresis_deg_s:

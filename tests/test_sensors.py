@@ -128,3 +128,32 @@ def test_quadrature_vibration_is_pseudo_coning_for_the_unit() -> None:
     a, w = math.radians(0.5), 2 * math.pi * 5.0
     expected_deg = math.degrees(0.5 * a * a * w * 60.0)
     assert abs(heading_deg) == pytest.approx(expected_deg, rel=0.02)
+
+
+def test_g_sensitivity_follows_the_acceleration_profile(tmp_path: object) -> None:
+    from pathlib import Path
+
+    from bench import integrator, scenario
+
+    p = Path(str(tmp_path)) / "a.toml"
+    p.write_text(
+        'name = "a"\n[mission]\nduration_s = 10.0\n[align]\nduration_s = 0.0\n'
+        "[sensor.x]\ng_sensitivity_deg_h_g = [100.0, 0.0, 0.0]\n"
+        '[[motion.accel]]\naxis = "north"\namplitude_m_s2 = 4.903325\nperiod_s = 40.0\n'  # 0.5 g peak
+    )
+    scn = scenario.load(p)
+    stim = emulator.stimulus(scn)
+    sensed = sensors.sense(
+        scn.sensors,
+        stim.truth.increment_rad,
+        stim.truth.t_s,
+        stim.truth.mat_nb,
+        np.column_stack(
+            (0.5 * np.sin(2 * np.pi * (stim.truth.t_s[1:] - 0.005) / 40.0), np.zeros(1000), np.zeros(1000))
+        ),
+    )
+    err_deg_h = (sensed[:, 0] - stim.truth.increment_rad[:, 0]) / 0.01 / DEG_H
+    t_mid = stim.truth.t_s[1:] - 0.005
+    assert np.allclose(err_deg_h, 100.0 * 0.5 * np.sin(2 * np.pi * t_mid / 40.0), atol=1e-9)
+    counts = integrator.counts_for(scn, stim.truth)  # the emulator's own path takes the profile
+    assert math.degrees(counts[-1, 0] * math.radians(0.06)) == pytest.approx(math.degrees(sensed[:, 0].sum()), abs=0.06)
