@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import shutil
 import signal
 import subprocess
@@ -83,16 +82,13 @@ def unit_process(path: str | None, channel: str) -> Iterator[subprocess.Popen[by
 def open_bus(args: argparse.Namespace) -> Iterator[can.BusABC]:
     """The bench's end of the bus: socketcan etc. by python-can, or a virtual bus with the core in-process."""
     if args.in_process:
-        from bench.virtual_unit import VirtualUnit
+        from bench.virtual_unit import DirectBus
 
-        channel = f"bench-{os.getpid()}-{time.monotonic_ns()}"
-        unit = VirtualUnit(can.Bus(interface="virtual", channel=channel, receive_own_messages=False)).start()
-        bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+        direct = DirectBus(sample_period_us=getattr(args, "sample_period_us", 10000))
         try:
-            yield bus
+            yield direct
         finally:
-            bus.shutdown()
-            unit.stop()
+            direct.shutdown()
         return
     kwargs: dict[str, Any] = {"interface": args.interface, "channel": args.channel, "ignore_config": True}
     if args.bitrate:
@@ -134,6 +130,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     rrd = None if args.no_rrd else Path(args.rrd or ROOT / "runs" / f"{scn.name}-{stamp}.rrd")
     rec = viz.open_recording(f"{scn.name}-{stamp}", rrd, spawn=args.spawn, connect_url=args.connect)
     channel = "in-process" if args.in_process else args.channel
+    args.sample_period_us = scn.sample_period_us
     print(
         f"bench: {scn.name}: {stim.n + 1} samples ({scn.align_s:g} s ALIGN + {scn.duration_s:g} s motion) "
         f"over {channel}, {args.pacing}",
@@ -220,6 +217,52 @@ def cmd_perf(args: argparse.Namespace) -> int:
     return 0
 
 
+def _out_dir(args: argparse.Namespace, name: str) -> Path:
+    return Path(args.out) if args.out else ROOT / "runs" / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def cmd_study(args: argparse.Namespace) -> int:
+    from bench import study
+
+    out = _out_dir(args, args.study)
+    t0 = time.perf_counter()
+    if args.study == "section3":
+        rows = study.section3(out, args.bus, args.cases, args.duration_s, args.workers)
+        print(study.section3_markdown(rows))
+        bad = [r["case"] for r in rows if r["difference_deg"] is not None and abs(r["difference_deg"]) > 0.1]
+        print(
+            f"{len(rows)} cases in {time.perf_counter() - t0:.0f} s; "
+            + (
+                f"differ from the report by more than 0.1 deg: {', '.join(bad)}"
+                if bad
+                else "every case SPEC 5 lists is within 0.1 deg of the report"
+            )
+        )
+    elif args.study == "section4":
+        rows = study.section4(out, args.bus, args.duration_s or 1800.0, args.workers)
+        print((out / "section4.md").read_text())
+    else:
+        if not args.scenario:
+            raise BenchError("study sweep: give a scenario (e.g. scenarios/report_3_4_4.toml:a)")
+        path, _, variant = args.scenario.partition(".toml:")
+        path = path if path.endswith(".toml") else path + ".toml"
+        result = study.sweep(
+            out,
+            Path(path),
+            variant or None,
+            args.algorithm,
+            args.runs,
+            args.goal_deg_h,
+            args.confidence,
+            duration_s=args.duration_s,
+            workers=args.workers,
+        )
+        print((out / "sweep.md").read_text())
+        _ = result
+    print(f"written to {out}")
+    return 0
+
+
 def cmd_vectors(args: argparse.Namespace) -> int:
     from bench import vectors
 
@@ -239,7 +282,7 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--channel", default="vcan0", help="bus channel (default: %(default)s)")
     r.add_argument("--bitrate", type=int, default=None, help="bit rate, for interfaces that set it")
     r.add_argument("--unit", default=None, metavar="EXE", help="start this unit binary on the channel for the run")
-    r.add_argument("--in-process", action="store_true", help="no bus: the C core in-process on a virtual bus")
+    r.add_argument("--in-process", action="store_true", help="no bus: the same frames to the C core in-process")
     r.add_argument("--pacing", choices=("lockstep", "realtime"), default="lockstep")
     r.add_argument("--reply-timeout-s", type=float, default=1.0)
     r.add_argument("--duration-s", type=float, default=None, help="override the scenario's motion duration")
@@ -266,6 +309,20 @@ def parser() -> argparse.ArgumentParser:
     f.add_argument("what", choices=("coning", "loop", "truth", "all"), nargs="?", default="all")
     f.add_argument("--json", default=None)
     f.set_defaults(func=cmd_perf)
+
+    st = sub.add_parser("study", help="the report's studies and a Monte Carlo sweep, through the loop")
+    st.add_argument("study", choices=("section3", "section4", "sweep"))
+    st.add_argument("scenario", nargs="?", default=None, help="sweep: scenario file[:variant]")
+    st.add_argument("--out", default=None, help="output folder (default: a new one under runs/)")
+    st.add_argument("--bus", default=None, metavar="CHANNEL", help="over SocketCAN to build/hc_unit (e.g. vcan0)")
+    st.add_argument("--cases", nargs="*", default=None, help="section3: only these cases, e.g. 3.4.1(b)")
+    st.add_argument("--duration-s", type=float, default=None, help="shorten the mission (tests, quick looks)")
+    st.add_argument("--workers", type=int, default=None, help="processes (default: the machine's cores)")
+    st.add_argument("--algorithm", default=None, help="sweep: the unit's algorithm (default: the scenario's)")
+    st.add_argument("--runs", type=int, default=200, help="sweep: runs per scale of the specification")
+    st.add_argument("--goal-deg-h", type=float, default=0.8, help="sweep: drift goal (SPEC 1: 0.8 deg/h)")
+    st.add_argument("--confidence", type=float, default=0.95)
+    st.set_defaults(func=cmd_study)
 
     g = sub.add_parser("vectors", help="write the shared test vectors")
     g.add_argument("dir", nargs="?", default=str(ROOT / "tests" / "vectors"))

@@ -65,6 +65,7 @@ class Monitor(can.Listener):
         self._counter_names = dbc.choices("HC_COUNTERS", "COUNTER_ID")
         self._last_counter_id = max(self._counter_names)
         self.events: list[tuple[float, str]] = []
+        self.det_series: list[tuple[int, float]] = []  # (last sample sent, det(C) - 1) per HC_HEALTH
         self.lock = threading.Condition()
 
     # ------------------------------------------------------------- pairing
@@ -129,6 +130,7 @@ class Monitor(can.Listener):
             self._set_mode(int(s["MODE"]), d.t_s)
         elif d.name == "HC_HEALTH":
             u.det_minus_one = s["DET_MINUS_ONE"]
+            self.det_series.append((self.last_sent, s["DET_MINUS_ONE"]))
             u.ortho_error = s["ORTHO_ERROR"]
             u.bias_state = int(s["BIAS_STATE"])
             self._set_mode(int(s["MODE"]), d.t_s)

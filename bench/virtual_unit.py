@@ -13,7 +13,10 @@ import time
 
 import can
 
+from bench import dbc
 from bench.core import Core
+
+INTEG_COUNTS_ID = dbc.load().get_message_by_name("INTEG_COUNTS").frame_id
 
 
 def _now_us() -> int:
@@ -59,3 +62,47 @@ class VirtualUnit:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+
+class DirectBus(can.BusABC):
+    """A python-can bus whose far end is the C core itself, called in this thread: every frame sent is
+    handed to ``hc_handle_frame`` and its replies are what ``recv`` returns.
+
+    No threads and no wall clock: the unit's time is a simulated clock that moves on by the ``recv``
+    timeout whenever nothing is waiting, so periodic frames come when the bench waits for them. The
+    frames, the DBC, the core and the monitor are those of a bus run; only the bus is left out, which
+    makes long studies fast and repeatable.
+    """
+
+    def __init__(self, channel: str = "direct", sample_period_us: int = 10000) -> None:
+        super().__init__(channel=channel)
+        self.core = Core(0)
+        self.now_us = 0
+        self.sample_period_us = sample_period_us  # the unit's clock moves on by this per INTEG_COUNTS frame
+        self._queue: list[can.Message] = []
+        self.channel_info = "C core in-process (direct)"
+
+    def _push(self, frames: list[tuple[int, bytes]]) -> None:
+        t = time.time()
+        for frame_id, data in frames:
+            self._queue.append(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, timestamp=t))
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        key = msg.arbitration_id | (0x80000000 if msg.is_extended_id else 0)
+        if key == INTEG_COUNTS_ID:
+            self.now_us += self.sample_period_us
+        self._push(self.core.handle_frame(self.now_us, key, bytes(msg.data)))
+        self._push(self.core.poll(self.now_us))  # what falls due as the clock moves on
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if not self._queue:
+            self._push(self.core.poll(self.now_us))
+        if not self._queue and timeout:
+            self.now_us += int(timeout * 1e6)
+            self._push(self.core.poll(self.now_us))
+        if not self._queue:
+            return None, False
+        return self._queue.pop(0), False
+
+    def shutdown(self) -> None:
+        super().shutdown()
