@@ -1,6 +1,8 @@
 """The ``bench`` command: run, review, perf, vectors. The only place a bus is built.
 
     bench run SCENARIO [--channel vcan0] [--unit build/hc_unit] [--in-process] ...
+    bench operate SCENARIO [--interface socketcan --channel can0 | --bus-config FILE] ...
+    bench replay STEM.log
     bench review FILE.rrd [--web]
     bench perf loop [--json FILE]
     bench vectors [DIR]
@@ -12,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import shutil
 import signal
 import subprocess
@@ -27,30 +28,10 @@ import can
 
 from bench import scenario as scenario_mod
 from bench.errors import BenchError, UnitError
+from bench.session import write_json
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_SCENARIO = ROOT / "scenarios" / "section4.toml"
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    raise TypeError(type(o).__name__)
-
-
-def _clean(o: Any) -> Any:
-    if isinstance(o, float):
-        return o if math.isfinite(o) else None
-    if isinstance(o, dict):
-        return {k: _clean(v) for k, v in o.items()}
-    if isinstance(o, list | tuple):
-        return [_clean(v) for v in o]
-    return o
-
-
-def write_json(path: Path, data: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(_clean(data), indent=2) + "\n")
 
 
 @contextmanager
@@ -93,6 +74,11 @@ def open_bus(args: argparse.Namespace) -> Iterator[can.BusABC]:
     kwargs: dict[str, Any] = {"interface": args.interface, "channel": args.channel, "ignore_config": True}
     if args.bitrate:
         kwargs["bitrate"] = args.bitrate
+    if getattr(args, "bus_config", None):
+        if not Path(args.bus_config).is_file():
+            raise BenchError(f"{args.bus_config}: no such python-can configuration file")
+        kwargs = {**can.util.load_file_config(args.bus_config), "ignore_config": True}
+        args.channel = kwargs.get("channel", args.channel)
     try:
         bus = can.Bus(**kwargs)
     except (can.CanError, OSError, ValueError, ImportError) as exc:
@@ -117,79 +103,92 @@ def _progress(total: int, label: str) -> Any:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from bench import emulator, viz
-    from bench.monitor import Monitor, format_summary
-    from bench.runner import Runner
-    from bench.transport import CanLink
+    """bench run / bench operate: the scenario through the unit, with its files and verdict."""
+    from bench import session
 
-    scn = scenario_mod.load(args.scenario)
+    text_path = args.scenario
+    if text_path is None:
+        raise BenchError("operate: give the scenario to run (a TOML file, or FILE.toml:VARIANT)")
+    scn = scenario_mod.load(text_path)
     if args.duration_s is not None:
         scn = scenario_mod.with_duration(scn, args.duration_s)
-    stim = emulator.stimulus(scn)
     stamp = time.strftime("%Y%m%d-%H%M%S")
-    rrd = None if args.no_rrd else Path(args.rrd or ROOT / "runs" / f"{scn.name}-{stamp}.rrd")
-    rec = viz.open_recording(f"{scn.name}-{stamp}", rrd, spawn=args.spawn, connect_url=args.connect)
+    stem = None
+    if not (args.no_rrd and not args.trace):
+        base = Path(args.rrd).with_suffix("") if args.rrd else ROOT / "runs" / f"{scn.name}{scn.variant}-{stamp}"
+        stem = base
     channel = "in-process" if args.in_process else args.channel
     args.sample_period_us = scn.sample_period_us
     print(
-        f"bench: {scn.name}: {stim.n + 1} samples ({scn.align_s:g} s ALIGN + {scn.duration_s:g} s motion) "
-        f"over {channel}, {args.pacing}",
+        f"bench: {scn.name}{':' + scn.variant if scn.variant else ''}: {scn.n_samples + 1} samples "
+        f"({scn.align_s:g} s ALIGN + {scn.duration_s:g} s motion) over {channel}, {args.pacing}",
         file=sys.stderr,
     )
+    opts = session.Options(
+        stem=stem,
+        pacing=args.pacing,
+        reply_timeout_s=args.reply_timeout_s,
+        silence_timeout_s=args.silence_timeout_s,
+        trace=args.trace,
+        rrd=not args.no_rrd,
+        spawn=args.spawn,
+        connect_url=args.connect,
+        channel=channel,
+    )
+    manifest = session.manifest_for(
+        text_path.partition(".toml:")[0] + ".toml" if ".toml:" in text_path else text_path,
+        scn.variant,
+        args.duration_s,
+        scn,
+    )
+    show = _progress(scn.n_samples, scn.name)
     with unit_process(None if args.in_process else args.unit, args.channel) as proc, open_bus(args) as bus:
-        link = CanLink(bus)
-        monitor = Monitor(stim, link)
-        recorder = viz.Recorder(rec)
-        show = _progress(stim.n, scn.name)
-
-        def progress(k: int) -> None:
-            show(k)
-            if k % 100 == 0:
-                recorder.log_samples(monitor, k)
-            if k % 2000 == 0:
-                rec.flush()
-
-        runner = Runner(
-            stim,
-            link,
-            monitor,
-            pacing=args.pacing,
-            reply_timeout_s=args.reply_timeout_s,
-            on_progress=progress,
+        summary = session.execute(
+            scn,
+            bus,
+            opts,
+            manifest=manifest,
+            on_progress=show,
+            unit_alive=(lambda: proc.poll() is None) if proc is not None else None,
         )
-        aborted: str | None = None
-        try:
-            stats = runner.run()
-        except KeyboardInterrupt:
-            aborted = "interrupted by the operator"
-            runner.abort_to_idle()
-        except UnitError as exc:
-            aborted = str(exc)
-            runner.abort_to_idle()
-        if sys.stderr.isatty():
-            sys.stderr.write("\n")
-        summary = monitor.summary()
-        summary["pacing"] = args.pacing
-        summary["channel"] = channel
-        if aborted is None:
-            summary["wall_s"] = stats.wall_s
-            summary["throughput_samples_s"] = (stim.n + 1) / stats.wall_s if stats.wall_s > 0 else math.nan
-            summary["late_sends"] = stats.late_sends
-        else:
-            summary["failures"].insert(0, f"aborted: {aborted}")
-            summary["verdict"] = "fail"
-        if proc is not None and proc.poll() is not None:
-            summary["failures"].append(f"the unit process exited with status {proc.returncode}")
-            summary["verdict"] = "fail"
-        text = format_summary(summary)
-        recorder.finish(monitor, summary, text)
-    rec.flush()
-    print(text)
-    if rrd is not None:
-        summary["recording"] = str(rrd)
-        write_json(rrd.with_suffix(".json"), summary)
-        print(f"recording: {rrd}")
-        print(f"summary:   {rrd.with_suffix('.json')}")
+    if sys.stderr.isatty():
+        sys.stderr.write("\n")
+    print(format_summary_text(summary))
+    for label, path in (summary.get("files") or {}).items():
+        print(f"{label + ':':<11}{path}")
+    if args.json:
+        write_json(Path(args.json), summary)
+    return 0 if summary["verdict"] == "pass" else 1
+
+
+def format_summary_text(summary: dict[str, Any]) -> str:
+    from bench.monitor import format_summary
+
+    text = format_summary(summary)
+    jit = summary.get("send_jitter_ms")
+    if jit:
+        text += (
+            f"\n  send jitter     p50 {jit['p50']:.3f} ms, p99 {jit['p99']:.3f} ms, max {jit['max']:.3f} ms, "
+            f"late sends {summary.get('late_sends', 0)}"
+        )
+    return text
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from bench import session
+
+    trace = Path(args.trace)
+    rrd = Path(args.rrd) if args.rrd else trace.with_suffix(".replay.rrd")
+    summary = session.replay(trace, rrd)
+    print(format_summary_text(summary))
+    print(f"recording: {rrd}")
+    live_path = trace.with_suffix(".json")
+    if live_path.is_file():
+        live = json.loads(live_path.read_text())
+        same = all(session.clean(summary[k]) == live.get(k) for k in session.MONITOR_KEYS)
+        print("the live run's summary: " + ("reproduced exactly" if same else "DIFFERENT"))
+        if not same:
+            return 1
     if args.json:
         write_json(Path(args.json), summary)
     return 0 if summary["verdict"] == "pass" else 1
@@ -276,29 +275,66 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = p.add_subparsers(dest="cmd", required=True)
 
-    r = sub.add_parser("run", help="run a scenario through the unit and judge it")
-    r.add_argument("scenario", nargs="?", default=str(DEFAULT_SCENARIO), help="scenario TOML (default: %(default)s)")
-    r.add_argument("--interface", default="socketcan", help="python-can interface (default: %(default)s)")
-    r.add_argument("--channel", default="vcan0", help="bus channel (default: %(default)s)")
-    r.add_argument("--bitrate", type=int, default=None, help="bit rate, for interfaces that set it")
-    r.add_argument("--unit", default=None, metavar="EXE", help="start this unit binary on the channel for the run")
-    r.add_argument("--in-process", action="store_true", help="no bus: the same frames to the C core in-process")
-    r.add_argument("--pacing", choices=("lockstep", "realtime"), default="lockstep")
-    r.add_argument("--reply-timeout-s", type=float, default=1.0)
-    r.add_argument("--duration-s", type=float, default=None, help="override the scenario's motion duration")
-    r.add_argument("--rrd", default=None, help="recording path (default: runs/<scenario>-<time>.rrd)")
-    r.add_argument("--no-rrd", action="store_true", help="do not save a recording")
-    r.add_argument("--spawn", action="store_true", help="also stream live to a new Rerun viewer")
-    r.add_argument(
-        "--connect",
-        nargs="?",
-        const="",
-        default=None,
-        metavar="URL",
-        help="also stream live to a running Rerun viewer",
-    )
-    r.add_argument("--json", default=None, help="also write the summary here")
-    r.set_defaults(func=cmd_run)
+    for name in ("run", "operate"):
+        operate = name == "operate"
+        r = sub.add_parser(
+            name,
+            help="an operator's real-time run against a unit on a bus, with trace and report"
+            if operate
+            else "run a scenario through the unit and judge it",
+        )
+        r.add_argument(
+            "scenario",
+            nargs="?",
+            default=None if operate else str(DEFAULT_SCENARIO),
+            help="scenario TOML, or FILE.toml:VARIANT" + ("" if operate else " (default: %(default)s)"),
+        )
+        r.add_argument("--interface", default="socketcan", help="python-can interface (default: %(default)s)")
+        r.add_argument("--channel", default="can0" if operate else "vcan0", help="bus channel (default: %(default)s)")
+        r.add_argument("--bitrate", type=int, default=None, help="bit rate, for interfaces that set it")
+        r.add_argument(
+            "--bus-config",
+            default=None,
+            metavar="FILE",
+            help="a python-can configuration file (its [default] section) instead of the options above",
+        )
+        r.add_argument("--unit", default=None, metavar="EXE", help="start this unit binary on the channel for the run")
+        r.add_argument("--in-process", action="store_true", help="no bus: the same frames to the C core in-process")
+        r.add_argument("--pacing", choices=("lockstep", "realtime"), default="realtime" if operate else "lockstep")
+        r.add_argument("--reply-timeout-s", type=float, default=1.0)
+        r.add_argument(
+            "--silence-timeout-s", type=float, default=2.0, help="stop the run when the unit is silent this long"
+        )
+        r.add_argument("--duration-s", type=float, default=None, help="override the scenario's motion duration")
+        r.add_argument(
+            "--rrd",
+            default=None,
+            help="recording path; the other files share its stem (default: runs/<scenario>-<time>.rrd)",
+        )
+        r.add_argument("--no-rrd", action="store_true", help="do not save a recording")
+        r.add_argument(
+            "--trace",
+            action=argparse.BooleanOptionalAction,
+            default=operate,
+            help="log every frame to STEM.log (candump) and STEM.asc",
+        )
+        r.add_argument("--spawn", action="store_true", help="also stream live to a new Rerun viewer")
+        r.add_argument(
+            "--connect",
+            nargs="?",
+            const="",
+            default=None,
+            metavar="URL",
+            help="also stream live to a running Rerun viewer",
+        )
+        r.add_argument("--json", default=None, help="also write the summary here")
+        r.set_defaults(func=cmd_run)
+
+    rp = sub.add_parser("replay", help="re-run the monitor offline from a run's trace")
+    rp.add_argument("trace", help="STEM.log of a run (STEM.manifest.json beside it)")
+    rp.add_argument("--rrd", default=None, help="recording of the replay (default: STEM.replay.rrd)")
+    rp.add_argument("--json", default=None)
+    rp.set_defaults(func=cmd_replay)
 
     v = sub.add_parser("review", help="open a recording in the Rerun viewer")
     v.add_argument("file")

@@ -60,6 +60,7 @@ class Monitor(can.Listener):
         self.duplicates = 0
         self.unpaired = 0
         self.last_sent = -1
+        self.last_reply = -1  # newest sample with an ATTITUDE reply
         self._last_attitude_k = -1
         self.unit = UnitReport()
         self._counter_names = dbc.choices("HC_COUNTERS", "COUNTER_ID")
@@ -83,7 +84,7 @@ class Monitor(can.Listener):
 
     # ------------------------------------------------------------- can.Listener
     def on_message_received(self, msg: can.Message) -> None:
-        decoded = self.link.decode(msg)
+        decoded = self.link.receive(msg)
         if decoded is not None:
             self.handle(decoded)
 
@@ -113,6 +114,7 @@ class Monitor(can.Listener):
             )
             self.reply_wall_s[k] = d.t_s
             self._last_attitude_k = k
+            self.last_reply = max(self.last_reply, k)
         elif d.name == "ATTITUDE_TILT":
             low = int(s["SEQUENCE_ECHO_LOW"])
             k = self._last_attitude_k
@@ -232,6 +234,8 @@ class Monitor(can.Listener):
             )
         if not s["max_tilt_error_deg"] <= lim.max_tilt_error_deg:
             out.append(f"max tilt error {s['max_tilt_error_deg']:.4f} deg > {lim.max_tilt_error_deg} deg")
+        if not abs(s["drift_deg_h"]) <= lim.max_drift_deg_h and math.isfinite(lim.max_drift_deg_h):
+            out.append(f"heading drift {s['drift_deg_h']:+.3f} deg/h beyond {lim.max_drift_deg_h} deg/h")
         if s["latency_ms"]["p99"] > lim.max_latency_ms:
             out.append(f"reply latency p99 {s['latency_ms']['p99']:.1f} ms > {lim.max_latency_ms} ms")
         if int(np.any(self.flags & 0x08)):

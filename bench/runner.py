@@ -52,6 +52,8 @@ class Runner:
         reply_timeout_s: float = 1.0,
         on_progress: Callable[[int], None] | None = None,
         extra_frames: dict[int, list[can.Message]] | None = None,
+        silence_timeout_s: float = 2.0,
+        max_replies_behind: int = 50,
     ) -> None:
         if pacing not in ("lockstep", "realtime"):
             raise ValueError(f"pacing: expected lockstep or realtime, but got {pacing!r}")
@@ -60,9 +62,14 @@ class Runner:
         self.reply_timeout_s = reply_timeout_s
         self.on_progress = on_progress
         self.extra_frames = extra_frames or {}  # sent just before sample k (fault injection, tests)
+        self.silence_timeout_s = silence_timeout_s
+        self.max_replies_behind = max_replies_behind
+        self.phase = "IDLE"  # the mode the bench has commanded
+        self._last_rx = time.perf_counter()
         self.stats = RunStats(pacing)
         self._cmd_counter = 0
         self._counts_payloads: list[bytes] | None = None
+        self._phase_start = 0
         self._counts_id = 0
         self._payloads()
 
@@ -72,6 +79,7 @@ class Runner:
         got = self.link.recv(max(0.0, timeout_s))
         if got is None:
             return False
+        self._last_rx = time.perf_counter()
         _, decoded = got
         if decoded is not None:
             self.monitor.handle(decoded)
@@ -103,7 +111,42 @@ class Runner:
         u = self.monitor.unit
         if not self.wait_for(lambda: u.mode == want and u.counter_rounds > rounds, ACK_TIMEOUT_S):
             raise UnitError(f"the unit did not enter {mode} within {ACK_TIMEOUT_S} s (mode in force: {u.mode})")
+        self.phase = mode
         self.monitor.events.append((time.time(), f"bench commanded {mode}"))
+        if mode in ("NAVIGATE",) and u.bias_state == dbc.choice_value("HC_BIAS", "BIAS_STATE", "VALID"):
+            self.monitor.events.append(
+                (time.time(), "unit bias estimates, deg/h: " + ", ".join(f"{b:+.3f}" for b in u.bias_deg_h))
+            )
+
+    # ------------------------------------------------------------- supervision
+    def supervise(self, k: int) -> None:
+        """Stop the run (UnitError with the reason) when the unit misbehaves; called as samples go."""
+        mon = self.monitor
+        silent = time.perf_counter() - self._last_rx
+        if silent > self.silence_timeout_s:
+            raise UnitError(f"the unit has been silent for {silent:.1f} s (timeout {self.silence_timeout_s:g} s)")
+        if k - mon.last_reply > self.max_replies_behind and k >= self.max_replies_behind:
+            raise UnitError(
+                f"reply sequence out of step: sample {k} sent, newest reply to sample {mon.last_reply} "
+                f"(more than {self.max_replies_behind} behind)"
+            )
+        r = mon.last_reply
+        if r < 0:
+            return
+        flags = int(mon.flags[r])
+        if flags & 0x08:
+            raise UnitError(f"the unit flagged NUMERIC_FAULT at sample {r}")
+        if flags & 0x04:
+            raise UnitError(f"the unit flagged CONFIG_ERROR at sample {r}")
+        want = dbc.choice_value("HC_COMMAND", "MODE_REQUEST", self.phase)
+        if int(mon.mode[r]) != want and r > self._phase_start + 1:
+            mode = dbc.choices("ATTITUDE", "MODE").get(int(mon.mode[r]), str(mon.mode[r]))
+            raise UnitError(f"the unit left {self.phase} (mode {mode}) at sample {r}")
+        limit = self.stim.scenario.limits.abort_heading_error_deg
+        if math.isfinite(limit) and self.phase == "NAVIGATE":
+            err = mon.errors(r, r + 1)["heading_error_deg"][0]
+            if abs(err) > limit:
+                raise UnitError(f"heading error {err:+.3f} deg at sample {r} beyond the abort limit {limit:g} deg")
 
     def expected_config(self) -> dict[str, float]:
         scn = self.stim.scenario
@@ -178,6 +221,7 @@ class Runner:
 
     def samples_lockstep(self, k0: int, k1: int) -> None:
         missing = 0
+        self._phase_start = k0
         for k in range(k0, k1 + 1):
             self.send_sample(k)
             if self.wait_for(lambda k=k: self.monitor.has_reply(k), self.reply_timeout_s):  # type: ignore[misc]
@@ -186,6 +230,8 @@ class Runner:
                 missing += 1
                 if missing >= MAX_CONSECUTIVE_MISSING:
                     raise UnitError(f"the unit stopped replying: no reply to samples {k - missing + 1}..{k}")
+            if k % 10 == 0:
+                self.supervise(k)
             if self.on_progress is not None and k % 100 == 0:
                 self.on_progress(k)
 
@@ -195,6 +241,7 @@ class Runner:
         last_send = math.nan
         intervals = self.stats.send_interval_s if self.stats.send_interval_s is not None else []
         self.stats.send_interval_s = intervals
+        self._phase_start = k0
         for k in range(k0, k1 + 1):
             deadline = t0 + (k - k0) * period
             frame = self._counts_frame(k)
@@ -216,6 +263,8 @@ class Runner:
             if not math.isnan(last_send):
                 intervals.append(now - last_send)
             last_send = now
+            if k % 10 == 0:
+                self.supervise(k)
             if self.on_progress is not None and k % 100 == 0:
                 self.on_progress(k)
         self.wait_for(lambda: self.monitor.has_reply(k1), self.reply_timeout_s)
@@ -246,9 +295,20 @@ class Runner:
         self.command("IDLE")
         return self.stats
 
-    def abort_to_idle(self) -> None:
-        """Best effort: leave the unit in IDLE after a failed or interrupted run (the bus may be what failed)."""
+    def abort_to_idle(self) -> bool:
+        """Best effort after a failed or interrupted run (the bus may be what failed): command IDLE and wait a
+        moment for the unit to say it is there. Returns whether it did."""
+        u = self.monitor.unit
+        idle = dbc.choice_value("HC_COMMAND", "MODE_REQUEST", "IDLE")
         with contextlib.suppress(Exception):
+            rounds = u.mode_updates
             self.link.send(
-                "HC_COMMAND", MODE_REQUEST=0, BIAS_ESTIMATION=0, REPORT_REQUEST=1, RESET_COUNTERS=0, COMMAND_COUNTER=0
+                "HC_COMMAND",
+                MODE_REQUEST=idle,
+                BIAS_ESTIMATION=0,
+                REPORT_REQUEST=1,
+                RESET_COUNTERS=0,
+                COMMAND_COUNTER=0,
             )
+            return self.wait_for(lambda: u.mode_updates > rounds and u.mode == idle, ACK_TIMEOUT_S)
+        return False

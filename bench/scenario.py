@@ -67,9 +67,13 @@ class Quantize:
 
 @dataclass(frozen=True)
 class Limits:
+    """Pass criteria of a run; ``abort_heading_error_deg`` stops a run as soon as it is exceeded."""
+
     max_heading_error_deg: float = 0.1
     max_tilt_error_deg: float = 0.1
     max_latency_ms: float = 100.0
+    max_drift_deg_h: float = math.inf
+    abort_heading_error_deg: float = math.inf
 
 
 @dataclass(frozen=True)
@@ -383,6 +387,8 @@ def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = 
         max_heading_error_deg=lim.number("max_heading_error_deg", 0.1, positive=True),
         max_tilt_error_deg=lim.number("max_tilt_error_deg", 0.1, positive=True),
         max_latency_ms=lim.number("max_latency_ms", 100.0, positive=True),
+        max_drift_deg_h=lim.number("max_drift_deg_h", math.inf, positive=True),
+        abort_heading_error_deg=lim.number("abort_heading_error_deg", math.inf, positive=True),
     )
     lim.done()
     top.done()

@@ -26,7 +26,7 @@ class Decoded(NamedTuple):
 class CanLink:
     """Send and receive DBC-named frames on ``bus``; ``rejected`` counts bad frames by reason."""
 
-    def __init__(self, bus: can.BusABC, db: Any | None = None) -> None:
+    def __init__(self, bus: can.BusABC | None, db: Any | None = None) -> None:
         self._bus = bus
         self._db = db if db is not None else dbc.load()
         self._by_name = {m.name: m for m in self._db.messages}
@@ -35,9 +35,20 @@ class CanLink:
         self.rejected: Counter[str] = Counter()  # "unknown_id", "length", "checksum"
         self.sent: Counter[str] = Counter()
         self.received: Counter[str] = Counter()
+        self.tracers: list[can.Listener] = []  # see every frame, both ways, as the trace records it
+        self._last_t_s = 0.0
+
+    def stamp(self, t_s: float) -> float:
+        """The timestamp a frame is traced and judged with: to the microsecond of a candump log, never
+        going back, so that a replay of the trace sees exactly what the live monitor saw."""
+        t = round(max(t_s, self._last_t_s), 6)
+        self._last_t_s = t
+        return t
 
     @property
     def bus(self) -> can.BusABC:
+        if self._bus is None:
+            raise LinkError("this link has no bus (a replay)")
         return self._bus
 
     def message(self, name: str) -> Any:
@@ -54,18 +65,29 @@ class CanLink:
         )
 
     def send_frame(self, frame: can.Message) -> float:
-        """Send a prepared frame; returns the wall time just before sending."""
-        t_s = time.time()
+        """Send a prepared frame; returns its timestamp (the wall time just before sending)."""
+        frame.timestamp = self.stamp(time.time())
+        frame.is_rx = False
         try:
-            self._bus.send(frame, timeout=0.2)
+            self.bus.send(frame, timeout=0.2)
         except can.CanError as exc:
-            raise LinkError(f"send 0x{frame.arbitration_id:03x} on {self._bus.channel_info}: {exc}") from exc
-        return t_s
+            raise LinkError(f"send 0x{frame.arbitration_id:03x} on {self.bus.channel_info}: {exc}") from exc
+        for tracer in self.tracers:
+            tracer.on_message_received(frame)
+        return float(frame.timestamp)
 
     def send(self, name: str, **signals: float) -> float:
         t_s = self.send_frame(self.frame(name, **signals))
         self.sent[name] += 1
         return t_s
+
+    def receive(self, frame: can.Message) -> Decoded | None:
+        """A frame from the bus: stamped, traced, decoded (or counted and None)."""
+        frame.timestamp = self.stamp(float(frame.timestamp))
+        frame.is_rx = True
+        for tracer in self.tracers:
+            tracer.on_message_received(frame)
+        return self.decode(frame)
 
     def decode(self, frame: can.Message) -> Decoded | None:
         """Decode a received frame, or count why it cannot be and return None."""
@@ -87,7 +109,7 @@ class CanLink:
 
     def recv(self, timeout: float) -> tuple[can.Message, Decoded | None] | None:
         """The next frame (raw, decoded-or-None), or None if none came within ``timeout`` s."""
-        frame = self._bus.recv(timeout)
+        frame = self.bus.recv(timeout)
         if frame is None:
             return None
-        return frame, self.decode(frame)
+        return frame, self.receive(frame)

@@ -7,6 +7,7 @@ vcan0 cannot be had these tests fail, saying so; they never skip.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import socket
@@ -109,3 +110,38 @@ def test_bad_frames_over_vcan_are_counted_and_the_run_goes_on(unit_on_vcan: can.
         s["unit_counters"]["unknown_id"],
     ) == (1, 1, 2)
     assert s["missing_replies"] == 0
+
+
+def test_operator_real_time_run_over_vcan_and_its_replay(tmp_path: Path) -> None:
+    """bench operate against the C process on vcan0: 30 s of motion in real time, pass; the replay of its
+    trace gives the live summary exactly."""
+    require_vcan()
+    rrd = tmp_path / "op.rrd"
+    code = cli.main(
+        [
+            "operate",
+            "scenarios/section4.toml",
+            "--channel",
+            CHANNEL,
+            "--unit",
+            str(UNIT),
+            "--duration-s",
+            "30",
+            "--rrd",
+            str(rrd),
+        ]
+    )
+    live = json.loads(rrd.with_suffix(".json").read_text())
+    print(
+        "operate over vcan:",
+        live["verdict"],
+        "jitter ms",
+        live["send_jitter_ms"],
+        "late",
+        live["late_sends"],
+        "latency ms",
+        live["latency_ms"],
+    )
+    assert code == 0 and live["verdict"] == "pass", live["failures"]
+    assert live["frames_sent"] == live["replies"] == 3201
+    assert cli.main(["replay", str(rrd.with_suffix(".log")), "--rrd", str(tmp_path / "replay.rrd")]) == 0
