@@ -54,6 +54,7 @@ class Runner:
         extra_frames: dict[int, list[can.Message]] | None = None,
         silence_timeout_s: float = 2.0,
         max_replies_behind: int = 50,
+        supervised: bool = True,
     ) -> None:
         if pacing not in ("lockstep", "realtime"):
             raise ValueError(f"pacing: expected lockstep or realtime, but got {pacing!r}")
@@ -62,6 +63,7 @@ class Runner:
         self.reply_timeout_s = reply_timeout_s
         self.on_progress = on_progress
         self.extra_frames = extra_frames or {}  # sent just before sample k (fault injection, tests)
+        self.supervised = supervised  # studies let a bad unit run on to be measured
         self.silence_timeout_s = silence_timeout_s
         self.max_replies_behind = max_replies_behind
         self.phase = "IDLE"  # the mode the bench has commanded
@@ -121,6 +123,8 @@ class Runner:
     # ------------------------------------------------------------- supervision
     def supervise(self, k: int) -> None:
         """Stop the run (UnitError with the reason) when the unit misbehaves; called as samples go."""
+        if not self.supervised:
+            return
         mon = self.monitor
         silent = time.perf_counter() - self._last_rx
         if silent > self.silence_timeout_s:

@@ -80,7 +80,7 @@ def through_loop(scn: scenario.Scenario, stim: emulator.Stimulus, bus_channel: s
     with loop_bus(scn, bus_channel) as bus:
         link = CanLink(bus)
         mon = Monitor(stim, link)
-        Runner(stim, link, mon, reply_timeout_s=2.0).run()
+        Runner(stim, link, mon, reply_timeout_s=2.0, supervised=False).run()
     return mon
 
 
