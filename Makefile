@@ -27,7 +27,7 @@ INC := -Ifirmware_stub -I$(GEN)
 CORE_SRC := firmware_stub/hc_core.c firmware_stub/hc_attitude.c
 CORE_HDR := firmware_stub/hc_core.h firmware_stub/hc_attitude.h firmware_stub/hc_att_real.inc firmware_stub/hc_fixed.h $(GEN)/hc_can.h
 
-.PHONY: all gen run test test-c test-py test-vcan lint bench deps vcan vectors clean
+.PHONY: all gen run test test-c test-py test-vcan lint bench deps vcan vectors clean fuzz fuzz-short
 
 all: $(BUILD)/hc_unit $(BUILD)/libhc_core.so
 
@@ -42,6 +42,8 @@ $(VENV)/.stamp: pyproject.toml
 # where the kernel has no CAN, what the VM that runs the vcan parts needs.
 deps:
 	@need=""; command -v clang-format >/dev/null || need="$$need clang-format"; \
+	command -v clang >/dev/null || need="$$need clang"; \
+	ls /usr/lib/llvm-*/lib/clang/*/lib/linux/libclang_rt.fuzzer-x86_64.a >/dev/null 2>&1 || need="$$need libclang-rt-14-dev"; \
 	if [ -e /sys/class/net/vcan0 ] || ip link add dev vcan0 type vcan 2>/dev/null; then \
 	  ip link set up vcan0 2>/dev/null || true; \
 	else \
@@ -82,13 +84,30 @@ $(BUILD)/test_hc_core: firmware_stub/test_hc_core.c $(CORE_SRC) $(CORE_HDR) $(GE
 $(BUILD)/test_hc_core_san: firmware_stub/test_hc_core.c $(CORE_SRC) $(CORE_HDR) $(GEN)/hc_can.c
 	$(CC) $(WARN) -O1 -g $(SAN) $(INC) -o $@ firmware_stub/test_hc_core.c $(CORE_SRC) $(GEN)/hc_can.c -lm
 
+# libFuzzer on the core's frame entry point and the generated decoders (clang, ASan, UBSan)
+FUZZ_RUNS ?= 10000000
+FUZZ_FLAGS := -g -O1 -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all
+$(BUILD)/fuzz_hc_frame: firmware_stub/fuzz_hc_frame.c $(CORE_SRC) $(CORE_HDR) $(GEN)/hc_can.c | deps
+	clang $(WARN) -Wno-unused-command-line-argument $(FUZZ_FLAGS) $(INC) -o $@ firmware_stub/fuzz_hc_frame.c \
+	  $(CORE_SRC) $(GEN)/hc_can.c -lm
+
+$(BUILD)/fuzz_corpus/.stamp: tests/vectors/frames.csv $(VENV)/.stamp
+	$(VPY) -m bench.vectors --fuzz-corpus $(BUILD)/fuzz_corpus
+	touch $@
+
+fuzz: $(BUILD)/fuzz_hc_frame $(BUILD)/fuzz_corpus/.stamp
+	$(BUILD)/fuzz_hc_frame -runs=$(FUZZ_RUNS) -max_len=512 -timeout=5 -print_final_stats=1 $(BUILD)/fuzz_corpus
+
+fuzz-short: $(BUILD)/fuzz_hc_frame $(BUILD)/fuzz_corpus/.stamp
+	$(BUILD)/fuzz_hc_frame -runs=100000 -max_len=512 -timeout=5 -print_final_stats=1 $(BUILD)/fuzz_corpus
+
 # ---------------------------------------------------------------- run
 run: deps $(VENV)/.stamp $(BUILD)/hc_unit
 	$(VPY) -m compileall -q bench
 	scripts/with_vcan.sh $(CURDIR)/$(VENV)/bin/bench run $(SCENARIO) --channel vcan0 --unit $(BUILD)/hc_unit
 
 # ---------------------------------------------------------------- tests
-test: test-c test-py lint test-vcan
+test: test-c fuzz-short test-py lint test-vcan
 
 test-c: $(BUILD)/test_hc_core $(BUILD)/test_hc_core_san
 	$(BUILD)/test_hc_core tests/vectors

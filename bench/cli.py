@@ -113,10 +113,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.duration_s is not None:
         scn = scenario_mod.with_duration(scn, args.duration_s)
     stamp = time.strftime("%Y%m%d-%H%M%S")
-    stem = None
-    if not (args.no_rrd and not args.trace):
-        base = Path(args.rrd).with_suffix("") if args.rrd else ROOT / "runs" / f"{scn.name}{scn.variant}-{stamp}"
-        stem = base
+    stem = Path(args.rrd).with_suffix("") if args.rrd else ROOT / "runs" / f"{scn.name}{scn.variant}-{stamp}"
     channel = "in-process" if args.in_process else args.channel
     args.sample_period_us = scn.sample_period_us
     print(

@@ -249,13 +249,14 @@ class Runner:
         for k in range(k0, k1 + 1):
             deadline = t0 + (k - k0) * period
             frame = self._counts_frame(k)
-            while True:  # receive until 1 ms before the deadline, then spin
-                left = deadline - time.perf_counter()
+            while True:  # receive until 1 ms before the deadline, then sleep to it (spinning starves the unit
+                left = deadline - time.perf_counter()  # on a machine of few cores)
                 if left <= 0.001:
                     break
                 self.pump(left - 0.001)
-            while time.perf_counter() < deadline:
-                pass
+            left = deadline - time.perf_counter()
+            if left > 0:
+                time.sleep(left)
             for extra in self.extra_frames.get(k, ()):
                 self.link.send_frame(extra)
             now = time.perf_counter()

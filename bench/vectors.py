@@ -158,8 +158,62 @@ def load_scenario_vector(path: Path) -> tuple[dict[str, str], np.ndarray]:
     return header, rows
 
 
+def fuzz_corpus(out_dir: Path) -> list[Path]:
+    """Seed inputs for build/fuzz_hc_frame: records (selector, length, ms, payload) of real frame sequences."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    sel = {"HC_COMMAND": 0, "ALIGN_ENTRY": 1, "HC_CONFIG": 2, "INTEG_COUNTS": 3}
+    db = dbc.load()
+
+    def rec(name: str, values: dict[str, float], dt_ms: int = 10) -> bytes:
+        data = dbc.encode(db.get_message_by_name(name), values)
+        return bytes([sel[name] * 2 if sel[name] % 2 == 0 else sel[name], len(data), dt_ms]) + data
+
+    align = b"".join(
+        rec("ALIGN_ENTRY", {"ENTRY_ITEM": i, name: v, "ENTRY_COUNTER": i})
+        for i, (name, v) in enumerate((("LATITUDE", 45.0), ("PITCH", 0.0), ("ROLL", 0.0), ("HEADING", 10.0)))
+    )
+    cmd = {"BIAS_ESTIMATION": 1, "REPORT_REQUEST": 1, "RESET_COUNTERS": 0, "COMMAND_COUNTER": 0}
+    samples = b"".join(
+        rec("INTEG_COUNTS", {"COUNT_X": 7 * k % 65536, "COUNT_Y": 65535 - k, "COUNT_Z": k, "SEQUENCE": k % 256})
+        for k in range(40)
+    )
+    seeds = {
+        "navigate": align
+        + rec("HC_COMMAND", {**cmd, "MODE_REQUEST": 1})
+        + samples[:120]
+        + rec("HC_COMMAND", {**cmd, "MODE_REQUEST": 2})
+        + samples[120:],
+        "config": rec(
+            "HC_CONFIG",
+            {
+                "SAMPLE_PERIOD": 10000,
+                "INTEG_LSB": 0.06,
+                "ALGORITHM": 4,
+                "ARITHMETIC": 3,
+                "ROUNDING": 0,
+                "ORTHONORMALIZE": 1,
+                "UPDATE_DIVIDER": 4,
+            },
+        )
+        + align
+        + rec("HC_COMMAND", {**cmd, "MODE_REQUEST": 1})
+        + rec("HC_COMMAND", {**cmd, "MODE_REQUEST": 2})
+        + samples,
+    }
+    paths = []
+    for name, blob in seeds.items():
+        path = out_dir / f"seed_{name}"
+        path.write_bytes(blob)
+        paths.append(path)
+    return paths
+
+
 def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
+    if args and args[0] == "--fuzz-corpus":
+        for p in fuzz_corpus(Path(args[1])):
+            print(p)
+        return 0
     out = Path(args[0] if args else "tests/vectors")
     for p in write(out):
         print(p)

@@ -560,7 +560,7 @@ static void on_entry(outbox_t *o, const uint8_t *data)
     case 1u: deg = (double)m.pitch * k_deg_per_raw_entry; break;
     case 2u: deg = (double)m.roll * k_deg_per_raw_entry; break;
     case 3u: deg = (double)m.heading * k_deg_per_raw_entry; break;
-    default: deg = NAN; break;
+    default: deg = (double)NAN; break;
     }
     (void)hc_set_entry(o->s, m.entry_item, deg / k_rad_to_deg);
 }
