@@ -17,9 +17,9 @@
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);
 
-static const uint32_t k_ids[] = {
-    HC_CAN_HC_COMMAND_FRAME_ID, HC_CAN_ALIGN_ENTRY_FRAME_ID, HC_CAN_HC_CONFIG_FRAME_ID, HC_CAN_INTEG_COUNTS_FRAME_ID,
-    HC_CAN_ATTITUDE_FRAME_ID,   HC_CAN_HC_HEALTH_FRAME_ID,   HC_CAN_HC_COUNTERS_FRAME_ID};
+static const uint32_t k_ids[] = {HC_CAN_HC_COMMAND_FRAME_ID,   HC_CAN_ALIGN_ENTRY_FRAME_ID, HC_CAN_HC_CONFIG_FRAME_ID,
+                                 HC_CAN_INTEG_COUNTS_FRAME_ID, HC_CAN_ATTITUDE_FRAME_ID,    HC_CAN_HC_HEALTH_FRAME_ID,
+                                 HC_CAN_HC_COUNTERS_FRAME_ID};
 
 static void decode_all(const uint8_t *p, size_t n)
 {
