@@ -103,6 +103,7 @@ void hc_init(hc_state_t *s, hc_us_t now_us)
     s->cfg.update_divider = 1u;
     s->mode = HC_MODE_IDLE;
     s->restarted = true;
+    s->prev_us = -1;
     const double identity[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
     const double no_earth[3] = {0.0, 0.0, 0.0};
     hc_att_init(&s->att, &s->cfg, identity, no_earth, 0.0);
@@ -278,23 +279,52 @@ static void observe(hc_state_t *s, const int32_t delta[3], double dt_s)
 
 bool hc_ingest_counts(hc_state_t *s, const uint16_t count_now[3], uint8_t seq)
 {
+    return hc_ingest_counts_at(s, -1, count_now, seq);
+}
+
+/* Samples since the last accepted one: the sequence distance d, or d + 256 m when the caller's clock
+ * says that much more time went by (m >= 1 only for silences of more than 128 samples). 0: stale. */
+static uint32_t samples_since(const hc_state_t *s, hc_us_t now_us, uint8_t seq)
+{
+    const uint32_t d = hc_seq_distance(seq, s->seq_prev);
+    if (now_us >= 0 && s->prev_us >= 0 && now_us >= s->prev_us) {
+        const double elapsed = (double)(now_us - s->prev_us) / (double)s->cfg.sample_period_us;
+        if (elapsed > 128.0) {
+            const double m = floor((elapsed - (double)d) / 256.0 + 0.5);
+            const uint32_t g = d + 256u * (uint32_t)((m > 0.0) ? m : 0.0);
+            return (g == 0u) ? 256u : g;
+        }
+    }
+    return (d == 0u || d > 128u) ? 0u : d;
+}
+
+bool hc_ingest_counts_at(hc_state_t *s, hc_us_t now_us, const uint16_t count_now[3], uint8_t seq)
+{
     s->gap_before = false;
     if (!s->have_prev) {
         s->have_prev = true;
     } else {
-        const uint8_t gap = hc_seq_distance(seq, s->seq_prev);
-        if (gap == 0u || gap > 128u) {
+        const uint32_t gap = samples_since(s, now_us, seq);
+        if (gap == 0u) {
             count(s, HC_CNT_REJECTED_STALE);
             return false;
-        }
-        if (gap > 1u) {
-            s->gap_before = true;
-            s->counters[HC_CNT_SAMPLES_LOST] += (uint32_t)(gap - 1u);
-            count(s, HC_CNT_GAP_EVENTS);
         }
         const int32_t delta[3] = {hc_count_delta(count_now[0], s->count_prev[0]),
                                   hc_count_delta(count_now[1], s->count_prev[1]),
                                   hc_count_delta(count_now[2], s->count_prev[2])};
+        const double max_counts =
+            HC_MAX_RATE_DEG_S / k_rad_to_deg * (double)gap * (double)s->cfg.sample_period_us * 1e-6 / s->cfg.lsb_rad;
+        for (int i = 0; i < 3; i++) {
+            if (fabs((double)delta[i]) > max_counts) {
+                count(s, HC_CNT_REJECTED_IMPLAUSIBLE);
+                return false;
+            }
+        }
+        if (gap > 1u) {
+            s->gap_before = true;
+            s->counters[HC_CNT_SAMPLES_LOST] += gap - 1u;
+            count(s, HC_CNT_GAP_EVENTS);
+        }
         const double dt_s = (double)gap * (double)s->cfg.sample_period_us * 1e-6;
         switch ((hc_mode_t)s->mode) {
         case HC_MODE_NAVIGATE: {
@@ -311,6 +341,7 @@ bool hc_ingest_counts(hc_state_t *s, const uint16_t count_now[3], uint8_t seq)
     }
     memcpy(s->count_prev, count_now, sizeof s->count_prev);
     s->seq_prev = seq;
+    s->prev_us = now_us;
     s->seq_last_accepted = seq;
     count(s, HC_CNT_SAMPLES_ACCEPTED);
     return true;
@@ -386,6 +417,7 @@ typedef struct {
     hc_frame_t *tx;
     size_t max;
     size_t n;
+    hc_us_t now_us;
 } outbox_t;
 
 /* Seal a packed payload with its CRC (if the frame has one) and queue it. */
@@ -530,7 +562,7 @@ static void on_counts(outbox_t *o, const uint8_t *data)
     struct hc_can_integ_counts_t m;
     (void)hc_can_integ_counts_unpack(&m, data, 8u);
     const uint16_t c[3] = {m.count_x, m.count_y, m.count_z};
-    if (hc_ingest_counts(o->s, c, m.sequence)) {
+    if (hc_ingest_counts_at(o->s, o->now_us, c, m.sequence)) {
         emit_attitude(o);
     }
 }
@@ -585,8 +617,7 @@ static void on_config(outbox_t *o, const uint8_t *data)
 size_t hc_handle_frame(hc_state_t *s, hc_us_t now_us, uint32_t id, const uint8_t *data, size_t len, hc_frame_t *tx,
                        size_t tx_max)
 {
-    (void)now_us;
-    outbox_t o = {s, tx, tx_max, 0u};
+    outbox_t o = {s, tx, tx_max, 0u, now_us};
     void (*handler)(outbox_t *, const uint8_t *) = NULL;
     switch (id) {
     case HC_CAN_INTEG_COUNTS_FRAME_ID: handler = on_counts; break;
@@ -616,7 +647,7 @@ static hc_us_t next_deadline(hc_us_t deadline, hc_us_t now_us, hc_us_t period)
 
 size_t hc_poll(hc_state_t *s, hc_us_t now_us, hc_frame_t *tx, size_t tx_max)
 {
-    outbox_t o = {s, tx, tx_max, 0u};
+    outbox_t o = {s, tx, tx_max, 0u, now_us};
     if (now_us >= s->next_heartbeat_us) {
         emit_heartbeat(&o, now_us);
         s->next_heartbeat_us = next_deadline(s->next_heartbeat_us, now_us, HC_HEARTBEAT_PERIOD_US);

@@ -33,10 +33,11 @@ typedef int64_t hc_us_t; /* monotonic microseconds */
 
 #define HC_PROTOCOL_VERSION 1u
 #define HC_HEALTH_FRAMES    3u  /* HC_HEALTH, HC_BIAS, HC_BIAS_RATE */
-#define HC_TX_MAX           16u /* reply frames one call can produce, at most */
+#define HC_TX_MAX           24u /* reply frames one call can produce, at most */
 
 #define HC_HEALTH_PERIOD_US    100000  /* HC_HEALTH, HC_BIAS, HC_BIAS_RATE */
 #define HC_COUNTERS_PERIOD_US  1000000 /* all HC_COUNTERS */
+#define HC_MAX_RATE_DEG_S      1000.0  /* counts moving faster than this are a corrupted frame */
 #define HC_HEARTBEAT_PERIOD_US 500000
 #define HC_CONFIG_PERIOD_US    1000000
 
@@ -49,17 +50,18 @@ typedef enum { HC_BIAS_STATE_NONE = 0, HC_BIAS_STATE_OBSERVING = 1, HC_BIAS_STAT
 
 typedef enum {
     HC_CNT_SAMPLES_ACCEPTED = 0,
-    HC_CNT_REJECTED_CHECKSUM = 1, /* any frame whose CRC failed */
-    HC_CNT_REJECTED_LENGTH = 2,   /* any known frame whose DLC is not 8 */
-    HC_CNT_REJECTED_STALE = 3,    /* INTEG_COUNTS repeating or older than the last */
-    HC_CNT_SAMPLES_LOST = 4,      /* samples missing in sequence gaps, total */
-    HC_CNT_GAP_EVENTS = 5,        /* sequence gaps */
-    HC_CNT_UNKNOWN_ID = 6,        /* frames with an id the unit does not receive */
-    HC_CNT_COMMANDS_REFUSED = 7,  /* mode requests not allowed from the mode in force */
-    HC_CNT_CONFIGS_REFUSED = 8,   /* HC_CONFIG outside IDLE or asking for what is not built */
-    HC_CNT_ENTRIES_REJECTED = 9,  /* ALIGN_ENTRY items out of range */
-    HC_CNT_TX_OVERFLOW = 10,      /* reply frames that did not fit the caller's array */
-    HC_CNT_COUNT = 11
+    HC_CNT_REJECTED_CHECKSUM = 1,     /* any frame whose CRC failed */
+    HC_CNT_REJECTED_LENGTH = 2,       /* any known frame whose DLC is not 8 */
+    HC_CNT_REJECTED_STALE = 3,        /* INTEG_COUNTS repeating or older than the last */
+    HC_CNT_SAMPLES_LOST = 4,          /* samples missing in sequence gaps, total */
+    HC_CNT_GAP_EVENTS = 5,            /* sequence gaps */
+    HC_CNT_UNKNOWN_ID = 6,            /* frames with an id the unit does not receive */
+    HC_CNT_COMMANDS_REFUSED = 7,      /* mode requests not allowed from the mode in force */
+    HC_CNT_CONFIGS_REFUSED = 8,       /* HC_CONFIG outside IDLE or asking for what is not built */
+    HC_CNT_ENTRIES_REJECTED = 9,      /* ALIGN_ENTRY items out of range */
+    HC_CNT_TX_OVERFLOW = 10,          /* reply frames that did not fit the caller's array */
+    HC_CNT_REJECTED_IMPLAUSIBLE = 11, /* INTEG_COUNTS whose counts moved faster than HC_MAX_RATE_DEG_S */
+    HC_CNT_COUNT = 12
 } hc_counter_id_t;
 
 typedef struct {
@@ -100,6 +102,7 @@ typedef struct {
     bool have_prev;
     uint16_t count_prev[3];
     uint8_t seq_prev;
+    hc_us_t prev_us; /* when the last sample was accepted, by the caller's clock (-1: not known) */
     uint8_t seq_last_accepted;
 
     uint32_t counters[HC_CNT_COUNT];
@@ -130,8 +133,12 @@ size_t hc_state_size(void);
 bool hc_configure(hc_state_t *s, const hc_config_t *cfg);
 bool hc_set_entry(hc_state_t *s, uint8_t item, double value_rad);
 bool hc_command(hc_state_t *s, uint8_t mode, uint8_t bias_est);
-/* One sample of the three counters. Returns false if rejected (stale). */
+/* One sample of the three counters. Returns false if rejected (stale, implausible). */
 bool hc_ingest_counts(hc_state_t *s, const uint16_t count[3], uint8_t seq);
+/* The same, with the time it arrived: a sequence gap of more than 128 samples (a silence of the bus)
+ * is then told from that time (gap = the sequence distance plus the multiple of 256 the elapsed time
+ * says), where the bare sequence number could not tell it. */
+bool hc_ingest_counts_at(hc_state_t *s, hc_us_t now_us, const uint16_t count[3], uint8_t seq);
 /* Exact angle increments (rad, body axes, as sensed: earth rate included) standing for gap
  * samples, bypassing the counters (benchmarks, studies). NAVIGATE only; false otherwise. */
 bool hc_ingest_angles(hc_state_t *s, const double dtheta_rad[3], uint32_t gap);
