@@ -34,8 +34,43 @@ ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_SCENARIO = ROOT / "scenarios" / "section4.toml"
 
 
+class UnitProcess:
+    """The unit binary on a channel, which the bench can restart (fault injection)."""
+
+    def __init__(self, exe: Path, channel: str) -> None:
+        self.exe, self.channel = exe, channel
+        self.restarts = 0
+        self.proc = self._start()
+
+    def _start(self) -> subprocess.Popen[bytes]:
+        proc = subprocess.Popen([str(self.exe.resolve()), self.channel])
+        time.sleep(0.05)
+        if proc.poll() is not None:
+            raise UnitError(f"{self.exe} {self.channel}: exited at once with status {proc.returncode}")
+        return proc
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def restart(self) -> None:
+        """Kill the unit (as a power loss would) and start it again."""
+        self.proc.kill()
+        self.proc.wait()
+        self.proc = self._start()
+        self.restarts += 1
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=3)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
 @contextmanager
-def unit_process(path: str | None, channel: str) -> Iterator[subprocess.Popen[bytes] | None]:
+def unit_process(path: str | None, channel: str) -> Iterator[UnitProcess | None]:
     """Start the C unit on ``channel`` for the duration of a run (if a path is given)."""
     if path is None:
         yield None
@@ -43,20 +78,11 @@ def unit_process(path: str | None, channel: str) -> Iterator[subprocess.Popen[by
     exe = Path(path)
     if not exe.exists():
         raise UnitError(f"{exe}: no such unit binary (run make)")
-    proc = subprocess.Popen([str(exe.resolve()), channel])
+    unit = UnitProcess(exe, channel)
     try:
-        time.sleep(0.05)
-        if proc.poll() is not None:
-            raise UnitError(f"{exe} {channel}: exited at once with status {proc.returncode}")
-        yield proc
+        yield unit
     finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(timeout=3)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        unit.stop()
 
 
 @contextmanager
@@ -139,6 +165,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         scn,
     )
     show = _progress(scn.n_samples, scn.name)
+    from bench import faults
+
+    plan = faults.parse_cli(args.fault, args.drop_rate) if (args.fault or args.drop_rate) else None
     with unit_process(None if args.in_process else args.unit, args.channel) as proc, open_bus(args) as bus:
         summary = session.execute(
             scn,
@@ -146,7 +175,9 @@ def cmd_run(args: argparse.Namespace) -> int:
             opts,
             manifest=manifest,
             on_progress=show,
-            unit_alive=(lambda: proc.poll() is None) if proc is not None else None,
+            faults=plan,
+            unit_alive=proc.alive if proc is not None else None,
+            restart_unit=proc.restart if proc is not None else None,
         )
     if sys.stderr.isatty():
         sys.stderr.write("\n")
@@ -325,6 +356,14 @@ def parser() -> argparse.ArgumentParser:
             help="also stream live to a running Rerun viewer",
         )
         r.add_argument("--json", default=None, help="also write the summary here")
+        r.add_argument(
+            "--fault",
+            action="append",
+            default=[],
+            metavar="KIND@AT_S[xCOUNT]",
+            help="inject a fault (bench.faults lists the kinds); repeatable; replaces the scenario's",
+        )
+        r.add_argument("--drop-rate", type=float, default=0.0, help="drop this fraction of samples at random")
         r.set_defaults(func=cmd_run)
 
     rp = sub.add_parser("replay", help="re-run the monitor offline from a run's trace")

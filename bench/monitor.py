@@ -29,6 +29,7 @@ class UnitReport:
 
     heartbeats: int = 0
     restarted: bool | None = None
+    restarts: int = 0  # seen during the run: RESTARTED set again, or the uptime going back
     uptime_ms: float = 0.0
     mode: int | None = None  # from HC_HEALTH / HC_HEARTBEAT
     mode_updates: int = 0
@@ -67,6 +68,7 @@ class Monitor(can.Listener):
         self._last_counter_id = max(self._counter_names)
         self.events: list[tuple[float, str]] = []
         self.det_series: list[tuple[int, float]] = []  # (last sample sent, det(C) - 1) per HC_HEALTH
+        self.faults: list[tuple[int, str]] = []  # (sample, what the bench injected)
         self.lock = threading.Condition()
 
     # ------------------------------------------------------------- pairing
@@ -126,8 +128,12 @@ class Monitor(can.Listener):
             self.pitch_deg[k] = s["PITCH"]
             self.roll_deg[k] = s["ROLL"]
         elif d.name == "HC_HEARTBEAT":
+            now_restarted = bool(s["RESTARTED"])
+            if u.heartbeats and ((now_restarted and u.restarted is False) or s["UPTIME"] < u.uptime_ms):
+                u.restarts += 1
+                self.events.append((d.t_s, "the unit restarted"))
             u.heartbeats += 1
-            u.restarted = bool(s["RESTARTED"])
+            u.restarted = now_restarted
             u.uptime_ms = s["UPTIME"]
             self._set_mode(int(s["MODE"]), d.t_s)
         elif d.name == "HC_HEALTH":
@@ -177,11 +183,16 @@ class Monitor(can.Listener):
             "latency_ms": (self.reply_wall_s[sl] - self.sent_wall_s[sl]) * 1e3,
         }
 
-    def summary(self, bench_injected: dict[str, int] | None = None) -> dict[str, Any]:
-        """Final and max errors, drift, bus statistics, latency percentiles and the verdict."""
+    def summary(self, bench_injected: dict[str, int] | None = None, no_reply: set[int] | None = None) -> dict[str, Any]:
+        """Final and max errors, drift, bus statistics, latency percentiles and the verdict.
+
+        ``bench_injected``: what the bench's faults should show in the unit's counters; ``no_reply``: the
+        samples those faults leave without a reply (not held against the unit)."""
         scn = self.stim.scenario
         e = self.errors()
         sent = np.isfinite(self.sent_wall_s)
+        if no_reply:
+            sent[list(no_reply)] = False
         replied = sent & np.isfinite(self.heading_deg)
         nav = replied.copy()
         nav[: scn.n_align + 1] = False
@@ -242,10 +253,20 @@ class Monitor(can.Listener):
             out.append("the unit flagged a numeric fault")
         if self.unit.counter_rounds == 0:
             out.append("the unit sent no HC_COUNTERS report")
-        for name in ("rejected_checksum", "rejected_length", "rejected_stale", "samples_lost", "unknown_id"):
+        if injected.get("unit_restarted"):
+            return out  # its counters started again from zero
+        for name in ("rejected_checksum", "rejected_length", "rejected_stale", "rejected_implausible", "unknown_id"):
             got, expected = s["unit_counters"].get(name, 0), injected.get(name, 0)
             if got != expected:
-                out.append(f"unit counter {name} = {got}, but the bench caused {expected}")
+                out.append(f"unit: counter {name} = {got}, but the bench caused {expected}")
+        lost, dropped = s["unit_counters"].get("samples_lost", 0), injected.get("samples_lost", 0)
+        if lost > dropped:
+            out.append(
+                f"bus: {lost - dropped} samples lost that the bench did not drop (the unit counted {lost}, "
+                f"the bench dropped {dropped})"
+            )
+        elif lost < dropped:
+            out.append(f"unit: counted {lost} samples lost, but the bench dropped {dropped}")
         for reason, count in s["bench_rejected"].items():
             out.append(f"the bench rejected {count} frames from the unit ({reason})")
         return out

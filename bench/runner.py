@@ -22,6 +22,7 @@ import numpy as np
 from bench import dbc
 from bench.emulator import Stimulus
 from bench.errors import UnitError
+from bench.faults import Injector
 from bench.monitor import Monitor
 from bench.transport import CanLink
 from bench.units import round_away
@@ -55,6 +56,7 @@ class Runner:
         silence_timeout_s: float = 2.0,
         max_replies_behind: int = 50,
         supervised: bool = True,
+        injector: Injector | None = None,
     ) -> None:
         if pacing not in ("lockstep", "realtime"):
             raise ValueError(f"pacing: expected lockstep or realtime, but got {pacing!r}")
@@ -64,6 +66,7 @@ class Runner:
         self.on_progress = on_progress
         self.extra_frames = extra_frames or {}  # sent just before sample k (fault injection, tests)
         self.supervised = supervised  # studies let a bad unit run on to be measured
+        self.injector = injector
         self.silence_timeout_s = silence_timeout_s
         self.max_replies_behind = max_replies_behind
         self.phase = "IDLE"  # the mode the bench has commanded
@@ -86,6 +89,18 @@ class Runner:
         if decoded is not None:
             self.monitor.handle(decoded)
         return True
+
+    def idle(self, seconds: float) -> None:
+        """Let time pass, receiving (a bus that simulates its unit's clock moves it on instead)."""
+        advance = getattr(self.link.bus, "advance", None)
+        if advance is not None:
+            advance(seconds)
+            while self.pump(0.0):
+                pass
+            return
+        end = time.perf_counter() + seconds
+        while (left := end - time.perf_counter()) > 0:
+            self.pump(left)
 
     def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
         deadline = time.perf_counter() + timeout_s
@@ -126,6 +141,8 @@ class Runner:
         if not self.supervised:
             return
         mon = self.monitor
+        if mon.unit.restarts and self.phase != "IDLE":
+            raise UnitError(f"the unit restarted: it says RESTARTED and is back in IDLE (near sample {mon.last_sent})")
         silent = time.perf_counter() - self._last_rx
         if silent > self.silence_timeout_s:
             raise UnitError(f"the unit has been silent for {silent:.1f} s (timeout {self.silence_timeout_s:g} s)")
@@ -145,6 +162,9 @@ class Runner:
         want = dbc.choice_value("HC_COMMAND", "MODE_REQUEST", self.phase)
         if int(mon.mode[r]) != want and r > self._phase_start + 1:
             mode = dbc.choices("ATTITUDE", "MODE").get(int(mon.mode[r]), str(mon.mode[r]))
+            self.idle(0.6)  # a heartbeat tells whether it restarted
+            if mon.unit.restarts:
+                raise UnitError(f"the unit restarted: it says RESTARTED and is back in IDLE (at sample {r})")
             raise UnitError(f"the unit left {self.phase} (mode {mode}) at sample {r}")
         limit = self.stim.scenario.limits.abort_heading_error_deg
         if math.isfinite(limit) and self.phase == "NAVIGATE":
@@ -215,19 +235,23 @@ class Runner:
     def _counts_frame(self, k: int) -> can.Message:
         return can.Message(arbitration_id=self._counts_id, data=self._payloads()[k], is_extended_id=False)
 
-    def send_sample(self, k: int) -> None:
+    def send_sample(self, k: int) -> bool:
+        """Send sample k (through the fault injector, if any); True if a reply to it is due."""
         for extra in self.extra_frames.get(k, ()):
             self.link.send_frame(extra)
         frame = self._counts_frame(k)
-        t = self.link.send_frame(frame)
         self.link.sent["INTEG_COUNTS"] += 1
-        self.monitor.note_sent(k, t)
+        if self.injector is not None:
+            return self.injector.send(self, k, frame)
+        self.monitor.note_sent(k, self.link.send_frame(frame))
+        return True
 
     def samples_lockstep(self, k0: int, k1: int) -> None:
         missing = 0
         self._phase_start = k0
         for k in range(k0, k1 + 1):
-            self.send_sample(k)
+            if not self.send_sample(k):
+                continue
             if self.wait_for(lambda k=k: self.monitor.has_reply(k), self.reply_timeout_s):  # type: ignore[misc]
                 missing = 0
             else:
@@ -248,7 +272,6 @@ class Runner:
         self._phase_start = k0
         for k in range(k0, k1 + 1):
             deadline = t0 + (k - k0) * period
-            frame = self._counts_frame(k)
             while True:  # receive until 1 ms before the deadline, then sleep to it (spinning starves the unit
                 left = deadline - time.perf_counter()  # on a machine of few cores)
                 if left <= 0.001:
@@ -257,14 +280,10 @@ class Runner:
             left = deadline - time.perf_counter()
             if left > 0:
                 time.sleep(left)
-            for extra in self.extra_frames.get(k, ()):
-                self.link.send_frame(extra)
             now = time.perf_counter()
             if now - deadline > period / 2:
                 self.stats.late_sends += 1
-            t = self.link.send_frame(frame)
-            self.link.sent["INTEG_COUNTS"] += 1
-            self.monitor.note_sent(k, t)
+            self.send_sample(k)
             if not math.isnan(last_send):
                 intervals.append(now - last_send)
             last_send = now

@@ -22,6 +22,8 @@ from pathlib import Path
 from typing import Any
 
 from bench.errors import ScenarioError
+from bench.faults import KINDS as FAULT_KINDS
+from bench.faults import FaultEvent, FaultPlan
 from bench.sensors import SensorErrors, SensorModel, Vibration
 
 AXES = ("x", "y", "z")
@@ -103,6 +105,7 @@ class Scenario:
     stops: tuple[Stop, ...] = ()
     quantize: Quantize | None = None
     variant: str = ""
+    faults: FaultPlan = field(default_factory=FaultPlan)
     limits: Limits = Limits()
 
     @property
@@ -382,6 +385,25 @@ def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = 
 
     sensors = _sensor_model(top.table("sensor"))
 
+    ft = top.table("faults")
+    events = []
+    for t in ft.tables("event"):
+        events.append(
+            FaultEvent(
+                kind=t.text("kind", choices=FAULT_KINDS),
+                at_s=t.number("at_s", lo=0.0),
+                count=int(t.number("count", 1, lo=1)),
+                delay_s=t.number("delay_s", 0.05, lo=0.0),
+            )
+        )
+        t.done()
+    faults = FaultPlan(
+        drop_rate=ft.number("drop_rate", 0.0, lo=0.0, hi=0.5),
+        seed=int(ft.number("seed", 0, lo=0)),
+        events=tuple(events),
+    )
+    ft.done()
+
     lim = top.table("limits")
     limits = Limits(
         max_heading_error_deg=lim.number("max_heading_error_deg", 0.1, positive=True),
@@ -425,6 +447,7 @@ def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = 
         limits=limits,
         stops=tuple(stops),
         quantize=quantize,
+        faults=faults,
         gimbal=gimbal,
         accel=accel,
     )

@@ -28,6 +28,7 @@ import numpy as np
 
 from bench import dbc, emulator, scenario
 from bench.errors import BenchError, LinkError, UnitError
+from bench.faults import FaultPlan, Injector
 from bench.monitor import Monitor, format_summary
 from bench.runner import Runner
 from bench.transport import CanLink
@@ -101,6 +102,12 @@ class Trace(can.Listener):
             for w in self.writers:
                 w.file.flush()
 
+    def note(self, text: str, t_s: float) -> None:
+        """An event in the trace (the ASC file's comments; a candump log has none)."""
+        writer = self.writers[1]
+        assert isinstance(writer, can.ASCWriter)
+        writer.log_event(text, t_s)
+
     def stop(self) -> None:
         for w in self.writers:
             w.stop()
@@ -147,8 +154,10 @@ def execute(
     injected: dict[str, int] | None = None,
     on_progress: Callable[[int], None] | None = None,
     unit_alive: Callable[[], bool] | None = None,
+    faults: FaultPlan | None = None,
+    restart_unit: Callable[[], None] | None = None,
 ) -> dict[str, Any]:
-    """Run ``scn`` over ``bus``: the procedure, supervision, trace, recording and summary files."""
+    """Run ``scn`` over ``bus``: the procedure, supervision, faults, trace, recording and summary files."""
     from bench import viz
 
     stim = emulator.stimulus(scn)
@@ -175,6 +184,10 @@ def execute(
             if k % 2000 == 0:
                 recorder.rec.flush()
 
+    plan = faults if faults is not None else scn.faults
+    if restart_unit is None:
+        restart_unit = getattr(bus, "restart", None)
+    injector = None if plan.empty else Injector(plan, stim, restart_unit)
     runner = Runner(
         stim,
         link,
@@ -184,6 +197,7 @@ def execute(
         on_progress=progress,
         extra_frames=extra_frames,
         silence_timeout_s=opts.silence_timeout_s,
+        injector=injector,
     )
     aborted: str | None = None
     left_idle: bool | None = None
@@ -196,7 +210,11 @@ def execute(
     try:
         if aborted is not None:
             left_idle = runner.abort_to_idle()
-        summary = monitor.summary(injected)
+        if injector is not None:
+            injected = {**(injected or {}), **injector.expected, "unit_restarted": int(injector.restarted)}
+        summary = monitor.summary(injected, injector.no_reply if injector is not None else None)
+        if injector is not None:
+            summary["faults"] = injector.summary()
     finally:
         if trace is not None:
             trace.stop()

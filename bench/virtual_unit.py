@@ -68,8 +68,8 @@ class DirectBus(can.BusABC):
     """A python-can bus whose far end is the C core itself, called in this thread: every frame sent is
     handed to ``hc_handle_frame`` and its replies are what ``recv`` returns.
 
-    No threads and no wall clock: the unit's time is a simulated clock that moves on by the ``recv``
-    timeout whenever nothing is waiting, so periodic frames come when the bench waits for them. The
+    No threads and no wall clock: the unit's time is a simulated clock that moves on by one sample period
+    per INTEG_COUNTS frame and by :meth:`advance` (silences), so periodic frames come as samples go. The
     frames, the DBC, the core and the monitor are those of a bus run; only the bus is left out, which
     makes long studies fast and repeatable.
     """
@@ -97,12 +97,18 @@ class DirectBus(can.BusABC):
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         if not self._queue:
             self._push(self.core.poll(self.now_us))
-        if not self._queue and timeout:
-            self.now_us += int(timeout * 1e6)
-            self._push(self.core.poll(self.now_us))
         if not self._queue:
             return None, False
         return self._queue.pop(0), False
+
+    def advance(self, seconds: float) -> None:
+        """Let ``seconds`` pass for the unit (nothing is sent): what falls due comes in."""
+        self.now_us += round(seconds * 1e6)
+        self._push(self.core.poll(self.now_us))
+
+    def restart(self) -> None:
+        """Power-cycle the unit: a new core, in IDLE, saying RESTARTED."""
+        self.core = Core(self.now_us)
 
     def shutdown(self) -> None:
         super().shutdown()

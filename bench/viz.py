@@ -70,6 +70,7 @@ class Recorder:
         self.rec = rec
         self._done = 0  # samples [0, _done) are logged
         self._events_logged = 0
+        self._faults_logged = 0
         rec.send_blueprint(blueprint())
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_DOWN, static=True)
         for who, color, y in (("truth", TRUTH_COLOR, 0.0), ("unit", UNIT_COLOR, 3.0)):
@@ -147,6 +148,10 @@ class Recorder:
         for _, text in monitor.events[self._events_logged :]:
             self.rec.log("events", rr.TextLog(text))
         self._events_logged = len(monitor.events)
+        for k, text in monitor.faults[self._faults_logged :]:
+            self.rec.set_time(TIMELINE, duration=float(monitor.stim.truth.t_s[k]))
+            self.rec.log("events", rr.TextLog(f"bench fault: {text}", level=rr.TextLogLevel.WARN))
+        self._faults_logged = len(monitor.faults)
 
     def finish(self, monitor: Monitor, summary: dict[str, Any], text: str) -> None:
         self.log_samples(monitor, monitor.stim.n + 1)

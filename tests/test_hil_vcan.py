@@ -56,7 +56,7 @@ def unit_on_vcan() -> Iterator[can.BusABC]:
             yield bus
         finally:
             bus.shutdown()
-        assert proc is not None and proc.poll() is None, "the unit process died during the test"
+        assert proc is not None and proc.alive(), "the unit process died during the test"
 
 
 def run(bus: can.BusABC, name: str, duration_s: float, **kw: object) -> Monitor:

@@ -1,0 +1,209 @@
+"""Fault injection between the emulator and the bus.
+
+Declared in a scenario (``[faults]``: ``drop_rate``, ``seed``, ``[[faults.event]]`` with ``kind``,
+``at_s`` in scenario time, ``count``, ``delay_s``) or on the command line (``--fault KIND@AT_S[xCOUNT]``,
+``--drop-rate``). Kinds, on the INTEG_COUNTS frame of the sample at ``at_s`` (``count`` samples on):
+
+    drop               not sent                         unit: SAMPLES_LOST (angle in the next counts)
+    silence            not sent, and the time passes    unit: SAMPLES_LOST, told from its clock past 128
+    duplicate          sent twice                       unit: REJECTED_STALE
+    reorder            sent after the next sample       unit: SAMPLES_LOST and REJECTED_STALE
+    delay              sent ``delay_s`` late            unit: nothing (the reply is late)
+    corrupt            a byte flipped, old CRC          unit: REJECTED_CHECKSUM, SAMPLES_LOST
+    corrupt_valid_crc  a count corrupted, CRC re-sealed unit: REJECTED_IMPLAUSIBLE, SAMPLES_LOST
+    truncate           only 5 bytes sent                unit: REJECTED_LENGTH, SAMPLES_LOST
+    unknown_id         a frame of an unknown id first   unit: UNKNOWN_ID
+    restart            the unit is restarted            unit: back in IDLE, saying RESTARTED
+
+The injector keeps what the unit's counters should then show (``expected``) and a log of every
+fault with its sample and time, which goes to the trace (ASC events), the recording and the summary.
+"""
+
+from __future__ import annotations
+
+import re
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import can
+import numpy as np
+
+from bench import dbc
+from bench.errors import ScenarioError
+
+if TYPE_CHECKING:
+    from bench.emulator import Stimulus
+    from bench.runner import Runner
+
+KINDS = (
+    "drop",
+    "silence",
+    "duplicate",
+    "reorder",
+    "delay",
+    "corrupt",
+    "corrupt_valid_crc",
+    "truncate",
+    "unknown_id",
+    "restart",
+)
+UNKNOWN_ID = 0x6AB
+
+
+@dataclass(frozen=True)
+class FaultEvent:
+    kind: str
+    at_s: float
+    count: int = 1
+    delay_s: float = 0.05
+
+
+@dataclass(frozen=True)
+class FaultPlan:
+    drop_rate: float = 0.0
+    seed: int = 0
+    events: tuple[FaultEvent, ...] = ()
+
+    @property
+    def empty(self) -> bool:
+        return self.drop_rate == 0.0 and not self.events
+
+
+def parse_cli(specs: list[str], drop_rate: float, seed: int = 0) -> FaultPlan:
+    """``KIND@AT_S`` or ``KIND@AT_SxCOUNT`` items, e.g. ``drop@12.5x5``."""
+    events = []
+    for spec in specs:
+        m = re.fullmatch(r"([a-z_]+)@([0-9.]+)(?:x([0-9]+))?", spec)
+        if not m or m.group(1) not in KINDS:
+            raise ScenarioError(f"--fault {spec}: expected KIND@AT_S[xCOUNT] with KIND one of {', '.join(KINDS)}")
+        events.append(FaultEvent(m.group(1), float(m.group(2)), int(m.group(3) or 1)))
+    return FaultPlan(drop_rate=drop_rate, seed=seed, events=tuple(events))
+
+
+@dataclass
+class Injector:
+    """Applies a plan to the samples of one run."""
+
+    plan: FaultPlan
+    stim: Stimulus
+    restart_unit: Callable[[], None] | None = None
+    expected: Counter[str] = field(default_factory=Counter)
+    log: list[tuple[int, float, str]] = field(default_factory=list)
+    no_reply: set[int] = field(default_factory=set)
+    restarted: bool = False
+
+    def __post_init__(self) -> None:
+        scn = self.stim.scenario
+        period = scn.sample_period_s
+        self.by_sample: dict[int, list[str]] = {}
+        first, last = scn.n_align + 2, self.stim.n - 1  # never the baseline, ALIGN, or the last sample
+        if self.plan.drop_rate > 0:
+            rng = np.random.default_rng(self.plan.seed)
+            for hit in np.flatnonzero(rng.random(self.stim.n + 1) < self.plan.drop_rate).tolist():
+                if first <= hit <= last:
+                    self.by_sample.setdefault(int(hit), []).append("drop")
+        for ev in self.plan.events:
+            k0 = round(ev.at_s / period)
+            span = (
+                ev.count
+                if ev.kind in ("drop", "silence", "duplicate", "corrupt", "corrupt_valid_crc", "truncate", "unknown_id")
+                else 1
+            )
+            for k in range(k0, k0 + span):
+                if not first <= k <= last:
+                    raise ScenarioError(
+                        f"fault {ev.kind} at {ev.at_s:g} s: expected a sample of the motion "
+                        f"({first * period:g} s to {last * period:g} s), but sample {k} is not"
+                    )
+                self.by_sample.setdefault(k, []).append(ev.kind)
+        self.delays = {round(ev.at_s / period): ev.delay_s for ev in self.plan.events if ev.kind == "delay"}
+        self._held: can.Message | None = None
+        self._held_k = -1
+
+    def _note(self, runner: Runner, k: int, text: str) -> None:
+        t = float(self.stim.truth.t_s[k])
+        self.log.append((k, t, text))
+        runner.monitor.faults.append((k, text))
+        for tracer in runner.link.tracers:
+            note = getattr(tracer, "note", None)
+            if note is not None:
+                note(f"bench fault: {text}", time.time())
+
+    def _lost(self, k: int, reason: str | None = None) -> None:
+        self.no_reply.add(k)
+        self.expected["samples_lost"] += 1
+        if reason:
+            self.expected[reason] += 1
+
+    def send(self, runner: Runner, k: int, frame: can.Message) -> bool:
+        """Send sample k's frame as the plan says; True if the unit should reply to k."""
+        link, mon = runner.link, runner.monitor
+        if self._held is not None:  # the reordered previous sample goes after this one
+            t = link.send_frame(frame)
+            mon.note_sent(k, t)
+            link.send_frame(self._held)
+            self._note(runner, self._held_k, f"reorder: sample {self._held_k} sent after sample {k}")
+            self._held = None
+            return True
+        kinds = self.by_sample.get(k, [])
+        if not kinds:
+            mon.note_sent(k, link.send_frame(frame))
+            return True
+        kind = kinds[0]
+        period = self.stim.scenario.sample_period_s
+        self._note(runner, k, f"{kind}: sample {k}")
+        if kind == "drop":
+            self._lost(k)
+            return False
+        if kind == "silence":
+            self._lost(k)
+            runner.idle(period)  # time passes for the unit as well
+            return False
+        if kind == "reorder":
+            self._held, self._held_k = frame, k
+            self._lost(k, "rejected_stale")
+            return False
+        if kind == "corrupt":
+            data = bytearray(frame.data)
+            data[0] ^= 0x55
+            link.send_frame(can.Message(arbitration_id=frame.arbitration_id, data=bytes(data), is_extended_id=False))
+            self._lost(k, "rejected_checksum")
+            return False
+        if kind == "corrupt_valid_crc":
+            data = bytearray(frame.data)
+            data[1] ^= 0x40  # 16384 counts on X
+            data[7] = dbc.crc8(bytes(data[:7]))
+            link.send_frame(can.Message(arbitration_id=frame.arbitration_id, data=bytes(data), is_extended_id=False))
+            self._lost(k, "rejected_implausible")
+            return False
+        if kind == "truncate":
+            link.send_frame(
+                can.Message(arbitration_id=frame.arbitration_id, data=bytes(frame.data[:5]), is_extended_id=False)
+            )
+            self._lost(k, "rejected_length")
+            return False
+        if kind == "unknown_id":
+            link.send_frame(can.Message(arbitration_id=UNKNOWN_ID, data=bytes(8), is_extended_id=False))
+            self.expected["unknown_id"] += 1
+        elif kind == "delay":
+            runner.idle(self.delays.get(k, 0.05))
+        elif kind == "restart":
+            if self.restart_unit is None:
+                raise ScenarioError("fault restart: this bus has no unit process the bench can restart")
+            self.restart_unit()
+            self.restarted = True
+        mon.note_sent(k, link.send_frame(frame))
+        if kind == "duplicate":
+            link.send_frame(frame.__copy__())
+            self.expected["rejected_stale"] += 1
+        return True
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "injected": dict(self.expected),
+            "events": [{"sample": k, "t_s": t, "fault": text} for k, t, text in self.log],
+            "unit_restarted": self.restarted,
+        }
