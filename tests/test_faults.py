@@ -17,7 +17,7 @@ from conftest import load_scenario
 
 def run(
     tmp_path: Path, plan: faults.FaultPlan, duration_s: float = 10.0, pacing: str = "lockstep", name: str = "run"
-) -> dict[str, object]:
+) -> dict[str, Any]:
     scn = load_scenario("section4", duration_s=duration_s)
     opts = session.Options(stem=tmp_path / name, pacing=pacing, channel="test", rrd=False)
     return session.execute(scn, DirectBus(), opts, faults=plan)
