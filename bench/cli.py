@@ -138,6 +138,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     scn = scenario_mod.load(text_path)
     if args.duration_s is not None:
         scn = scenario_mod.with_duration(scn, args.duration_s)
+    scn = scenario_mod.with_limits(scn, args.limit)
     stamp = time.strftime("%Y%m%d-%H%M%S")
     stem = Path(args.rrd).with_suffix("") if args.rrd else ROOT / "runs" / f"{scn.name}{scn.variant}-{stamp}"
     channel = "in-process" if args.in_process else args.channel
@@ -364,6 +365,13 @@ def parser() -> argparse.ArgumentParser:
             help="inject a fault (bench.faults lists the kinds); repeatable; replaces the scenario's",
         )
         r.add_argument("--drop-rate", type=float, default=0.0, help="drop this fraction of samples at random")
+        r.add_argument(
+            "--limit",
+            action="append",
+            default=[],
+            metavar="NAME=VALUE",
+            help="override a pass criterion of the scenario's [limits], e.g. max_latency_ms=250",
+        )
         r.set_defaults(func=cmd_run)
 
     rp = sub.add_parser("replay", help="re-run the monitor offline from a run's trace")

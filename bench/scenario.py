@@ -478,6 +478,21 @@ def variants(path: str | Path) -> list[str]:
     return sorted(v) if isinstance(v, dict) else []
 
 
+def with_limits(scn: Scenario, overrides: list[str]) -> Scenario:
+    """The scenario with some pass criteria changed: ``NAME=VALUE`` items naming fields of [limits]."""
+    values = {}
+    names = [f.name for f in dataclasses.fields(Limits)]
+    for item in overrides:
+        name, _, value = item.partition("=")
+        if name not in names:
+            raise ScenarioError(f"--limit {item}: expected NAME=VALUE with NAME one of {', '.join(names)}")
+        try:
+            values[name] = float(value)
+        except ValueError:
+            raise ScenarioError(f"--limit {item}: expected a number after '=', but got {value!r}") from None
+    return dataclasses.replace(scn, limits=dataclasses.replace(scn.limits, **values)) if values else scn
+
+
 def load(path: str | Path, variant: str | None = None) -> Scenario:
     """Read and validate a scenario file, or one of its variants: ``[variant.NAME]`` tables
     override the base document key by key (``path.toml:NAME`` names one too)."""
