@@ -246,6 +246,18 @@ SECTION4_CONFIGS: tuple[tuple[str, dict[str, Any]], ...] = (
 )
 
 
+#: The monitor's series kept for the figures and the recording of the Section 4 study.
+FIGURE_SERIES = (
+    "t_s",
+    "truth_heading_deg",
+    "unit_heading_deg",
+    "heading_error_deg",
+    "truth_tilt_deg",
+    "unit_tilt_deg",
+    "tilt_error_deg",
+)
+
+
 def section4_config(args: tuple[str, dict[str, Any], str | None, float]) -> dict[str, Any]:
     label, unit, bus_channel, duration_s = args
     scn = dataclasses.replace(scenario.with_duration(scenario.load(SCENARIOS / "section4.toml"), duration_s), **unit)
@@ -263,30 +275,10 @@ def section4_config(args: tuple[str, dict[str, Any], str | None, float]) -> dict
         row[f"det_minus_one_{minutes}min"] = float(after[0, 1]) if len(after) else float(mon.unit.det_minus_one)
     row["max_abs_heading_error_deg"] = float(np.nanmax(np.abs(e["heading_error_deg"][scn.n_align + 1 :])))
     row["wall_s"] = time.perf_counter() - t0
-    row["series"] = {
-        k: e[k][:: max(1, round(0.1 / scn.sample_period_s))].tolist()
-        for k in (
-            "t_s",
-            "truth_heading_deg",
-            "unit_heading_deg",
-            "heading_error_deg",
-            "truth_tilt_deg",
-            "unit_tilt_deg",
-            "tilt_error_deg",
-        )
-    }
-    row["expanded"] = {
-        k: e[k][scn.n_align : scn.n_align + round(30.0 / scn.sample_period_s)].tolist()
-        for k in (
-            "t_s",
-            "truth_heading_deg",
-            "unit_heading_deg",
-            "heading_error_deg",
-            "truth_tilt_deg",
-            "unit_tilt_deg",
-            "tilt_error_deg",
-        )
-    }
+    every = max(1, round(0.1 / scn.sample_period_s))
+    first_30_s = slice(scn.n_align, scn.n_align + round(30.0 / scn.sample_period_s))
+    row["series"] = {k: e[k][::every].tolist() for k in FIGURE_SERIES}
+    row["expanded"] = {k: e[k][first_30_s].tolist() for k in FIGURE_SERIES}
     return row
 
 
@@ -403,14 +395,7 @@ def record_section4(path: Path, rows: list[dict[str, Any]]) -> None:
     for i, r in enumerate(rows):
         base = f"section4/{i + 1}"
         s = {k: np.asarray(v) for k, v in r["series"].items()}
-        for key in (
-            "truth_heading_deg",
-            "unit_heading_deg",
-            "heading_error_deg",
-            "truth_tilt_deg",
-            "unit_tilt_deg",
-            "tilt_error_deg",
-        ):
+        for key in FIGURE_SERIES[1:]:
             ok = np.isfinite(s[key])
             rr.send_columns(
                 f"{base}/{key}",
