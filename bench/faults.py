@@ -6,7 +6,7 @@ Declared in a scenario (``[faults]``: ``drop_rate``, ``seed``, ``[[faults.event]
 
     drop               not sent                         unit: SAMPLES_LOST (angle in the next counts)
     silence            not sent, and the time passes    unit: SAMPLES_LOST, told from its clock past 128
-    duplicate          sent twice                       unit: REJECTED_STALE
+    duplicate          sent twice                       unit: REJECTED_DUPLICATE
     reorder            sent after the next sample       unit: SAMPLES_LOST and REJECTED_STALE
     delay              sent ``delay_s`` late            unit: nothing (the reply is late)
     corrupt            a byte flipped, old CRC          unit: REJECTED_CHECKSUM, SAMPLES_LOST
@@ -198,7 +198,7 @@ class Injector:
         mon.note_sent(k, link.send_frame(frame))
         if kind == "duplicate":
             link.send_frame(frame.__copy__())
-            self.expected["rejected_stale"] += 1
+            self.expected["rejected_duplicate"] += 1
         return True
 
     def summary(self) -> dict[str, Any]:

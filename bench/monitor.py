@@ -255,7 +255,14 @@ class Monitor(can.Listener):
             out.append("the unit sent no HC_COUNTERS report")
         if injected.get("unit_restarted"):
             return out  # its counters started again from zero
-        for name in ("rejected_checksum", "rejected_length", "rejected_stale", "rejected_implausible", "unknown_id"):
+        for name in (
+            "rejected_checksum",
+            "rejected_length",
+            "rejected_stale",
+            "rejected_duplicate",
+            "rejected_implausible",
+            "unknown_id",
+        ):
             got, expected = s["unit_counters"].get(name, 0), injected.get(name, 0)
             if got != expected:
                 out.append(f"unit: counter {name} = {got}, but the bench caused {expected}")

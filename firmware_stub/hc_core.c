@@ -306,7 +306,7 @@ bool hc_ingest_counts_at(hc_state_t *s, hc_us_t now_us, const uint16_t count_now
     } else {
         const uint32_t gap = samples_since(s, now_us, seq);
         if (gap == 0u) {
-            count(s, HC_CNT_REJECTED_STALE);
+            count(s, (seq == s->seq_prev) ? HC_CNT_REJECTED_DUPLICATE : HC_CNT_REJECTED_STALE);
             return false;
         }
         const int32_t delta[3] = {hc_count_delta(count_now[0], s->count_prev[0]),

@@ -52,7 +52,7 @@ typedef enum {
     HC_CNT_SAMPLES_ACCEPTED = 0,
     HC_CNT_REJECTED_CHECKSUM = 1,     /* any frame whose CRC failed */
     HC_CNT_REJECTED_LENGTH = 2,       /* any known frame whose DLC is not 8 */
-    HC_CNT_REJECTED_STALE = 3,        /* INTEG_COUNTS repeating or older than the last */
+    HC_CNT_REJECTED_STALE = 3,        /* INTEG_COUNTS older than the last */
     HC_CNT_SAMPLES_LOST = 4,          /* samples missing in sequence gaps, total */
     HC_CNT_GAP_EVENTS = 5,            /* sequence gaps */
     HC_CNT_UNKNOWN_ID = 6,            /* frames with an id the unit does not receive */
@@ -61,7 +61,8 @@ typedef enum {
     HC_CNT_ENTRIES_REJECTED = 9,      /* ALIGN_ENTRY items out of range */
     HC_CNT_TX_OVERFLOW = 10,          /* reply frames that did not fit the caller's array */
     HC_CNT_REJECTED_IMPLAUSIBLE = 11, /* INTEG_COUNTS whose counts moved faster than HC_MAX_RATE_DEG_S */
-    HC_CNT_COUNT = 12
+    HC_CNT_REJECTED_DUPLICATE = 12,   /* INTEG_COUNTS repeating the last sequence number */
+    HC_CNT_COUNT = 13
 } hc_counter_id_t;
 
 typedef struct {

@@ -420,12 +420,12 @@ static void test_rejections(void)
     CHECK(s.counters[HC_CNT_UNKNOWN_ID] == 1u, "unknown id counter");
 
     CHECK(feed(&s, f.id, f.data, 8u) == 0u, "duplicate not answered");
-    CHECK(s.counters[HC_CNT_REJECTED_STALE] == 1u, "stale counter");
+    CHECK(s.counters[HC_CNT_REJECTED_DUPLICATE] == 1u, "duplicate counter");
 
     const long long row_old[7] = {0, 10, 20, 30, 4, 0, 0};
     hc_frame_t old = counts_frame(row_old);
     CHECK(feed(&s, old.id, old.data, 8u) == 0u, "older sequence not answered");
-    CHECK(s.counters[HC_CNT_REJECTED_STALE] == 2u, "stale counter 2");
+    CHECK(s.counters[HC_CNT_REJECTED_STALE] == 1u, "stale counter");
 
     const long long row_gap[7] = {0, 13, 23, 33, 9, 0, 0};
     hc_frame_t gap = counts_frame(row_gap);

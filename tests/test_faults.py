@@ -32,7 +32,7 @@ def event(kind: str, at_s: float = 5.0, count: int = 1) -> faults.FaultPlan:
     "kind,counter,value",
     [
         ("drop", "samples_lost", 3),
-        ("duplicate", "rejected_stale", 3),
+        ("duplicate", "rejected_duplicate", 3),
         ("reorder", "rejected_stale", 1),
         ("corrupt", "rejected_checksum", 3),
         ("corrupt_valid_crc", "rejected_implausible", 3),
@@ -114,7 +114,7 @@ def test_faults_from_the_scenario_file(tmp_path: Path) -> None:
     scn = scenario.with_duration(scenario.load(p), 6.0)
     assert scn.faults.events[0].kind == "duplicate"
     s = session.execute(scn, DirectBus(), session.Options(stem=None, channel="test"))
-    assert s["unit_counters"]["rejected_stale"] == 2 and s["verdict"] == "pass"
+    assert s["unit_counters"]["rejected_duplicate"] == 2 and s["verdict"] == "pass"
     _ = dataclasses
 
 
