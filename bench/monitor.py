@@ -297,6 +297,10 @@ def format_summary(s: dict[str, Any]) -> str:
         f"  reply latency   p50 {lat['p50']:.2f} ms, p95 {lat['p95']:.2f} ms, p99 {lat['p99']:.2f} ms, "
         f"max {lat['max']:.2f} ms",
     ]
+    faults = s.get("faults")
+    if faults:
+        injected = ", ".join(f"{k} {v}" for k, v in faults["injected"].items() if v) or "none counted"
+        lines.append(f"  bench faults    {len(faults['events'])} injected; the unit should count: {injected}")
     if "throughput_samples_s" in s:
         lines.append(f"  throughput      {s['throughput_samples_s']:.0f} samples/s ({s['pacing']})")
     lines.append(f"verdict: {s['verdict'].upper()}" + "".join(f"\n  - {f}" for f in s["failures"]))
