@@ -27,6 +27,20 @@ def load_scenario(name: str, duration_s: float | None = None, **changes: Any) ->
     return dataclasses.replace(scn, **changes) if changes else scn
 
 
+def bad_frames(seq: int) -> tuple[can.Message, can.Message, can.Message]:
+    """An INTEG_COUNTS frame with a bad CRC, one too short, and a frame of an id the unit does not know."""
+    from bench.transport import CanLink
+
+    good = CanLink(None).frame("INTEG_COUNTS", COUNT_X=0, COUNT_Y=0, COUNT_Z=0, SEQUENCE=seq)
+    data = bytes(good.data)
+    bad_crc = can.Message(
+        arbitration_id=good.arbitration_id, data=data[:7] + bytes([data[7] ^ 0x5A]), is_extended_id=False
+    )
+    short = can.Message(arbitration_id=good.arbitration_id, data=data[:5], is_extended_id=False)
+    unknown = can.Message(arbitration_id=0x6AB, data=bytes(8), is_extended_id=False)
+    return bad_crc, short, unknown
+
+
 @pytest.fixture(autouse=True)
 def no_leaked_threads() -> Iterator[None]:
     """Every test must stop the threads it starts (python-can's conftest does the same for buses)."""

@@ -22,7 +22,7 @@ from bench import cli, emulator
 from bench.monitor import Monitor
 from bench.runner import Runner
 from bench.transport import CanLink
-from conftest import ROOT, load_scenario
+from conftest import ROOT, bad_frames, load_scenario
 
 CHANNEL = os.environ.get("HIL_CHANNEL", "vcan0")
 UNIT = ROOT / "build" / "hc_unit"
@@ -92,15 +92,7 @@ def test_coning_closed_form_over_vcan(unit_on_vcan: can.BusABC) -> None:
 
 
 def test_bad_frames_over_vcan_are_counted_and_the_run_goes_on(unit_on_vcan: can.BusABC) -> None:
-    link = CanLink(unit_on_vcan)
-    good = link.frame("INTEG_COUNTS", COUNT_X=0, COUNT_Y=0, COUNT_Z=0, SEQUENCE=9)
-    bad_crc = can.Message(
-        arbitration_id=good.arbitration_id,
-        data=bytes(good.data[:7]) + bytes([good.data[7] ^ 0x5A]),
-        is_extended_id=False,
-    )
-    short = can.Message(arbitration_id=good.arbitration_id, data=bytes(good.data[:3]), is_extended_id=False)
-    unknown = can.Message(arbitration_id=0x7E5, data=bytes(8), is_extended_id=False)
+    bad_crc, short, unknown = bad_frames(9)
     mon = run(unit_on_vcan, "section4", 3.0, extra_frames={50: [bad_crc], 120: [short], 200: [unknown, unknown]})
     s = mon.summary({"rejected_checksum": 1, "rejected_length": 1, "unknown_id": 2})
     assert s["verdict"] == "pass", s["failures"]

@@ -16,7 +16,7 @@ from bench.monitor import Monitor
 from bench.runner import Runner
 from bench.transport import CanLink
 from bench.virtual_unit import VirtualUnit
-from conftest import SCENARIOS, load_scenario
+from conftest import SCENARIOS, bad_frames, load_scenario
 
 
 def run(bus: can.BusABC, scn_name: str, duration_s: float, **kw: object) -> tuple[Monitor, Runner]:
@@ -45,15 +45,7 @@ def test_bad_frames_are_counted_by_the_unit_and_the_run_goes_on(
     unit_bus: tuple[can.BusABC, VirtualUnit],
 ) -> None:
     bus, _ = unit_bus
-    link = CanLink(bus)
-    good = link.frame("INTEG_COUNTS", COUNT_X=0, COUNT_Y=0, COUNT_Z=0, SEQUENCE=3)
-    bad_crc = can.Message(
-        arbitration_id=good.arbitration_id,
-        data=bytes(good.data[:7]) + bytes([good.data[7] ^ 0xFF]),
-        is_extended_id=False,
-    )
-    short = can.Message(arbitration_id=good.arbitration_id, data=bytes(good.data[:5]), is_extended_id=False)
-    unknown = can.Message(arbitration_id=0x6AB, data=bytes(8), is_extended_id=False)
+    bad_crc, short, unknown = bad_frames(3)
     extra = {300: [bad_crc], 400: [short, short], 500: [unknown]}
     mon, _ = run(bus, "section4", 8.0, extra_frames=extra)
     injected = {"rejected_checksum": 1, "rejected_length": 2, "unknown_id": 1}
