@@ -22,7 +22,6 @@ from bench.units import RAD_PER_DEG
 
 LIB_PATH = Path(os.environ.get("HC_CORE_LIB", Path(__file__).resolve().parent.parent / "build" / "libhc_core.so"))
 TX_MAX = 24  # HC_TX_MAX
-N_COUNTERS = 13
 
 
 class _Config(ctypes.Structure):

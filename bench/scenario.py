@@ -235,11 +235,13 @@ class _Table:
 GIMBALS = ("inner", "middle", "outer")
 
 
-def _sine(t: _Table, axes: tuple[str, ...] = AXES) -> SineTerm:
+def _sine(t: _Table, axes: tuple[str, ...] = AXES, amplitude_key: str | None = None) -> SineTerm:
+    """A sine term: an axis angle (``amplitude_deg`` or ``amplitude_rad``), or with ``amplitude_key`` another
+    quantity whose unit that key names."""
     axis = t.text("axis", choices=axes)
     term = SineTerm(
         axis=axes.index(axis),
-        amplitude_rad=t.angle_rad("amplitude"),
+        amplitude_rad=t.angle_rad("amplitude") if amplitude_key is None else t.number(amplitude_key),
         period_s=t.number("period_s", positive=True),
         phase_rad=t.angle_rad("phase", 0.0),
         start_s=t.number("start_s", 0.0, lo=0.0),
@@ -253,21 +255,6 @@ def _sine(t: _Table, axes: tuple[str, ...] = AXES) -> SineTerm:
 
 
 NAV_AXES = ("north", "east", "down")
-
-
-def _accel(t: _Table) -> SineTerm:
-    """A vehicle acceleration term, amplitude_m_s2 sin(2 pi tau / period_s + phase) along a NAV axis."""
-    term = SineTerm(
-        axis=NAV_AXES.index(t.text("axis", choices=NAV_AXES)),
-        amplitude_rad=t.number("amplitude_m_s2"),
-        period_s=t.number("period_s", positive=True),
-        phase_rad=t.angle_rad("phase", 0.0),
-        start_s=t.number("start_s", 0.0, lo=0.0),
-        end_s=t.number("end_s", math.inf),
-        clock=t.text("clock", "pattern", choices=("pattern", "mission")),
-    )
-    t.done()
-    return term
 
 
 def _sensor(t: _Table, base: SensorErrors) -> SensorErrors:
@@ -341,7 +328,8 @@ def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = 
     pattern_s = motion.number("pattern_s", math.inf, positive=True)
     terms = tuple(_sine(t) for t in motion.tables("sine"))
     gimbal = tuple(_sine(t, GIMBALS) for t in motion.tables("gimbal"))
-    accel = tuple(_accel(t) for t in motion.tables("accel"))
+    # vehicle acceleration along NAV axes: amplitude_m_s2 sin(2 pi tau / period_s + phase)
+    accel = tuple(_sine(t, NAV_AXES, "amplitude_m_s2") for t in motion.tables("accel"))
     if gimbal and terms:
         raise motion.error("gimbal", "give body-axis sine terms or rate-table gimbal angles, not both")
     for i, g in enumerate(gimbal):
