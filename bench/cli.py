@@ -255,17 +255,21 @@ def cmd_study(args: argparse.Namespace) -> int:
     out = _out_dir(args, args.study)
     t0 = time.perf_counter()
     if args.study == "section3":
-        rows = study.section3(out, args.bus, args.cases, args.duration_s, args.workers)
-        print(study.section3_markdown(rows))
-        bad = [r["case"] for r in rows if r["difference_deg"] is not None and abs(r["difference_deg"]) > 0.1]
+        from bench import section3
+
+        rows = section3.run(out, args.bus, args.cases, args.duration_s, args.workers)
+        print(section3.markdown(rows))
+        bad = section3.failures(rows)
         print(
             f"{len(rows)} cases in {time.perf_counter() - t0:.0f} s; "
             + (
-                f"differ from the report by more than 0.1 deg: {', '.join(bad)}"
+                f"differ from the report by more than {section3.TOLERANCE_DEG} deg: {', '.join(bad)}"
                 if bad
-                else "every case SPEC 5 lists is within 0.1 deg of the report"
+                else f"every case SPEC 5 gives is within {section3.TOLERANCE_DEG} deg of the report"
             )
         )
+        print(f"written to {out}")
+        return 1 if bad else 0
     elif args.study == "section4":
         rows = study.section4(out, args.bus, args.duration_s or 1800.0, args.workers)
         print((out / "section4.md").read_text())

@@ -1,4 +1,6 @@
-"""``bench study``: the report's Section 3 and Section 4 studies, and a Monte Carlo requirement sweep.
+"""``bench study``: the loop the studies share, the report's Section 4 study, and a Monte Carlo sweep.
+
+Section 3 is :mod:`bench.section3`.
 
 Every study case goes through the loop: INTEG_COUNTS frames encoded from the
 DBC, the C heading computer, the monitor. In-process (the default) the frames
@@ -19,7 +21,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
 from pathlib import Path
@@ -28,7 +30,6 @@ from typing import Any
 import numpy as np
 
 from bench import core, dbc, emulator, integrator, scenario, sensors
-from bench.errors import ScenarioError
 from bench.monitor import Monitor
 from bench.runner import Runner
 from bench.transport import CanLink
@@ -36,18 +37,6 @@ from bench.units import wrap_deg
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios"
-
-#: SPEC 5's table of the report's results (heading error after 3 hours, deg).
-REPORT_SECTION3 = {
-    "3.4.1(b)": 2.85,
-    "3.4.1(c)": 2.70,
-    "3.4.1(d)": 3.00,
-    "3.4.1(e)": 2.85,
-    "3.4.2(a)": 2.83,
-    "3.4.2(b)": 1.84,
-    "3.4.2(d)": -1.07,
-}
-
 
 # ------------------------------------------------------------------ running one scenario through the loop
 
@@ -102,54 +91,6 @@ def describe_errors(model: sensors.SensorModel) -> str:
     return ", ".join(parts) or "none"
 
 
-# ------------------------------------------------------------------ Section 3
-
-
-def section3_cases() -> list[tuple[str, Path, str | None]]:
-    """(case, file, variant) for every Section 3 scenario file and variant, numbered as the report does."""
-    cases: list[tuple[str, Path, str | None]] = []
-    for path in sorted(SCENARIOS.glob("report_3_4_*.toml")):
-        parts = path.stem.removeprefix("report_").split("_")
-        number = parts[-1].rstrip("abcdefghijklmnopqrstuvwxyz")
-        suffix = parts[-1][len(number) :]
-        section = ".".join([*parts[:-1], number])
-        names = scenario.variants(path)
-        if suffix:  # a file that is itself one case, e.g. report_3_4_5c.toml = 3.4.5(c)
-            cases.append((f"{section}({suffix})", path, None))
-        for v in names:
-            cases.append((f"{section}({v})", path, v))
-    return cases
-
-
-def section3_case(args: tuple[str, str, str | None, str | None, float | None]) -> dict[str, Any]:
-    case, path, variant, bus_channel, duration_s = args
-    scn = scenario.load(path, variant)
-    if duration_s is not None:
-        scn = scenario.with_duration(scn, duration_s)
-    t0 = time.perf_counter()
-    stim = emulator.stimulus(scn)
-    mon = through_loop(scn, stim, bus_channel)
-    e = mon.errors()
-    last = stim.n
-    heading_err = float(e["heading_error_deg"][last])
-    excursion = float(wrap_deg(np.array(e["truth_heading_deg"][last] - e["truth_heading_deg"][0])))
-    sf_err = scn.sensors.axes[2].scale_factor - 1.0
-    bench_deg = heading_err - sf_err * excursion
-    report = REPORT_SECTION3.get(case)
-    return {
-        "case": case,
-        "errors": describe_errors(scn.sensors),
-        "report_deg": report,
-        "bench_deg": bench_deg,
-        "difference_deg": None if report is None else bench_deg - report,
-        "raw_heading_error_deg": heading_err,
-        "final_excursion_deg": excursion,
-        "samples": stim.n + 1,
-        "verdict": mon.summary()["verdict"],
-        "wall_s": time.perf_counter() - t0,
-    }
-
-
 def parallel(fn: Callable[[Any], dict[str, Any]], jobs: list[Any], workers: int, label: str) -> list[dict[str, Any]]:
     """Run ``fn`` over ``jobs`` on ``workers`` processes, with a progress line on stderr."""
     out: list[dict[str, Any]] = []
@@ -173,44 +114,6 @@ def parallel(fn: Callable[[Any], dict[str, Any]], jobs: list[Any], workers: int,
                 progress(row)
     sys.stderr.write("\n")
     return out
-
-
-def section3(
-    out_dir: Path,
-    bus_channel: str | None = None,
-    cases: Iterable[str] | None = None,
-    duration_s: float | None = None,
-    workers: int | None = None,
-) -> list[dict[str, Any]]:
-    wanted = set(cases) if cases else None
-    jobs = [(c, str(p), v, bus_channel, duration_s) for c, p, v in section3_cases() if wanted is None or c in wanted]
-    if wanted is not None and len(jobs) != len(wanted):
-        known = ", ".join(c for c, _, _ in section3_cases())
-        raise ScenarioError(f"unknown Section 3 case among {sorted(wanted)}; known: {known}")
-    n_workers = 1 if bus_channel else (workers or os.cpu_count() or 1)
-    rows = parallel(section3_case, jobs, n_workers, "section3")
-    order = {c: i for i, (c, _, _) in enumerate(section3_cases())}
-    rows.sort(key=lambda r: order[r["case"]])
-    write_table(out_dir, "section3", rows, section3_markdown(rows))
-    return rows
-
-
-def section3_markdown(rows: list[dict[str, Any]]) -> str:
-    lines = [
-        "# Report Section 3 through the bench",
-        "",
-        "Heading error after the run, deg, measured as the report does (less the final heading excursion",
-        "times the Z scale-factor error). Report values from SPEC 5; letters of cases SPEC 5 does not list",
-        "are the bench's.",
-        "",
-        "| case | sensor errors | report | bench | difference |",
-        "| --- | --- | --- | --- | --- |",
-    ]
-    for r in rows:
-        rep = "" if r["report_deg"] is None else f"{r['report_deg']:+.2f}"
-        diff = "" if r["difference_deg"] is None else f"{r['difference_deg']:+.3f}"
-        lines.append(f"| {r['case']} | {r['errors']} | {rep} | {r['bench_deg']:+.3f} | {diff} |")
-    return "\n".join(lines) + "\n"
 
 
 def write_table(out_dir: Path, name: str, rows: list[dict[str, Any]], markdown: str) -> None:

@@ -116,7 +116,7 @@ def test_variants_override_the_base(tmp_path: Path) -> None:
 
 
 def test_report_scenarios_have_their_cases() -> None:
-    assert scenario.variants(SCENARIOS / "report_3_4_1.toml") == ["a", "b", "c", "d", "e", "g"]
+    assert scenario.variants(SCENARIOS / "report_3_4_1.toml") == list("abcdefghij")
     d = scenario.load(SCENARIOS / "report_3_4_1.toml", "d")
     assert d.latitude_deg == 90.0 and d.sensors.axes[2].bias_deg_h == 1.0
     assert d.quantize is not None and d.quantize.interval_s == 1.0

@@ -3,33 +3,80 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import pytest
 
-from bench import study
+from bench import cli, scenario, section3, study
+
+SPEC5_CASES = [
+    *(f"3.4.1({x})" for x in "abcdefghij"),
+    *(f"3.4.2({x})" for x in "abcdefghij"),
+    "3.4.3",
+    *(f"3.4.4({x})" for x in "abcd"),
+    *(f"3.4.5({x})" for x in "abc"),
+    "3.4.6",
+]
 
 
-def test_section3_cases_are_numbered_as_the_report() -> None:
-    cases = [c for c, _, _ in study.section3_cases()]
-    for case in study.REPORT_SECTION3:
-        assert case in cases
-    assert "3.4.5(c)" in cases and len(cases) == len(set(cases))
+def test_section3_has_the_report_cases_under_its_letters() -> None:
+    assert [c for c, _, _ in section3.cases()] == SPEC5_CASES
+    assert len(SPEC5_CASES) == 29
+
+
+@pytest.mark.parametrize("case", sorted(section3.REPORT_SECTION3))
+def test_report_conditions_reproduce_spec5(case: str) -> None:
+    path, variant = next((p, v) for c, p, v in section3.cases() if c == case)
+    scn = scenario.load(path, variant)
+    got = section3.reading_deg(section3.lndnav(scn), scn.sensors.axes[2].scale_factor - 1.0)
+    assert got == pytest.approx(section3.REPORT_SECTION3[case], abs=0.02)  # the bar is 0.1; measured <= 0.009
+
+
+def test_conditions_of_the_cases_are_the_reports() -> None:
+    by = {c: scenario.load(p, v) for c, p, v in section3.cases()}
+    assert by["3.4.1(g)"].quantize is not None and by["3.4.1(g)"].quantize.min_step_rad == pytest.approx(
+        math.radians(0.1)
+    )
+    assert [t.amplitude_rad for t in by["3.4.1(g)"].terms] == [pytest.approx(math.radians(5.0))]
+    assert [a.bias_deg_h for a in by["3.4.2(c)"].sensors.axes] == [-1.0, -1.0, 1.0]
+    assert [a.scale_factor for a in by["3.4.2(f)"].sensors.axes] == [0.95, 0.95, 1.05]
+    assert by["3.4.2(j)"].sample_period_s == 0.5 and by["3.4.1(c)"].latitude_deg == 0.0
+    assert len(by["3.4.5(c)"].terms) == len(by["3.4.5(b)"].terms) - 1  # no steering wander
+    for case in ("3.4.3", "3.4.6", "3.4.4(d)", "3.4.5(b)"):
+        assert all(a.scale_factor == 1.02 and a.bias_deg_h == 1.0 for a in by[case].sensors.axes), case
 
 
 def test_section3_short(tmp_path: Path) -> None:
-    rows = study.section3(tmp_path, cases=["3.4.1(d)", "3.4.2(d)"], duration_s=3600.0, workers=1)
+    rows = section3.run(tmp_path, wanted=["3.4.1(d)", "3.4.2(f)"], duration_s=3600.0, workers=1)
     by = {r["case"]: r for r in rows}
-    # one hour at the pole: all the Z bias of 1 deg/h goes into heading
+    # one hour at the pole: all the Z bias of 1 deg/h goes into heading, in both conditions
     assert by["3.4.1(d)"]["bench_deg"] == pytest.approx(1.00, abs=0.005)
-    assert by["3.4.1(d)"]["errors"] == "Z bias_deg_h 1"
-    assert by["3.4.2(d)"]["errors"] == "all scale_factor 1.02"
-    assert by["3.4.2(d)"]["verdict"] == "pass"
+    assert by["3.4.1(d)"]["integrators_deg"] == pytest.approx(1.00, abs=0.06)
+    assert by["3.4.1(d)"]["conditions"] == "Z bias 1 deg/h, latitude 90"
+    f = by["3.4.2(f)"]
+    assert f["bench_xy_correction_deg"] - f["bench_deg"] == pytest.approx(0.1 * f["final_excursion_deg"])
     saved = json.loads((tmp_path / "section3.json").read_text())
-    assert [r["case"] for r in saved] == ["3.4.1(d)", "3.4.2(d)"]
-    assert {"case", "errors", "report_deg", "bench_deg"} <= saved[0].keys()
-    assert saved[0]["report_deg"] == 3.00  # the report's 3-hour value, kept beside the shortened run
+    assert [r["case"] for r in saved] == ["3.4.1(d)", "3.4.2(f)"]
+    assert {"case", "conditions", "report_deg", "bench_deg", "integrators_deg"} <= saved[0].keys()
+    assert saved[0]["report_deg"] == 3.00 and saved[1]["report_deg"] is None
     assert "| 3.4.1(d) |" in (tmp_path / "section3.md").read_text()
+    assert (tmp_path / "section3.png").stat().st_size > 10_000
+    assert section3.failures(saved) == ["3.4.1(d) (+1.000 deg, report +3.00)"]  # a 1-hour run is not the 3-hour case
+
+
+def test_section3_printout_of_appendix_f(tmp_path: Path) -> None:
+    (row,) = section3.run(tmp_path, wanted=["3.4.6"], duration_s=1800.0, workers=1)
+    times = [p["t_min"] for p in row["printout"]]
+    assert times == [0.0, 10.0, 20.0, 30.0]
+    assert row["printout"][-1]["printed_error_deg"] == pytest.approx(row["bench_deg"])
+    assert "Appendix F printout of 3.4.6" in (tmp_path / "section3.md").read_text()
+
+
+def test_cli_section3_fails_a_case_off_the_report(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code = cli.main(["study", "section3", "--cases", "3.4.1(b)", "--duration-s", "600", "--out", str(tmp_path)])
+    assert code == 1
+    assert "differ from the report by more than 0.1 deg: 3.4.1(b)" in capsys.readouterr().out
 
 
 def test_section4_short(tmp_path: Path) -> None:
