@@ -92,7 +92,7 @@ $(BUILD)/fuzz_hc_frame: firmware_stub/fuzz_hc_frame.c $(CORE_SRC) $(CORE_HDR) $(
 	  $(CORE_SRC) $(GEN)/hc_can.c -lm
 
 $(BUILD)/fuzz_corpus/.stamp: tests/vectors/frames.csv $(VENV)/.stamp
-	$(VPY) -m bench.vectors --fuzz-corpus $(BUILD)/fuzz_corpus
+	$(VPY) -m bench.apps.vectors --fuzz-corpus $(BUILD)/fuzz_corpus
 	touch $@
 
 fuzz: $(BUILD)/fuzz_hc_frame $(BUILD)/fuzz_corpus/.stamp
@@ -114,7 +114,7 @@ test-c: $(BUILD)/test_hc_core $(BUILD)/test_hc_core_san
 	$(BUILD)/test_hc_core_san tests/vectors
 
 test-py: $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/hc_unit
-	$(VPY) -m pytest -q -p no:cacheprovider --ignore=tests/test_hil_vcan.py
+	$(VPY) -m pytest -q -p no:cacheprovider -n auto --ignore=tests/test_hil_vcan.py
 
 test-vcan: deps $(VENV)/.stamp $(BUILD)/hc_unit
 	$(VPY) -m compileall -q bench tests
@@ -125,9 +125,10 @@ lint: deps $(VENV)/.stamp
 	$(VENV)/bin/ruff check bench tests
 	$(VENV)/bin/ruff format --check bench tests
 	$(VENV)/bin/mypy
+	$(VENV)/bin/lint-imports
 
 vectors: $(VENV)/.stamp
-	$(VPY) -m bench.vectors tests/vectors
+	$(VPY) -m bench.apps.vectors tests/vectors
 
 bench: $(VENV)/.stamp $(BUILD)/libhc_core.so
 	$(VENV)/bin/bench perf all

@@ -12,8 +12,10 @@ from typing import Any
 import can
 import pytest
 
-from bench import scenario
-from bench.virtual_unit import VirtualUnit
+from bench.judge.summary import RunSummary
+from bench.loop.clock import SimClock, WallClock
+from bench.model import scenario
+from bench.unit.direct import DirectBus, VirtualUnit
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios"
@@ -29,7 +31,7 @@ def load_scenario(name: str, duration_s: float | None = None, **changes: Any) ->
 
 def bad_frames(seq: int) -> tuple[can.Message, can.Message, can.Message]:
     """An INTEG_COUNTS frame with a bad CRC, one too short, and a frame of an id the unit does not know."""
-    from bench.transport import CanLink
+    from bench.loop.link import CanLink
 
     good = CanLink(None).frame("INTEG_COUNTS", COUNT_X=0, COUNT_Y=0, COUNT_Z=0, SEQUENCE=seq)
     data = bytes(good.data)
@@ -39,6 +41,25 @@ def bad_frames(seq: int) -> tuple[can.Message, can.Message, can.Message]:
     short = can.Message(arbitration_id=good.arbitration_id, data=data[:5], is_extended_id=False)
     unknown = can.Message(arbitration_id=0x6AB, data=bytes(8), is_extended_id=False)
     return bad_crc, short, unknown
+
+
+class SilentBus(can.BusABC):
+    """A bus where nobody answers: each receive lets its timeout pass on ``clock``."""
+
+    def __init__(self, clock: SimClock) -> None:
+        super().__init__(channel="silent")
+        self.clock = clock
+        self.channel_info = "a silent bus"
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        pass
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        self.clock.sleep(timeout or 0.0)
+        return None
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        return self.recv(timeout), False
 
 
 @pytest.fixture(autouse=True)
@@ -67,3 +88,31 @@ def unit_bus() -> Iterator[tuple[can.BusABC, VirtualUnit]]:
         bus.shutdown()
         unit.stop()
     assert not unit.errors, unit.errors
+
+
+@pytest.fixture
+def direct() -> Iterator[DirectBus]:
+    """The C core in-process behind a bus, on a simulated clock (``direct.clock``)."""
+    bus = DirectBus()
+    try:
+        yield bus
+    finally:
+        bus.shutdown()
+
+
+def execute(scn: scenario.Scenario, bus: can.BusABC, opts: Any, **kw: Any) -> RunSummary:
+    """``session.execute`` on the clock of ``bus`` (simulated for an in-process or silent bus), which it
+    then shuts down; a :class:`DirectBus` can be restarted by the restart fault."""
+    from bench.apps import session
+
+    if isinstance(bus, DirectBus):
+        kw.setdefault("clock", bus.clock)
+        kw.setdefault("restart_unit", bus.restart)
+    elif isinstance(bus, SilentBus):
+        kw.setdefault("clock", bus.clock)
+    else:
+        kw.setdefault("clock", WallClock())
+    try:
+        return session.execute(scn, bus, opts, **kw)
+    finally:
+        bus.shutdown()

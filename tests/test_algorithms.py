@@ -12,26 +12,27 @@ import math
 import numpy as np
 import pytest
 
-from bench import core, dbc, perf, truth
+from bench.apps import perf
+from bench.contract.unit_config import UnitConfig
+from bench.stimulus import truth
+from bench.unit import core
 
 SPEC3_A_RAD_S, SPEC3_B_RAD_S = 0.15 * math.pi, 0.2 * math.pi
 
 
 def unit(algorithm: str, arithmetic: str = "double", **cfg: int) -> core.Core:
-    c = core.Core()
-    assert c.configure(
-        10000,
-        math.radians(0.06),
-        dbc.choice_value("HC_CONFIG", "ALGORITHM", algorithm),
-        dbc.choice_value("HC_CONFIG", "ARITHMETIC", arithmetic),
-        cfg.get("rounding", 1),
-        cfg.get("orthonormalize", 0),
-        cfg.get("update_divider", 1),
+    return core.navigating(
+        UnitConfig(
+            10000,
+            0.06,
+            algorithm,
+            arithmetic,
+            ("truncate", "nearest")[cfg.get("rounding", 1)],
+            bool(cfg.get("orthonormalize", 0)),
+            cfg.get("update_divider", 1),
+        ),
+        45.0,
     )
-    for item, deg in enumerate((45.0, 0.0, 0.0, 0.0)):
-        assert c.set_entry(item, math.radians(deg))
-    assert c.command(1) and c.command(2)
-    return c
 
 
 @pytest.fixture(scope="module")
@@ -106,10 +107,9 @@ def test_appendix_b_output_rotation_follows_the_earth() -> None:
     # Stationary for an hour: the inertial matrix turns with the sensed earth rate, the output
     # rotation takes it back, and the heading stays the entered one.
     c = core.Core()
-    assert c.configure(10000, math.radians(0.06), dbc.choice_value("HC_CONFIG", "ALGORITHM", "inertial_appendix_b"))
-    for item, deg in enumerate((45.0, 2.0, -3.0, 30.0)):
-        c.set_entry(item, math.radians(deg))
-    assert c.command(1) and c.command(2)
+    assert c.configure(UnitConfig(10000, 0.06, "inertial_appendix_b"))
+    c.align((45.0, 2.0, -3.0, 30.0))
+    assert c.command("NAVIGATE")
     mat0 = truth.quat_to_mat(truth.euler_to_quat(math.radians(30.0), math.radians(2.0), math.radians(-3.0)))
     earth_b = mat0.T @ truth.earth_rate_n_rad_s(45.0) * 0.01
     mats = c.run_angles(np.tile(earth_b, (360000, 1)))

@@ -7,7 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from bench import core, dbc, integrator, truth, vectors
+from bench.apps import vectors
+from bench.contract import dbc
+from bench.stimulus import integrator, truth
+from bench.unit import core
 from bench.units import bam_diff
 from conftest import VECTORS
 
@@ -15,10 +18,10 @@ from conftest import VECTORS
 def unit_for(header: dict[str, str], algorithm: int | None = None, arithmetic: int = 0) -> core.Core:
     c = core.Core()
     alg = int(header["algorithm"]) if algorithm is None else algorithm
-    assert c.configure(int(header["sample_period_us"]), float(header["lsb_rad"]), alg, arithmetic)
+    assert c.configure_raw(int(header["sample_period_us"]), float(header["lsb_rad"]), alg, arithmetic)
     for item, key in enumerate(("latitude_rad", "pitch_rad", "roll_rad", "heading_rad")):
         assert c.set_entry(item, float(header[key]))
-    assert c.command(1)
+    assert c.command("ALIGN")
     return c
 
 
@@ -34,7 +37,7 @@ def test_core_replays_vector(name: str, algorithm: str, arithmetic: str) -> None
     )
     split = int(header["navigate_after_row"]) + 1
     acc1, h1, _ = c.run_counts(rows[:split, 1:4], rows[:split, 4])
-    assert c.command(2)
+    assert c.command("NAVIGATE")
     acc2, h2, mats = c.run_counts(rows[split:, 1:4], rows[split:, 4], with_matrices=True)
     assert acc1 + acc2 == len(rows)
     err = bam_diff(np.concatenate((h1, h2)).astype(np.int64), rows[:, 5])
@@ -49,7 +52,7 @@ def test_gaps_lose_no_angle() -> None:
     c = unit_for(header)
     split = int(header["navigate_after_row"]) + 1
     c.run_counts(rows[:split, 1:4], rows[:split, 4])
-    c.command(2)
+    c.command("NAVIGATE")
     keep = np.ones(len(rows), dtype=bool)
     keep[split + 5 :: 10] = False  # drop 10 % of the navigate samples
     keep[-1] = True
@@ -127,10 +130,10 @@ def test_vehicle_stop_refreshes_the_bias_and_keeps_the_attitude() -> None:
     c = unit_for(header)
     split = int(header["navigate_after_row"]) + 1
     c.run_counts(rows[:split, 1:4], rows[:split, 4])
-    assert c.command(2)
+    assert c.command("NAVIGATE")
     c.run_counts(rows[split:, 1:4], rows[split:, 4])
     before = c.attitude()
-    assert c.command(3, 1)  # STOP, observe the bias
+    assert c.command("STOP", "bias")  # observe the bias
     # stationary: earth rate as the unit expects it, plus a Z bias of 36 deg/h, counted by a residual-keeping
     # integrator from the last counter reading
     lat = float(header["latitude_rad"])
@@ -144,7 +147,7 @@ def test_vehicle_stop_refreshes_the_bias_and_keeps_the_attitude() -> None:
     c.run_counts(counts, seq)
     held = c.attitude()
     assert held["heading_rad"] == before["heading_rad"] and held["pitch_rad"] == before["pitch_rad"]
-    assert c.command(2, 1)
+    assert c.command("NAVIGATE", "bias")
     bias_state = dbc.choice_value("HC_BIAS", "BIAS_STATE", "VALID")
     msg = dbc.load().get_message_by_name("HC_COMMAND")
     replies = c.handle_frame(

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bench import dbc
+from bench.contract import dbc
 from bench.errors import LinkError
 from conftest import VECTORS
 

@@ -5,23 +5,25 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
-from typing import Any
 
 import can
 import pytest
 
-from bench import faults, session
+from bench.apps import session
 from bench.errors import ScenarioError
-from bench.virtual_unit import DirectBus
-from conftest import load_scenario
+from bench.judge.summary import RunSummary
+from bench.model import faults
+from bench.paths import SCENARIOS
+from bench.unit.direct import DirectBus
+from conftest import execute, load_scenario
 
 
 def run(
     tmp_path: Path, plan: faults.FaultPlan, duration_s: float = 10.0, pacing: str = "lockstep", name: str = "run"
-) -> dict[str, Any]:
+) -> RunSummary:
     scn = load_scenario("section4", duration_s=duration_s)
     opts = session.Options(stem=tmp_path / name, pacing=pacing, channel="test", rrd=False)
-    return session.execute(scn, DirectBus(), opts, faults=plan)
+    return execute(scn, DirectBus(), opts, faults=plan)
 
 
 def event(kind: str, at_s: float = 5.0, count: int = 1) -> faults.FaultPlan:
@@ -42,10 +44,10 @@ def event(kind: str, at_s: float = 5.0, count: int = 1) -> faults.FaultPlan:
 )
 def test_each_fault_is_counted_and_tolerated(tmp_path: Path, kind: str, counter: str, value: int) -> None:
     s = run(tmp_path, event(kind, count=3))
-    assert s["unit_counters"][counter] == value, s["unit_counters"]
-    assert s["verdict"] == "pass", s["failures"]
-    assert s["max_abs_heading_error_deg"] <= 0.1
-    assert any(kind in e["fault"] for e in s["faults"]["events"])
+    assert s.unit_counters[counter] == value, s.unit_counters
+    assert s.verdict == "pass", s.failures
+    assert s.max_abs_heading_error_deg <= 0.1
+    assert any(kind in e["fault"] for e in s.faults["events"])
     asc = (tmp_path / "run.asc").read_text()
     assert f"bench fault: {kind}" in asc
     assert len(list(can.LogReader(str(tmp_path / "run.log")))) > 1000
@@ -54,32 +56,32 @@ def test_each_fault_is_counted_and_tolerated(tmp_path: Path, kind: str, counter:
 def test_delay_is_a_late_reply_not_an_error(tmp_path: Path) -> None:
     plan = faults.FaultPlan(events=(faults.FaultEvent("delay", 5.0, delay_s=0.2),))
     s = run(tmp_path, plan, pacing="realtime", duration_s=8.0)  # a direct bus simulates the wait
-    assert s["verdict"] == "pass", s["failures"]
-    assert any("delay" in e["fault"] for e in s["faults"]["events"])
-    assert sum(s["unit_counters"].values()) == s["unit_counters"]["samples_accepted"]
+    assert s.verdict == "pass", s.failures
+    assert any("delay" in e["fault"] for e in s.faults["events"])
+    assert sum(s.unit_counters.values()) == s.unit_counters["samples_accepted"]
 
 
 def test_silence_beyond_the_sequence_wrap_loses_no_angle(tmp_path: Path) -> None:
     # 300 samples (3 s) of silence: more than the 8-bit sequence can tell; the unit's own clock does. Standing
     # still but for a slow turn, so that spreading the 3 s over one constant rate is exact (with oscillating
     # motion the path within a silence is lost, though no angle is).
-    from bench.scenario import SineTerm
+    from bench.model.scenario import SineTerm
 
     scn = load_scenario("section4", duration_s=10.0)
     scn = dataclasses.replace(scn, terms=(SineTerm(axis=2, amplitude_rad=0.5, period_s=200.0),))
     opts = session.Options(stem=tmp_path / "run", channel="test", rrd=False)
-    s = session.execute(scn, DirectBus(), opts, faults=event("silence", at_s=5.0, count=300))
-    assert s["unit_counters"]["samples_lost"] == 300
-    assert s["verdict"] == "pass", s["failures"]
-    assert s["max_abs_heading_error_deg"] <= 0.1
+    s = execute(scn, DirectBus(), opts, faults=event("silence", at_s=5.0, count=300))
+    assert s.unit_counters["samples_lost"] == 300
+    assert s.verdict == "pass", s.failures
+    assert s.max_abs_heading_error_deg <= 0.1
 
 
 def test_restart_ends_the_run_with_the_reason(tmp_path: Path) -> None:
     s = run(tmp_path, event("restart", at_s=5.0))
-    assert s["verdict"] == "fail"
-    assert "the unit restarted" in s["aborted"]
-    assert s["unit_left_in_idle"] is True
-    assert s["faults"]["unit_restarted"] is True
+    assert s.verdict == "fail"
+    assert "the unit restarted" in str(s.aborted)
+    assert s.unit_left_in_idle is True
+    assert s.faults["unit_restarted"] is True
 
 
 def test_unexpected_losses_are_blamed_on_the_bus(tmp_path: Path) -> None:
@@ -90,31 +92,31 @@ def test_unexpected_losses_are_blamed_on_the_bus(tmp_path: Path) -> None:
             super().send(msg, timeout)
 
     scn = load_scenario("section4", duration_s=10.0)
-    s = session.execute(scn, LossyBus(), session.Options(stem=None, channel="test"))
-    assert any(f.startswith("bus: ") and "the bench did not drop" in f for f in s["failures"])
-    assert not any(f.startswith("unit: ") for f in s["failures"])
+    s = execute(scn, LossyBus(), session.Options(stem=None, channel="test"))
+    assert any(f.startswith("bus: ") and "the bench did not drop" in f for f in s.failures)
+    assert not any(f.startswith("unit: ") for f in s.failures)
 
 
 def test_one_percent_drops_over_30_minutes_lose_no_angle(tmp_path: Path) -> None:
     clean = run(tmp_path, faults.FaultPlan(), duration_s=1800.0, name="clean")
     lossy = run(tmp_path, faults.FaultPlan(drop_rate=0.01, seed=3), duration_s=1800.0, name="lossy")
-    dropped = lossy["faults"]["injected"]["samples_lost"]
+    dropped = lossy.faults["injected"]["samples_lost"]
     assert 1500 < dropped < 2100
-    assert lossy["unit_counters"]["samples_lost"] == dropped
-    assert abs(lossy["final_heading_error_deg"] - clean["final_heading_error_deg"]) <= 0.06
-    assert lossy["verdict"] == "pass", lossy["failures"]
+    assert lossy.unit_counters["samples_lost"] == dropped
+    assert abs(lossy.final_heading_error_deg - clean.final_heading_error_deg) <= 0.06
+    assert lossy.verdict == "pass", lossy.failures
 
 
 def test_faults_from_the_scenario_file(tmp_path: Path) -> None:
     p = tmp_path / "f.toml"
-    base = (Path(__file__).resolve().parent.parent / "scenarios" / "section4.toml").read_text()
+    base = (SCENARIOS / "section4.toml").read_text()
     p.write_text(base + '\n[faults]\nseed = 1\n[[faults.event]]\nkind = "duplicate"\nat_s = 4.0\ncount = 2\n')
-    from bench import scenario
+    from bench.model import scenario
 
     scn = scenario.with_duration(scenario.load(p), 6.0)
     assert scn.faults.events[0].kind == "duplicate"
-    s = session.execute(scn, DirectBus(), session.Options(stem=None, channel="test"))
-    assert s["unit_counters"]["rejected_duplicate"] == 2 and s["verdict"] == "pass"
+    s = execute(scn, DirectBus(), session.Options(stem=None, channel="test"))
+    assert s.unit_counters["rejected_duplicate"] == 2 and s.verdict == "pass"
     _ = dataclasses
 
 

@@ -11,14 +11,17 @@ from __future__ import annotations
 import dataclasses
 import math
 
-import can
 import numpy as np
 import pytest
 
-from bench import core, dbc, emulator, scenario
-from bench.sensors import SensorErrors, SensorModel
+from bench.contract import dbc
+from bench.model import scenario
+from bench.model.sensors import SensorErrors, SensorModel
+from bench.paths import SCENARIOS
+from bench.stimulus import emulator
+from bench.unit import core
+from bench.unit.direct import DirectBus
 from bench.units import wrap_deg
-from bench.virtual_unit import VirtualUnit
 from conftest import load_scenario
 
 BIASES_DEG_H = (3.0, -7.0, 10.0)
@@ -30,7 +33,7 @@ def run(scn: scenario.Scenario, stim: emulator.Stimulus) -> tuple[core.Core, np.
     core.setup_for(c, scn)
     na = scn.n_align
     c.run_counts(stim.readings[: na + 1], np.arange(na + 1))
-    assert c.command(2, dbc.choice_value("HC_COMMAND", "BIAS_ESTIMATION", scn.bias_estimation))
+    assert c.command("NAVIGATE", scn.bias_estimation)
     _, _, mats = c.run_counts(stim.readings[na + 1 :], np.arange(na + 1, stim.n + 1), with_matrices=True)
     assert mats is not None
     return c, mats
@@ -159,18 +162,19 @@ def test_modern_variants_hold_where_the_report_failed(
 
 
 def test_single_axis_z_bias_at_the_pole_gives_3_deg_in_3_hours() -> None:
-    scn = scenario.load("scenarios/report_3_4_1.toml", "d")  # SPEC 5: 3.00 deg
+    scn = scenario.load(str(SCENARIOS / "report_3_4_1.toml"), "d")  # SPEC 5: 3.00 deg
     stim = emulator.stimulus(scn)
     _, mats = run(scn, stim)
     err = wrap_deg(np.degrees(np.arctan2(mats[-1, 1, 0], mats[-1, 0, 0]) - stim.truth.heading_rad[-1]))
     assert err == pytest.approx(3.00, abs=0.005)
 
 
-def test_vehicle_stop_in_a_scenario_refreshes_the_bias(unit_bus: tuple[can.BusABC, VirtualUnit]) -> None:
-    from bench.monitor import Monitor
-    from bench.runner import Runner
-    from bench.scenario import Stop
-    from bench.transport import CanLink
+def test_vehicle_stop_in_a_scenario_refreshes_the_bias(direct: DirectBus) -> None:
+    from bench.judge.monitor import Monitor
+    from bench.judge.summary import summarize
+    from bench.loop.link import CanLink
+    from bench.loop.runner import Runner
+    from bench.model.scenario import Stop
 
     scn = dataclasses.replace(
         load_scenario("section4", duration_s=20.0, align_s=2.0),
@@ -180,10 +184,8 @@ def test_vehicle_stop_in_a_scenario_refreshes_the_bias(unit_bus: tuple[can.BusAB
     )
     stim = emulator.stimulus(scn)
     assert [p[0] for p in stim.phases()] == ["ALIGN", "NAVIGATE", "STOP", "NAVIGATE"]
-    bus, _ = unit_bus
-    link = CanLink(bus)
-    mon = Monitor(stim, link)
-    Runner(stim, link, mon).run()
+    mon = Monitor(stim)
+    Runner(stim, CanLink(direct, direct.clock), mon, direct.clock).run()
     # ALIGN's 2 s could not see a 90 deg/h bias to better than 2 LSB / 2 s; the 60 s stop sees it to 7.2 deg/h
     assert abs(mon.unit.bias_deg_h[2] - 90.0) < 2 * 0.06 / 60.0 * 3600.0
-    assert mon.summary()["replies"] == stim.n + 1
+    assert summarize(mon).replies == stim.n + 1

@@ -18,11 +18,16 @@ import can
 import numpy as np
 import pytest
 
-from bench import cli, emulator
-from bench.monitor import Monitor
-from bench.runner import Runner
-from bench.transport import CanLink
-from conftest import ROOT, bad_frames, load_scenario
+from bench import cli
+from bench.judge.monitor import Monitor
+from bench.judge.summary import summarize
+from bench.loop.clock import WallClock
+from bench.loop.link import CanLink
+from bench.loop.runner import Runner
+from bench.paths import SCENARIOS
+from bench.stimulus import emulator
+from bench.unit.process import unit_process
+from conftest import ROOT, bad_frames, execute, load_scenario
 
 CHANNEL = os.environ.get("HIL_CHANNEL", "vcan0")
 UNIT = ROOT / "build" / "hc_unit"
@@ -50,7 +55,7 @@ def require_vcan() -> None:
 @pytest.fixture
 def unit_on_vcan() -> Iterator[can.BusABC]:
     require_vcan()
-    with cli.unit_process(str(UNIT), CHANNEL) as proc:
+    with unit_process(str(UNIT), CHANNEL) as proc:
         bus = can.Bus(interface="socketcan", channel=CHANNEL, ignore_config=True)
         try:
             yield bus
@@ -61,20 +66,20 @@ def unit_on_vcan() -> Iterator[can.BusABC]:
 
 def run(bus: can.BusABC, name: str, duration_s: float, **kw: object) -> Monitor:
     stim = emulator.stimulus(load_scenario(name, duration_s=duration_s))
-    link = CanLink(bus)
-    mon = Monitor(stim, link)
-    Runner(stim, link, mon, **kw).run()  # type: ignore[arg-type]
+    clock = WallClock()
+    mon = Monitor(stim)
+    Runner(stim, CanLink(bus, clock), mon, clock, **kw).run()  # type: ignore[arg-type]
     return mon
 
 
 def test_section4_60_s_over_vcan(unit_on_vcan: can.BusABC) -> None:
     mon = run(unit_on_vcan, "section4", 60.0)
-    s = mon.summary()
+    s = summarize(mon)
     print(s)
-    assert s["verdict"] == "pass", s["failures"]
-    assert s["frames_sent"] == s["replies"] == 6201
-    assert s["max_abs_heading_error_deg"] <= 0.1
-    assert s["max_tilt_error_deg"] <= 0.1
+    assert s.verdict == "pass", s.failures
+    assert s.frames_sent == s.replies == 6201
+    assert s.max_abs_heading_error_deg <= 0.1
+    assert s.max_tilt_error_deg <= 0.1
 
 
 def test_coning_closed_form_over_vcan(unit_on_vcan: can.BusABC) -> None:
@@ -94,14 +99,14 @@ def test_coning_closed_form_over_vcan(unit_on_vcan: can.BusABC) -> None:
 def test_bad_frames_over_vcan_are_counted_and_the_run_goes_on(unit_on_vcan: can.BusABC) -> None:
     bad_crc, short, unknown = bad_frames(9)
     mon = run(unit_on_vcan, "section4", 3.0, extra_frames={50: [bad_crc], 120: [short], 200: [unknown, unknown]})
-    s = mon.summary({"rejected_checksum": 1, "rejected_length": 1, "unknown_id": 2})
-    assert s["verdict"] == "pass", s["failures"]
+    s = summarize(mon, injected={"rejected_checksum": 1, "rejected_length": 1, "unknown_id": 2})
+    assert s.verdict == "pass", s.failures
     assert (
-        s["unit_counters"]["rejected_checksum"],
-        s["unit_counters"]["rejected_length"],
-        s["unit_counters"]["unknown_id"],
+        s.unit_counters["rejected_checksum"],
+        s.unit_counters["rejected_length"],
+        s.unit_counters["unknown_id"],
     ) == (1, 1, 2)
-    assert s["missing_replies"] == 0
+    assert s.missing_replies == 0
 
 
 def test_operator_real_time_run_over_vcan_and_its_replay(tmp_path: Path) -> None:
@@ -112,7 +117,7 @@ def test_operator_real_time_run_over_vcan_and_its_replay(tmp_path: Path) -> None
     code = cli.main(
         [
             "operate",
-            "scenarios/section4.toml",
+            str(SCENARIOS / "section4.toml"),
             "--channel",
             CHANNEL,
             "--unit",
@@ -129,16 +134,16 @@ def test_operator_real_time_run_over_vcan_and_its_replay(tmp_path: Path) -> None
     live = json.loads(rrd.with_suffix(".json").read_text())
     print(
         "operate over vcan:",
-        live["verdict"],
+        live.verdict,
         "jitter ms",
-        live["send_jitter_ms"],
+        live.send_jitter_ms,
         "late",
-        live["late_sends"],
+        live.late_sends,
         "latency ms",
-        live["latency_ms"],
+        live.latency_ms,
     )
-    assert code == 0 and live["verdict"] == "pass", live["failures"]
-    assert live["frames_sent"] == live["replies"] == 3201
+    assert code == 0 and live.verdict == "pass", live.failures
+    assert live.frames_sent == live.replies == 3201
     assert cli.main(["replay", str(rrd.with_suffix(".log")), "--rrd", str(tmp_path / "replay.rrd")]) == 0
 
 
@@ -150,7 +155,7 @@ def test_unit_restart_over_vcan(tmp_path: Path) -> None:
     code = cli.main(
         [
             "run",
-            "scenarios/section4.toml",
+            str(SCENARIOS / "section4.toml"),
             "--channel",
             CHANNEL,
             "--unit",
@@ -166,9 +171,9 @@ def test_unit_restart_over_vcan(tmp_path: Path) -> None:
         ]
     )
     s = json.loads(rrd.with_suffix(".json").read_text())
-    assert code == 1 and s["verdict"] == "fail"
-    assert "the unit restarted" in s["aborted"], s["aborted"]
-    assert s["unit_left_in_idle"] is True
+    assert code == 1 and s.verdict == "fail"
+    assert "the unit restarted" in s.aborted, s.aborted
+    assert s.unit_left_in_idle is True
     frames = list(can.LogReader(str(rrd.with_suffix(".log"))))
     assert any(m.is_rx and m.arbitration_id == 0x310 for m in frames)
     assert "bench fault: restart" in rrd.with_suffix(".asc").read_text()
@@ -180,16 +185,17 @@ def test_bus_silence_over_vcan(tmp_path: Path) -> None:
     require_vcan()
     import dataclasses
 
-    from bench import faults, session
-    from bench.scenario import SineTerm
+    from bench.apps import session
+    from bench.model import faults
+    from bench.model.scenario import SineTerm
 
     scn = load_scenario("section4", duration_s=8.0)
     scn = dataclasses.replace(scn, terms=(SineTerm(axis=2, amplitude_rad=0.5, period_s=200.0),))
     plan = faults.FaultPlan(events=(faults.FaultEvent("silence", 4.0, 200),))
-    with cli.unit_process(str(UNIT), CHANNEL):
+    with unit_process(str(UNIT), CHANNEL):
         bus = can.Bus(interface="socketcan", channel=CHANNEL, ignore_config=True)
         try:
-            s = session.execute(
+            s = execute(
                 scn,
                 bus,
                 session.Options(stem=tmp_path / "silence", rrd=False, channel=CHANNEL, silence_timeout_s=5.0),
@@ -197,7 +203,7 @@ def test_bus_silence_over_vcan(tmp_path: Path) -> None:
             )
         finally:
             bus.shutdown()
-    print("silence over vcan:", s["unit_counters"], s["max_abs_heading_error_deg"])
-    assert s["unit_counters"]["samples_lost"] == 200
-    assert s["verdict"] == "pass", s["failures"]
+    print("silence over vcan:", s.unit_counters, s.max_abs_heading_error_deg)
+    assert s.unit_counters["samples_lost"] == 200
+    assert s.verdict == "pass", s.failures
     assert "bench fault: silence" in (tmp_path / "silence.asc").read_text()

@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 
-from bench import integrator
+from bench.paths import SCENARIOS
+from bench.stimulus import integrator
 
 LSB_RAD = math.radians(0.06)
 
@@ -33,10 +34,11 @@ def test_rebalance_is_symmetric_and_keeps_the_residual() -> None:
 def test_three_hour_scenario_counts_within_one_lsb_across_wraps() -> None:
     import dataclasses
 
-    from bench import emulator, scenario, sensors
-    from bench.sensors import SensorErrors, SensorModel
+    from bench.model import scenario
+    from bench.model.sensors import SensorErrors, SensorModel
+    from bench.stimulus import emulator, sensors
 
-    base = scenario.load("scenarios/report_3_4_4.toml")
+    base = scenario.load(SCENARIOS / "report_3_4_4.toml")
     scn = dataclasses.replace(
         base,
         lsb_deg=0.06,

@@ -10,9 +10,14 @@ import can
 import pytest
 from rerun.chunk import RrdReader
 
-from bench import dbc, session
-from bench.virtual_unit import INTEG_COUNTS_ID, DirectBus
-from conftest import load_scenario
+from bench.apps import session
+from bench.contract import dbc
+from bench.loop.clock import SimClock
+from bench.paths import SCENARIOS
+from bench.unit.direct import DirectBus
+from conftest import SilentBus, execute, load_scenario
+
+INTEG_COUNTS_ID = dbc.load().get_message_by_name("INTEG_COUNTS").frame_id
 
 
 class ForgetfulUnit(DirectBus):
@@ -55,13 +60,9 @@ def opts(tmp_path: Path, pacing: str = "realtime") -> session.Options:
 
 
 def test_silent_unit(tmp_path: Path) -> None:
-    bus = can.Bus(interface="virtual", channel=f"silent-{tmp_path.name}")
-    try:
-        s = session.execute(load_scenario("section4", duration_s=2.0), bus, opts(tmp_path))
-    finally:
-        bus.shutdown()
-    assert s["verdict"] == "fail" and "no HC_HEARTBEAT" in s["aborted"]
-    assert s["unit_left_in_idle"] is False  # nobody to confirm it
+    s = execute(load_scenario("section4", duration_s=2.0), SilentBus(SimClock()), opts(tmp_path))
+    assert s.verdict == "fail" and "no HC_HEARTBEAT" in str(s.aborted)
+    assert s.unit_left_in_idle is False  # nobody to confirm it
     frames = check_files(tmp_path / "run")
     assert [m for m in frames if not m.is_rx]  # the IDLE command the bench sent is in the trace
 
@@ -69,20 +70,20 @@ def test_silent_unit(tmp_path: Path) -> None:
 def test_unit_with_the_wrong_configuration(tmp_path: Path) -> None:
     scn = load_scenario("section4", duration_s=2.0, algorithm="exact")
     bus = ForgetfulUnit()
-    s = session.execute(scn, bus, opts(tmp_path))
-    assert s["verdict"] == "fail" and "not set up for this scenario: ALGORITHM 1.0 (want 2)" in s["aborted"]
-    assert s["unit_left_in_idle"] is True and s["frames_sent"] == 0
+    s = execute(scn, bus, opts(tmp_path))
+    assert s.verdict == "fail" and "not set up for this scenario: ALGORITHM 1.0 (want 2)" in str(s.aborted)
+    assert s.unit_left_in_idle is True and s.frames_sent == 0
     check_files(tmp_path / "run")
 
 
 def test_unit_that_stops_replying_mid_run(tmp_path: Path) -> None:
     bus = HangingUnit(after=400)
-    s = session.execute(load_scenario("section4", duration_s=10.0), bus, opts(tmp_path))
-    assert s["verdict"] == "fail" and "reply sequence out of step" in s["aborted"]
-    assert s["unit_left_in_idle"] is True
-    assert 400 <= s["replies"] < s["frames_sent"]
+    s = execute(load_scenario("section4", duration_s=10.0), bus, opts(tmp_path))
+    assert s.verdict == "fail" and "reply sequence out of step" in str(s.aborted)
+    assert s.unit_left_in_idle is True
+    assert 400 <= s.replies < s.frames_sent
     frames = check_files(tmp_path / "run")
-    assert sum(1 for m in frames if not m.is_rx and m.arbitration_id == INTEG_COUNTS_ID) == s["frames_sent"]
+    assert sum(1 for m in frames if not m.is_rx and m.arbitration_id == INTEG_COUNTS_ID) == s.frames_sent
 
 
 def test_operator_interrupt(tmp_path: Path) -> None:
@@ -90,19 +91,19 @@ def test_operator_interrupt(tmp_path: Path) -> None:
         if k >= 500:
             raise KeyboardInterrupt
 
-    s = session.execute(
+    s = execute(
         load_scenario("section4", duration_s=10.0), DirectBus(), opts(tmp_path, "lockstep"), on_progress=interrupt
     )
-    assert s["verdict"] == "fail" and s["aborted"] == "interrupted by the operator"
-    assert s["unit_left_in_idle"] is True and s["frames_sent"] == 501
+    assert s.verdict == "fail" and s.aborted == "interrupted by the operator"
+    assert s.unit_left_in_idle is True and s.frames_sent == 501
     check_files(tmp_path / "run")
 
 
 def test_abort_limit(tmp_path: Path) -> None:
     import dataclasses
 
-    from bench.scenario import Limits
-    from bench.sensors import SensorErrors, SensorModel
+    from bench.model.scenario import Limits
+    from bench.model.sensors import SensorErrors, SensorModel
 
     scn = load_scenario("section4", duration_s=20.0)
     scn = dataclasses.replace(
@@ -110,19 +111,18 @@ def test_abort_limit(tmp_path: Path) -> None:
         limits=Limits(abort_heading_error_deg=0.5),
         sensors=SensorModel(axes=(SensorErrors(), SensorErrors(), SensorErrors(bias_deg_h=3600.0))),
     )
-    s = session.execute(scn, DirectBus(), opts(tmp_path, "lockstep"))
-    assert "beyond the abort limit 0.5 deg" in s["aborted"] and s["unit_left_in_idle"] is True
+    s = execute(scn, DirectBus(), opts(tmp_path, "lockstep"))
+    assert "beyond the abort limit 0.5 deg" in str(s.aborted) and s.unit_left_in_idle is True
 
 
 def test_replay_reproduces_the_live_summary(tmp_path: Path) -> None:
     scn = load_scenario("section4", duration_s=5.0)
-    manifest = session.manifest_for("scenarios/section4.toml", None, 5.0, scn)
-    live = session.execute(scn, DirectBus(), opts(tmp_path, "lockstep"), manifest=manifest)
-    assert live["verdict"] == "pass", live["failures"]
+    manifest = session.manifest_for(str(SCENARIOS / "section4.toml"), None, 5.0, scn)
+    live = execute(scn, DirectBus(), opts(tmp_path, "lockstep"), manifest=manifest)
+    assert live.verdict == "pass", live.failures
     again = session.replay(tmp_path / "run.log", tmp_path / "replay.rrd")
     saved = json.loads((tmp_path / "run.json").read_text())
-    for key in session.MONITOR_KEYS:
-        assert session.clean(again[key]) == saved[key], key
+    assert again.differences(saved) == []
     assert list(RrdReader(str(tmp_path / "replay.rrd")).stream())
 
 

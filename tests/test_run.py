@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -10,71 +11,91 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from bench import cli, emulator, viz
+from bench import cli
+from bench.contract.names import MODE
 from bench.errors import UnitError
-from bench.monitor import Monitor
-from bench.runner import Runner
-from bench.transport import CanLink
-from bench.virtual_unit import VirtualUnit
-from conftest import SCENARIOS, bad_frames, load_scenario
+from bench.judge.monitor import Monitor
+from bench.judge.summary import summarize
+from bench.loop.clock import Clock, SimClock, WallClock
+from bench.loop.link import CanLink
+from bench.loop.runner import Runner
+from bench.output import viz
+from bench.stimulus import emulator
+from bench.unit.direct import DirectBus, VirtualUnit
+from conftest import SCENARIOS, SilentBus, bad_frames, load_scenario
 
 
-def run(bus: can.BusABC, scn_name: str, duration_s: float, **kw: object) -> tuple[Monitor, Runner]:
+def run(bus: can.BusABC, clock: Clock, scn_name: str, duration_s: float, **kw: object) -> tuple[Monitor, Runner]:
     stim = emulator.stimulus(load_scenario(scn_name, duration_s=duration_s))
-    link = CanLink(bus)
-    mon = Monitor(stim, link)
-    runner = Runner(stim, link, mon, **kw)  # type: ignore[arg-type]
+    mon = Monitor(stim)
+    runner = Runner(stim, CanLink(bus, clock), mon, clock, **kw)  # type: ignore[arg-type]
     runner.run()
     return mon, runner
 
 
-def test_section4_through_the_loop(unit_bus: tuple[can.BusABC, VirtualUnit]) -> None:
+def test_section4_through_the_loop_over_python_can(unit_bus: tuple[can.BusABC, VirtualUnit]) -> None:
     bus, _ = unit_bus
-    mon, _ = run(bus, "section4", 20.0)
-    s = mon.summary()
-    assert s["verdict"] == "pass", s["failures"]
-    assert s["replies"] == s["frames_sent"] == 2201
-    assert s["max_abs_heading_error_deg"] <= 0.1
-    assert s["max_tilt_error_deg"] <= 0.1
-    assert s["unit_counters"]["samples_accepted"] == 2201
-    assert abs(s["det_minus_one"]) < 1e-6
-    assert mon.unit.mode == 0  # left in IDLE
+    mon, _ = run(bus, WallClock(), "section4", 20.0)
+    s = summarize(mon)
+    assert s.verdict == "pass", s.failures
+    assert s.replies == s.frames_sent == 2201
+    assert s.max_abs_heading_error_deg <= 0.1
+    assert s.max_tilt_error_deg <= 0.1
+    assert s.unit_counters["samples_accepted"] == 2201
+    assert abs(s.det_minus_one) < 1e-6
+    assert mon.unit.mode == MODE.IDLE  # left in IDLE
 
 
-def test_bad_frames_are_counted_by_the_unit_and_the_run_goes_on(
-    unit_bus: tuple[can.BusABC, VirtualUnit],
-) -> None:
-    bus, _ = unit_bus
+def test_in_process_run_takes_the_unit_time_of_its_samples(direct: DirectBus) -> None:
+    bus = direct
+    mon, _ = run(bus, bus.clock, "section4", 20.0)
+    s = summarize(mon)
+    assert s.verdict == "pass", s.failures
+    assert s.replies == 2201
+    # 2201 samples of 10 ms, then the final command: the unit's heartbeats (every 500 ms) say so
+    assert 22.0 <= bus.clock.now() < 22.1
+    assert mon.unit.uptime_ms == pytest.approx(22000.0, abs=500.0)
+
+
+def test_bad_frames_are_counted_by_the_unit_and_the_run_goes_on(direct: DirectBus) -> None:
+    bus = direct
     bad_crc, short, unknown = bad_frames(3)
     extra = {300: [bad_crc], 400: [short, short], 500: [unknown]}
-    mon, _ = run(bus, "section4", 8.0, extra_frames=extra)
+    mon, _ = run(bus, bus.clock, "section4", 8.0, extra_frames=extra)
     injected = {"rejected_checksum": 1, "rejected_length": 2, "unknown_id": 1}
-    s = mon.summary(injected)
-    assert s["unit_counters"]["rejected_checksum"] == 1
-    assert s["unit_counters"]["rejected_length"] == 2
-    assert s["unit_counters"]["unknown_id"] == 1
-    assert s["missing_replies"] == 0
-    assert s["verdict"] == "pass", s["failures"]
-    assert mon.summary()["verdict"] == "fail"  # the same counters, not caused by the bench: the unit is blamed
+    s = summarize(mon, injected=injected)
+    assert s.unit_counters["rejected_checksum"] == 1
+    assert s.unit_counters["rejected_length"] == 2
+    assert s.unit_counters["unknown_id"] == 1
+    assert s.missing_replies == 0
+    assert s.verdict == "pass", s.failures
+    assert summarize(mon).verdict == "fail"  # the same counters, not caused by the bench: the unit is blamed
 
 
 def test_silent_unit_is_reported() -> None:
-    bus = can.Bus(interface="virtual", channel="silent-unit-test")
-    try:
-        stim = emulator.stimulus(load_scenario("section4", duration_s=1.0))
-        link = CanLink(bus)
-        with pytest.raises(UnitError, match="no HC_HEARTBEAT"):
-            Runner(stim, link, Monitor(stim, link)).run()
-    finally:
-        bus.shutdown()
+    clock = SimClock()
+    stim = emulator.stimulus(load_scenario("section4", duration_s=1.0))
+    bus = SilentBus(clock)
+    with pytest.raises(UnitError, match="no HC_HEARTBEAT"):
+        Runner(stim, CanLink(bus, clock), Monitor(stim), clock).run()
+    bus.shutdown()
+    assert clock.now() == pytest.approx(3.0)  # the heartbeat timeout, on the simulated clock
 
 
-def test_realtime_pacing_holds_the_period(unit_bus: tuple[can.BusABC, VirtualUnit]) -> None:
-    bus, _ = unit_bus
-    mon, runner = run(bus, "section4", 2.0, pacing="realtime")
-    assert mon.summary()["verdict"] == "pass", mon.summary()["failures"]
+def test_realtime_pacing_sends_on_absolute_deadlines(direct: DirectBus) -> None:
+    bus = direct
+    mon, runner = run(bus, bus.clock, "section4", 2.0, pacing="realtime")
+    assert summarize(mon).verdict == "pass"
     iv = np.array(runner.stats.send_interval_s)
-    assert abs(float(np.mean(iv)) - 0.01) < 2e-4  # absolute deadlines: no drift
+    assert np.abs(iv - 0.01).max() < 1e-9 and runner.stats.late_sends == 0
+
+
+def test_realtime_pacing_holds_the_period_on_the_wall_clock(unit_bus: tuple[can.BusABC, VirtualUnit]) -> None:
+    bus, _ = unit_bus
+    mon, runner = run(bus, WallClock(), "section4", 2.0, pacing="realtime")
+    assert summarize(mon).verdict == "pass", summarize(mon).failures
+    iv = np.array(runner.stats.send_interval_s)
+    assert abs(float(np.median(iv)) - 0.01) < 1e-3  # sends on the period (the load of the host aside)
 
 
 def test_cli_run_writes_recording_and_summary(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -101,15 +122,28 @@ def test_cli_rejects_bad_scenario_before_sending(tmp_path: Path, capsys: pytest.
     assert f"error: {bad}: mission.duration_s: expected a positive number" in err
 
 
-def test_unit_not_set_up_for_the_scenario_is_refused(
-    unit_bus: tuple[can.BusABC, VirtualUnit], monkeypatch: pytest.MonkeyPatch
-) -> None:
-    bus, _ = unit_bus
-    stim = emulator.stimulus(load_scenario("section4", duration_s=1.0))
-    link = CanLink(bus)
-    runner = Runner(stim, link, Monitor(stim, link))
-    want = {**runner.expected_config(), "ALGORITHM": 9}  # the unit has no such algorithm
-    monkeypatch.setattr(runner, "expected_config", lambda: want)
-    with pytest.raises(UnitError, match=r"not set up for this scenario: ALGORITHM 1\.0 \(want 9\)"):
-        runner.run()
+class StubbornUnit(DirectBus):
+    """Answers every HC_CONFIG, but keeps its own algorithm (second order)."""
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if msg.arbitration_id == CanLink(None).message("HC_CONFIG").frame_id:
+            data = bytearray(msg.data)
+            data[5] = (data[5] & 0x0F) | (MODE.ALIGN << 4)  # ALGORITHM (bits 44..47) = 1, second order
+            msg = CanLink(None).frame("HC_CONFIG", **{**_signals(bytes(data)), "CRC": 0})
+        super().send(msg, timeout)
+
+
+def _signals(data: bytes) -> dict[str, float]:
+    return {
+        k: v for k, v in CanLink(None).message("HC_CONFIG").decode(data, decode_choices=False).items() if k != "CRC"
+    }
+
+
+def test_unit_not_set_up_for_the_scenario_is_refused() -> None:
+    bus = StubbornUnit()
+    scn = dataclasses.replace(load_scenario("section4", duration_s=1.0), algorithm="exact")
+    stim = emulator.stimulus(scn)
+    link = CanLink(bus, bus.clock)
+    with pytest.raises(UnitError, match=r"not set up for this scenario: ALGORITHM 1\.0 \(want 2\)"):
+        Runner(stim, link, Monitor(stim), bus.clock).run()
     assert link.sent["INTEG_COUNTS"] == 0  # refused before any sample was sent

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from bench import scenario
 from bench.errors import ScenarioError
+from bench.model import scenario
 from conftest import SCENARIOS
 
 GOOD = """

@@ -8,8 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from bench import core, emulator, sensors
-from bench.sensors import SensorErrors, SensorModel, Vibration
+from bench.model.sensors import SensorErrors, SensorModel, Vibration
+from bench.stimulus import emulator, sensors
+from bench.unit import core
 from conftest import load_scenario
 
 DEG_H = math.radians(1.0) / 3600.0  # rad/s per deg/h
@@ -122,7 +123,7 @@ def test_quadrature_vibration_is_pseudo_coning_for_the_unit() -> None:
     inc = sensors.sense(scn.sensors, stim.truth.increment_rad, stim.truth.t_s)
     c = core.Core()
     core.setup_for(c, scn)
-    assert c.command(2)
+    assert c.command("NAVIGATE")
     mats = c.run_angles(inc)
     heading_deg = math.degrees(math.atan2(mats[-1, 1, 0], mats[-1, 0, 0]))
     a, w = math.radians(0.5), 2 * math.pi * 5.0
@@ -133,7 +134,8 @@ def test_quadrature_vibration_is_pseudo_coning_for_the_unit() -> None:
 def test_g_sensitivity_follows_the_acceleration_profile(tmp_path: object) -> None:
     from pathlib import Path
 
-    from bench import integrator, scenario
+    from bench.model import scenario
+    from bench.stimulus import integrator
 
     p = Path(str(tmp_path)) / "a.toml"
     p.write_text(

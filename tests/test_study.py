@@ -8,7 +8,10 @@ from pathlib import Path
 
 import pytest
 
-from bench import cli, scenario, section3, study
+from bench import cli
+from bench.apps import section3, study
+from bench.model import scenario
+from bench.paths import SCENARIOS
 
 SPEC5_CASES = [
     *(f"3.4.1({x})" for x in "abcdefghij"),
@@ -80,7 +83,7 @@ def test_cli_section3_fails_a_case_off_the_report(tmp_path: Path, capsys: pytest
 
 
 def test_section4_short(tmp_path: Path) -> None:
-    rows = study.section4(tmp_path, duration_s=600.0, workers=2)
+    rows, _ = study.section4(tmp_path, duration_s=600.0, workers=2)
     by = {r["config"]: r for r in rows}
     fixed32 = by["32-bit, second order, truncation"]
     fixed24 = by["24-bit, second order, truncation"]
@@ -96,9 +99,9 @@ def test_section4_short(tmp_path: Path) -> None:
 
 
 def test_sweep_short(tmp_path: Path) -> None:
-    result = study.sweep(
+    result, _ = study.sweep(
         tmp_path,
-        study.SCENARIOS / "report_3_4_1.toml",
+        SCENARIOS / "report_3_4_1.toml",
         None,
         None,
         runs=12,

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from bench import motion, truth
+from bench.paths import SCENARIOS
+from bench.stimulus import motion, truth
 from bench.units import EARTH_RATE_RAD_S
 from conftest import load_scenario
 
@@ -82,9 +83,9 @@ def test_quantized_steps_wait_for_the_minimum_step() -> None:
 
 def test_quantized_truth_turns_only_by_its_steps() -> None:
     scn = load_scenario("section4", duration_s=1.0)
-    from bench import scenario
+    from bench.model import scenario
 
-    q = scenario.load("scenarios/report_3_4_2.toml", "a")
+    q = scenario.load(str(SCENARIOS / "report_3_4_2.toml"), "a")
     tr = truth.propagate(q, n_samples=600)
     lat = math.radians(q.latitude_deg)
     omega_n = EARTH_RATE_RAD_S * np.array([math.cos(lat), 0.0, -math.sin(lat)])
@@ -101,7 +102,7 @@ def test_quantized_truth_turns_only_by_its_steps() -> None:
 def test_stops_freeze_the_motion_clock() -> None:
     import dataclasses
 
-    from bench.scenario import Stop
+    from bench.model.scenario import Stop
 
     scn = dataclasses.replace(load_scenario("section4", duration_s=10.0), stops=(Stop(start_s=3.0, duration_s=2.0),))
     t = np.array([2.0 + 3.0, 2.0 + 4.0, 2.0 + 5.0, 2.0 + 6.0])
@@ -113,13 +114,14 @@ def test_stops_freeze_the_motion_clock() -> None:
 
 
 def test_rate_table_increments_integrate_to_the_closed_form_attitude() -> None:
-    from bench import core, scenario
+    from bench.model import scenario
+    from bench.unit import core
 
-    scn = scenario.load("scenarios/rate_table.toml")
+    scn = scenario.load(SCENARIOS / "rate_table.toml")
     tr = truth.propagate(scn)
     c = core.Core()
     core.setup_for(c, scn)  # coning_two_previous, double: its own error over 60 s is ~1e-8
-    assert c.command(2)
+    assert c.command("NAVIGATE")
     mats = c.run_angles(tr.increment_rad)
     assert np.abs(mats - tr.mat_nb[1:]).max() < 1e-7
     heading = np.degrees(tr.heading_rad)
@@ -133,8 +135,8 @@ def test_rate_table_increments_integrate_to_the_closed_form_attitude() -> None:
 def test_rate_table_angles_cannot_jump(tmp_path: object) -> None:
     from pathlib import Path
 
-    from bench import scenario
     from bench.errors import ScenarioError
+    from bench.model import scenario
 
     p = Path(str(tmp_path)) / "g.toml"
     p.write_text(

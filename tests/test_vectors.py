@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import vectors
+from bench.apps import vectors
 from bench.units import bam_diff
 from conftest import VECTORS
 

@@ -1,0 +1,377 @@
+"""The report's Section 3 sensor-error study (SPEC 5): all 29 cases under the report's letters.
+
+Each case is a scenario file or a variant of one (``scenarios/report_3_4_*.toml``)
+and is run twice:
+
+* **the report's conditions** (:func:`lndnav`): the report's LNDNAV program
+  reproduced. No pulse quantisation: the true and the computed matrices are
+  updated, with the exact update, only when a quantized step happens; the
+  computed matrix takes the rotation its sensors reported since the previous
+  step (the step, bias times the elapsed time, the true earth rate seen through
+  the true matrix; the scale factor on all of it) less the earth rate through its
+  own matrix.
+* **through the integrators and the unit** (:func:`through_unit`): the same
+  motion and sensors, counted by the 0.06 deg pulse-rebalanced integrators and
+  read at the scenario's sampling interval, sent as INTEG_COUNTS frames to the
+  C heading computer running the scenario's algorithm, judged by the monitor.
+
+The heading error is read as the report does: the heading error at 3 hours
+(computed minus true, deg) less the final heading excursion times the Z
+scale-factor error. 3.4.2(f) has X/Y and Z scale factors of opposite errors;
+its row also gives the reading with the X/Y error (``bench_xy_correction_deg``).
+Times in s (printouts in min), angles in deg, frames as in SPEC 2.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bench.apps import study
+from bench.apps.study import LoopFactory
+from bench.errors import ScenarioError
+from bench.model import scenario
+from bench.paths import SCENARIOS
+from bench.stimulus import emulator, motion, truth
+from bench.stimulus.sensors import sense
+from bench.units import DEG_PER_RAD, FloatArray, wrap_deg
+
+#: SPEC 5's table of the report's results (heading error after 3 hours, deg).
+REPORT_SECTION3 = {
+    "3.4.1(b)": 2.85,
+    "3.4.1(c)": 2.70,
+    "3.4.1(d)": 3.00,
+    "3.4.1(e)": 2.85,
+    "3.4.2(a)": 2.83,
+    "3.4.2(b)": 1.84,
+    "3.4.2(d)": -1.07,
+}
+
+#: How far a case with a known report value may be from it, deg.
+TOLERANCE_DEG = 0.1
+
+#: The cases whose Appendix F printouts are reproduced (heading, tilt and error every print interval).
+PRINTOUT_CASES = ("3.4.5(b)", "3.4.6")
+PRINT_INTERVAL_S = 600.0
+
+
+def cases() -> list[tuple[str, Path, str | None]]:
+    """(case, file, variant) of every Section 3 case, in the report's order.
+
+    ``report_3_4_2.toml`` with variants a..j gives 3.4.2(a) .. 3.4.2(j); a file without variants is one
+    case named by its section alone (``report_3_4_3.toml`` = 3.4.3).
+    """
+    out: list[tuple[str, Path, str | None]] = []
+    for path in sorted(SCENARIOS.glob("report_3_4_*.toml"), key=lambda p: [int(x) for x in p.stem.split("_")[1:]]):
+        section = ".".join(path.stem.removeprefix("report_").split("_"))
+        names = scenario.variants(path)
+        if not names:
+            out.append((section, path, None))
+        out += [(f"{section}({v})", path, v) for v in names]
+    return out
+
+
+@dataclass(frozen=True)
+class Series:
+    """Heading and tilt, true and computed, at samples k = 0..n (deg); t_s (n+1,)."""
+
+    t_s: FloatArray
+    truth_heading_deg: FloatArray
+    truth_tilt_deg: FloatArray
+    unit_heading_deg: FloatArray
+    unit_tilt_deg: FloatArray
+
+    @property
+    def heading_error_deg(self) -> FloatArray:
+        return wrap_deg(self.unit_heading_deg - self.truth_heading_deg)
+
+
+def _phi(d: list[float]) -> list[list[float]]:
+    """The exact transition matrix Phi = I + S W + Q W^2 of SPEC 2 (element form)."""
+    dx, dy, dz = d
+    b2 = dx * dx + dy * dy + dz * dz
+    if b2 < 1e-16:
+        s, q = 1.0 - b2 / 6.0, 0.5 - b2 / 24.0
+    else:
+        b = math.sqrt(b2)
+        s, q = math.sin(b) / b, (1.0 - math.cos(b)) / b2
+    return [
+        [1.0 - q * (dy * dy + dz * dz), q * dx * dy - s * dz, q * dx * dz + s * dy],
+        [q * dx * dy + s * dz, 1.0 - q * (dx * dx + dz * dz), q * dy * dz - s * dx],
+        [q * dx * dz - s * dy, q * dy * dz + s * dx, 1.0 - q * (dx * dx + dy * dy)],
+    ]
+
+
+def lndnav(scn: scenario.Scenario, tr: truth.Truth | None = None) -> Series:
+    """The report's conditions: the computed matrix of the report's LNDNAV program at every sample.
+
+    The scenario's motion must be quantized (``[motion.quantized]``). Between steps the computed matrix
+    holds; at a sample where any axis steps it is updated once, exactly, by what the sensors reported
+    since the previous update less the earth rate (through its own matrix) over the elapsed time.
+    """
+    if scn.quantize is None:
+        raise ValueError(f"{scn.name}: the report's conditions need [motion.quantized]")
+    tr = tr if tr is not None else truth.propagate(scn)
+    sensed = sense(scn.sensors, tr.increment_rad, tr.t_s, tr.mat_nb)
+    steps = truth.quantized_steps(motion.sine_angle_rad(scn, tr.t_s), scn.quantize.min_step_rad)
+    update = np.any(steps != 0.0, axis=1)
+    update[-1] = True
+    omega = truth.earth_rate_n_rad_s(scn.latitude_deg).tolist()
+    period = scn.sample_period_s
+    c = tr.mat_nb[0].tolist()
+    n = sensed.shape[0]
+    heading = np.empty(n + 1)
+    c33 = np.empty(n + 1)
+    heading[0], c33[0] = math.atan2(c[1][0], c[0][0]), c[2][2]
+    acc = [0.0, 0.0, 0.0]
+    since = 0
+    rows = sensed.tolist()
+    flags = update.tolist()
+    for k in range(n):
+        r = rows[k]
+        acc[0] += r[0]
+        acc[1] += r[1]
+        acc[2] += r[2]
+        since += 1
+        if flags[k]:
+            dt = since * period
+            d = [acc[i] - (c[0][i] * omega[0] + c[1][i] * omega[1] + c[2][i] * omega[2]) * dt for i in range(3)]
+            p = _phi(d)
+            c = [[sum(c[i][m] * p[m][j] for m in range(3)) for j in range(3)] for i in range(3)]
+            acc = [0.0, 0.0, 0.0]
+            since = 0
+        heading[k + 1] = math.atan2(c[1][0], c[0][0])
+        c33[k + 1] = c[2][2]
+    mat = tr.mat_nb
+    return Series(
+        t_s=tr.t_s,
+        truth_heading_deg=np.arctan2(mat[:, 1, 0], mat[:, 0, 0]) * DEG_PER_RAD,
+        truth_tilt_deg=np.degrees(np.arccos(np.clip(mat[:, 2, 2], -1.0, 1.0))),
+        unit_heading_deg=heading * DEG_PER_RAD,
+        unit_tilt_deg=np.degrees(np.arccos(np.clip(c33, -1.0, 1.0))),
+    )
+
+
+def reading_deg(series: Series, sf_error: float, k: int = -1) -> float:
+    """The report's heading error at sample k: computed - true, less the heading excursion since the
+    start times ``sf_error`` (the scale-factor error whose effect is just the excursion's)."""
+    err = float(series.heading_error_deg[k])
+    excursion = float(wrap_deg(np.array(series.truth_heading_deg[k] - series.truth_heading_deg[0])))
+    return err - sf_error * excursion
+
+
+def conditions(scn: scenario.Scenario) -> str:
+    """The case's conditions as its scenario file states them (the description after ``CASE:``)."""
+    text = scn.description.split(": ", 1)[-1]
+    return text.split(" (report:")[0]
+
+
+def _series_of_monitor(e: dict[str, FloatArray]) -> Series:
+    return Series(
+        t_s=e["t_s"],
+        truth_heading_deg=e["truth_heading_deg"],
+        truth_tilt_deg=e["truth_tilt_deg"],
+        unit_heading_deg=e["unit_heading_deg"],
+        unit_tilt_deg=e["unit_tilt_deg"],
+    )
+
+
+def run_case(
+    case: str, path: Path, variant: str | None, loop: LoopFactory | None = None, duration_s: float | None = None
+) -> dict[str, Any]:
+    """One case in both conditions; the row of the table, with the series for the figures."""
+    import time
+
+    scn = scenario.load(path, variant)
+    if duration_s is not None:
+        scn = scenario.with_duration(scn, duration_s)
+    t0 = time.perf_counter()
+    stim = emulator.stimulus(scn)
+    report_cond = lndnav(scn, stim.truth)
+    mon = study.through_loop(stim, loop)
+    via_unit = _series_of_monitor(mon.errors())
+    sf_z = scn.sensors.axes[2].scale_factor - 1.0
+    sf_x = scn.sensors.axes[0].scale_factor - 1.0
+    bench_deg = reading_deg(report_cond, sf_z)
+    integrators_deg = reading_deg(via_unit, sf_z)
+    report = REPORT_SECTION3.get(case)
+    every = max(1, round(PRINT_INTERVAL_S / scn.sample_period_s))
+    row: dict[str, Any] = {
+        "case": case,
+        "scenario": f"{path.name}:{variant}" if variant else path.name,
+        "conditions": conditions(scn),
+        "errors": study.describe_errors(scn.sensors),
+        "report_deg": report,
+        "bench_deg": bench_deg,
+        "integrators_deg": integrators_deg,
+        "integrator_contribution_deg": integrators_deg - bench_deg,
+        "difference_deg": None if report is None else bench_deg - report,
+        "raw_heading_error_deg": float(report_cond.heading_error_deg[-1]),
+        "final_excursion_deg": float(
+            wrap_deg(np.array(report_cond.truth_heading_deg[-1] - report_cond.truth_heading_deg[0]))
+        ),
+        "samples": stim.n + 1,
+        "wall_s": time.perf_counter() - t0,
+    }
+    if sf_x not in (0.0, sf_z):  # 3.4.2(f): X/Y and Z scale factors differ
+        row["bench_xy_correction_deg"] = reading_deg(report_cond, sf_x)
+    row["series"] = {
+        "t_s": report_cond.t_s[::every].tolist(),
+        "bench_error_deg": [reading_deg(report_cond, sf_z, k) for k in range(0, stim.n + 1, every)],
+        "integrators_error_deg": [reading_deg(via_unit, sf_z, k) for k in range(0, stim.n + 1, every)],
+    }
+    if case in PRINTOUT_CASES:
+        row["printout"] = printout(report_cond, sf_z, every)
+    return row
+
+
+def printout(series: Series, sf_error: float, every: int) -> list[dict[str, float]]:
+    """The Appendix F printout: every print interval, time, true and computed heading and tilt, error."""
+    out = []
+    for k in range(0, len(series.t_s), every):
+        out.append(
+            {
+                "t_min": float(series.t_s[k] / 60.0),
+                "truth_heading_deg": float(series.truth_heading_deg[k]),
+                "unit_heading_deg": float(series.unit_heading_deg[k]),
+                "truth_tilt_deg": float(series.truth_tilt_deg[k]),
+                "unit_tilt_deg": float(series.unit_tilt_deg[k]),
+                "heading_error_deg": float(series.heading_error_deg[k]),
+                "printed_error_deg": reading_deg(series, sf_error, k),
+            }
+        )
+    return out
+
+
+def _job(args: tuple[str, str, str | None, LoopFactory | None, float | None]) -> dict[str, Any]:
+    case, path, variant, loop, duration_s = args
+    return run_case(case, Path(path), variant, loop, duration_s)
+
+
+def run(
+    out_dir: Path,
+    loop: LoopFactory | None = None,
+    wanted: list[str] | None = None,
+    duration_s: float | None = None,
+    workers: int | None = None,
+) -> list[dict[str, Any]]:
+    """Every case (or the ``wanted`` ones), in parallel in-process; writes section3.json/.md/.png."""
+    import os
+
+    known = cases()
+    if wanted:
+        unknown = [c for c in wanted if c not in {k for k, _, _ in known}]
+        if unknown:
+            raise ScenarioError(
+                f"section3: unknown case {', '.join(unknown)}; known: {', '.join(c for c, _, _ in known)}"
+            )
+    jobs = [(c, str(p), v, loop, duration_s) for c, p, v in known if not wanted or c in wanted]
+    n_workers = 1 if loop else (workers or os.cpu_count() or 1)
+    rows = study.parallel(_job, jobs, n_workers, "section3")
+    order = {c: i for i, (c, _, _) in enumerate(known)}
+    rows.sort(key=lambda r: order[r["case"]])
+    out_dir.mkdir(parents=True, exist_ok=True)
+    figure(out_dir / "section3.png", rows)
+    table = [{k: v for k, v in r.items() if k != "series"} for r in rows]
+    study.write_table(out_dir, "section3", table, markdown(table))
+    return table
+
+
+def failures(rows: list[dict[str, Any]]) -> list[str]:
+    """Cases with a known report value that the bench misses by more than the tolerance."""
+    return [
+        f"{r['case']} ({r['bench_deg']:+.3f} deg, report {r['report_deg']:+.2f})"
+        for r in rows
+        if r["difference_deg"] is not None and not abs(r["difference_deg"]) <= TOLERANCE_DEG
+    ]
+
+
+def markdown(rows: list[dict[str, Any]]) -> str:
+    lines = [
+        "# Report Section 3 through the bench",
+        "",
+        "Heading error after the run, deg, read as the report does: computed minus true heading, less the",
+        "final heading excursion times the Z scale-factor error. *Report's conditions*: the report's LNDNAV",
+        "program reproduced (no pulse quantisation; exact update at each quantized step of what the sensors",
+        "reported since the previous one, earth rate through the computer's own matrix). *Integrators*: the",
+        "same motion and sensors through 0.06 deg pulse-rebalanced integrators read at the sampling interval,",
+        "INTEG_COUNTS frames to the C heading computer (the scenario's algorithm), through the monitor.",
+        "Report values are SPEC 5's; blank where SPEC 5 does not give them.",
+        "",
+        "| case | conditions | report | report's conditions | integrators | integrator contribution |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in rows:
+        rep = "" if r["report_deg"] is None else f"{r['report_deg']:+.2f}"
+        bench = f"{r['bench_deg']:+.3f}"
+        if "bench_xy_correction_deg" in r:
+            bench += f" ({r['bench_xy_correction_deg']:+.3f} with the X/Y error)"
+        lines.append(
+            f"| {r['case']} | {r['conditions']} | {rep} | {bench} | {r['integrators_deg']:+.3f} | "
+            f"{r['integrator_contribution_deg']:+.3f} |"
+        )
+    lines += [
+        "",
+        "Notes:",
+        "",
+        "* The integrator contribution is the second column less the first. Pulse-counted increments keep",
+        "  every angle (the sum of counts never differs from the integral by one LSB), but the residual below",
+        "  one LSB of a quantized step reaches the computer a sample late, after the next step's rotation:",
+        "  rotations that do not commute are applied in another order. With 1 deg steps this stays at a few",
+        "  hundredths of a degree in 3 hours; with the several-degree steps of 3.4.4-3.4.6 it reaches tenths.",
+        "* 3.4.2(f): the report prints -2.60, which is the reading with the X/Y scale-factor error (-0.05)",
+        "  in the excursion correction; with the Z error (+0.05), as SPEC 5 defines it, the reading is the",
+        "  first figure.",
+    ]
+    for r in rows:
+        if r.get("printout"):
+            lines += ["", f"## Appendix F printout of {r['case']} (report's conditions)", ""]
+            lines += [
+                "| t, min | true heading | computed heading | true tilt | computed tilt | heading error "
+                "| printed error |",
+                "| --- | --- | --- | --- | --- | --- | --- |",
+            ]
+            for p in r["printout"]:
+                lines.append(
+                    f"| {p['t_min']:.0f} | {p['truth_heading_deg']:+.3f} | {p['unit_heading_deg']:+.3f} | "
+                    f"{p['truth_tilt_deg']:.3f} | {p['unit_tilt_deg']:.3f} | {p['heading_error_deg']:+.3f} | "
+                    f"{p['printed_error_deg']:+.3f} |"
+                )
+            lines.append("")
+            lines.append("The report's printout values at 180 min are not restated in SPEC; compare there.")
+    return "\n".join(lines) + "\n"
+
+
+def figure(path: Path, rows: list[dict[str, Any]]) -> None:
+    """Per scenario, the heading error (as the report reads it) against time for each of its cases:
+    solid in the report's conditions, dashed through the integrators."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault(r["case"].split("(")[0], []).append(r)
+    fig, axes = plt.subplots(len(groups), 1, figsize=(11, 3.2 * len(groups)), squeeze=False)
+    for ax, (section, members) in zip(axes[:, 0], groups.items(), strict=True):
+        for i, r in enumerate(members):
+            s = r["series"]
+            t_min = np.asarray(s["t_s"]) / 60.0
+            color = f"C{i % 10}"
+            ax.plot(t_min, s["bench_error_deg"], color=color, lw=1.2, marker=".", ms=3, label=r["case"])
+            ax.plot(t_min, s["integrators_error_deg"], color=color, lw=0.8, ls="--")
+        ax.set_title(
+            f"{section}: heading error every {PRINT_INTERVAL_S / 60:.0f} min (dashed: through the integrators)"
+        )
+        ax.set_ylabel("heading error, deg")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper left", fontsize=7, ncol=5)
+    axes[-1, 0].set_xlabel("time, min")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)

@@ -1,0 +1,204 @@
+"""One run of a scenario against a unit, and its files; and the offline replay of a run's trace.
+
+A run leaves, side by side under one stem (``runs/<scenario>-<time>`` by default):
+
+    STEM.rrd            the Rerun recording (written as the run goes)
+    STEM.log  STEM.asc  the trace: every frame both ways, timestamped (candump log, and Vector ASC)
+    STEM.json STEM.md   the summary and verdict, with the pass/fail criteria
+    STEM.manifest.json  what ``bench replay`` needs to rebuild the run's truth
+
+Timestamps are epoch seconds as the trace records them (to the microsecond, never
+going back), so that ``bench replay STEM.log`` gives the live summary again.
+A run that fails or is interrupted still closes its trace and recording, and
+commands the unit to IDLE.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import can
+
+from bench.contract import dbc
+from bench.errors import BenchError, LinkError, UnitError
+from bench.judge.monitor import Monitor
+from bench.judge.summary import RunFacts, RunSummary, summarize
+from bench.loop.clock import Clock
+from bench.loop.faults import Injector
+from bench.loop.link import CanLink
+from bench.loop.runner import Runner, Timeouts
+from bench.model import scenario
+from bench.model.faults import FaultPlan
+from bench.output import report
+from bench.output.trace import Trace
+from bench.stimulus import emulator
+
+
+@dataclass
+class Options:
+    stem: Path | None  # None: no files at all
+    pacing: str = "lockstep"
+    reply_timeout_s: float = 1.0
+    silence_timeout_s: float = 2.0
+    trace: bool = True
+    rrd: bool = True
+    spawn: bool = False
+    connect_url: str | None = None
+    channel: str = ""
+
+
+def execute(
+    scn: scenario.Scenario,
+    bus: can.BusABC,
+    opts: Options,
+    *,
+    clock: Clock,
+    manifest: dict[str, Any] | None = None,
+    extra_frames: dict[int, list[can.Message]] | None = None,
+    injected: dict[str, int] | None = None,
+    on_progress: Callable[[int], None] | None = None,
+    unit_alive: Callable[[], bool] | None = None,
+    faults: FaultPlan | None = None,
+    restart_unit: Callable[[], None] | None = None,
+) -> RunSummary:
+    """Run ``scn`` over ``bus`` on ``clock``: the procedure, supervision, faults, trace, recording, files."""
+    from bench.output import viz
+
+    stim = emulator.stimulus(scn)
+    rec = None
+    if (opts.rrd and opts.stem is not None) or opts.spawn or opts.connect_url is not None:
+        rrd_path = opts.stem.with_suffix(".rrd") if (opts.rrd and opts.stem is not None) else None
+        rec = viz.open_recording(
+            opts.stem.name if opts.stem else scn.name, rrd_path, spawn=opts.spawn, connect_url=opts.connect_url
+        )
+    trace = Trace(opts.stem) if (opts.trace and opts.stem is not None) else None
+    if opts.stem is not None and manifest is not None:
+        report.write_json(opts.stem.with_suffix(".manifest.json"), manifest)
+    link = CanLink(bus, clock)
+    if trace is not None:
+        link.tracers.append(trace)
+        link.annotators.append(trace.note)
+    monitor = Monitor(stim)
+    recorder = viz.Recorder(rec) if rec is not None else None
+
+    def progress(k: int) -> None:
+        if on_progress is not None:
+            on_progress(k)
+        if recorder is not None and k % 100 == 0:
+            recorder.log_samples(monitor, k)
+            if k % 2000 == 0:
+                recorder.rec.flush()
+
+    plan = faults if faults is not None else scn.faults
+    injector = None if plan.empty else Injector(plan, stim, restart_unit)
+    runner = Runner(
+        stim,
+        link,
+        monitor,
+        clock,
+        pacing=opts.pacing,
+        timeouts=Timeouts(reply_s=opts.reply_timeout_s, silence_s=opts.silence_timeout_s),
+        on_progress=progress,
+        extra_frames=extra_frames,
+        injector=injector,
+    )
+    facts = RunFacts(pacing=opts.pacing, channel=opts.channel, sample_period_s=scn.sample_period_s)
+    try:
+        try:
+            stats = runner.run()
+            facts.wall_s = stats.wall_s
+        except KeyboardInterrupt:
+            facts.aborted = "interrupted by the operator"
+        except (UnitError, LinkError) as exc:
+            facts.aborted = str(exc)
+        if facts.aborted is not None:
+            facts.unit_left_in_idle = runner.abort_to_idle()
+        facts.late_sends = runner.stats.late_sends
+        facts.send_interval_s = runner.stats.send_interval_s
+        facts.unit_exited = unit_alive is not None and not unit_alive()
+        if injector is not None:
+            injected = {**(injected or {}), **injector.expected, "unit_restarted": int(injector.restarted)}
+        summary = summarize(
+            monitor,
+            bench_rejected=dict(link.rejected),
+            injected=injected,
+            no_reply=injector.no_reply if injector is not None else None,
+            facts=facts,
+            faults=injector.summary() if injector is not None else None,
+        )
+    finally:
+        if trace is not None:
+            trace.stop()
+    text = report.text(summary)
+    if recorder is not None:
+        recorder.finish(monitor, summary, text)
+        recorder.rec.flush()
+        recorder.rec.disconnect()
+    if opts.stem is not None:
+        files = {"summary": str(opts.stem.with_suffix(".json")), "report": str(opts.stem.with_suffix(".md"))}
+        if rec is not None and opts.rrd:
+            files["recording"] = str(opts.stem.with_suffix(".rrd"))
+        if trace is not None:
+            files["trace"] = str(trace.paths[0])
+            files["trace_asc"] = str(trace.paths[1])
+        summary.files = files
+        report.write_json(opts.stem.with_suffix(".json"), summary.to_dict())
+        opts.stem.with_suffix(".md").write_text(report.markdown(summary, scn.limits))
+    return summary
+
+
+def manifest_for(path: str, variant: str | None, duration_s: float | None, scn: scenario.Scenario) -> dict[str, Any]:
+    return {
+        "scenario": str(Path(path).resolve()),
+        "variant": variant or scn.variant or None,
+        "duration_s": duration_s,
+        "sample_period_s": scn.sample_period_s,
+        "created": time.strftime("%FT%T%z"),
+    }
+
+
+def replay(trace_path: Path, rrd_path: Path | None = None) -> RunSummary:
+    """Re-run the monitor offline on a run's trace; its measurements are the live run's (``MEASURED``)."""
+    if not trace_path.is_file():
+        raise BenchError(f"{trace_path}: no such trace")
+    manifest_path = trace_path.with_suffix(".manifest.json")
+    if not manifest_path.is_file():
+        raise BenchError(f"{manifest_path}: no manifest beside the trace (it names the scenario to rebuild truth)")
+    m = json.loads(manifest_path.read_text())
+    scn = scenario.load(m["scenario"], m.get("variant"))
+    if m.get("duration_s") is not None:
+        scn = scenario.with_duration(scn, float(m["duration_s"]))
+    stim = emulator.stimulus(scn)
+    link = CanLink(None)
+    monitor = Monitor(stim)
+    counts = dbc.load().get_message_by_name("INTEG_COUNTS")
+    k, last_seq = -1, -1
+    for msg in can.LogReader(str(trace_path)):
+        if msg.is_rx:
+            decoded = link.receive(msg)
+            if decoded is not None:
+                monitor.handle(decoded)
+        elif msg.arbitration_id == counts.frame_id and not msg.is_extended_id:
+            try:
+                seq = int(dbc.decode(counts, bytes(msg.data))["SEQUENCE"])
+            except dbc.FrameError:
+                continue  # a frame the bench injected, not a sample
+            if last_seq < 0 or seq == (last_seq + 1) % 256:
+                k, last_seq = k + 1, seq
+                if k <= stim.n:
+                    monitor.note_sent(k, float(msg.timestamp))
+    summary = summarize(monitor, bench_rejected=dict(link.rejected))
+    if rrd_path is not None:
+        from bench.output import viz
+
+        rec = viz.open_recording(rrd_path.stem, rrd_path)
+        recorder = viz.Recorder(rec)
+        recorder.finish(monitor, summary, report.text(summary))
+        rec.flush()
+        rec.disconnect()
+    return summary

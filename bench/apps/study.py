@@ -1,0 +1,433 @@
+"""``bench study``: the loop the studies share, the report's Section 4 study, and a Monte Carlo sweep.
+
+Section 3 is :mod:`bench.section3`.
+
+Every study case goes through the loop: INTEG_COUNTS frames encoded from the
+DBC, the C heading computer, the monitor. In-process (the default) the frames
+go straight to the C core (:class:`bench.virtual_unit.DirectBus`); with
+``--bus CHANNEL`` they cross a SocketCAN bus to the real ``build/hc_unit``
+process (the same numbers, slower). Cases run in parallel over the cores.
+
+Heading errors are unit minus truth, in degrees. Section 3 measures as the
+report does (SPEC 5): the heading error at 3 hours, less the final heading
+excursion times the Z scale-factor error.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from contextlib import AbstractContextManager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bench.contract.unit_config import UnitConfig
+from bench.judge.monitor import Monitor
+from bench.loop.link import CanLink
+from bench.loop.runner import Runner, Timeouts
+from bench.model import scenario, sensors
+from bench.paths import SCENARIOS
+from bench.stimulus import emulator, integrator
+from bench.unit import core
+from bench.unit.direct import Loop, in_process
+from bench.units import wrap_deg
+
+# ------------------------------------------------------------------ running one scenario through the loop
+
+
+#: Opens the bench's end of a loop (a picklable callable, so that worker processes can open their own):
+#: None is the C core in-process (:func:`bench.unit.direct.in_process`).
+LoopFactory = Callable[[], AbstractContextManager[Loop]]
+
+
+def through_loop(stim: emulator.Stimulus, loop: LoopFactory | None = None) -> Monitor:
+    """The scenario of ``stim`` through the unit, unsupervised (a bad unit runs on, to be measured)."""
+    with (loop or in_process)() as (bus, clock, _):
+        link = CanLink(bus, clock)
+        mon = Monitor(stim)
+        Runner(stim, link, mon, clock, timeouts=Timeouts(reply_s=2.0), supervised=False).run()
+    return mon
+
+
+def describe_errors(model: sensors.SensorModel) -> str:
+    default = sensors.SensorErrors()
+    parts = []
+    for name, ax in zip("XYZ", model.axes, strict=True):
+        for f in dataclasses.fields(ax):
+            v, d = getattr(ax, f.name), getattr(default, f.name)
+            if v != d:
+                parts.append(f"{name} {f.name} {v:g}" if isinstance(v, float) else f"{name} {f.name} {v}")
+    if model.vibration.amplitude_deg:
+        parts.append(f"vibration {model.vibration.amplitude_deg:g} deg at {model.vibration.frequency_hz:g} Hz")
+    if not parts:
+        return "none"
+    same = {p.split(" ", 1)[1] for p in parts}
+    if len(parts) == 3 * len(same) and all(sum(p.endswith(s) for p in parts) == 3 for s in same):
+        return ", ".join(f"all {s}" for s in sorted(same))
+    return ", ".join(parts) or "none"
+
+
+def parallel(fn: Callable[[Any], dict[str, Any]], jobs: list[Any], workers: int, label: str) -> list[dict[str, Any]]:
+    """Run ``fn`` over ``jobs`` on ``workers`` processes, with a progress line on stderr."""
+    out: list[dict[str, Any]] = []
+    t0 = time.perf_counter()
+
+    tty = sys.stderr.isatty()
+
+    def progress(row: dict[str, Any]) -> None:
+        out.append(row)
+        name = row.get("case") or row.get("config") or ""
+        if tty or len(out) == len(jobs):
+            sys.stderr.write(f"\r{label}: {len(out)}/{len(jobs)} done ({time.perf_counter() - t0:.0f} s) {name:<30}")
+            sys.stderr.flush()
+
+    if workers <= 1:
+        for job in jobs:
+            progress(fn(job))
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for row in pool.map(fn, jobs):
+                progress(row)
+    sys.stderr.write("\n")
+    return out
+
+
+def write_table(out_dir: Path, name: str, rows: list[dict[str, Any]], markdown: str) -> None:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / f"{name}.md").write_text(markdown)
+    clean = [{k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()} for r in rows]
+    (out_dir / f"{name}.json").write_text(json.dumps(clean, indent=2) + "\n")
+
+
+# ------------------------------------------------------------------ Section 4
+
+#: (label, unit settings) of the Section 4 study: the report's units, then today's.
+SECTION4_CONFIGS: tuple[tuple[str, dict[str, Any]], ...] = (
+    (
+        "32-bit, second order, truncation",
+        {"algorithm": "second_order", "arithmetic": "fixed32", "rounding": "truncate"},
+    ),
+    (
+        "24-bit, second order, truncation",
+        {"algorithm": "second_order", "arithmetic": "fixed24", "rounding": "truncate"},
+    ),
+    ("32-bit, first order, truncation", {"algorithm": "first_order", "arithmetic": "fixed32", "rounding": "truncate"}),
+    ("double, second order", {"algorithm": "second_order", "arithmetic": "double"}),
+    ("double, two-previous coning", {"algorithm": "coning_two_previous", "arithmetic": "double"}),
+    (
+        "32-bit, two-previous coning, two-speed 4, orthonormalised",
+        {"algorithm": "coning_two_previous", "arithmetic": "fixed32", "update_divider": 4, "orthonormalize": True},
+    ),
+    (
+        "24-bit, 1/12 coning, two-speed 8, nearest",
+        {"algorithm": "coning_1_12", "arithmetic": "fixed24", "update_divider": 8},
+    ),
+)
+
+
+#: The monitor's series kept for the figures and the recording of the Section 4 study.
+FIGURE_SERIES = (
+    "t_s",
+    "truth_heading_deg",
+    "unit_heading_deg",
+    "heading_error_deg",
+    "truth_tilt_deg",
+    "unit_tilt_deg",
+    "tilt_error_deg",
+)
+
+
+def section4_config(args: tuple[str, dict[str, Any], LoopFactory | None, float]) -> dict[str, Any]:
+    label, unit, loop, duration_s = args
+    scn = dataclasses.replace(scenario.with_duration(scenario.load(SCENARIOS / "section4.toml"), duration_s), **unit)
+    t0 = time.perf_counter()
+    stim = emulator.stimulus(scn)
+    mon = through_loop(stim, loop)
+    e = mon.errors()
+    det = np.array(mon.det_series, dtype=np.float64).reshape(-1, 2)
+    row: dict[str, Any] = {"config": label, **{k: v for k, v in unit.items()}}
+    for minutes in (10, 30):
+        k = min(scn.n_align + round(minutes * 60 / scn.sample_period_s), stim.n)
+        after = det[det[:, 0] >= k - 1] if len(det) else det
+        row[f"heading_error_{minutes}min_deg"] = float(e["heading_error_deg"][k])
+        row[f"tilt_error_{minutes}min_deg"] = float(e["tilt_error_deg"][k])
+        row[f"det_minus_one_{minutes}min"] = float(after[0, 1]) if len(after) else float(mon.unit.det_minus_one)
+    row["max_abs_heading_error_deg"] = float(np.nanmax(np.abs(e["heading_error_deg"][scn.n_align + 1 :])))
+    row["wall_s"] = time.perf_counter() - t0
+    every = max(1, round(0.1 / scn.sample_period_s))
+    first_30_s = slice(scn.n_align, scn.n_align + round(30.0 / scn.sample_period_s))
+    row["series"] = {k: e[k][::every].tolist() for k in FIGURE_SERIES}
+    row["expanded"] = {k: e[k][first_30_s].tolist() for k in FIGURE_SERIES}
+    return row
+
+
+def reference_2ms(duration_s: float) -> dict[str, Any]:
+    """The report's reference program: full precision, second order at 2 ms, exact increments."""
+    scn = dataclasses.replace(
+        scenario.with_duration(scenario.load(SCENARIOS / "section4.toml"), duration_s),
+        sample_period_s=0.002,
+        align_s=2.0,
+    )
+    from bench.stimulus import truth
+
+    tr = truth.propagate(scn)
+    c = core.navigating(UnitConfig(2000, 0.06, "second_order"), scn.latitude_deg)
+    mats = c.run_angles(tr.increment_rad)
+    err = wrap_deg(np.degrees(np.arctan2(mats[:, 1, 0], mats[:, 0, 0]) - tr.heading_rad[1:]))
+    return {
+        "config": "reference: double, second order, 2 ms, exact increments",
+        "max_abs_heading_error_deg": float(np.abs(err).max()),
+        "final_heading_error_deg": float(err[-1]),
+    }
+
+
+def section4(
+    out_dir: Path,
+    loop: LoopFactory | None = None,
+    duration_s: float = 1800.0,
+    workers: int | None = None,
+    rrd: bool = True,
+) -> tuple[list[dict[str, Any]], str]:
+    jobs = [(label, unit, loop, duration_s) for label, unit in SECTION4_CONFIGS]
+    rows = parallel(section4_config, jobs, 1 if loop else (workers or os.cpu_count() or 1), "section4")
+    order = [label for label, _ in SECTION4_CONFIGS]
+    rows.sort(key=lambda r: order.index(r["config"]))
+    ref = reference_2ms(duration_s)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    figures(out_dir, rows)
+    if rrd:
+        record_section4(out_dir / "section4.rrd", rows)
+    table = [{k: v for k, v in r.items() if k not in ("series", "expanded")} for r in rows]
+    text = section4_markdown(table, ref, duration_s)
+    write_table(out_dir, "section4", [*table, ref], text)
+    return [*table, ref], text
+
+
+def section4_markdown(rows: list[dict[str, Any]], ref: dict[str, Any], duration_s: float) -> str:
+    lines = [
+        "# Report Section 4 through the bench",
+        "",
+        f"Section 4 motion for {duration_s / 60:.0f} min, 0.06 deg integrators read every 10 ms. Errors, deg.",
+        f"Reference (the report's): {ref['config']}: max |heading error| {ref['max_abs_heading_error_deg']:.2e} deg.",
+        "",
+        "| unit | heading 10 min | heading 30 min | tilt 10 min | tilt 30 min | det-1 10 min | det-1 30 min |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['config']} | {r['heading_error_10min_deg']:+.3f} | {r['heading_error_30min_deg']:+.3f} | "
+            f"{r['tilt_error_10min_deg']:.3f} | {r['tilt_error_30min_deg']:.3f} | {r['det_minus_one_10min']:+.1e} | "
+            f"{r['det_minus_one_30min']:+.1e} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def figures(out_dir: Path, rows: list[dict[str, Any]]) -> list[Path]:
+    """The report's figure set per unit: heading, heading error, tilt, tilt error; full and expanded time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    for i, r in enumerate(rows):
+        fig, axes = plt.subplots(4, 2, figsize=(12, 10), sharex="col")
+        for col, key in enumerate(("series", "expanded")):
+            s = {k: np.asarray(v) for k, v in r[key].items()}
+            t = s["t_s"] / (60.0 if key == "series" else 1.0)
+            axes[0, col].plot(t, s["truth_heading_deg"], label="truth", lw=0.8)
+            axes[0, col].plot(t, s["unit_heading_deg"], label="unit", lw=0.8)
+            axes[1, col].plot(t, s["heading_error_deg"], lw=0.8, color="C3")
+            axes[2, col].plot(t, s["truth_tilt_deg"], label="truth", lw=0.8)
+            axes[2, col].plot(t, s["unit_tilt_deg"], label="unit", lw=0.8)
+            axes[3, col].plot(t, s["tilt_error_deg"], lw=0.8, color="C3")
+            axes[3, col].set_xlabel("time, min" if key == "series" else "time, s")
+        for row_ax, name in zip(
+            axes, ("heading, deg", "heading error, deg", "tilt, deg", "tilt error, deg"), strict=True
+        ):
+            row_ax[0].set_ylabel(name)
+            for a in row_ax:
+                a.grid(alpha=0.3)
+        axes[0, 0].legend(loc="upper right")
+        axes[0, 0].set_title("full run")
+        axes[0, 1].set_title("expanded: first 30 s of motion")
+        fig.suptitle(f"Section 4: {r['config']}")
+        fig.tight_layout()
+        path = out_dir / f"section4_{i + 1}.png"
+        fig.savefig(path, dpi=90)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+def record_section4(path: Path, rows: list[dict[str, Any]]) -> None:
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+    rec = rr.RecordingStream("heading_bench", recording_id=f"section4-{time.strftime('%Y%m%d-%H%M%S')}")
+    rec.save(str(path))
+    views = []
+    for i, r in enumerate(rows):
+        base = f"section4/{i + 1}"
+        s = {k: np.asarray(v) for k, v in r["series"].items()}
+        for key in FIGURE_SERIES[1:]:
+            ok = np.isfinite(s[key])
+            rr.send_columns(
+                f"{base}/{key}",
+                indexes=[rr.TimeColumn("sim_time", duration=s["t_s"][ok])],
+                columns=rr.Scalars.columns(scalars=s[key][ok]),
+                recording=rec,
+            )
+        views.append(
+            rrb.Vertical(
+                rrb.TimeSeriesView(name=f"{r['config']}: heading error", contents=[f"{base}/heading_error_deg"]),
+                rrb.TimeSeriesView(name="tilt error", contents=[f"{base}/tilt_error_deg"]),
+                name=r["config"],
+            )
+        )
+    rec.send_blueprint(rrb.Blueprint(rrb.Tabs(*views)))
+    rec.flush()
+
+
+# ------------------------------------------------------------------ Monte Carlo sweep
+
+#: One-sigma sensor errors of the nominal specification the sweep scales (report Sections 4, 6).
+SWEEP_SIGMA = {
+    "bias_deg_h": 1.0,
+    "scale_factor": 0.005,  # 0.5 %
+    "asymmetry": 0.0002,  # 0.02 % (SPEC 4: the matching needed)
+    "nonlinearity": 0.0001,  # 0.01 % (SPEC 4: realistic)
+    "bias_drift_deg_h_h": 0.1,
+}
+
+
+def draw_model(rng: np.random.Generator, scale: float) -> sensors.SensorModel:
+    axes = []
+    for _ in range(3):
+        axes.append(
+            sensors.SensorErrors(
+                bias_deg_h=float(rng.normal(0, SWEEP_SIGMA["bias_deg_h"] * scale)),
+                scale_factor=float(1.0 + rng.normal(0, SWEEP_SIGMA["scale_factor"] * scale)),
+                asymmetry=float(rng.normal(0, SWEEP_SIGMA["asymmetry"] * scale)),
+                nonlinearity=float(rng.normal(0, SWEEP_SIGMA["nonlinearity"] * scale)),
+                bias_drift_deg_h_h=float(rng.normal(0, SWEEP_SIGMA["bias_drift_deg_h_h"] * scale)),
+            )
+        )
+    return sensors.SensorModel(axes=(axes[0], axes[1], axes[2]))
+
+
+def sweep_batch(args: tuple[str, str | None, str, float, int, int, float | None]) -> dict[str, Any]:
+    """Runs ``count`` draws at one ``scale`` of the specification; the C core in-process (batch API)."""
+    path, variant, algorithm, scale, count, seed, duration_s = args
+    scn = scenario.load(path, variant)
+    scn = dataclasses.replace(scn, algorithm=algorithm or scn.algorithm)
+    if duration_s is not None:
+        scn = scenario.with_duration(scn, duration_s)
+    from bench.stimulus import truth
+
+    tr = truth.propagate(scn)
+    rng = np.random.default_rng(seed)
+    finals = []
+    for _ in range(count):
+        model = draw_model(rng, scale)
+        run = dataclasses.replace(scn, sensors=model)
+        counts = integrator.wrap16(integrator.counts_for(run, tr))
+        c = core.Core()
+        core.setup_for(c, run)
+        seq = np.arange(len(counts))
+        na = run.n_align + 1
+        c.run_counts(counts[:na], seq[:na])
+        c.command("NAVIGATE")
+        _, heading_bam, _ = c.run_counts(counts[na:], seq[na:])
+        unit_deg = float(heading_bam[-1]) * 360.0 / 2**32
+        finals.append(float(wrap_deg(np.array(unit_deg - math.degrees(tr.heading_rad[-1])))))
+    return {"scale": scale, "final_heading_error_deg": finals}
+
+
+def sweep(
+    out_dir: Path,
+    path: Path,
+    variant: str | None,
+    algorithm: str | None,
+    runs: int,
+    goal_deg_h: float,
+    confidence: float = 0.95,
+    scales: tuple[float, ...] = (0.1, 0.25, 0.5, 1.0, 2.0),
+    duration_s: float | None = None,
+    workers: int | None = None,
+) -> tuple[dict[str, Any], str]:
+    """Monte Carlo of the mission's final heading error over sensor errors drawn at several scales of the
+    nominal specification; the largest scale whose ``confidence`` quantile of |error| / mission time
+    meets ``goal_deg_h`` is the requirement found."""
+    n_workers = workers or os.cpu_count() or 1
+    per = max(1, math.ceil(runs / n_workers))
+    jobs = [
+        (str(path), variant, algorithm, s, per, 1000 * i + j, duration_s)
+        for i, s in enumerate(scales)
+        for j in range(n_workers)
+    ]
+    batches = parallel(sweep_batch, jobs, n_workers, "sweep")
+    scn = scenario.load(path, variant)
+    if duration_s is not None:
+        scn = scenario.with_duration(scn, duration_s)
+    algorithm = algorithm or scn.algorithm
+    hours = (scn.n_samples * scn.sample_period_s) / 3600.0
+    levels = []
+    for s in scales:
+        finals = np.concatenate([b["final_heading_error_deg"] for b in batches if b["scale"] == s])[:runs]
+        q = float(np.quantile(np.abs(finals), confidence))
+        levels.append(
+            {
+                "scale": s,
+                "runs": len(finals),
+                "mean_deg": float(finals.mean()),
+                "std_deg": float(finals.std()),
+                f"p{round(confidence * 100)}_abs_deg": q,
+                "p_abs_drift_deg_h": q / hours,
+                "meets_goal": q / hours <= goal_deg_h,
+            }
+        )
+    met = [lv["scale"] for lv in levels if lv["meets_goal"]]
+    result = {
+        "scenario": scn.name + (f":{variant}" if variant else ""),
+        "algorithm": algorithm,
+        "mission_h": hours,
+        "goal_deg_h": goal_deg_h,
+        "confidence": confidence,
+        "nominal_sigma": SWEEP_SIGMA,
+        "levels": levels,
+        "requirement_scale": max(met) if met else None,
+        "requirement_sigma": {k: v * max(met) for k, v in SWEEP_SIGMA.items()} if met else None,
+    }
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "sweep.json").write_text(json.dumps(result, indent=2) + "\n")
+    lines = [
+        f"# Monte Carlo sweep: {result['scenario']}, {algorithm}, {hours:.2f} h, goal {goal_deg_h} deg/h "
+        f"at {confidence:.0%}",
+        "",
+        "| scale of the nominal sigmas | runs | mean, deg | std, deg | "
+        f"p{round(confidence * 100)} abs, deg | drift, deg/h | meets |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for lv in levels:
+        lines.append(
+            f"| {lv['scale']:g} | {lv['runs']} | {lv['mean_deg']:+.3f} | {lv['std_deg']:.3f} | "
+            f"{lv[f'p{round(confidence * 100)}_abs_deg']:.3f} | {lv['p_abs_drift_deg_h']:.3f} | "
+            f"{'yes' if lv['meets_goal'] else 'no'} |"
+        )
+    lines += [
+        "",
+        "Nominal one-sigma errors per axis: " + ", ".join(f"{k} {v:g}" for k, v in SWEEP_SIGMA.items()),
+        f"Requirement found: {result['requirement_sigma'] or 'none of the scales meets the goal'}",
+    ]
+    text = "\n".join(lines) + "\n"
+    (out_dir / "sweep.md").write_text(text)
+    return result, text

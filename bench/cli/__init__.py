@@ -1,0 +1,44 @@
+"""The ``bench`` command, one file per subcommand; the only place a bus is built or a process started.
+
+    bench run SCENARIO [--channel vcan0] [--unit build/hc_unit] [--in-process] ...   (cli/run.py)
+    bench operate SCENARIO [--interface socketcan --channel can0 | --bus-config FILE] ...
+    bench replay STEM.log                                                              (cli/replay.py)
+    bench review FILE.rrd [--web]                                                      (cli/review.py)
+    bench perf [coning|loop|truth|all] [--json FILE]                                   (cli/perf.py)
+    bench study section3|section4|sweep ...                                            (cli/study.py)
+    bench vectors [DIR]                                                                (cli/vectors.py)
+
+Errors print one ``error: ...`` line and exit 1 (``--debug`` shows the traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from bench.cli import perf, replay, review, run, study, vectors
+from bench.errors import BenchError
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="bench", description="HIL bench for strapdown heading computers over CAN")
+    p.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = p.add_subparsers(dest="cmd", required=True)
+    for module in (run, replay, review, perf, study, vectors):
+        module.add_parsers(sub)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except BenchError as exc:
+        if args.debug:
+            raise
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,145 @@
+"""``bench run`` and ``bench operate``: a scenario through the unit, with its files and verdict.
+
+bench run SCENARIO [--channel vcan0] [--unit build/hc_unit] [--in-process] ...
+bench operate SCENARIO [--interface socketcan --channel can0 | --bus-config FILE] ...
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Callable
+from contextlib import AbstractContextManager
+from pathlib import Path
+
+from bench.apps import session
+from bench.cli import bus as buses
+from bench.cli.progress import progress
+from bench.errors import BenchError
+from bench.model import faults
+from bench.model import scenario as scenario_mod
+from bench.output import report
+from bench.paths import DEFAULT_SCENARIO, RUNS
+
+
+def run(args: argparse.Namespace) -> int:
+    text_path = args.scenario
+    if text_path is None:
+        raise BenchError("operate: give the scenario to run (a TOML file, or FILE.toml:VARIANT)")
+    scn = scenario_mod.load(text_path)
+    if args.duration_s is not None:
+        scn = scenario_mod.with_duration(scn, args.duration_s)
+    scn = scenario_mod.with_limits(scn, args.limit)
+    plan = faults.parse_cli(args.fault, args.drop_rate) if (args.fault or args.drop_rate) else None
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    stem = Path(args.rrd).with_suffix("") if args.rrd else RUNS / f"{scn.name}{scn.variant}-{stamp}"
+    loop: AbstractContextManager[buses.Loop]
+    if args.in_process:
+        channel, loop = "in-process", buses.in_process()
+    else:
+        kwargs = buses.bus_kwargs(args)
+        channel, loop = str(kwargs.get("channel")), buses.python_can(kwargs, args.unit)
+    print(
+        f"bench: {scn.name}{':' + scn.variant if scn.variant else ''}: {scn.n_samples + 1} samples "
+        f"({scn.align_s:g} s ALIGN + {scn.duration_s:g} s motion) over {channel}, {args.pacing}",
+        file=sys.stderr,
+    )
+    opts = session.Options(
+        stem=stem,
+        pacing=args.pacing,
+        reply_timeout_s=args.reply_timeout_s,
+        silence_timeout_s=args.silence_timeout_s,
+        trace=args.trace,
+        rrd=not args.no_rrd,
+        spawn=args.spawn,
+        connect_url=args.connect,
+        channel=channel,
+    )
+    scenario_path = text_path.partition(".toml:")[0] + ".toml" if ".toml:" in text_path else text_path
+    manifest = session.manifest_for(scenario_path, scn.variant, args.duration_s, scn)
+    show: Callable[[int], None] = progress(scn.n_samples, scn.name)
+    with loop as (bus, clock, restart):
+        summary = session.execute(
+            scn, bus, opts, clock=clock, manifest=manifest, on_progress=show, faults=plan, restart_unit=restart
+        )
+    if sys.stderr.isatty():
+        sys.stderr.write("\n")
+    print(report.text(summary))
+    for label, path in summary.files.items():
+        print(f"{label + ':':<11}{path}")
+    if args.json:
+        report.write_json(Path(args.json), summary.to_dict())
+    return 0 if summary.verdict == "pass" else 1
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    for name in ("run", "operate"):
+        operate = name == "operate"
+        r = sub.add_parser(
+            name,
+            help="an operator's real-time run against a unit on a bus, with trace and report"
+            if operate
+            else "run a scenario through the unit and judge it",
+        )
+        r.add_argument(
+            "scenario",
+            nargs="?",
+            default=None if operate else str(DEFAULT_SCENARIO),
+            help="scenario TOML, or FILE.toml:VARIANT" + ("" if operate else " (default: %(default)s)"),
+        )
+        r.add_argument("--interface", default="socketcan", help="python-can interface (default: %(default)s)")
+        r.add_argument("--channel", default="can0" if operate else "vcan0", help="bus channel (default: %(default)s)")
+        r.add_argument("--bitrate", type=int, default=None, help="bit rate, for interfaces that set it")
+        r.add_argument(
+            "--bus-config",
+            default=None,
+            metavar="FILE",
+            help="a python-can configuration file (its [default] section) instead of the options above",
+        )
+        r.add_argument("--unit", default=None, metavar="EXE", help="start this unit binary on the channel for the run")
+        r.add_argument("--in-process", action="store_true", help="no bus: the same frames to the C core in-process")
+        r.add_argument("--pacing", choices=("lockstep", "realtime"), default="realtime" if operate else "lockstep")
+        r.add_argument("--reply-timeout-s", type=float, default=1.0)
+        r.add_argument(
+            "--silence-timeout-s", type=float, default=2.0, help="stop the run when the unit is silent this long"
+        )
+        r.add_argument("--duration-s", type=float, default=None, help="override the scenario's motion duration")
+        r.add_argument(
+            "--rrd",
+            default=None,
+            help="recording path; the other files share its stem (default: runs/<scenario>-<time>.rrd)",
+        )
+        r.add_argument("--no-rrd", action="store_true", help="do not save a recording")
+        r.add_argument(
+            "--trace",
+            action=argparse.BooleanOptionalAction,
+            default=operate,
+            help="log every frame to STEM.log (candump) and STEM.asc",
+        )
+        r.add_argument("--spawn", action="store_true", help="also stream live to a new Rerun viewer")
+        r.add_argument(
+            "--connect",
+            nargs="?",
+            const="",
+            default=None,
+            metavar="URL",
+            help="also stream live to a running Rerun viewer",
+        )
+        r.add_argument("--json", default=None, help="also write the summary here")
+        r.add_argument(
+            "--fault",
+            action="append",
+            default=[],
+            metavar="KIND@AT_S[xCOUNT]",
+            help="inject a fault (bench.model.faults lists the kinds); repeatable; replaces the scenario's",
+        )
+        r.add_argument("--drop-rate", type=float, default=0.0, help="drop this fraction of samples at random")
+        r.add_argument(
+            "--limit",
+            action="append",
+            default=[],
+            metavar="NAME=VALUE",
+            help="override a pass criterion of the scenario's [limits], e.g. max_latency_ms=250",
+        )
+        r.set_defaults(func=run)

@@ -1,0 +1,72 @@
+"""``bench study section3|section4|sweep``: the report's studies and a Monte Carlo sweep, through the loop."""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import time
+from pathlib import Path
+
+from bench.apps import section3
+from bench.apps import study as study_app
+from bench.cli.bus import socketcan_unit
+from bench.errors import BenchError
+from bench.paths import RUNS
+
+
+def study(args: argparse.Namespace) -> int:
+    out = Path(args.out) if args.out else RUNS / f"{args.study}-{time.strftime('%Y%m%d-%H%M%S')}"
+    loop = functools.partial(socketcan_unit, args.bus) if args.bus else None
+    t0 = time.perf_counter()
+    code = 0
+    if args.study == "section3":
+        rows = section3.run(out, loop, args.cases, args.duration_s, args.workers)
+        print(section3.markdown(rows))
+        bad = section3.failures(rows)
+        print(
+            f"{len(rows)} cases in {time.perf_counter() - t0:.0f} s; "
+            + (
+                f"differ from the report by more than {section3.TOLERANCE_DEG} deg: {', '.join(bad)}"
+                if bad
+                else f"every case SPEC 5 gives is within {section3.TOLERANCE_DEG} deg of the report"
+            )
+        )
+        code = 1 if bad else 0
+    elif args.study == "section4":
+        _, text = study_app.section4(out, loop, args.duration_s or 1800.0, args.workers)
+        print(text)
+    else:
+        if not args.scenario:
+            raise BenchError("study sweep: give a scenario (e.g. scenarios/report_3_4_4.toml:a)")
+        path, _, variant = args.scenario.partition(".toml:")
+        path = path if path.endswith(".toml") else path + ".toml"
+        _, text = study_app.sweep(
+            out,
+            Path(path),
+            variant or None,
+            args.algorithm,
+            args.runs,
+            args.goal_deg_h,
+            args.confidence,
+            duration_s=args.duration_s,
+            workers=args.workers,
+        )
+        print(text)
+    print(f"written to {out}")
+    return code
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    st = sub.add_parser("study", help="the report's studies and a Monte Carlo sweep, through the loop")
+    st.add_argument("study", choices=("section3", "section4", "sweep"))
+    st.add_argument("scenario", nargs="?", default=None, help="sweep: scenario file[:variant]")
+    st.add_argument("--out", default=None, help="output folder (default: a new one under runs/)")
+    st.add_argument("--bus", default=None, metavar="CHANNEL", help="over SocketCAN to build/hc_unit (e.g. vcan0)")
+    st.add_argument("--cases", nargs="*", default=None, help="section3: only these cases, e.g. 3.4.1(b)")
+    st.add_argument("--duration-s", type=float, default=None, help="shorten the mission (tests, quick looks)")
+    st.add_argument("--workers", type=int, default=None, help="processes (default: the machine's cores)")
+    st.add_argument("--algorithm", default=None, help="sweep: the unit's algorithm (default: the scenario's)")
+    st.add_argument("--runs", type=int, default=200, help="sweep: runs per scale of the specification")
+    st.add_argument("--goal-deg-h", type=float, default=0.8, help="sweep: drift goal (SPEC 1: 0.8 deg/h)")
+    st.add_argument("--confidence", type=float, default=0.95)
+    st.set_defaults(func=study)

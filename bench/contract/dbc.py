@@ -1,0 +1,180 @@
+"""The contract: ``dbc/heading.dbc``, its CRC-8, and sealed encoding and decoding.
+
+Every frame with a ``CRC`` signal carries CRC-8/SAE-J1850 (poly 0x1D, init
+0xFF, xorout 0xFF) of payload bytes 0..6 in byte 7. :func:`encode` fills it in;
+:func:`decode` checks it and the length, raising :class:`FrameError` with the
+reason so the caller can count it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import cantools
+import cantools.database
+import numpy as np
+import numpy.typing as npt
+from cantools.database.errors import UnsupportedDatabaseFormatError
+
+from bench.errors import LinkError
+from bench.paths import DBC_PATH
+
+
+class FrameError(LinkError):
+    """A received frame failed its length or checksum; ``reason`` is "length" or "checksum"."""
+
+    def __init__(self, message: str, reason: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
+def _crc_table() -> list[int]:
+    table = []
+    for byte in range(256):
+        crc = byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        table.append(crc)
+    return table
+
+
+_CRC_TABLE = _crc_table()
+
+
+def crc8(data: bytes) -> int:
+    """CRC-8/SAE-J1850 of ``data``; ``crc8(b"123456789") == 0x4B``."""
+    crc = 0xFF
+    for b in data:
+        crc = _CRC_TABLE[crc ^ b]
+    return crc ^ 0xFF
+
+
+@cache
+def load(path: Path = DBC_PATH) -> cantools.database.can.Database:
+    """The database (cached). Raises :class:`LinkError` naming the file if it cannot be read."""
+    try:
+        db = cantools.database.load_file(str(path))
+    except (OSError, UnsupportedDatabaseFormatError) as exc:
+        raise LinkError(f"{path}: cannot load the DBC: {exc}") from exc
+    assert isinstance(db, cantools.database.can.Database)
+    return db
+
+
+def choices(message: str, signal: str) -> dict[int, str]:
+    """The VAL_ table of ``signal`` in ``message``: raw value -> name."""
+    sig = load().get_message_by_name(message).get_signal_by_name(signal)
+    return {int(k): str(v) for k, v in (sig.choices or {}).items()}
+
+
+def choice_value(message: str, signal: str, name: str) -> int:
+    """Raw value of the choice ``name`` (case-insensitive) of ``signal``; LinkError if none."""
+    for raw, label in choices(message, signal).items():
+        if label.lower() == name.lower():
+            return raw
+    known = ", ".join(v.lower() for v in choices(message, signal).values())
+    raise LinkError(f"{message}.{signal}: expected one of {known}, but got {name!r}")
+
+
+def has_crc(msg: Any) -> bool:
+    return any(s.name == "CRC" for s in msg.signals)
+
+
+def encode(msg: Any, signals: dict[str, float]) -> bytes:
+    """Encode ``signals`` of message ``msg`` (a cantools Message), sealing the CRC."""
+    values = dict(signals)
+    crc = has_crc(msg)
+    if crc:
+        values["CRC"] = 0
+    try:
+        data = bytearray(msg.encode(values, strict=True, scaling=True, padding=False))
+    except (cantools.database.EncodeError, KeyError, ValueError) as exc:
+        raise LinkError(f"encode {msg.name}: {exc}") from exc
+    if crc:
+        data[7] = crc8(bytes(data[:7]))
+    return bytes(data)
+
+
+def decode(msg: Any, data: bytes) -> dict[str, float]:
+    """Decode raw ``data`` of ``msg``, checking length and CRC; raises :class:`FrameError`."""
+    check(msg, data)
+    return raw_signals(msg, bytes(data), scaling=True)
+
+
+def raw_signals(msg: Any, data: bytes, *, scaling: bool) -> dict[str, float]:
+    """cantools' decode of ``data`` as plain numbers (no CRC or length check)."""
+    decoded = msg.decode(data, decode_choices=False, scaling=scaling)
+    assert isinstance(decoded, dict)
+    return {str(k): float(v) for k, v in decoded.items()}
+
+
+def check(msg: Any, data: bytes) -> None:
+    """Raise :class:`FrameError` if ``data`` has the wrong length or a bad CRC for ``msg``."""
+    if len(data) != msg.length:
+        raise FrameError(f"{msg.name}: length {len(data)}, expected {msg.length}", "length")
+    if has_crc(msg) and crc8(bytes(data[:7])) != data[7]:
+        raise FrameError(f"{msg.name}: CRC 0x{data[7]:02x}, expected 0x{crc8(bytes(data[:7])):02x}", "checksum")
+
+
+class Layout:
+    """A fast codec for one message, built from its DBC signal definitions.
+
+    For messages whose signals are all little-endian integers, not multiplexed
+    (every frame of the per-sample path): decoding is one ``int.from_bytes``
+    and a shift and mask per signal, encoding the reverse, and
+    :meth:`encode_many` packs whole arrays with numpy. It gives the same values
+    as cantools (tests/test_dbc.py checks it on the shared vectors and on random
+    frames); :func:`layout` returns None for a message it cannot serve.
+    """
+
+    def __init__(self, msg: Any) -> None:
+        self.msg = msg
+        self.name: str = msg.name
+        self.crc = has_crc(msg)
+        self.fields: list[tuple[str, int, int, bool, float, float]] = [
+            (s.name, s.start, s.length, s.is_signed, float(s.scale), float(s.offset)) for s in msg.signals
+        ]
+
+    @staticmethod
+    def supports(msg: Any) -> bool:
+        return (
+            msg.length == 8
+            and not msg.is_multiplexed()
+            and all(s.byte_order == "little_endian" and not s.is_float for s in msg.signals)
+        )
+
+    def decode(self, data: bytes) -> dict[str, float]:
+        if len(data) != 8 or (self.crc and crc8(data[:7]) != data[7]):
+            check(self.msg, data)  # raises FrameError with the reason
+        v = int.from_bytes(data, "little")
+        out = {}
+        for name, start, length, signed, scale, offset in self.fields:
+            raw = (v >> start) & ((1 << length) - 1)
+            if signed and raw >> (length - 1):
+                raw -= 1 << length
+            out[name] = raw * scale + offset
+        return out
+
+    def encode_many(self, columns: Mapping[str, npt.NDArray[Any]]) -> npt.NDArray[np.uint8]:
+        """Pack raw integer columns (one per signal but CRC) into (n, 8) payloads, CRC sealed."""
+        n = len(next(iter(columns.values())))
+        word = np.zeros(n, dtype=np.uint64)
+        for name, start, length, _signed, _scale, _offset in self.fields:
+            if name == "CRC" and self.crc:
+                continue
+            raw = np.asarray(columns[name], dtype=np.int64) & ((1 << length) - 1)
+            word |= raw.astype(np.uint64) << np.uint64(start)
+        data = word.astype("<u8").view(np.uint8).reshape(n, 8).copy()
+        if self.crc:
+            crc = np.full(n, 0xFF, dtype=np.uint8)
+            table = np.asarray(_CRC_TABLE, dtype=np.uint8)
+            for i in range(7):
+                crc = table[crc ^ data[:, i]]
+            data[:, 7] = crc ^ 0xFF
+        return data
+
+
+def layout(msg: Any) -> Layout | None:
+    return Layout(msg) if Layout.supports(msg) else None

@@ -1,0 +1,167 @@
+"""Fault injection between the emulator and the bus.
+
+Declared in a scenario (``[faults]``: ``drop_rate``, ``seed``, ``[[faults.event]]`` with ``kind``,
+``at_s`` in scenario time, ``count``, ``delay_s``) or on the command line (``--fault KIND@AT_S[xCOUNT]``,
+``--drop-rate``). Kinds, on the INTEG_COUNTS frame of the sample at ``at_s`` (``count`` samples on):
+
+    drop               not sent                         unit: SAMPLES_LOST (angle in the next counts)
+    silence            not sent, and the time passes    unit: SAMPLES_LOST, told from its clock past 128
+    duplicate          sent twice                       unit: REJECTED_DUPLICATE
+    reorder            sent after the next sample       unit: SAMPLES_LOST and REJECTED_STALE
+    delay              sent ``delay_s`` late            unit: nothing (the reply is late)
+    corrupt            a byte flipped, old CRC          unit: REJECTED_CHECKSUM, SAMPLES_LOST
+    corrupt_valid_crc  a count corrupted, CRC re-sealed unit: REJECTED_IMPLAUSIBLE, SAMPLES_LOST
+    truncate           only 5 bytes sent                unit: REJECTED_LENGTH, SAMPLES_LOST
+    unknown_id         a frame of an unknown id first   unit: UNKNOWN_ID
+    restart            the unit is restarted            unit: back in IDLE, saying RESTARTED
+
+The plan's types are :mod:`bench.model.faults`. The injector keeps what the unit's counters should
+then show (``expected``) and a log of every fault with its sample and time, which goes to the trace
+(ASC events), the recording and the summary. It sends through a :class:`SampleOut` (the runner).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import can
+import numpy as np
+
+from bench.contract import dbc
+from bench.errors import ScenarioError
+from bench.model.faults import UNKNOWN_ID, FaultPlan
+from bench.stimulus.emulator import Stimulus
+
+
+class SampleOut(Protocol):
+    """What the injector needs of the loop: send a frame, say a sample went, let time pass, log a fault."""
+
+    def send_frame(self, frame: can.Message) -> float: ...
+
+    def sent(self, k: int, t_s: float) -> None: ...
+
+    def idle(self, seconds: float) -> None: ...
+
+    def fault(self, k: int, text: str) -> None: ...
+
+
+@dataclass
+class Injector:
+    """Applies a plan to the samples of one run."""
+
+    plan: FaultPlan
+    stim: Stimulus
+    restart_unit: Callable[[], None] | None = None
+    expected: Counter[str] = field(default_factory=Counter)
+    log: list[tuple[int, float, str]] = field(default_factory=list)
+    no_reply: set[int] = field(default_factory=set)
+    restarted: bool = False
+
+    def __post_init__(self) -> None:
+        scn = self.stim.scenario
+        period = scn.sample_period_s
+        self.by_sample: dict[int, list[str]] = {}
+        first, last = scn.n_align + 2, self.stim.n - 1  # never the baseline, ALIGN, or the last sample
+        if self.plan.drop_rate > 0:
+            rng = np.random.default_rng(self.plan.seed)
+            for hit in np.flatnonzero(rng.random(self.stim.n + 1) < self.plan.drop_rate).tolist():
+                if first <= hit <= last:
+                    self.by_sample.setdefault(int(hit), []).append("drop")
+        for ev in self.plan.events:
+            k0 = round(ev.at_s / period)
+            span = (
+                ev.count
+                if ev.kind in ("drop", "silence", "duplicate", "corrupt", "corrupt_valid_crc", "truncate", "unknown_id")
+                else 1
+            )
+            for k in range(k0, k0 + span):
+                if not first <= k <= last:
+                    raise ScenarioError(
+                        f"fault {ev.kind} at {ev.at_s:g} s: expected a sample of the motion "
+                        f"({first * period:g} s to {last * period:g} s), but sample {k} is not"
+                    )
+                self.by_sample.setdefault(k, []).append(ev.kind)
+        self.delays = {round(ev.at_s / period): ev.delay_s for ev in self.plan.events if ev.kind == "delay"}
+        self._held: can.Message | None = None
+        self._held_k = -1
+
+    def _note(self, out: SampleOut, k: int, text: str) -> None:
+        self.log.append((k, float(self.stim.truth.t_s[k]), text))
+        out.fault(k, text)
+
+    def _lost(self, k: int, reason: str | None = None) -> None:
+        self.no_reply.add(k)
+        self.expected["samples_lost"] += 1
+        if reason:
+            self.expected[reason] += 1
+
+    def send(self, k: int, frame: can.Message, out: SampleOut) -> bool:
+        """Send sample k's frame as the plan says; True if the unit should reply to k."""
+        if self._held is not None:  # the reordered previous sample goes after this one
+            out.sent(k, out.send_frame(frame))
+            out.send_frame(self._held)
+            self._note(out, self._held_k, f"reorder: sample {self._held_k} sent after sample {k}")
+            self._held = None
+            return True
+        kinds = self.by_sample.get(k, [])
+        if not kinds:
+            out.sent(k, out.send_frame(frame))
+            return True
+        kind = kinds[0]
+        period = self.stim.scenario.sample_period_s
+        self._note(out, k, f"{kind}: sample {k}")
+        if kind == "drop":
+            self._lost(k)
+            return False
+        if kind == "silence":
+            self._lost(k)
+            out.idle(period)  # time passes for the unit as well
+            return False
+        if kind == "reorder":
+            self._held, self._held_k = frame, k
+            self._lost(k, "rejected_stale")
+            return False
+        if kind == "corrupt":
+            data = bytearray(frame.data)
+            data[0] ^= 0x55
+            out.send_frame(can.Message(arbitration_id=frame.arbitration_id, data=bytes(data), is_extended_id=False))
+            self._lost(k, "rejected_checksum")
+            return False
+        if kind == "corrupt_valid_crc":
+            data = bytearray(frame.data)
+            data[1] ^= 0x40  # 16384 counts on X
+            data[7] = dbc.crc8(bytes(data[:7]))
+            out.send_frame(can.Message(arbitration_id=frame.arbitration_id, data=bytes(data), is_extended_id=False))
+            self._lost(k, "rejected_implausible")
+            return False
+        if kind == "truncate":
+            out.send_frame(
+                can.Message(arbitration_id=frame.arbitration_id, data=bytes(frame.data[:5]), is_extended_id=False)
+            )
+            self._lost(k, "rejected_length")
+            return False
+        if kind == "unknown_id":
+            out.send_frame(can.Message(arbitration_id=UNKNOWN_ID, data=bytes(8), is_extended_id=False))
+            self.expected["unknown_id"] += 1
+        elif kind == "delay":
+            out.idle(self.delays.get(k, 0.05))
+        elif kind == "restart":
+            if self.restart_unit is None:
+                raise ScenarioError("fault restart: this bus has no unit process the bench can restart")
+            self.restart_unit()
+            self.restarted = True
+        out.sent(k, out.send_frame(frame))
+        if kind == "duplicate":
+            out.send_frame(frame.__copy__())
+            self.expected["rejected_duplicate"] += 1
+        return True
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "injected": dict(self.expected),
+            "events": [{"sample": k, "t_s": t, "fault": text} for k, t, text in self.log],
+            "unit_restarted": self.restarted,
+        }

@@ -1,0 +1,75 @@
+"""What the unit says about itself: heartbeat, health, bias, counters and configuration reports.
+
+The procedure waits on it (a mode acknowledged, a configuration reported back)
+and the verdict reads it (counters, det(C) - 1, bias). Fed with decoded frames;
+angles in deg, as the DBC scales them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from bench.contract.names import COUNTER, MODE
+from bench.loop.link import Decoded
+
+STATUS_FRAMES = frozenset(("HC_HEARTBEAT", "HC_HEALTH", "HC_BIAS", "HC_BIAS_RATE", "HC_COUNTERS", "HC_CONFIG_REPORT"))
+
+
+@dataclass
+class UnitStatus:
+    heartbeats: int = 0
+    restarted: bool | None = None
+    restarts: int = 0  # seen during the run: RESTARTED set again, or the uptime going back
+    uptime_ms: float = 0.0
+    mode: int | None = None  # from HC_HEALTH / HC_HEARTBEAT
+    mode_updates: int = 0
+    det_minus_one: float = math.nan
+    ortho_error: float = math.nan
+    bias_deg_h: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    bias_rate_deg_h2: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    bias_state: int | None = None
+    config: dict[str, float] | None = None
+    config_reports: int = 0
+    counters: dict[str, int] = field(default_factory=dict)
+    counter_rounds: int = 0  # complete HC_COUNTERS reports (the last id seen)
+    counters_t_s: float = math.nan  # when the last complete report came (frame time)
+
+    def handle(self, d: Decoded) -> list[str]:
+        """Take one status frame; returns what it tells that is worth an event (a restart, a mode change)."""
+        s = d.signals
+        events: list[str] = []
+        if d.name == "HC_HEARTBEAT":
+            now_restarted = bool(s["RESTARTED"])
+            if self.heartbeats and ((now_restarted and self.restarted is False) or s["UPTIME"] < self.uptime_ms):
+                self.restarts += 1
+                events.append("the unit restarted")
+            self.heartbeats += 1
+            self.restarted = now_restarted
+            self.uptime_ms = s["UPTIME"]
+            events += self._set_mode(int(s["MODE"]))
+        elif d.name == "HC_HEALTH":
+            self.det_minus_one = s["DET_MINUS_ONE"]
+            self.ortho_error = s["ORTHO_ERROR"]
+            self.bias_state = int(s["BIAS_STATE"])
+            events += self._set_mode(int(s["MODE"]))
+        elif d.name == "HC_BIAS":
+            self.bias_deg_h = (s["BIAS_X"], s["BIAS_Y"], s["BIAS_Z"])
+        elif d.name == "HC_BIAS_RATE":
+            self.bias_rate_deg_h2 = (s["RATE_X"], s["RATE_Y"], s["RATE_Z"])
+        elif d.name == "HC_COUNTERS":
+            cid = int(s["COUNTER_ID"])
+            self.counters[COUNTER.name(cid).lower()] = int(s["COUNTER_VALUE"])
+            if cid == COUNTER.items()[-1][0]:
+                self.counter_rounds += 1
+                self.counters_t_s = d.t_s
+        elif d.name == "HC_CONFIG_REPORT":
+            self.config = {k: v for k, v in s.items() if k != "CRC"}
+            self.config_reports += 1
+        return events
+
+    def _set_mode(self, mode: int) -> list[str]:
+        changed = mode != self.mode
+        self.mode = mode
+        self.mode_updates += 1
+        return [f"unit mode {MODE.name(mode)}"] if changed else []

@@ -1,0 +1,72 @@
+"""What faults a run injects: the plan, as a scenario or the command line states it (the injector is
+:mod:`bench.loop.faults`).
+
+Declared in a scenario (``[faults]``: ``drop_rate``, ``seed``, ``[[faults.event]]`` with ``kind``,
+``at_s`` in scenario time, ``count``, ``delay_s``) or on the command line (``--fault KIND@AT_S[xCOUNT]``,
+``--drop-rate``). Kinds, on the INTEG_COUNTS frame of the sample at ``at_s`` (``count`` samples on):
+
+    drop               not sent                         unit: SAMPLES_LOST (angle in the next counts)
+    silence            not sent, and the time passes    unit: SAMPLES_LOST, told from its clock past 128
+    duplicate          sent twice                       unit: REJECTED_DUPLICATE
+    reorder            sent after the next sample       unit: SAMPLES_LOST and REJECTED_STALE
+    delay              sent ``delay_s`` late            unit: nothing (the reply is late)
+    corrupt            a byte flipped, old CRC          unit: REJECTED_CHECKSUM, SAMPLES_LOST
+    corrupt_valid_crc  a count corrupted, CRC re-sealed unit: REJECTED_IMPLAUSIBLE, SAMPLES_LOST
+    truncate           only 5 bytes sent                unit: REJECTED_LENGTH, SAMPLES_LOST
+    unknown_id         a frame of an unknown id first   unit: UNKNOWN_ID
+    restart            the unit is restarted            unit: back in IDLE, saying RESTARTED
+
+The injector keeps what the unit's counters should then show (``expected``) and a log of every
+fault with its sample and time, which goes to the trace (ASC events), the recording and the summary.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+from bench.errors import ScenarioError
+
+KINDS = (
+    "drop",
+    "silence",
+    "duplicate",
+    "reorder",
+    "delay",
+    "corrupt",
+    "corrupt_valid_crc",
+    "truncate",
+    "unknown_id",
+    "restart",
+)
+UNKNOWN_ID = 0x6AB
+
+
+@dataclass(frozen=True)
+class FaultEvent:
+    kind: str
+    at_s: float
+    count: int = 1
+    delay_s: float = 0.05
+
+
+@dataclass(frozen=True)
+class FaultPlan:
+    drop_rate: float = 0.0
+    seed: int = 0
+    events: tuple[FaultEvent, ...] = ()
+
+    @property
+    def empty(self) -> bool:
+        return self.drop_rate == 0.0 and not self.events
+
+
+def parse_cli(specs: list[str], drop_rate: float, seed: int = 0) -> FaultPlan:
+    """``KIND@AT_S`` or ``KIND@AT_SxCOUNT`` items, e.g. ``drop@12.5x5``."""
+    events = []
+    for spec in specs:
+        m = re.fullmatch(r"([a-z_]+)@([0-9.]+)(?:x([0-9]+))?", spec)
+        if not m or m.group(1) not in KINDS:
+            raise ScenarioError(f"--fault {spec}: expected KIND@AT_S[xCOUNT] with KIND one of {', '.join(KINDS)}")
+        events.append(FaultEvent(m.group(1), float(m.group(2)), int(m.group(3) or 1)))
+    return FaultPlan(drop_rate=drop_rate, seed=seed, events=tuple(events))

@@ -1,0 +1,524 @@
+"""Scenario files (``scenarios/*.toml``) -> frozen, validated dataclasses.
+
+Everything is checked before anything is sent: a bad file raises
+:class:`ScenarioError` naming the file, the key and what was expected.
+Units are in the key names (``_s``, ``_deg``, ``_rad``, ``_deg_h``); an angle
+amplitude may be given in degrees or radians, never both.
+
+Timeline: t = 0 is the start of ALIGN; the vehicle stands still for
+``align.duration_s``, then the motion runs for ``mission.duration_s``.
+Motion is given per body axis as a sum of sine terms of the axis angle
+(SPEC 5), each optionally limited to a window of a repeating pattern.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from bench.contract.names import ALGORITHM, ARITHMETIC, BIAS_ESTIMATION, ROUNDING
+from bench.contract.unit_config import UnitConfig
+from bench.errors import ScenarioError
+from bench.model.faults import KINDS as FAULT_KINDS
+from bench.model.faults import FaultEvent, FaultPlan
+from bench.model.sensors import SensorErrors, SensorModel, Vibration
+
+AXES = ("x", "y", "z")
+ALGORITHMS = tuple(ALGORITHM.names())
+ARITHMETICS = tuple(ARITHMETIC.names())
+ROUNDINGS = tuple(ROUNDING.names())
+BIAS_ESTIMATIONS = tuple(BIAS_ESTIMATION.names())
+
+
+@dataclass(frozen=True)
+class SineTerm:
+    """``amplitude_rad * sin(2 pi tau / period_s + phase_rad)`` added to one axis angle.
+
+    ``tau`` is the time within the pattern (clock "pattern") or the mission time
+    (clock "mission"); the term acts while ``start_s <= tau < end_s``.
+    """
+
+    axis: int
+    amplitude_rad: float
+    period_s: float
+    phase_rad: float = 0.0
+    start_s: float = 0.0
+    end_s: float = math.inf
+    clock: str = "pattern"
+
+
+@dataclass(frozen=True)
+class Stop:
+    """A vehicle stop: ``duration_s`` standing still from motion time ``start_s`` (the bench commands STOP)."""
+
+    start_s: float
+    duration_s: float
+
+
+@dataclass(frozen=True)
+class Quantize:
+    """The report's quantized motion (SPEC 5): at each sampling instant every axis steps to its sine
+    value if the step is at least ``min_step_rad``; truth and unit update only by those steps."""
+
+    interval_s: float
+    min_step_rad: float
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Pass criteria of a run; ``abort_heading_error_deg`` stops a run as soon as it is exceeded."""
+
+    max_heading_error_deg: float = 0.1
+    max_tilt_error_deg: float = 0.1
+    max_latency_ms: float = 100.0
+    max_drift_deg_h: float = math.inf
+    abort_heading_error_deg: float = math.inf
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    path: Path | None
+    description: str
+    duration_s: float
+    sample_period_s: float
+    latitude_deg: float
+    heading_deg: float
+    pitch_deg: float
+    roll_deg: float
+    align_s: float
+    bias_estimation: str
+    algorithm: str
+    arithmetic: str
+    lsb_deg: float
+    rounding: str
+    orthonormalize: bool
+    update_divider: int
+    pattern_s: float
+    terms: tuple[SineTerm, ...]
+    sensors: SensorModel = field(default_factory=SensorModel)
+    gimbal: tuple[SineTerm, ...] = ()  # rate-table gimbal angles (axis 0 inner/roll, 1 middle/pitch, 2 outer/yaw)
+    accel: tuple[SineTerm, ...] = ()  # vehicle acceleration in NAV (north, east, down); amplitude_rad holds m/s^2
+    stops: tuple[Stop, ...] = ()
+    quantize: Quantize | None = None
+    variant: str = ""
+    faults: FaultPlan = field(default_factory=FaultPlan)
+    limits: Limits = Limits()
+
+    @property
+    def n_align(self) -> int:
+        """Samples in the alignment period."""
+        return round(self.align_s / self.sample_period_s)
+
+    @property
+    def n_samples(self) -> int:
+        """Samples after the baseline sample at t = 0: alignment plus motion."""
+        stopped = sum(s.duration_s for s in self.stops)
+        return self.n_align + round((self.duration_s + stopped) / self.sample_period_s)
+
+    @property
+    def sample_period_us(self) -> int:
+        return round(self.sample_period_s * 1e6)
+
+    @property
+    def unit_config(self) -> UnitConfig:
+        """The configuration the unit must be in for this scenario (sent as HC_CONFIG)."""
+        return UnitConfig(
+            sample_period_us=self.sample_period_us,
+            lsb_deg=self.lsb_deg,
+            algorithm=self.algorithm,
+            arithmetic=self.arithmetic,
+            rounding=self.rounding,
+            orthonormalize=self.orthonormalize,
+            update_divider=self.update_divider,
+        )
+
+
+class _Table:
+    """One TOML table being read: remembers which keys were used, names the file and key in errors."""
+
+    def __init__(self, data: Any, where: str, source: str) -> None:
+        if not isinstance(data, dict):
+            raise ScenarioError(f"{source}: {where}: expected a table, but got {type(data).__name__}")
+        self.data: dict[str, Any] = data
+        self.where = where
+        self.source = source
+        self.used: set[str] = set()
+
+    def _key(self, key: str) -> str:
+        return f"{self.where}.{key}" if self.where else key
+
+    def error(self, key: str, message: str) -> ScenarioError:
+        return ScenarioError(f"{self.source}: {self._key(key)}: {message}")
+
+    def has(self, key: str) -> bool:
+        return key in self.data
+
+    def number(
+        self,
+        key: str,
+        default: float | None = None,
+        *,
+        positive: bool = False,
+        lo: float = -math.inf,
+        hi: float = math.inf,
+    ) -> float:
+        self.used.add(key)
+        if key not in self.data:
+            if default is None:
+                stem = key.rsplit("_", 1)[0]
+                other = [k for k in self.data if k.startswith(stem + "_")]
+                hint = f"; got {other[0]}: the unit is part of the name, expected {key}" if other else ""
+                raise self.error(key, f"missing (expected a number){hint}")
+            return default
+        v = self.data[key]
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            raise self.error(key, f"expected a number, but got {v!r}")
+        x = float(v)
+        if not math.isfinite(x):
+            raise self.error(key, f"expected a finite number, but got {v!r}")
+        if positive and x <= 0:
+            raise self.error(key, f"expected a positive number, but got {v!r}")
+        if not lo <= x <= hi:
+            raise self.error(key, f"expected a number in [{lo:g}, {hi:g}], but got {v!r}")
+        return x
+
+    def text(self, key: str, default: str | None = None, choices: tuple[str, ...] | None = None) -> str:
+        self.used.add(key)
+        if key not in self.data:
+            if default is None:
+                raise self.error(key, "missing (expected a string)")
+            return default
+        v = self.data[key]
+        if not isinstance(v, str):
+            raise self.error(key, f"expected a string, but got {v!r}")
+        if choices is not None and v not in choices:
+            raise self.error(key, f"expected one of {', '.join(choices)}, but got {v!r}")
+        return v
+
+    def flag(self, key: str, default: bool) -> bool:
+        self.used.add(key)
+        v = self.data.get(key, default)
+        if not isinstance(v, bool):
+            raise self.error(key, f"expected true or false, but got {v!r}")
+        return v
+
+    def vector(self, key: str, default: tuple[float, float, float]) -> tuple[float, float, float]:
+        self.used.add(key)
+        v = self.data.get(key, list(default))
+        if not (
+            isinstance(v, list)
+            and len(v) == 3
+            and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
+        ):
+            raise self.error(key, f"expected three numbers [x, y, z], but got {v!r}")
+        return (float(v[0]), float(v[1]), float(v[2]))
+
+    def table(self, key: str) -> _Table:
+        self.used.add(key)
+        return _Table(self.data.get(key, {}), self._key(key), self.source)
+
+    def tables(self, key: str) -> list[_Table]:
+        self.used.add(key)
+        items = self.data.get(key, [])
+        if not isinstance(items, list):
+            raise self.error(key, f"expected an array of tables ([[{self._key(key)}]]), but got {items!r}")
+        return [_Table(item, f"{self._key(key)}[{i}]", self.source) for i, item in enumerate(items)]
+
+    def angle_rad(self, stem: str, default: float | None = None) -> float:
+        """``stem_deg`` or ``stem_rad`` (exactly one), in radians."""
+        has_deg, has_rad = self.has(f"{stem}_deg"), self.has(f"{stem}_rad")
+        if has_deg and has_rad:
+            raise self.error(f"{stem}_deg", f"give {stem}_deg or {stem}_rad, not both")
+        if has_deg:
+            return math.radians(self.number(f"{stem}_deg"))
+        if has_rad or default is None:
+            return self.number(f"{stem}_rad", default)
+        return default
+
+    def done(self) -> None:
+        unknown = sorted(set(self.data) - self.used)
+        if unknown:
+            raise self.error(unknown[0], f"unknown key (expected one of {', '.join(sorted(self.used))})")
+
+
+GIMBALS = ("inner", "middle", "outer")
+
+
+def _sine(t: _Table, axes: tuple[str, ...] = AXES, amplitude_key: str | None = None) -> SineTerm:
+    """A sine term: an axis angle (``amplitude_deg`` or ``amplitude_rad``), or with ``amplitude_key`` another
+    quantity whose unit that key names."""
+    axis = t.text("axis", choices=axes)
+    term = SineTerm(
+        axis=axes.index(axis),
+        amplitude_rad=t.angle_rad("amplitude") if amplitude_key is None else t.number(amplitude_key),
+        period_s=t.number("period_s", positive=True),
+        phase_rad=t.angle_rad("phase", 0.0),
+        start_s=t.number("start_s", 0.0, lo=0.0),
+        end_s=t.number("end_s", math.inf),
+        clock=t.text("clock", "pattern", choices=("pattern", "mission")),
+    )
+    if term.end_s <= term.start_s:
+        raise t.error("end_s", f"expected end_s > start_s = {term.start_s:g}, but got {term.end_s:g}")
+    t.done()
+    return term
+
+
+NAV_AXES = ("north", "east", "down")
+
+
+def _sensor(t: _Table, base: SensorErrors) -> SensorErrors:
+    s = SensorErrors(
+        bias_deg_h=t.number("bias_deg_h", base.bias_deg_h),
+        bias_drift_deg_h_h=t.number("bias_drift_deg_h_h", base.bias_drift_deg_h_h),
+        scale_factor=t.number("scale_factor", base.scale_factor, positive=True),
+        asymmetry=t.number("asymmetry", base.asymmetry, lo=-1.0, hi=1.0),
+        nonlinearity=t.number("nonlinearity", base.nonlinearity, lo=-1.0, hi=1.0),
+        full_scale_deg_s=t.number("full_scale_deg_s", base.full_scale_deg_s, positive=True),
+        hysteresis_deg_s=t.number("hysteresis_deg_s", base.hysteresis_deg_s, lo=0.0),
+        cross_axis=t.vector("cross_axis", base.cross_axis),
+        g_sensitivity_deg_h_g=t.vector("g_sensitivity_deg_h_g", base.g_sensitivity_deg_h_g),
+        arw_deg_rt_h=t.number("arw_deg_rt_h", base.arw_deg_rt_h, lo=0.0),
+    )
+    t.done()
+    return s
+
+
+def _sensor_model(t: _Table) -> SensorModel:
+    base = _sensor(t.table("all"), SensorErrors())
+    axes = tuple(_sensor(t.table(a), base) for a in AXES)
+    vt = t.table("vibration")
+    pair = vt.text("axes", "xy", choices=("xy", "yz", "xz"))
+    vibration = Vibration(
+        amplitude_deg=vt.number("amplitude_deg", 0.0, lo=0.0),
+        frequency_hz=vt.number("frequency_hz", 0.0, lo=0.0),
+        axes=(AXES.index(pair[0]), AXES.index(pair[1])),
+    )
+    vt.done()
+    seed = t.number("seed", 0.0, lo=0.0)
+    t.done()
+    return SensorModel(axes=(axes[0], axes[1], axes[2]), vibration=vibration, seed=int(seed))
+
+
+def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = None) -> Scenario:
+    """Validate a decoded TOML document; errors name ``source``."""
+    top = _Table(data, "", source)
+    name = top.text("name")
+    description = top.text("description", "")
+
+    mission = top.table("mission")
+    duration_s = mission.number("duration_s", positive=True)
+    sample_period_s = mission.number("sample_period_s", 0.01, lo=1e-4, hi=1.0)
+    latitude_deg = mission.number("latitude_deg", 45.0, lo=-90.0, hi=90.0)
+    mission.done()
+
+    initial = top.table("initial")
+    heading_deg = initial.number("heading_deg", 0.0, lo=0.0, hi=360.0)
+    pitch_deg = initial.number("pitch_deg", 0.0, lo=-90.0, hi=90.0)
+    roll_deg = initial.number("roll_deg", 0.0, lo=-180.0, hi=180.0)
+    initial.done()
+
+    align = top.table("align")
+    align_s = align.number("duration_s", 1.0, lo=0.0)
+    bias_estimation = align.text("bias_estimation", "none", choices=BIAS_ESTIMATIONS)
+    align.done()
+
+    unit = top.table("unit")
+    algorithm = unit.text("algorithm", "second_order", choices=ALGORITHMS)
+    arithmetic = unit.text("arithmetic", "double", choices=ARITHMETICS)
+    lsb_deg = unit.number("lsb_deg", 0.06, positive=True, hi=1.6777215)
+    rounding = unit.text("rounding", "nearest", choices=ROUNDINGS)
+    orthonormalize = unit.flag("orthonormalize", False)
+    divider = unit.number("update_divider", 1, lo=1, hi=8)
+    if divider != int(divider):
+        raise unit.error("update_divider", f"expected a whole number of samples 1..8, but got {divider:g}")
+    unit.done()
+
+    motion = top.table("motion")
+    pattern_s = motion.number("pattern_s", math.inf, positive=True)
+    terms = tuple(_sine(t) for t in motion.tables("sine"))
+    gimbal = tuple(_sine(t, GIMBALS) for t in motion.tables("gimbal"))
+    # vehicle acceleration along NAV axes: amplitude_m_s2 sin(2 pi tau / period_s + phase)
+    accel = tuple(_sine(t, NAV_AXES, "amplitude_m_s2") for t in motion.tables("accel"))
+    if gimbal and terms:
+        raise motion.error("gimbal", "give body-axis sine terms or rate-table gimbal angles, not both")
+    for i, g in enumerate(gimbal):
+        for edge in (g.start_s, g.end_s):
+            if not math.isfinite(edge) or (edge == 0 and not g.phase_rad):
+                continue
+            value_deg = math.degrees(g.amplitude_rad * math.sin(2 * math.pi * edge / g.period_s + g.phase_rad))
+            if abs(value_deg) > 1e-7:
+                raise ScenarioError(
+                    f"{source}: motion.gimbal[{i}]: a gimbal angle cannot jump: expected the sine to be 0 at "
+                    f"{edge:g} s (the window edge), but it is {value_deg:.6g} deg"
+                )
+    quantize = None
+    if motion.has("quantized"):
+        q = motion.table("quantized")
+        quantize = Quantize(
+            interval_s=q.number("interval_s", positive=True, hi=1.0), min_step_rad=q.angle_rad("min_step", 0.0)
+        )
+        q.done()
+        if abs(quantize.interval_s - sample_period_s) > 1e-12:
+            raise q.error(
+                "interval_s",
+                f"expected mission.sample_period_s = {sample_period_s:g} (the unit samples "
+                f"at the quantizing interval), but got {quantize.interval_s:g}",
+            )
+    motion.done()
+    stops = []
+    for t in top.tables("stop"):
+        stops.append(Stop(start_s=t.number("start_s", lo=0.0), duration_s=t.number("duration_s", positive=True)))
+        t.done()
+    stops.sort(key=lambda st: st.start_s)
+    for a, b in itertools.pairwise(stops):
+        if b.start_s < a.start_s + a.duration_s:
+            raise ScenarioError(f"{source}: stop: the stop at {b.start_s:g} s overlaps the one at {a.start_s:g} s")
+    for i, term in enumerate(terms):
+        if term.clock == "pattern" and math.isfinite(term.end_s) and term.end_s > pattern_s:
+            raise ScenarioError(
+                f"{source}: motion.sine[{i}].end_s: expected at most motion.pattern_s = {pattern_s:g}, "
+                f"but got {term.end_s:g}"
+            )
+
+    sensors = _sensor_model(top.table("sensor"))
+
+    ft = top.table("faults")
+    events = []
+    for t in ft.tables("event"):
+        events.append(
+            FaultEvent(
+                kind=t.text("kind", choices=FAULT_KINDS),
+                at_s=t.number("at_s", lo=0.0),
+                count=int(t.number("count", 1, lo=1)),
+                delay_s=t.number("delay_s", 0.05, lo=0.0),
+            )
+        )
+        t.done()
+    faults = FaultPlan(
+        drop_rate=ft.number("drop_rate", 0.0, lo=0.0, hi=0.5),
+        seed=int(ft.number("seed", 0, lo=0)),
+        events=tuple(events),
+    )
+    ft.done()
+
+    lim = top.table("limits")
+    limits = Limits(
+        max_heading_error_deg=lim.number("max_heading_error_deg", 0.1, positive=True),
+        max_tilt_error_deg=lim.number("max_tilt_error_deg", 0.1, positive=True),
+        max_latency_ms=lim.number("max_latency_ms", 100.0, positive=True),
+        max_drift_deg_h=lim.number("max_drift_deg_h", math.inf, positive=True),
+        abort_heading_error_deg=lim.number("abort_heading_error_deg", math.inf, positive=True),
+    )
+    lim.done()
+    top.done()
+
+    timed = [("mission.duration_s", duration_s), ("align.duration_s", align_s)]
+    timed += [("stop.start_s", st.start_s) for st in stops] + [("stop.duration_s", st.duration_s) for st in stops]
+    for key, value in timed:
+        if abs(value / sample_period_s - round(value / sample_period_s)) > 1e-6:
+            raise ScenarioError(
+                f"{source}: {key}: expected a whole number of samples of {sample_period_s:g} s, but got {value:g}"
+            )
+
+    return Scenario(
+        name=name,
+        path=path,
+        description=description,
+        duration_s=duration_s,
+        sample_period_s=sample_period_s,
+        latitude_deg=latitude_deg,
+        heading_deg=heading_deg,
+        pitch_deg=pitch_deg,
+        roll_deg=roll_deg,
+        align_s=align_s,
+        bias_estimation=bias_estimation,
+        algorithm=algorithm,
+        arithmetic=arithmetic,
+        lsb_deg=lsb_deg,
+        rounding=rounding,
+        orthonormalize=orthonormalize,
+        update_divider=int(divider),
+        pattern_s=pattern_s,
+        terms=terms,
+        sensors=sensors,
+        limits=limits,
+        stops=tuple(stops),
+        quantize=quantize,
+        faults=faults,
+        gimbal=gimbal,
+        accel=accel,
+    )
+
+
+def with_duration(scn: Scenario, duration_s: float) -> Scenario:
+    """The scenario with another motion duration (checked like the file's)."""
+    n = duration_s / scn.sample_period_s
+    if not duration_s > 0 or abs(n - round(n)) > 1e-6:
+        raise ScenarioError(
+            f"{scn.path or scn.name}: duration {duration_s:g} s: expected a positive whole number of "
+            f"{scn.sample_period_s:g} s samples"
+        )
+    return dataclasses.replace(scn, duration_s=duration_s)
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def variants(path: str | Path) -> list[str]:
+    """Names of the variants a scenario file defines (its ``[variant.NAME]`` tables)."""
+    data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    v = data.get("variant", {})
+    return sorted(v) if isinstance(v, dict) else []
+
+
+def with_limits(scn: Scenario, overrides: list[str]) -> Scenario:
+    """The scenario with some pass criteria changed: ``NAME=VALUE`` items naming fields of [limits]."""
+    values = {}
+    names = [f.name for f in dataclasses.fields(Limits)]
+    for item in overrides:
+        name, _, value = item.partition("=")
+        if name not in names:
+            raise ScenarioError(f"--limit {item}: expected NAME=VALUE with NAME one of {', '.join(names)}")
+        try:
+            values[name] = float(value)
+        except ValueError:
+            raise ScenarioError(f"--limit {item}: expected a number after '=', but got {value!r}") from None
+    return dataclasses.replace(scn, limits=dataclasses.replace(scn.limits, **values)) if values else scn
+
+
+def load(path: str | Path, variant: str | None = None) -> Scenario:
+    """Read and validate a scenario file, or one of its variants: ``[variant.NAME]`` tables
+    override the base document key by key (``path.toml:NAME`` names one too)."""
+    text_path = str(path)
+    if variant is None and ":" in Path(text_path).name:
+        text_path, _, variant = text_path.rpartition(":")
+    p = Path(text_path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ScenarioError(f"{p}: cannot read: {exc.strerror}") from exc
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{p}: not valid TOML: {exc}") from exc
+    table = data.pop("variant", {})
+    if not isinstance(table, dict):
+        raise ScenarioError(f"{p}: variant: expected tables [variant.NAME]")
+    source = str(p)
+    if variant:
+        if variant not in table:
+            raise ScenarioError(f"{p}: no variant {variant!r} (it has: {', '.join(sorted(table)) or 'none'})")
+        data = _merge(data, table[variant])
+        source = f"{p} variant {variant}"
+    scn = parse(data, source, p)
+    return dataclasses.replace(scn, variant=variant or "")

@@ -1,0 +1,177 @@
+"""Rerun: one recording per run, constant entity paths, and a blueprint like the report's figures.
+
+Entity paths (degrees unless named otherwise; timeline ``sim_time`` is
+scenario time in seconds):
+
+    heading/truth  heading/unit       heading_error
+    tilt/truth     tilt/unit          tilt_error
+    health/det_minus_one              bus/latency_ms  bus/unit/<counter>
+    world/truth/vehicle  world/unit/vehicle   (3D attitude, NAV = north, east, down)
+    events                            (text log)
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from bench.judge.monitor import Monitor
+from bench.judge.summary import RunSummary
+from bench.stimulus import truth
+from bench.units import FloatArray
+
+APP_ID = "heading_bench"
+TIMELINE = "sim_time"
+TRUTH_COLOR = (40, 120, 220)
+UNIT_COLOR = (230, 110, 30)
+ATTITUDE_EVERY = 5  # samples between 3D attitude updates
+
+
+def blueprint() -> rrb.Blueprint:
+    def series(name: str, origin: str) -> rrb.TimeSeriesView:
+        return rrb.TimeSeriesView(name=name, origin=origin)
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(series("Heading (deg)", "/heading"), series("Heading error (deg)", "/heading_error")),
+            rrb.Vertical(series("Tilt (deg)", "/tilt"), series("Tilt error (deg)", "/tilt_error")),
+            rrb.Vertical(
+                rrb.Spatial3DView(name="Attitude: truth (blue), unit (orange)", origin="/world"),
+                rrb.Tabs(
+                    series("Reply latency (ms)", "/bus/latency_ms"),
+                    series("Unit counters", "/bus/unit"),
+                    series("det(C) - 1", "/health"),
+                ),
+                rrb.TextLogView(name="Events", origin="/events"),
+            ),
+            column_shares=[2, 2, 2],
+        ),
+        collapse_panels=True,
+    )
+
+
+def euler_to_mat(heading_deg: FloatArray, pitch_deg: FloatArray, roll_deg: FloatArray) -> FloatArray:
+    """C = Rz(heading) Ry(pitch) Rx(roll) of angles in deg, (n, 3, 3)."""
+    return truth.euler_matrix(np.radians(heading_deg), np.radians(pitch_deg), np.radians(roll_deg))
+
+
+class Recorder:
+    """Logs a run into ``rec``; call :meth:`log_samples` as samples complete, :meth:`finish` at the end."""
+
+    def __init__(self, rec: rr.RecordingStream) -> None:
+        self.rec = rec
+        self._done = 0  # samples [0, _done) are logged
+        self._events_logged = 0
+        self._faults_logged = 0
+        rec.send_blueprint(blueprint())
+        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_DOWN, static=True)
+        for who, color, y in (("truth", TRUTH_COLOR, 0.0), ("unit", UNIT_COLOR, 3.0)):
+            rec.log(f"world/{who}", rr.Transform3D(translation=[0.0, y, 0.0]), static=True)
+            rec.log(f"world/{who}/vehicle", rr.Boxes3D(half_sizes=[[2.0, 1.0, 0.5]], colors=[color]), static=True)
+            rec.log(
+                f"world/{who}/vehicle/nose",
+                rr.Arrows3D(vectors=[[3.0, 0.0, 0.0]], colors=[color]),
+                static=True,
+            )
+        for path, color, name in (
+            ("heading/truth", TRUTH_COLOR, "truth"),
+            ("heading/unit", UNIT_COLOR, "unit"),
+            ("tilt/truth", TRUTH_COLOR, "truth"),
+            ("tilt/unit", UNIT_COLOR, "unit"),
+            ("heading_error", UNIT_COLOR, "heading error"),
+            ("tilt_error", UNIT_COLOR, "tilt error"),
+        ):
+            rec.log(path, rr.SeriesLines(colors=[color], names=[name]), static=True)
+
+    def _scalars(self, path: str, t_s: FloatArray, values: FloatArray) -> None:
+        ok = np.isfinite(values)
+        if ok.any():
+            rr.send_columns(
+                path,
+                indexes=[rr.TimeColumn(TIMELINE, duration=t_s[ok])],
+                columns=rr.Scalars.columns(scalars=values[ok]),
+                recording=self.rec,
+            )
+
+    def log_samples(self, monitor: Monitor, upto: int) -> None:
+        """Log samples [done, upto) of ``monitor`` (only those with a reply, for the unit)."""
+        k0, k1 = self._done, min(upto, monitor.stim.n + 1)
+        if k1 <= k0:
+            return
+        e = monitor.errors(k0, k1)
+        t = e["t_s"]
+        self._scalars("heading/truth", t, e["truth_heading_deg"])
+        self._scalars("heading/unit", t, e["unit_heading_deg"])
+        self._scalars("heading_error", t, e["heading_error_deg"])
+        self._scalars("tilt/truth", t, e["truth_tilt_deg"])
+        self._scalars("tilt/unit", t, e["unit_tilt_deg"])
+        self._scalars("tilt_error", t, e["tilt_error_deg"])
+        self._scalars("bus/latency_ms", t, e["latency_ms"])
+
+        sel = np.arange(k0, k1)
+        sel = sel[sel % ATTITUDE_EVERY == 0]
+        if sel.size:
+            ts = monitor.stim.truth.t_s[sel]
+            rr.send_columns(
+                "world/truth/vehicle",
+                indexes=[rr.TimeColumn(TIMELINE, duration=ts)],
+                columns=rr.Transform3D.columns(mat3x3=monitor.stim.truth.mat_nb[sel].reshape(-1, 9)),
+                recording=self.rec,
+            )
+            h, p, r = (a[sel] for a in monitor.angles_deg())
+            ok = np.isfinite(h) & np.isfinite(p)
+            if ok.any():
+                rr.send_columns(
+                    "world/unit/vehicle",
+                    indexes=[rr.TimeColumn(TIMELINE, duration=ts[ok])],
+                    columns=rr.Transform3D.columns(mat3x3=euler_to_mat(h[ok], p[ok], r[ok]).reshape(-1, 9)),
+                    recording=self.rec,
+                )
+        self._done = k1
+        self.log_unit_report(monitor, float(t[-1]))
+
+    def log_unit_report(self, monitor: Monitor, t_s: float) -> None:
+        self.rec.set_time(TIMELINE, duration=t_s)
+        u = monitor.unit
+        if np.isfinite(u.det_minus_one):
+            self.rec.log("health/det_minus_one", rr.Scalars(u.det_minus_one))
+        for name, value in u.counters.items():
+            self.rec.log(f"bus/unit/{name}", rr.Scalars(float(value)))
+        for _, text in monitor.events[self._events_logged :]:
+            self.rec.log("events", rr.TextLog(text))
+        self._events_logged = len(monitor.events)
+        for k, text in monitor.faults[self._faults_logged :]:
+            self.rec.set_time(TIMELINE, duration=float(monitor.stim.truth.t_s[k]))
+            self.rec.log("events", rr.TextLog(f"bench fault: {text}", level=rr.TextLogLevel.WARN))
+        self._faults_logged = len(monitor.faults)
+
+    def finish(self, monitor: Monitor, summary: RunSummary, text: str) -> None:
+        self.log_samples(monitor, monitor.stim.n + 1)
+        t_end = float(monitor.stim.truth.t_s[-1])
+        self.log_unit_report(monitor, t_end)
+        level = rr.TextLogLevel.INFO if summary.verdict == "pass" else rr.TextLogLevel.ERROR
+        self.rec.log("events", rr.TextLog(text, level=level))
+        self.rec.flush()
+
+
+def open_recording(
+    name: str, rrd_path: Path | None, *, spawn: bool = False, connect_url: str | None = None
+) -> rr.RecordingStream:
+    """A recording saved to ``rrd_path`` (if given) and streamed live to a spawned or running viewer."""
+    rec = rr.RecordingStream(APP_ID, recording_id=name)
+    sinks: list[Any] = []
+    if rrd_path is not None:
+        rrd_path.parent.mkdir(parents=True, exist_ok=True)
+        sinks.append(rr.FileSink(str(rrd_path)))
+    if spawn:
+        rr.spawn(connect=False)
+        sinks.append(rr.GrpcSink())
+    elif connect_url is not None:
+        sinks.append(rr.GrpcSink(connect_url) if connect_url else rr.GrpcSink())
+    if sinks:
+        rec.set_sinks(*sinks)
+    return rec

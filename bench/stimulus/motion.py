@@ -1,0 +1,115 @@
+"""Rate-table emulator: a scenario becomes body rates and their exact integrals.
+
+Frames: rates are of the body relative to NAV (north, east, down), in body
+axes X, Y, Z (forward, right, down), rad/s. Time ``t_s`` is scenario time:
+t = 0 starts ALIGN, the motion clock starts ``align_s`` later and stands still
+during the scenario's stops (so the motion resumes where it stopped).
+
+Each sine term of an axis angle, A sin(2 pi tau / P + phi) on its window
+[start, end) of the pattern, contributes its derivative to the rate; the
+integral of the rate is computed in closed form, so a term that does not
+return to zero at its window's end simply leaves its angle there.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+from bench.model.scenario import Scenario, SineTerm
+from bench.units import FloatArray
+
+
+def _clock(term: SineTerm, pattern_s: float, tm_s: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """(tau, number of whole patterns before tau) for motion time ``tm_s`` >= 0."""
+    if term.clock == "mission" or not math.isfinite(pattern_s):
+        return tm_s, np.zeros_like(tm_s)
+    reps = np.floor(tm_s / pattern_s)
+    return tm_s - reps * pattern_s, reps
+
+
+def _term_rate(term: SineTerm, pattern_s: float, tm_s: FloatArray) -> FloatArray:
+    tau, _ = _clock(term, pattern_s, tm_s)
+    w = 2.0 * math.pi / term.period_s
+    on = (tau >= term.start_s) & (tau < term.end_s) & (tm_s >= 0.0)
+    return np.where(on, term.amplitude_rad * w * np.cos(w * tau + term.phase_rad), 0.0)
+
+
+def _term_integral(term: SineTerm, pattern_s: float, tm_s: FloatArray) -> FloatArray:
+    """Integral of the term's rate from motion time 0 to ``tm_s``."""
+    w = 2.0 * math.pi / term.period_s
+    a, ph = term.amplitude_rad, term.phase_rad
+    tm = np.maximum(tm_s, 0.0)
+    tau, reps = _clock(term, pattern_s, tm)
+    s0 = math.sin(w * term.start_s + ph)
+    inside = a * (np.sin(w * np.clip(tau, term.start_s, term.end_s) + ph) - s0)
+    if not math.isfinite(term.end_s):
+        return np.asarray(inside, dtype=np.float64)
+    per_pattern = a * (math.sin(w * term.end_s + ph) - s0)
+    return np.asarray(reps * per_pattern + inside, dtype=np.float64)
+
+
+def motion_time_s(scn: Scenario, t_s: FloatArray) -> FloatArray:
+    """Motion clock at scenario times: starts after ALIGN, stands still during stops."""
+    tm = np.asarray(t_s, dtype=np.float64) - scn.align_s
+    out = tm.copy()
+    for stop in scn.stops:
+        out -= np.clip(tm - stop.start_s, 0.0, stop.duration_s)
+    return out
+
+
+def in_stop(scn: Scenario, t_s: FloatArray) -> npt.NDArray[np.bool_]:
+    tm = np.asarray(t_s, dtype=np.float64) - scn.align_s
+    stopped = np.zeros(tm.shape, dtype=bool)
+    for stop in scn.stops:
+        stopped |= (tm >= stop.start_s) & (tm < stop.start_s + stop.duration_s)
+    return stopped
+
+
+def sine_angle_rad(scn: Scenario, t_s: FloatArray) -> FloatArray:
+    """The axis angles as SPEC 5 defines them, sum of A sin(2 pi tau / P + phi) on each term's window, (n, 3).
+
+    This is what the report's quantized motion follows (its steps are these values minus the angle
+    already applied); it jumps where a term ends away from zero, which rate-defined motion cannot.
+    """
+    tm = motion_time_s(scn, t_s)
+    out = np.zeros((*tm.shape, 3))
+    for term in scn.terms:
+        tau, _ = _clock(term, scn.pattern_s, np.maximum(tm, 0.0))
+        w = 2.0 * math.pi / term.period_s
+        on = (tau >= term.start_s) & (tau < term.end_s) & (tm >= 0.0)
+        out[..., term.axis] += np.where(on, term.amplitude_rad * np.sin(w * tau + term.phase_rad), 0.0)
+    return out
+
+
+def body_rate_rad_s(scn: Scenario, t_s: FloatArray) -> FloatArray:
+    """Body rate relative to NAV at scenario times ``t_s`` (shape (n,)), shape (n, 3), rad/s."""
+    t = np.asarray(t_s, dtype=np.float64)
+    tm = motion_time_s(scn, t)
+    out = np.zeros((*t.shape, 3))
+    for term in scn.terms:
+        out[..., term.axis] += _term_rate(term, scn.pattern_s, tm)
+    if scn.stops:
+        out[in_stop(scn, t)] = 0.0
+    return out
+
+
+def body_angle_rad(scn: Scenario, t_s: FloatArray) -> FloatArray:
+    """Integral of :func:`body_rate_rad_s` from 0 to ``t_s``, shape (n, 3), rad (exact)."""
+    t = np.asarray(t_s, dtype=np.float64)
+    tm = motion_time_s(scn, t)
+    out = np.zeros((*t.shape, 3))
+    for term in scn.terms:
+        out[..., term.axis] += _term_integral(term, scn.pattern_s, tm)
+    return out
+
+
+G_M_S2 = 9.80665
+
+
+def accel_n_g(scn: Scenario, t_s: FloatArray) -> FloatArray:
+    """The vehicle's acceleration in NAV (north, east, down) at ``t_s``, in g (0 where none is given)."""
+    return sine_angle_rad(dataclasses.replace(scn, terms=scn.accel), t_s) / G_M_S2

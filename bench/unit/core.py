@@ -1,0 +1,223 @@
+"""The C core (``firmware_stub/hc_core.c``) in-process, through ctypes.
+
+The same library the unit's SocketCAN shell is built from, driven by numbers
+(:meth:`Core.run_counts`, for batches and studies) or by frames
+(:meth:`Core.handle_frame`, :meth:`Core.poll`). Angles in rad; time in us.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from bench.contract.names import BIAS_ESTIMATION, ENTRY_ITEM, MODE
+from bench.contract.unit_config import UnitConfig
+from bench.errors import UnitError
+from bench.model.scenario import Scenario
+from bench.paths import BUILD
+
+LIB_PATH = Path(os.environ.get("HC_CORE_LIB", BUILD / "libhc_core.so"))
+TX_MAX = 24  # HC_TX_MAX
+
+
+class _Config(ctypes.Structure):
+    _fields_ = [
+        ("sample_period_us", ctypes.c_uint32),
+        ("lsb_rad", ctypes.c_double),
+        ("algorithm", ctypes.c_uint8),
+        ("arithmetic", ctypes.c_uint8),
+        ("rounding", ctypes.c_uint8),
+        ("orthonormalize", ctypes.c_uint8),
+        ("update_divider", ctypes.c_uint8),
+    ]
+
+
+class _Attitude(ctypes.Structure):
+    _fields_ = [
+        ("heading_rad", ctypes.c_double),
+        ("pitch_rad", ctypes.c_double),
+        ("roll_rad", ctypes.c_double),
+        ("heading_bam", ctypes.c_uint32),
+        ("det_minus_one", ctypes.c_double),
+        ("ortho_error", ctypes.c_double),
+    ]
+
+
+class _Frame(ctypes.Structure):
+    _fields_ = [("id", ctypes.c_uint32), ("len", ctypes.c_uint8), ("data", ctypes.c_uint8 * 8)]
+
+
+_lib: ctypes.CDLL | None = None
+
+
+def library() -> ctypes.CDLL:
+    """Load ``build/libhc_core.so`` once (``make`` builds it); UnitError if it is missing."""
+    global _lib
+    if _lib is None:
+        if not LIB_PATH.exists():
+            raise UnitError(f"{LIB_PATH}: the C core is not built (run make)")
+        lib = ctypes.CDLL(str(LIB_PATH))
+        u8p, u16p, u32p, dp = (
+            ctypes.POINTER(t) for t in (ctypes.c_uint8, ctypes.c_uint16, ctypes.c_uint32, ctypes.c_double)
+        )
+        lib.hc_state_size.restype = ctypes.c_size_t
+        lib.hc_init.argtypes = [ctypes.c_void_p, ctypes.c_int64]
+        lib.hc_configure.argtypes = [ctypes.c_void_p, ctypes.POINTER(_Config)]
+        lib.hc_configure.restype = ctypes.c_bool
+        lib.hc_set_entry.argtypes = [ctypes.c_void_p, ctypes.c_uint8, ctypes.c_double]
+        lib.hc_set_entry.restype = ctypes.c_bool
+        lib.hc_command.argtypes = [ctypes.c_void_p, ctypes.c_uint8, ctypes.c_uint8]
+        lib.hc_command.restype = ctypes.c_bool
+        lib.hc_attitude.argtypes = [ctypes.c_void_p, ctypes.POINTER(_Attitude)]
+        lib.hc_run_counts.argtypes = [ctypes.c_void_p, ctypes.c_size_t, u16p, u8p, u32p, dp]
+        lib.hc_run_counts.restype = ctypes.c_size_t
+        lib.hc_handle_frame.argtypes = [
+            ctypes.c_void_p,
+            ctypes.c_int64,
+            ctypes.c_uint32,
+            u8p,
+            ctypes.c_size_t,
+            ctypes.POINTER(_Frame),
+            ctypes.c_size_t,
+        ]
+        lib.hc_handle_frame.restype = ctypes.c_size_t
+        lib.hc_poll.argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.POINTER(_Frame), ctypes.c_size_t]
+        lib.hc_poll.restype = ctypes.c_size_t
+        lib.hc_ingest_angles.argtypes = [ctypes.c_void_p, dp, ctypes.c_uint32]
+        lib.hc_ingest_angles.restype = ctypes.c_bool
+        lib.hc_run_angles.argtypes = [ctypes.c_void_p, ctypes.c_size_t, dp, dp]
+        lib.hc_run_angles.restype = ctypes.c_size_t
+        lib.hc_counter.argtypes = [ctypes.c_void_p, ctypes.c_uint8]
+        lib.hc_counter.restype = ctypes.c_uint32
+        _lib = lib
+    return _lib
+
+
+def _ptr(a: npt.NDArray[np.generic], ctype: type) -> ctypes._Pointer:  # type: ignore[type-arg]
+    return a.ctypes.data_as(ctypes.POINTER(ctype))
+
+
+class Core:
+    """One heading computer state, in-process."""
+
+    def __init__(self, now_us: int = 0) -> None:
+        self._lib = library()
+        self._state = ctypes.create_string_buffer(int(self._lib.hc_state_size()))
+        self._tx = (_Frame * TX_MAX)()
+        self._lib.hc_init(self._state, now_us)
+
+    # -- numbers
+    def configure(self, cfg: UnitConfig) -> bool:
+        """The configuration HC_CONFIG would carry (the LSB in steps of 1e-7 deg, as decoded by the unit)."""
+        return self.configure_raw(*cfg.core_args())
+
+    def configure_raw(
+        self,
+        sample_period_us: int,
+        lsb_rad: float,
+        algorithm: int,
+        arithmetic: int = 0,
+        rounding: int = 1,
+        orthonormalize: int = 0,
+        update_divider: int = 1,
+    ) -> bool:
+        """``hc_configure`` with the fields of ``hc_config_t`` as they are (test vectors)."""
+        cfg = _Config(sample_period_us, lsb_rad, algorithm, arithmetic, rounding, orthonormalize, update_divider)
+        return bool(self._lib.hc_configure(self._state, ctypes.byref(cfg)))
+
+    def set_entry(self, item: int, value_rad: float) -> bool:
+        return bool(self._lib.hc_set_entry(self._state, item, value_rad))
+
+    def command(self, mode: str, bias_estimation: str = "none") -> bool:
+        """A mode request by the DBC's names (``"NAVIGATE"``, ``"bias_and_rate"``: any case)."""
+        return bool(self._lib.hc_command(self._state, MODE.value(mode), BIAS_ESTIMATION.value(bias_estimation)))
+
+    def align(self, entry_deg: tuple[float, float, float, float], bias_estimation: str = "none") -> None:
+        """Enter latitude, pitch, roll, heading (deg) and command ALIGN; UnitError if refused."""
+        for item, deg in enumerate(entry_deg):
+            if not self.set_entry(item, math.radians(deg)):
+                raise UnitError(f"the core refused alignment entry {ENTRY_ITEM.name(item)} = {deg} deg")
+        if not self.command("ALIGN", bias_estimation):
+            raise UnitError("the core refused ALIGN")
+
+    def attitude(self) -> dict[str, float]:
+        a = _Attitude()
+        self._lib.hc_attitude(self._state, ctypes.byref(a))
+        return {
+            name: float(getattr(a, name))
+            for name in ("heading_rad", "pitch_rad", "roll_rad", "heading_bam", "det_minus_one", "ortho_error")
+        }
+
+    def ingest_angles(self, dtheta_rad: npt.NDArray[np.float64], gap: int = 1) -> bool:
+        """One sample of exact sensed increments (rad, body axes); NAVIGATE only."""
+        d = np.ascontiguousarray(dtheta_rad, dtype=np.float64)
+        return bool(self._lib.hc_ingest_angles(self._state, _ptr(d, ctypes.c_double), gap))
+
+    def run_angles(self, dtheta_rad: npt.NDArray[np.float64], with_matrices: bool = True) -> npt.NDArray[np.float64]:
+        """Feed exact increments (n, 3) one sample each; returns the matrices after each, (n, 3, 3)
+        (an empty array without ``with_matrices``, for timing the update alone)."""
+        d = np.ascontiguousarray(dtheta_rad, dtype=np.float64)
+        n = d.shape[0]
+        mats = np.empty((n, 3, 3) if with_matrices else (0, 3, 3), dtype=np.float64)
+        out = _ptr(mats, ctypes.c_double) if with_matrices else None
+        done = self._lib.hc_run_angles(self._state, n, _ptr(d, ctypes.c_double), out)
+        if done != n:
+            raise UnitError(f"the core took {done} of {n} increments (not in NAVIGATE?)")
+        return mats
+
+    def counter(self, counter_id: int) -> int:
+        return int(self._lib.hc_counter(self._state, counter_id))
+
+    def run_counts(
+        self, counts: npt.NDArray[np.integer], seq: npt.NDArray[np.integer], with_matrices: bool = False
+    ) -> tuple[int, npt.NDArray[np.uint32], npt.NDArray[np.float64] | None]:
+        """Feed n samples (counts (n, 3) wrapped to 16 bits, seq (n,)); returns (accepted, heading_bam, mats)."""
+        c = np.ascontiguousarray(np.mod(np.asarray(counts, dtype=np.int64), 1 << 16), dtype=np.uint16)
+        s = np.ascontiguousarray(np.mod(np.asarray(seq, dtype=np.int64), 256), dtype=np.uint8)
+        n = c.shape[0]
+        heading = np.empty(n, dtype=np.uint32)
+        mats = np.empty((n, 3, 3), dtype=np.float64) if with_matrices else None
+        accepted = self._lib.hc_run_counts(
+            self._state,
+            n,
+            _ptr(c, ctypes.c_uint16),
+            _ptr(s, ctypes.c_uint8),
+            _ptr(heading, ctypes.c_uint32),
+            _ptr(mats, ctypes.c_double) if mats is not None else None,
+        )
+        return int(accepted), heading, mats
+
+    # -- frames
+    def _frames(self, n: int) -> list[tuple[int, bytes]]:
+        return [(int(f.id), bytes(f.data[: f.len])) for f in self._tx[:n]]
+
+    def handle_frame(self, now_us: int, frame_id: int, data: bytes) -> list[tuple[int, bytes]]:
+        buf = (ctypes.c_uint8 * max(1, len(data))).from_buffer_copy(data.ljust(1, b"\0"))
+        n = self._lib.hc_handle_frame(self._state, now_us, frame_id, buf, len(data), self._tx, TX_MAX)
+        return self._frames(int(n))
+
+    def poll(self, now_us: int) -> list[tuple[int, bytes]]:
+        return self._frames(int(self._lib.hc_poll(self._state, now_us, self._tx, TX_MAX)))
+
+
+def setup_for(core: Core, scn: Scenario) -> None:
+    """Configure, enter the alignment and command ALIGN as the scenario says (numeric API)."""
+    if not core.configure(scn.unit_config):
+        raise UnitError(f"{scn.name}: the core refused the configuration {scn.algorithm}/{scn.arithmetic}")
+    core.align((scn.latitude_deg, scn.pitch_deg, scn.roll_deg, scn.heading_deg), scn.bias_estimation)
+
+
+def navigating(cfg: UnitConfig, latitude_deg: float) -> Core:
+    """A core configured, aligned level and north at ``latitude_deg``, and in NAVIGATE (exact increments)."""
+    c = Core()
+    if not c.configure(cfg):
+        raise UnitError(f"the core refused the configuration {cfg}")
+    c.align((latitude_deg, 0.0, 0.0, 0.0))
+    if not c.command("NAVIGATE"):
+        raise UnitError("the core refused NAVIGATE")
+    return c
