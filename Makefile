@@ -23,9 +23,13 @@ WARN := -std=c11 -Wall -Wextra -Werror -pedantic -Wconversion -Wsign-conversion 
 GENWARN := -std=c11 -Wall -Wextra -Wpedantic -Werror
 OPT := -O2 -g
 SAN := -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all
-INC := -Ifirmware_stub -I$(GEN)
-CORE_SRC := firmware_stub/hc_core.c firmware_stub/hc_attitude.c
-CORE_HDR := firmware_stub/hc_core.h firmware_stub/hc_attitude.h firmware_stub/hc_att_real.inc firmware_stub/hc_fixed.h $(GEN)/hc_can.h
+FW := firmware_stub
+INC := -I$(FW)/include -I$(FW)/src -I$(GEN)
+SHELL_INC := -I$(FW)/include -I$(GEN)
+CORE_SRC := $(FW)/src/hc_core.c $(FW)/src/hc_frames.c $(FW)/src/hc_attitude.c
+CORE_HDR := $(FW)/include/hc_core.h $(wildcard $(FW)/src/*.h) $(FW)/src/hc_att_real.inc $(GEN)/hc_can.h
+# clang's UBSan, with what gcc's lacks (float-cast-overflow): the tests and the fuzzer run under it
+CLANG_UB := -fsanitize=undefined,float-cast-overflow,integer-divide-by-zero -fno-sanitize-recover=all
 
 .PHONY: all gen run test test-c test-py test-vcan lint bench deps vcan vectors clean fuzz fuzz-short
 
@@ -72,23 +76,33 @@ $(GEN)/hc_can.c $(GEN)/hc_can.h: $(DBC) $(VENV)/.stamp
 $(BUILD)/hc_can.o: $(GEN)/hc_can.c $(GEN)/hc_can.h
 	$(CC) $(GENWARN) $(OPT) -fPIC -c -o $@ $<
 
-$(BUILD)/hc_unit: firmware_stub/main.c $(CORE_SRC) $(CORE_HDR) $(BUILD)/hc_can.o
-	$(CC) $(WARN) $(OPT) $(INC) -o $@ firmware_stub/main.c $(CORE_SRC) $(BUILD)/hc_can.o -lm
+$(BUILD)/libhc_core.a: $(CORE_SRC) $(CORE_HDR)
+	mkdir -p $(BUILD)/core
+	for f in $(CORE_SRC); do $(CC) $(WARN) $(OPT) $(INC) -c -o $(BUILD)/core/$$(basename $$f .c).o $$f || exit 1; done
+	ar rcs $@ $(BUILD)/core/*.o
+
+# the shell sees only the public header: the state is opaque to it
+$(BUILD)/hc_unit: $(FW)/shell/main.c $(FW)/include/hc_core.h $(BUILD)/libhc_core.a $(BUILD)/hc_can.o
+	$(CC) $(WARN) $(OPT) $(SHELL_INC) -o $@ $(FW)/shell/main.c $(BUILD)/libhc_core.a $(BUILD)/hc_can.o -lm
 
 $(BUILD)/libhc_core.so: $(CORE_SRC) $(CORE_HDR) $(BUILD)/hc_can.o
 	$(CC) $(WARN) $(OPT) $(INC) -fPIC -shared -o $@ $(CORE_SRC) $(BUILD)/hc_can.o -lm
 
-$(BUILD)/test_hc_core: firmware_stub/test_hc_core.c $(CORE_SRC) $(CORE_HDR) $(GEN)/hc_can.c
-	$(CC) $(WARN) $(OPT) $(INC) -o $@ firmware_stub/test_hc_core.c $(CORE_SRC) $(GEN)/hc_can.c -lm
+TEST_SRC := $(FW)/test/test_hc_core.c
+$(BUILD)/test_hc_core: $(TEST_SRC) $(CORE_SRC) $(CORE_HDR) $(GEN)/hc_can.c
+	$(CC) $(WARN) $(OPT) $(INC) -o $@ $(TEST_SRC) $(CORE_SRC) $(GEN)/hc_can.c -lm
 
-$(BUILD)/test_hc_core_san: firmware_stub/test_hc_core.c $(CORE_SRC) $(CORE_HDR) $(GEN)/hc_can.c
-	$(CC) $(WARN) -O1 -g $(SAN) $(INC) -o $@ firmware_stub/test_hc_core.c $(CORE_SRC) $(GEN)/hc_can.c -lm
+$(BUILD)/test_hc_core_san: $(TEST_SRC) $(CORE_SRC) $(CORE_HDR) $(GEN)/hc_can.c
+	$(CC) $(WARN) -O1 -g $(SAN) $(INC) -o $@ $(TEST_SRC) $(CORE_SRC) $(GEN)/hc_can.c -lm
+
+$(BUILD)/test_hc_core_clang_ub: $(TEST_SRC) $(CORE_SRC) $(CORE_HDR) $(GEN)/hc_can.c | deps
+	clang $(WARN) -O1 -g $(CLANG_UB) $(INC) -o $@ $(TEST_SRC) $(CORE_SRC) $(GEN)/hc_can.c -lm
 
 # libFuzzer on the core's frame entry point and the generated decoders (clang, ASan, UBSan)
 FUZZ_RUNS ?= 10000000
-FUZZ_FLAGS := -g -O1 -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all
-$(BUILD)/fuzz_hc_frame: firmware_stub/fuzz_hc_frame.c $(CORE_SRC) $(CORE_HDR) $(GEN)/hc_can.c | deps
-	clang $(WARN) -Wno-unused-command-line-argument $(FUZZ_FLAGS) $(INC) -o $@ firmware_stub/fuzz_hc_frame.c \
+FUZZ_FLAGS := -g -O1 -fsanitize=fuzzer,address,undefined,float-cast-overflow -fno-sanitize-recover=all
+$(BUILD)/fuzz_hc_frame: $(FW)/fuzz/fuzz_hc_frame.c $(CORE_SRC) $(CORE_HDR) $(GEN)/hc_can.c | deps
+	clang $(WARN) -Wno-unused-command-line-argument $(FUZZ_FLAGS) $(INC) -o $@ $(FW)/fuzz/fuzz_hc_frame.c \
 	  $(CORE_SRC) $(GEN)/hc_can.c -lm
 
 $(BUILD)/fuzz_corpus/.stamp: tests/vectors/frames.csv $(VENV)/.stamp
@@ -109,9 +123,10 @@ run: deps $(VENV)/.stamp $(BUILD)/hc_unit
 # ---------------------------------------------------------------- tests
 test: test-c fuzz-short test-py lint test-vcan
 
-test-c: $(BUILD)/test_hc_core $(BUILD)/test_hc_core_san
+test-c: $(BUILD)/test_hc_core $(BUILD)/test_hc_core_san $(BUILD)/test_hc_core_clang_ub
 	$(BUILD)/test_hc_core tests/vectors
 	$(BUILD)/test_hc_core_san tests/vectors
+	$(BUILD)/test_hc_core_clang_ub tests/vectors
 
 test-py: $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/hc_unit
 	$(VPY) -m pytest -q -p no:cacheprovider -n auto --ignore=tests/test_hil_vcan.py
@@ -121,7 +136,7 @@ test-vcan: deps $(VENV)/.stamp $(BUILD)/hc_unit
 	scripts/with_vcan.sh $(CURDIR)/$(VPY) -m pytest -q -p no:cacheprovider tests/test_hil_vcan.py
 
 lint: deps $(VENV)/.stamp
-	clang-format --dry-run --Werror firmware_stub/*.c firmware_stub/*.h
+	clang-format --dry-run --Werror $(FW)/*/*.c $(FW)/*/*.h
 	$(VENV)/bin/ruff check bench tests
 	$(VENV)/bin/ruff format --check bench tests
 	$(VENV)/bin/mypy

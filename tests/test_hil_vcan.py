@@ -134,16 +134,16 @@ def test_operator_real_time_run_over_vcan_and_its_replay(tmp_path: Path) -> None
     live = json.loads(rrd.with_suffix(".json").read_text())
     print(
         "operate over vcan:",
-        live.verdict,
+        live["verdict"],
         "jitter ms",
-        live.send_jitter_ms,
+        live["send_jitter_ms"],
         "late",
-        live.late_sends,
+        live["late_sends"],
         "latency ms",
-        live.latency_ms,
+        live["latency_ms"],
     )
-    assert code == 0 and live.verdict == "pass", live.failures
-    assert live.frames_sent == live.replies == 3201
+    assert code == 0 and live["verdict"] == "pass", live["failures"]
+    assert live["frames_sent"] == live["replies"] == 3201
     assert cli.main(["replay", str(rrd.with_suffix(".log")), "--rrd", str(tmp_path / "replay.rrd")]) == 0
 
 
@@ -171,9 +171,9 @@ def test_unit_restart_over_vcan(tmp_path: Path) -> None:
         ]
     )
     s = json.loads(rrd.with_suffix(".json").read_text())
-    assert code == 1 and s.verdict == "fail"
-    assert "the unit restarted" in s.aborted, s.aborted
-    assert s.unit_left_in_idle is True
+    assert code == 1 and s["verdict"] == "fail"
+    assert "the unit restarted" in s["aborted"], s["aborted"]
+    assert s["unit_left_in_idle"] is True
     frames = list(can.LogReader(str(rrd.with_suffix(".log"))))
     assert any(m.is_rx and m.arbitration_id == 0x310 for m in frames)
     assert "bench fault: restart" in rrd.with_suffix(".asc").read_text()

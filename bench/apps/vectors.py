@@ -161,14 +161,29 @@ def load_scenario_vector(path: Path) -> tuple[dict[str, str], np.ndarray]:
 
 
 def fuzz_corpus(out_dir: Path) -> list[Path]:
-    """Seed inputs for build/fuzz_hc_frame: records (selector, length, ms, payload) of real frame sequences."""
+    """Seed inputs for build/fuzz_hc_frame: records (selector, length, ms, payload) of real frame sequences,
+    and one frame of every message the DBC defines (selector i, or i + 12, odd: the harness's frame i with
+    its CRC kept)."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    sel = {"HC_COMMAND": 0, "ALIGN_ENTRY": 1, "HC_CONFIG": 2, "INTEG_COUNTS": 3}
     db = dbc.load()
+    order = [m.name for m in sorted(db.messages, key=lambda m: m.frame_id)]
 
     def rec(name: str, values: dict[str, float], dt_ms: int = 10) -> bytes:
         data = dbc.encode(db.get_message_by_name(name), values)
-        return bytes([sel[name] * 2 if sel[name] % 2 == 0 else sel[name], len(data), dt_ms]) + data
+        i = order.index(name)
+        return bytes([i if i % 2 else i + len(order), len(data), dt_ms]) + data
+
+    def any_frame(name: str) -> bytes:
+        msg = db.get_message_by_name(name)
+        values: dict[str, float] = {}
+        for sig in msg.signals:
+            if sig.name == "CRC":
+                continue
+            lo = sig.minimum if sig.minimum is not None else 0.0
+            values[sig.name] = float(lo)
+        if msg.is_multiplexed():
+            values = {k: v for k, v in values.items() if k in ("ENTRY_ITEM", "LATITUDE", "ENTRY_COUNTER")}
+        return rec(name, values)
 
     align = b"".join(
         rec("ALIGN_ENTRY", {"ENTRY_ITEM": i, name: v, "ENTRY_COUNTER": i})
@@ -179,29 +194,31 @@ def fuzz_corpus(out_dir: Path) -> list[Path]:
         rec("INTEG_COUNTS", {"COUNT_X": 7 * k % 65536, "COUNT_Y": 65535 - k, "COUNT_Z": k, "SEQUENCE": k % 256})
         for k in range(40)
     )
+    config = {"SAMPLE_PERIOD": 10000, "INTEG_LSB": 0.06, "ROUNDING": 0, "ORTHONORMALIZE": 1, "UPDATE_DIVIDER": 4}
     seeds = {
         "navigate": align
         + rec("HC_COMMAND", {**cmd, "MODE_REQUEST": 1})
         + samples[:120]
         + rec("HC_COMMAND", {**cmd, "MODE_REQUEST": 2})
         + samples[120:],
-        "config": rec(
-            "HC_CONFIG",
-            {
-                "SAMPLE_PERIOD": 10000,
-                "INTEG_LSB": 0.06,
-                "ALGORITHM": 4,
-                "ARITHMETIC": 3,
-                "ROUNDING": 0,
-                "ORTHONORMALIZE": 1,
-                "UPDATE_DIVIDER": 4,
-            },
-        )
-        + align
+        "every_frame": b"".join(any_frame(name) for name in order),
+        # a silence of 2^40 us (12.7 days) in NAVIGATE: an empty raw frame whose time step is the far jump
+        "far_time": align
         + rec("HC_COMMAND", {**cmd, "MODE_REQUEST": 1})
         + rec("HC_COMMAND", {**cmd, "MODE_REQUEST": 2})
-        + samples,
+        + samples[:24]
+        + bytes([0xC0, 0, 255])
+        + samples[24:],
     }
+    for alg in range(6):
+        for arith in range(4):
+            seeds[f"config_{alg}_{arith}"] = (
+                rec("HC_CONFIG", {**config, "ALGORITHM": alg, "ARITHMETIC": arith})
+                + align
+                + rec("HC_COMMAND", {**cmd, "MODE_REQUEST": 1})
+                + rec("HC_COMMAND", {**cmd, "MODE_REQUEST": 2})
+                + samples
+            )
     paths = []
     for name, blob in seeds.items():
         path = out_dir / f"seed_{name}"

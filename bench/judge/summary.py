@@ -186,6 +186,10 @@ def summarize(
     )
     flagged = bool(np.any(monitor.flags & int(AttitudeFlags.NUMERIC_FAULT)))
     s.failures = judge(s, scn.limits, injected or {}, numeric_fault=flagged, unit_exited=facts.unit_exited)
+    if u.saturated:
+        s.failures.append(
+            f"the unit's fixed-point arithmetic saturated ({s.unit_counters.get('saturations', '?')} times)"
+        )
     s.verdict = "fail" if s.failures else "pass"
     return s
 

@@ -21,6 +21,7 @@ class UnitStatus:
     heartbeats: int = 0
     restarted: bool | None = None
     restarts: int = 0  # seen during the run: RESTARTED set again, or the uptime going back
+    saturated: bool = False  # a heartbeat said SATURATED (the fixed-point arithmetic clamped)
     uptime_ms: float = 0.0
     mode: int | None = None  # from HC_HEALTH / HC_HEARTBEAT
     mode_updates: int = 0
@@ -47,6 +48,9 @@ class UnitStatus:
             self.heartbeats += 1
             self.restarted = now_restarted
             self.uptime_ms = s["UPTIME"]
+            if s.get("SATURATED") and not self.saturated:
+                events.append("the unit's fixed-point arithmetic saturated")
+            self.saturated = self.saturated or bool(s.get("SATURATED"))
             events += self._set_mode(int(s["MODE"]))
         elif d.name == "HC_HEALTH":
             self.det_minus_one = s["DET_MINUS_ONE"]

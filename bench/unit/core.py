@@ -65,7 +65,17 @@ def library() -> ctypes.CDLL:
         u8p, u16p, u32p, dp = (
             ctypes.POINTER(t) for t in (ctypes.c_uint8, ctypes.c_uint16, ctypes.c_uint32, ctypes.c_double)
         )
+        for name, struct in (("hc_config_size", _Config), ("hc_attitude_size", _Attitude), ("hc_frame_size", _Frame)):
+            fn = getattr(lib, name)
+            fn.restype = ctypes.c_size_t
+            if fn() != ctypes.sizeof(struct):
+                raise UnitError(
+                    f"{LIB_PATH}: {name[:-5]}_t is {fn()} bytes in C but {ctypes.sizeof(struct)} here: "
+                    "bench/unit/core.py no longer matches firmware_stub/include/hc_core.h"
+                )
         lib.hc_state_size.restype = ctypes.c_size_t
+        lib.hc_counter_name.argtypes = [ctypes.c_uint8]
+        lib.hc_counter_name.restype = ctypes.c_char_p
         lib.hc_init.argtypes = [ctypes.c_void_p, ctypes.c_int64]
         lib.hc_configure.argtypes = [ctypes.c_void_p, ctypes.POINTER(_Config)]
         lib.hc_configure.restype = ctypes.c_bool
@@ -172,6 +182,11 @@ class Core:
 
     def counter(self, counter_id: int) -> int:
         return int(self._lib.hc_counter(self._state, counter_id))
+
+    @staticmethod
+    def counter_name(counter_id: int) -> str:
+        """The core's own name of a counter (the DBC's COUNTER_ID table, if the two agree)."""
+        return str(library().hc_counter_name(counter_id).decode())
 
     def run_counts(
         self, counts: npt.NDArray[np.integer], seq: npt.NDArray[np.integer], with_matrices: bool = False

@@ -11,7 +11,8 @@
 
 #include "hc_can.h"
 #include "hc_core.h"
-#include "hc_fixed.h"
+#include "hc_state.h"
+#include "hc_wrap.h"
 
 static int g_failures = 0;
 static int g_checks = 0;
@@ -510,6 +511,67 @@ static void test_periodic(void)
           s.counters[HC_CNT_TX_OVERFLOW]);
 }
 
+static void navigate_fixed32(hc_state_t *s, hc_us_t now_us)
+{
+    hc_init(s, now_us);
+    const hc_config_t cfg = {10000u, 0.06 * k_deg, HC_ALG_SECOND_ORDER, HC_ARITH_FIXED32, 1u, 0u, 1u};
+    CHECK(hc_configure(s, &cfg), "configure fixed32");
+    CHECK(hc_set_entry(s, 0u, 45.0 * k_deg) && hc_set_entry(s, 1u, 0.0) && hc_set_entry(s, 2u, 0.0) &&
+              hc_set_entry(s, 3u, 0.0),
+          "entry");
+    CHECK(hc_command(s, HC_MODE_ALIGN, HC_BIAS_EST_NONE) && hc_command(s, HC_MODE_NAVIGATE, HC_BIAS_EST_NONE),
+          "ALIGN, NAVIGATE");
+}
+
+/* The caller's time can be anything, and a silence of any length costs a bounded amount of work. */
+static void test_far_times_and_bounds(void)
+{
+    static hc_state_t s;
+    hc_frame_t tx[HC_TX_MAX];
+    const uint16_t c0[3] = {0u, 0u, 0u}, c1[3] = {10u, 0u, 0u};
+    navigate_fixed32(&s, 0);
+    CHECK(hc_ingest_counts_at(&s, 0, c0, 0u), "baseline");
+    /* an hour of silence at 10 ms: 360,000 samples, told from the clock, spread over at most 256 updates */
+    CHECK(hc_ingest_counts_at(&s, 3600000000LL, c1, 1u), "after an hour");
+    CHECK(s.counters[HC_CNT_GAPS_BOUNDED] == 1u, "the long gap is counted as bounded (%u)",
+          s.counters[HC_CNT_GAPS_BOUNDED]);
+    /* the gap that is 1 modulo 256 (the sequence distance) nearest 360,000: 1 + 256 x 1406 */
+    CHECK(s.counters[HC_CNT_SAMPLES_LOST] == 256u * 1406u, "lost samples told from the clock (%u)",
+          s.counters[HC_CNT_SAMPLES_LOST]);
+    /* times at the ends of the range: clamped, no overflow (the sanitizer builds check) */
+    const hc_us_t far[] = {INT64_MAX, INT64_MIN, -1, (hc_us_t)1 << 62, INT64_MAX - 1};
+    for (size_t i = 0; i < sizeof far / sizeof far[0]; i++) {
+        (void)hc_poll(&s, far[i], tx, HC_TX_MAX);
+        const hc_frame_t f = counts_frame((const long long[7]){0, 20, 0, 0, (long long)(2u + i), 0, 0});
+        (void)hc_handle_frame(&s, far[i], f.id, f.data, f.len, tx, HC_TX_MAX);
+    }
+    CHECK(s.counters[HC_CNT_SAMPLES_LOST] <= HC_MAX_GAP_SAMPLES * 3u, "a silence counts as at most %u samples",
+          HC_MAX_GAP_SAMPLES);
+    hc_attitude_t att;
+    hc_attitude(&s, &att);
+    CHECK(fabs(att.det_minus_one) < 1e-3, "the matrix survives (det - 1 = %g)", att.det_minus_one);
+    CHECK(strcmp(hc_counter_name(HC_CNT_GAPS_BOUNDED), "GAPS_BOUNDED") == 0 && strcmp(hc_counter_name(99u), "?") == 0,
+          "counter names");
+}
+
+/* Fixed point saturates on a 5 deg sample (beyond its +-2^-7 rad increment): counted, and flagged. */
+static void test_saturation_is_reported(void)
+{
+    static hc_state_t s;
+    hc_frame_t tx[HC_TX_MAX];
+    navigate_fixed32(&s, 0);
+    const uint16_t c0[3] = {0u, 0u, 0u}, c1[3] = {84u, 0u, 0u}; /* 5.04 deg in 10 ms: plausible, too big */
+    CHECK(hc_ingest_counts_at(&s, 0, c0, 0u) && hc_ingest_counts_at(&s, 10000, c1, 1u), "samples taken");
+    CHECK(s.counters[HC_CNT_SATURATIONS] >= 1u, "saturation counted (%u)", s.counters[HC_CNT_SATURATIONS]);
+    const size_t n = hc_poll(&s, 10000, tx, HC_TX_MAX);
+    CHECK(n >= 1u && tx[0].id == HC_CAN_HC_HEARTBEAT_FRAME_ID, "heartbeat");
+    struct hc_can_hc_heartbeat_t hb;
+    hc_can_hc_heartbeat_unpack(&hb, tx[0].data, 8u);
+    CHECK(hb.saturated == 1u, "heartbeat says SATURATED");
+    CHECK(hc_command(&s, HC_MODE_IDLE, HC_BIAS_EST_NONE) && hc_command(&s, HC_MODE_ALIGN, HC_BIAS_EST_NONE), "realign");
+    CHECK(!s.saturated, "a new ALIGN clears the flag");
+}
+
 int main(int argc, char **argv)
 {
     if (argc < 2) {
@@ -537,6 +599,8 @@ int main(int argc, char **argv)
     test_rejections();
     test_modes();
     test_periodic();
+    test_far_times_and_bounds();
+    test_saturation_is_reported();
     printf("%d checks, %d failed\n", g_checks, g_failures);
     return g_failures == 0 ? 0 : 1;
 }

@@ -17,6 +17,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/ioctl.h>
+#include <sys/prctl.h>
 #include <sys/socket.h>
 #include <time.h>
 #include <unistd.h>
@@ -103,6 +104,15 @@ int main(int argc, char **argv)
         return (argc > 2) ? 2 : 0;
     }
 
+    /* End with the process that started us (the bench), never run on answering alone. */
+    if (prctl(PR_SET_PDEATHSIG, SIGTERM) != 0) {
+        perror("prctl");
+        return 1;
+    }
+    if (getppid() == 1) { /* the parent died before the prctl */
+        return 1;
+    }
+
     struct sigaction sa;
     memset(&sa, 0, sizeof sa);
     sa.sa_handler = on_signal;
@@ -116,8 +126,9 @@ int main(int argc, char **argv)
         return 1;
     }
 
-    static hc_state_t hc;
-    hc_init(&hc, monotonic_us());
+    static hc_state_storage_t storage; /* the core's state, opaque here */
+    hc_state_t *const hc = (hc_state_t *)(void *)&storage;
+    hc_init(hc, monotonic_us());
     hc_frame_t tx[HC_TX_MAX];
     fprintf(stderr, "hc_unit: listening on %s\n", channel);
 
@@ -139,19 +150,18 @@ int main(int argc, char **argv)
             } else if (r == (ssize_t)sizeof f && !(f.can_id & (CAN_ERR_FLAG | CAN_RTR_FLAG))) {
                 const uint32_t id = f.can_id & ((f.can_id & CAN_EFF_FLAG) ? CAN_EFF_MASK : CAN_SFF_MASK);
                 const uint32_t key = (f.can_id & CAN_EFF_FLAG) ? (id | 0x80000000u) : id;
-                const size_t n = hc_handle_frame(&hc, monotonic_us(), key, f.data, f.len, tx, HC_TX_MAX);
+                const size_t n = hc_handle_frame(hc, monotonic_us(), key, f.data, f.len, tx, HC_TX_MAX);
                 send_frames(fd, tx, n);
             }
         }
-        send_frames(fd, tx, hc_poll(&hc, monotonic_us(), tx, HC_TX_MAX));
+        send_frames(fd, tx, hc_poll(hc, monotonic_us(), tx, HC_TX_MAX));
     }
 
-    fprintf(stderr,
-            "hc_unit: stopped; accepted %u, rejected checksum %u length %u stale %u, lost %u in %u gaps, "
-            "unknown id %u, write errors %lu\n",
-            hc.counters[HC_CNT_SAMPLES_ACCEPTED], hc.counters[HC_CNT_REJECTED_CHECKSUM],
-            hc.counters[HC_CNT_REJECTED_LENGTH], hc.counters[HC_CNT_REJECTED_STALE], hc.counters[HC_CNT_SAMPLES_LOST],
-            hc.counters[HC_CNT_GAP_EVENTS], hc.counters[HC_CNT_UNKNOWN_ID], g_write_errors);
+    fprintf(stderr, "hc_unit: stopped; write errors %lu; counters:", g_write_errors);
+    for (uint8_t id = 0; id < HC_CNT_COUNT; id++) {
+        fprintf(stderr, " %s %u", hc_counter_name(id), hc_counter(hc, id));
+    }
+    fprintf(stderr, "\n");
     if (close(fd) != 0) {
         perror("close");
         return 1;

@@ -2,17 +2,21 @@
  * hc_core.h: the pure core of the heading computer (report HDL-CR-80-384-1).
  *
  * The core never reads a clock or a socket, never prints and never allocates:
- * the caller passes time (monotonic microseconds, used only to schedule the
- * periodic report frames) and frames in, and gets frames out. Problems are
- * reported through counters (hc_counter_id_t), never by failing.
+ * the caller passes time (monotonic microseconds) and frames in, and gets
+ * frames out. Problems are reported through counters (hc_counter_id_t), never
+ * by failing. Every input is safe: any bytes, any length, any time (a time
+ * outside 0..HC_US_MAX is clamped into it; one going back is taken as no time),
+ * and the work one call does is bounded (HC_MAX_UPDATES_PER_SAMPLE).
  *
  * Conventions, said once here:
  *   frames  body X, Y, Z = forward, right, down; NAV = north, east, down.
  *   mat_nb  the direction-cosine matrix C of SPEC 2, body -> NAV:
  *           v_n = mat_nb * v_b; heading = atan2(C21, C11).
  *   angles  radians inside the core; degrees only where dbc/heading.dbc says so.
- *   time    the core's navigation time is counted in samples (a sequence gap
- *           of n stands for n sample periods), never taken from now_us.
+ *   time    navigation time is counted in samples (a sequence gap of n stands
+ *           for n sample periods). now_us schedules the periodic frames and,
+ *           for gaps past what the 8-bit sequence can tell (more than 128
+ *           samples), says how many samples a silence held.
  *
  * Two ways to drive it:
  *   - frames:  hc_handle_frame() for every received frame, hc_poll() often;
@@ -27,19 +31,48 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#include "hc_attitude.h"
-
 typedef int64_t hc_us_t; /* monotonic microseconds */
+
+typedef enum {
+    HC_ALG_FIRST_ORDER = 0,
+    HC_ALG_SECOND_ORDER = 1,
+    HC_ALG_EXACT = 2,
+    HC_ALG_CONING_1_12 = 3,
+    HC_ALG_CONING_TWO_PREVIOUS = 4,
+    HC_ALG_INERTIAL_APPENDIX_B = 5,
+    HC_ALG_COUNT = 6
+} hc_algorithm_t;
+
+typedef enum {
+    HC_ARITH_DOUBLE = 0,
+    HC_ARITH_FLOAT = 1,
+    HC_ARITH_FIXED32 = 2,
+    HC_ARITH_FIXED24 = 3,
+    HC_ARITH_COUNT = 4
+} hc_arithmetic_t;
+
+typedef struct {
+    uint32_t sample_period_us;
+    double lsb_rad;         /* angle of one count */
+    uint8_t algorithm;      /* hc_algorithm_t */
+    uint8_t arithmetic;     /* hc_arithmetic_t */
+    uint8_t rounding;       /* 0 truncate, 1 nearest (fixed point) */
+    uint8_t orthonormalize; /* 1: C <- C - (C C^T - I) C / 2 after each update */
+    uint8_t update_divider; /* 1..8 */
+} hc_config_t;
 
 #define HC_PROTOCOL_VERSION 1u
 #define HC_HEALTH_FRAMES    3u  /* HC_HEALTH, HC_BIAS, HC_BIAS_RATE */
 #define HC_TX_MAX           24u /* reply frames one call can produce, at most */
 
-#define HC_HEALTH_PERIOD_US    100000  /* HC_HEALTH, HC_BIAS, HC_BIAS_RATE */
-#define HC_COUNTERS_PERIOD_US  1000000 /* all HC_COUNTERS */
-#define HC_MAX_RATE_DEG_S      1000.0  /* counts moving faster than this are a corrupted frame */
-#define HC_HEARTBEAT_PERIOD_US 500000
-#define HC_CONFIG_PERIOD_US    1000000
+#define HC_HEALTH_PERIOD_US       100000             /* HC_HEALTH, HC_BIAS, HC_BIAS_RATE */
+#define HC_COUNTERS_PERIOD_US     1000000            /* all HC_COUNTERS */
+#define HC_MAX_RATE_DEG_S         1000.0             /* counts moving faster than this are a corrupted frame */
+#define HC_US_MAX                 ((hc_us_t)1 << 62) /* the latest time the core takes (146,000 years) */
+#define HC_MAX_GAP_SAMPLES        (1u << 24)         /* a silence counts as at most this many samples (46 h at 10 ms) */
+#define HC_MAX_UPDATES_PER_SAMPLE 256u               /* a gap is spread over at most this many matrix updates */
+#define HC_HEARTBEAT_PERIOD_US    500000
+#define HC_CONFIG_PERIOD_US       1000000
 
 /* Values of the DBC's enumerations (VAL_ tables of dbc/heading.dbc). */
 typedef enum { HC_MODE_IDLE = 0, HC_MODE_ALIGN = 1, HC_MODE_NAVIGATE = 2, HC_MODE_STOP = 3 } hc_mode_t;
@@ -62,7 +95,9 @@ typedef enum {
     HC_CNT_TX_OVERFLOW = 10,          /* reply frames that did not fit the caller's array */
     HC_CNT_REJECTED_IMPLAUSIBLE = 11, /* INTEG_COUNTS whose counts moved faster than HC_MAX_RATE_DEG_S */
     HC_CNT_REJECTED_DUPLICATE = 12,   /* INTEG_COUNTS repeating the last sequence number */
-    HC_CNT_COUNT = 13
+    HC_CNT_SATURATIONS = 13,          /* fixed-point values clamped to their word (the matrix, an increment) */
+    HC_CNT_GAPS_BOUNDED = 14,         /* gaps longer than HC_MAX_UPDATES_PER_SAMPLE updates, spread over fewer */
+    HC_CNT_COUNT = 15
 } hc_counter_id_t;
 
 typedef struct {
@@ -71,50 +106,14 @@ typedef struct {
     uint8_t data[8];
 } hc_frame_t;
 
-typedef struct {
-    hc_config_t cfg;
-    uint8_t mode;       /* hc_mode_t */
-    uint8_t bias_est;   /* hc_bias_est_t, as last commanded */
-    uint8_t bias_state; /* hc_bias_state_t */
-    bool valid;         /* matrix built from an alignment entry */
-    bool bias_applied;
-    bool config_error;
-    bool numeric_fault;
-    bool gap_before;
-    bool restarted; /* true from hc_init until the first accepted command */
-
-    hc_att_t att; /* the matrix, in the configured algorithm and arithmetic */
-    double earth_rate_n_rad_s[3];
-    double bias_rad_s[3];
-
-    /* bias observation (ALIGN, STOP): A(t), the sensed angle net of the expected earth rate,
-     * and the sums of the least-squares fit A(t) = b t + r t^2 / 2 */
-    double obs_angle_rad[3];
-    double obs_time_s;
-    double obs_sum_t2, obs_sum_t3, obs_sum_t4;
-    double obs_sum_at[3], obs_sum_at2[3];
-    double bias_rate_rad_s2[3]; /* BIAS_AND_RATE: the bias changes by this per second */
-    double since_obs_s;         /* NAVIGATE time since the observation ended */
-
-    /* alignment entry, radians: latitude, pitch, roll, heading */
-    double entry_rad[4];
-    uint8_t entry_have; /* bit i set: item i received */
-
-    bool have_prev;
-    uint16_t count_prev[3];
-    uint8_t seq_prev;
-    hc_us_t prev_us; /* when the last sample was accepted, by the caller's clock (-1: not known) */
-    uint8_t seq_last_accepted;
-
-    uint32_t counters[HC_CNT_COUNT];
-
-    hc_us_t boot_us;
-    hc_us_t next_health_us;
-    hc_us_t next_counters_us;
-    hc_us_t next_heartbeat_us;
-    hc_us_t next_config_us;
-    uint8_t tx_counter[4]; /* rolling counters: attitude, health, counters, heartbeat */
-} hc_state_t;
+/* The unit's state. Opaque: the caller gives it memory of HC_STATE_BYTES, suitably aligned
+ * (hc_state_storage_t), and touches it only through the functions below. */
+typedef struct hc_state hc_state_t;
+#define HC_STATE_BYTES 1024u
+typedef union {
+    max_align_t align;
+    unsigned char bytes[HC_STATE_BYTES];
+} hc_state_storage_t;
 
 typedef struct {
     double heading_rad; /* atan2(C21, C11), -pi..pi */
@@ -129,6 +128,10 @@ typedef struct {
  * second order, double), all counters zero, RESTARTED set. */
 void hc_init(hc_state_t *s, hc_us_t now_us);
 size_t hc_state_size(void);
+/* Sizes of the public structs, for bindings to check their layouts against (bench/unit/core.py). */
+size_t hc_config_size(void);
+size_t hc_attitude_size(void);
+size_t hc_frame_size(void);
 
 /* Numeric API. Each returns false, counting the reason, when refused. */
 bool hc_configure(hc_state_t *s, const hc_config_t *cfg);
@@ -147,8 +150,10 @@ bool hc_ingest_angles(hc_state_t *s, const double dtheta_rad[3], uint32_t gap);
  * matrix after each. Returns how many were taken (stops at the first refused). */
 size_t hc_run_angles(hc_state_t *s, size_t n, const double *dtheta_rad, double *mat_nb);
 void hc_attitude(const hc_state_t *s, hc_attitude_t *out);
-/* Value of one cumulative counter (0 for an unknown id). */
+/* Value of one cumulative counter (0 for an unknown id), and its name as the DBC's COUNTER_ID table
+ * gives it ("?" for an unknown id). */
 uint32_t hc_counter(const hc_state_t *s, uint8_t id);
+const char *hc_counter_name(uint8_t id);
 
 /* Batch: n samples; counts is n x 3, seq n. heading_bam (n) and mat_nb
  * (n x 9, row-major) receive the state after each sample (either may be NULL;

@@ -1,12 +1,12 @@
 /*
- * hc_fixed.h: integer helpers of the heading computer, all static inline.
+ * hc_wrap.h: integer helpers of the heading computer, all static inline.
  *
  * Counter deltas across the 16-bit wrap, sequence distances across the 8-bit
  * wrap, binary angles (BAM: a full turn is 2^32), and the CRC-8 that guards
  * every frame of dbc/heading.dbc.
  */
-#ifndef HC_FIXED_H
-#define HC_FIXED_H
+#ifndef HC_WRAP_H
+#define HC_WRAP_H
 
 #include <stddef.h>
 #include <stdint.h>
@@ -50,4 +50,4 @@ static inline uint8_t hc_frame_crc(const uint8_t data[8])
     return hc_crc8(data, 7u);
 }
 
-#endif /* HC_FIXED_H */
+#endif /* HC_WRAP_H */

@@ -2,8 +2,9 @@
  * fuzz_hc_frame.c: libFuzzer target for the core's frame entry point and the generated decoders.
  *
  * One input is a sequence of frames for a fresh unit: each record is
- *   selector (which id: one the unit receives, one it sends, or a raw 11-bit id), length (0..64),
- *   time step (ms), then that many payload bytes (taken from what is left).
+ *   selector (below 0xC0: frame sel % 12 of the DBC, with a valid CRC when sel is odd; else a raw
+ *   11-bit id), length (0..64), time step (ms; 255: a jump of 2^40 us, to reach the far times),
+ *   then that many payload bytes (taken from what is left).
  * Every frame goes through hc_handle_frame and every generated unpack function, and hc_poll runs
  * between frames. Any crash, hang, leak or sanitizer report is a finding.
  */
@@ -13,13 +14,17 @@
 
 #include "hc_can.h"
 #include "hc_core.h"
-#include "hc_fixed.h"
+#include "hc_wrap.h"
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);
 
-static const uint32_t k_ids[] = {HC_CAN_HC_COMMAND_FRAME_ID,   HC_CAN_ALIGN_ENTRY_FRAME_ID, HC_CAN_HC_CONFIG_FRAME_ID,
-                                 HC_CAN_INTEG_COUNTS_FRAME_ID, HC_CAN_ATTITUDE_FRAME_ID,    HC_CAN_HC_HEALTH_FRAME_ID,
-                                 HC_CAN_HC_COUNTERS_FRAME_ID};
+/* Every frame of the DBC, in the order of its ids (bench/apps/vectors.py's fuzz_corpus uses the same). */
+static const uint32_t k_ids[] = {
+    HC_CAN_HC_COMMAND_FRAME_ID,   HC_CAN_ALIGN_ENTRY_FRAME_ID,  HC_CAN_HC_CONFIG_FRAME_ID,
+    HC_CAN_INTEG_COUNTS_FRAME_ID, HC_CAN_ATTITUDE_FRAME_ID,     HC_CAN_ATTITUDE_TILT_FRAME_ID,
+    HC_CAN_HC_HEALTH_FRAME_ID,    HC_CAN_HC_BIAS_FRAME_ID,      HC_CAN_HC_BIAS_RATE_FRAME_ID,
+    HC_CAN_HC_COUNTERS_FRAME_ID,  HC_CAN_HC_HEARTBEAT_FRAME_ID, HC_CAN_HC_CONFIG_REPORT_FRAME_ID};
+_Static_assert(sizeof k_ids / sizeof k_ids[0] == 12u, "one id per frame of the DBC");
 
 static void decode_all(const uint8_t *p, size_t n)
 {
@@ -51,10 +56,11 @@ static void decode_all(const uint8_t *p, size_t n)
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 {
-    static hc_state_t s;
+    static hc_state_storage_t storage;
+    hc_state_t *s = (hc_state_t *)(void *)&storage;
     hc_frame_t tx[HC_TX_MAX];
     hc_us_t now_us = 0;
-    hc_init(&s, now_us);
+    hc_init(s, now_us);
     size_t pos = 0;
     while (pos + 3u <= size) {
         const uint8_t sel = data[pos], len_byte = data[pos + 1], dt_ms = data[pos + 2];
@@ -71,12 +77,12 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             frame[7] = hc_frame_crc(frame);
         }
         pos += len;
-        now_us += (hc_us_t)dt_ms * 1000;
-        (void)hc_handle_frame(&s, now_us, id, frame, len, tx, (size_t)(dt_ms % (HC_TX_MAX + 1u)));
-        (void)hc_poll(&s, now_us, tx, HC_TX_MAX);
+        now_us += (dt_ms == 255u) ? ((hc_us_t)1 << 40) : (hc_us_t)dt_ms * 1000;
+        (void)hc_handle_frame(s, now_us, id, frame, len, tx, (size_t)(dt_ms % (HC_TX_MAX + 1u)));
+        (void)hc_poll(s, now_us, tx, HC_TX_MAX);
         decode_all(frame, len);
         hc_attitude_t att;
-        hc_attitude(&s, &att);
+        hc_attitude(s, &att);
     }
     return 0;
 }

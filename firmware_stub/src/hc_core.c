@@ -7,15 +7,10 @@
 #include <math.h>
 #include <string.h>
 
-#include "hc_can.h"
-#include "hc_fixed.h"
+#include "hc_state.h"
+#include "hc_wrap.h"
 
-static const double k_pi = 3.14159265358979323846;
 static const double k_earth_rate_rad_s = 7.292115e-5; /* SPEC 2 */
-static const double k_rad_to_deg = 180.0 / 3.14159265358979323846;
-static const double k_deg_per_raw_entry = 1e-7;               /* ALIGN_ENTRY, HC_CONFIG INTEG_LSB */
-static const double k_deg_h_per_raw_bias = 0.001;             /* HC_BIAS */
-static const double k_deg_per_raw_tilt = 360.0 / 536870912.0; /* 2^-29 turn */
 
 /* ---------------------------------------------------------------- helpers */
 
@@ -74,16 +69,6 @@ static uint32_t rad_to_bam(double rad)
     return (uint32_t)((unsigned long long)v & 0xFFFFFFFFull);
 }
 
-static int32_t clamp_i32(long long v, int32_t lo, int32_t hi)
-{
-    return (v < lo) ? lo : (v > hi) ? hi : (int32_t)v;
-}
-
-static void count(hc_state_t *s, hc_counter_id_t id)
-{
-    s->counters[id]++;
-}
-
 /* ---------------------------------------------------------------- numeric API */
 
 size_t hc_state_size(void)
@@ -91,8 +76,29 @@ size_t hc_state_size(void)
     return sizeof(hc_state_t);
 }
 
+size_t hc_config_size(void)
+{
+    return sizeof(hc_config_t);
+}
+
+size_t hc_attitude_size(void)
+{
+    return sizeof(hc_attitude_t);
+}
+
+size_t hc_frame_size(void)
+{
+    return sizeof(hc_frame_t);
+}
+
+hc_us_t hc_clamp_time(hc_us_t t)
+{
+    return (t < 0) ? 0 : (t > HC_US_MAX) ? HC_US_MAX : t;
+}
+
 void hc_init(hc_state_t *s, hc_us_t now_us)
 {
+    now_us = hc_clamp_time(now_us);
     memset(s, 0, sizeof *s);
     s->cfg.sample_period_us = 10000u;
     s->cfg.lsb_rad = 0.06 / k_rad_to_deg;
@@ -119,7 +125,7 @@ bool hc_configure(hc_state_t *s, const hc_config_t *cfg)
     const bool ok = s->mode == HC_MODE_IDLE && hc_att_supported(cfg);
     s->config_error = !ok;
     if (!ok) {
-        count(s, HC_CNT_CONFIGS_REFUSED);
+        hc_count(s, HC_CNT_CONFIGS_REFUSED);
         return false;
     }
     s->cfg = *cfg;
@@ -132,7 +138,7 @@ bool hc_set_entry(hc_state_t *s, uint8_t item, double value_rad)
     static const double limit_deg[4][2] = {{-90.0, 90.0}, {-90.0, 90.0}, {-180.0, 180.0}, {0.0, 360.0}};
     const double deg = value_rad * k_rad_to_deg;
     if (item > 3u || !(deg >= limit_deg[item][0] && deg <= limit_deg[item][1])) {
-        count(s, HC_CNT_ENTRIES_REJECTED);
+        hc_count(s, HC_CNT_ENTRIES_REJECTED);
         return false;
     }
     s->entry_rad[item] = value_rad;
@@ -206,6 +212,7 @@ bool hc_command(hc_state_t *s, uint8_t mode, uint8_t bias_est)
                 s->bias_state = HC_BIAS_STATE_NONE;
                 s->valid = true;
                 s->numeric_fault = false;
+                s->saturated = false;
                 s->have_prev = false;
                 start_observation(s, bias_est);
             }
@@ -226,7 +233,7 @@ bool hc_command(hc_state_t *s, uint8_t mode, uint8_t bias_est)
         }
     }
     if (!ok) {
-        count(s, HC_CNT_COMMANDS_REFUSED);
+        hc_count(s, HC_CNT_COMMANDS_REFUSED);
         return false;
     }
     s->mode = mode;
@@ -240,14 +247,28 @@ bool hc_command(hc_state_t *s, uint8_t mode, uint8_t bias_est)
 static void navigate(hc_state_t *s, const double sensed_rad[3], uint32_t gap)
 {
     const double dt_s = (double)s->cfg.sample_period_us * 1e-6;
-    for (uint32_t k = 0; k < gap; k++) {
-        const double t_mid = s->since_obs_s + 0.5 * dt_s; /* the bias at mid-sample, when it drifts */
+    /* at most HC_MAX_UPDATES_PER_SAMPLE updates; update u stands for periods[u] sample periods */
+    const uint32_t updates = (gap > HC_MAX_UPDATES_PER_SAMPLE) ? HC_MAX_UPDATES_PER_SAMPLE : gap;
+    if (updates < gap) {
+        hc_count(s, HC_CNT_GAPS_BOUNDED);
+    }
+    for (uint32_t u = 0; u < updates; u++) {
+        const uint32_t periods = (uint32_t)(((uint64_t)gap * (u + 1u)) / updates - ((uint64_t)gap * u) / updates);
+        const double span_s = (double)periods * dt_s;
+        const double t_mid = s->since_obs_s + 0.5 * span_s; /* the bias at mid-update, when it drifts */
         double dth[3];
         for (int i = 0; i < 3; i++) {
-            dth[i] = sensed_rad[i] / (double)gap - (s->bias_rad_s[i] + s->bias_rate_rad_s2[i] * t_mid) * dt_s;
+            dth[i] = sensed_rad[i] * ((double)periods / (double)gap) -
+                     (s->bias_rad_s[i] + s->bias_rate_rad_s2[i] * t_mid) * span_s;
         }
-        hc_att_step(&s->att, dth, 1u);
-        s->since_obs_s += dt_s;
+        hc_att_step(&s->att, dth, periods);
+        s->since_obs_s += span_s;
+    }
+    if (s->att.saturations != 0u) {
+        s->saturated = true;
+        const uint64_t total = (uint64_t)s->counters[HC_CNT_SATURATIONS] + s->att.saturations;
+        s->counters[HC_CNT_SATURATIONS] = (total > UINT32_MAX) ? UINT32_MAX : (uint32_t)total;
+        s->att.saturations = 0u;
     }
     double m[9];
     hc_att_matrix(&s->att, m);
@@ -290,8 +311,9 @@ static uint32_t samples_since(const hc_state_t *s, hc_us_t now_us, uint8_t seq)
     if (now_us >= 0 && s->prev_us >= 0 && now_us >= s->prev_us) {
         const double elapsed = (double)(now_us - s->prev_us) / (double)s->cfg.sample_period_us;
         if (elapsed > 128.0) {
+            const double limit = (double)(HC_MAX_GAP_SAMPLES / 256u);
             const double m = floor((elapsed - (double)d) / 256.0 + 0.5);
-            const uint32_t g = d + 256u * (uint32_t)((m > 0.0) ? m : 0.0);
+            const uint32_t g = d + 256u * (uint32_t)((m > limit) ? limit : (m > 0.0) ? m : 0.0);
             return (g == 0u) ? 256u : g;
         }
     }
@@ -300,13 +322,14 @@ static uint32_t samples_since(const hc_state_t *s, hc_us_t now_us, uint8_t seq)
 
 bool hc_ingest_counts_at(hc_state_t *s, hc_us_t now_us, const uint16_t count_now[3], uint8_t seq)
 {
+    now_us = (now_us < 0) ? -1 : (now_us > HC_US_MAX) ? HC_US_MAX : now_us; /* -1: not known */
     s->gap_before = false;
     if (!s->have_prev) {
         s->have_prev = true;
     } else {
         const uint32_t gap = samples_since(s, now_us, seq);
         if (gap == 0u) {
-            count(s, (seq == s->seq_prev) ? HC_CNT_REJECTED_DUPLICATE : HC_CNT_REJECTED_STALE);
+            hc_count(s, (seq == s->seq_prev) ? HC_CNT_REJECTED_DUPLICATE : HC_CNT_REJECTED_STALE);
             return false;
         }
         const int32_t delta[3] = {hc_count_delta(count_now[0], s->count_prev[0]),
@@ -316,14 +339,14 @@ bool hc_ingest_counts_at(hc_state_t *s, hc_us_t now_us, const uint16_t count_now
             HC_MAX_RATE_DEG_S / k_rad_to_deg * (double)gap * (double)s->cfg.sample_period_us * 1e-6 / s->cfg.lsb_rad;
         for (int i = 0; i < 3; i++) {
             if (fabs((double)delta[i]) > max_counts) {
-                count(s, HC_CNT_REJECTED_IMPLAUSIBLE);
+                hc_count(s, HC_CNT_REJECTED_IMPLAUSIBLE);
                 return false;
             }
         }
         if (gap > 1u) {
             s->gap_before = true;
             s->counters[HC_CNT_SAMPLES_LOST] += gap - 1u;
-            count(s, HC_CNT_GAP_EVENTS);
+            hc_count(s, HC_CNT_GAP_EVENTS);
         }
         const double dt_s = (double)gap * (double)s->cfg.sample_period_us * 1e-6;
         switch ((hc_mode_t)s->mode) {
@@ -343,7 +366,7 @@ bool hc_ingest_counts_at(hc_state_t *s, hc_us_t now_us, const uint16_t count_now
     s->seq_prev = seq;
     s->prev_us = now_us;
     s->seq_last_accepted = seq;
-    count(s, HC_CNT_SAMPLES_ACCEPTED);
+    hc_count(s, HC_CNT_SAMPLES_ACCEPTED);
     return true;
 }
 
@@ -388,6 +411,19 @@ uint32_t hc_counter(const hc_state_t *s, uint8_t id)
     return (id < HC_CNT_COUNT) ? s->counters[id] : 0u;
 }
 
+/* As the DBC's VAL_ table of HC_COUNTERS.COUNTER_ID (the values are checked against it in hc_frames.c;
+ * tests/test_contract.py checks the names). */
+static const char *const k_counter_names[HC_CNT_COUNT] = {
+    "SAMPLES_ACCEPTED", "REJECTED_CHECKSUM",    "REJECTED_LENGTH",    "REJECTED_STALE",  "SAMPLES_LOST",
+    "GAP_EVENTS",       "UNKNOWN_ID",           "COMMANDS_REFUSED",   "CONFIGS_REFUSED", "ENTRIES_REJECTED",
+    "TX_OVERFLOW",      "REJECTED_IMPLAUSIBLE", "REJECTED_DUPLICATE", "SATURATIONS",     "GAPS_BOUNDED",
+};
+
+const char *hc_counter_name(uint8_t id)
+{
+    return (id < HC_CNT_COUNT) ? k_counter_names[id] : "?";
+}
+
 size_t hc_run_counts(hc_state_t *s, size_t n, const uint16_t *counts, const uint8_t *seq, uint32_t *heading_bam,
                      double *mat_nb)
 {
@@ -408,261 +444,4 @@ size_t hc_run_counts(hc_state_t *s, size_t n, const uint16_t *counts, const uint
         }
     }
     return accepted;
-}
-
-/* ---------------------------------------------------------------- frames */
-
-typedef struct {
-    hc_state_t *s;
-    hc_frame_t *tx;
-    size_t max;
-    size_t n;
-    hc_us_t now_us;
-} outbox_t;
-
-/* Seal a packed payload with its CRC (if the frame has one) and queue it. */
-static void emit(outbox_t *o, uint32_t id, const uint8_t data[8], bool has_crc)
-{
-    if (o->n >= o->max) {
-        count(o->s, HC_CNT_TX_OVERFLOW);
-        return;
-    }
-    hc_frame_t *f = &o->tx[o->n++];
-    f->id = id;
-    f->len = 8u;
-    memcpy(f->data, data, 8u);
-    if (has_crc) {
-        f->data[7] = hc_frame_crc(f->data);
-    }
-}
-
-static void emit_attitude(outbox_t *o)
-{
-    hc_state_t *s = o->s;
-    hc_attitude_t att;
-    hc_attitude(s, &att);
-    uint8_t data[8];
-
-    struct hc_can_attitude_t a;
-    hc_can_attitude_init(&a);
-    a.heading = att.heading_bam;
-    a.sequence_echo = s->seq_last_accepted;
-    a.mode = s->mode;
-    a.attitude_valid = s->valid ? 1u : 0u;
-    a.bias_applied = s->bias_applied ? 1u : 0u;
-    a.config_error = s->config_error ? 1u : 0u;
-    a.numeric_fault = s->numeric_fault ? 1u : 0u;
-    a.gap_before = s->gap_before ? 1u : 0u;
-    a.attitude_counter = s->tx_counter[0]++;
-    (void)hc_can_attitude_pack(data, &a, sizeof data);
-    emit(o, HC_CAN_ATTITUDE_FRAME_ID, data, true);
-
-    struct hc_can_attitude_tilt_t t;
-    hc_can_attitude_tilt_init(&t);
-    t.pitch = clamp_i32(llround(att.pitch_rad * k_rad_to_deg / k_deg_per_raw_tilt), -(1 << 27), (1 << 27) - 1);
-    t.roll = clamp_i32(llround(att.roll_rad * k_rad_to_deg / k_deg_per_raw_tilt), -(1 << 28), (1 << 28) - 1);
-    t.sequence_echo_low = (uint8_t)(s->seq_last_accepted & 0x7Fu);
-    (void)hc_can_attitude_tilt_pack(data, &t, sizeof data);
-    emit(o, HC_CAN_ATTITUDE_TILT_FRAME_ID, data, false);
-}
-
-static void emit_config_report(outbox_t *o)
-{
-    const hc_config_t *c = &o->s->cfg;
-    uint8_t data[8];
-    struct hc_can_hc_config_report_t r;
-    hc_can_hc_config_report_init(&r);
-    r.sample_period = c->sample_period_us;
-    r.integ_lsb = (uint32_t)llround(c->lsb_rad * k_rad_to_deg / k_deg_per_raw_entry);
-    r.algorithm = c->algorithm;
-    r.arithmetic = c->arithmetic;
-    r.rounding = c->rounding;
-    r.orthonormalize = c->orthonormalize;
-    r.update_divider = (uint8_t)(c->update_divider - 1u);
-    (void)hc_can_hc_config_report_pack(data, &r, sizeof data);
-    emit(o, HC_CAN_HC_CONFIG_REPORT_FRAME_ID, data, true);
-}
-
-static void emit_health(outbox_t *o)
-{
-    hc_state_t *s = o->s;
-    hc_attitude_t att;
-    hc_attitude(s, &att);
-    uint8_t data[8];
-
-    struct hc_can_hc_health_t h;
-    hc_can_hc_health_init(&h);
-    h.det_minus_one = (float)att.det_minus_one;
-    h.mode = s->mode;
-    h.bias_state = s->bias_state;
-    h.ortho_error = (uint16_t)clamp_i32(llround(att.ortho_error * 1e6), 0, 2047);
-    h.health_counter = s->tx_counter[1]++;
-    (void)hc_can_hc_health_pack(data, &h, sizeof data);
-    emit(o, HC_CAN_HC_HEALTH_FRAME_ID, data, true);
-
-    struct hc_can_hc_bias_t b;
-    hc_can_hc_bias_init(&b);
-    int32_t raw[3];
-    for (int i = 0; i < 3; i++) {
-        raw[i] = clamp_i32(llround(s->bias_rad_s[i] * k_rad_to_deg * 3600.0 / k_deg_h_per_raw_bias), -131072, 131071);
-    }
-    b.bias_x = raw[0];
-    b.bias_y = raw[1];
-    b.bias_z = raw[2];
-    b.bias_state = s->bias_state;
-    (void)hc_can_hc_bias_pack(data, &b, sizeof data);
-    emit(o, HC_CAN_HC_BIAS_FRAME_ID, data, true);
-
-    struct hc_can_hc_bias_rate_t br;
-    hc_can_hc_bias_rate_init(&br);
-    for (int i = 0; i < 3; i++) {
-        raw[i] = clamp_i32(llround(s->bias_rate_rad_s2[i] * k_rad_to_deg * 3600.0 * 3600.0 / k_deg_h_per_raw_bias),
-                           -131072, 131071);
-    }
-    br.rate_x = raw[0];
-    br.rate_y = raw[1];
-    br.rate_z = raw[2];
-    br.bias_state = s->bias_state;
-    (void)hc_can_hc_bias_rate_pack(data, &br, sizeof data);
-    emit(o, HC_CAN_HC_BIAS_RATE_FRAME_ID, data, true);
-}
-
-static void emit_counters(outbox_t *o)
-{
-    hc_state_t *s = o->s;
-    uint8_t data[8];
-    for (uint8_t id = 0; id < HC_CNT_COUNT; id++) {
-        struct hc_can_hc_counters_t c;
-        hc_can_hc_counters_init(&c);
-        c.counter_id = id;
-        c.counter_value = s->counters[id];
-        c.counters_counter = s->tx_counter[2]++;
-        (void)hc_can_hc_counters_pack(data, &c, sizeof data);
-        emit(o, HC_CAN_HC_COUNTERS_FRAME_ID, data, true);
-    }
-}
-
-static void emit_heartbeat(outbox_t *o, hc_us_t now_us)
-{
-    hc_state_t *s = o->s;
-    uint8_t data[8];
-    struct hc_can_hc_heartbeat_t h;
-    hc_can_hc_heartbeat_init(&h);
-    h.uptime = (uint32_t)((uint64_t)((now_us - s->boot_us) / 1000) & 0xFFFFFFFFu);
-    h.mode = s->mode;
-    h.restarted = s->restarted ? 1u : 0u;
-    h.protocol_version = HC_PROTOCOL_VERSION;
-    h.heartbeat_counter = s->tx_counter[3]++;
-    (void)hc_can_hc_heartbeat_pack(data, &h, sizeof data);
-    emit(o, HC_CAN_HC_HEARTBEAT_FRAME_ID, data, true);
-}
-
-static void on_counts(outbox_t *o, const uint8_t *data)
-{
-    struct hc_can_integ_counts_t m;
-    (void)hc_can_integ_counts_unpack(&m, data, 8u);
-    const uint16_t c[3] = {m.count_x, m.count_y, m.count_z};
-    if (hc_ingest_counts_at(o->s, o->now_us, c, m.sequence)) {
-        emit_attitude(o);
-    }
-}
-
-static void on_command(outbox_t *o, const uint8_t *data)
-{
-    struct hc_can_hc_command_t m;
-    (void)hc_can_hc_command_unpack(&m, data, 8u);
-    if (m.reset_counters) {
-        memset(o->s->counters, 0, sizeof o->s->counters);
-    }
-    (void)hc_command(o->s, m.mode_request, m.bias_estimation);
-    if (m.report_request) {
-        emit_config_report(o);
-        emit_health(o);
-        emit_counters(o);
-    }
-}
-
-static void on_entry(outbox_t *o, const uint8_t *data)
-{
-    struct hc_can_align_entry_t m;
-    (void)hc_can_align_entry_unpack(&m, data, 8u);
-    double deg;
-    switch (m.entry_item) {
-    case 0u: deg = (double)m.latitude * k_deg_per_raw_entry; break;
-    case 1u: deg = (double)m.pitch * k_deg_per_raw_entry; break;
-    case 2u: deg = (double)m.roll * k_deg_per_raw_entry; break;
-    case 3u: deg = (double)m.heading * k_deg_per_raw_entry; break;
-    default: deg = (double)NAN; break;
-    }
-    (void)hc_set_entry(o->s, m.entry_item, deg / k_rad_to_deg);
-}
-
-static void on_config(outbox_t *o, const uint8_t *data)
-{
-    struct hc_can_hc_config_t m;
-    (void)hc_can_hc_config_unpack(&m, data, 8u);
-    const hc_config_t cfg = {
-        .sample_period_us = m.sample_period,
-        .lsb_rad = (double)m.integ_lsb * k_deg_per_raw_entry / k_rad_to_deg,
-        .algorithm = m.algorithm,
-        .arithmetic = m.arithmetic,
-        .rounding = m.rounding,
-        .orthonormalize = m.orthonormalize,
-        .update_divider = (uint8_t)(m.update_divider + 1u),
-    };
-    (void)hc_configure(o->s, &cfg);
-    emit_config_report(o);
-}
-
-size_t hc_handle_frame(hc_state_t *s, hc_us_t now_us, uint32_t id, const uint8_t *data, size_t len, hc_frame_t *tx,
-                       size_t tx_max)
-{
-    outbox_t o = {s, tx, tx_max, 0u, now_us};
-    void (*handler)(outbox_t *, const uint8_t *) = NULL;
-    switch (id) {
-    case HC_CAN_INTEG_COUNTS_FRAME_ID: handler = on_counts; break;
-    case HC_CAN_HC_COMMAND_FRAME_ID: handler = on_command; break;
-    case HC_CAN_ALIGN_ENTRY_FRAME_ID: handler = on_entry; break;
-    case HC_CAN_HC_CONFIG_FRAME_ID: handler = on_config; break;
-    default: count(s, HC_CNT_UNKNOWN_ID); return 0u;
-    }
-    if (len != 8u || data == NULL) {
-        count(s, HC_CNT_REJECTED_LENGTH);
-        return 0u;
-    }
-    if (hc_frame_crc(data) != data[7]) {
-        count(s, HC_CNT_REJECTED_CHECKSUM);
-        return 0u;
-    }
-    handler(&o, data);
-    return o.n;
-}
-
-/* Next deadline one period on; a caller that fell behind resynchronises. */
-static hc_us_t next_deadline(hc_us_t deadline, hc_us_t now_us, hc_us_t period)
-{
-    deadline += period;
-    return (deadline <= now_us) ? now_us + period : deadline;
-}
-
-size_t hc_poll(hc_state_t *s, hc_us_t now_us, hc_frame_t *tx, size_t tx_max)
-{
-    outbox_t o = {s, tx, tx_max, 0u, now_us};
-    if (now_us >= s->next_heartbeat_us) {
-        emit_heartbeat(&o, now_us);
-        s->next_heartbeat_us = next_deadline(s->next_heartbeat_us, now_us, HC_HEARTBEAT_PERIOD_US);
-    }
-    if (now_us >= s->next_health_us) {
-        emit_health(&o);
-        s->next_health_us = next_deadline(s->next_health_us, now_us, HC_HEALTH_PERIOD_US);
-    }
-    if (now_us >= s->next_counters_us) {
-        emit_counters(&o);
-        s->next_counters_us = next_deadline(s->next_counters_us, now_us, HC_COUNTERS_PERIOD_US);
-    }
-    if (now_us >= s->next_config_us) {
-        emit_config_report(&o);
-        s->next_config_us = next_deadline(s->next_config_us, now_us, HC_CONFIG_PERIOD_US);
-    }
-    return o.n;
 }

@@ -34,7 +34,8 @@
  * double-length accumulator), by truncation (floor, as a 1980 processor would)
  * or to nearest, and saturated to W bits (saturations are counted):
  *   matrix C, Phi - I, S, Q, constants   Q1.(W-2)   (range [-2, 2))
- *   increments dtheta, phi               Q(-5).(W+4)  i.e. 2^-(W+4) rad, range +-2^-5 rad
+ *   increments dtheta, phi               2^-(W+4) rad; dtheta clamped to +-2^-7 rad (45 deg/s at
+ *                                        10 ms), phi to +-2^-4 rad (8 samples summed); clamps counted
  *   earth step per sample Omega_n T       2^-F_e rad, F_e the largest with |Omega T| < 2^(W-2-F_e)
  *                                         (F_e = 50 for W = 32 at 10 ms, 42 for W = 24)
  */
@@ -44,33 +45,7 @@
 #include <stdbool.h>
 #include <stdint.h>
 
-typedef enum {
-    HC_ALG_FIRST_ORDER = 0,
-    HC_ALG_SECOND_ORDER = 1,
-    HC_ALG_EXACT = 2,
-    HC_ALG_CONING_1_12 = 3,
-    HC_ALG_CONING_TWO_PREVIOUS = 4,
-    HC_ALG_INERTIAL_APPENDIX_B = 5,
-    HC_ALG_COUNT = 6
-} hc_algorithm_t;
-
-typedef enum {
-    HC_ARITH_DOUBLE = 0,
-    HC_ARITH_FLOAT = 1,
-    HC_ARITH_FIXED32 = 2,
-    HC_ARITH_FIXED24 = 3,
-    HC_ARITH_COUNT = 4
-} hc_arithmetic_t;
-
-typedef struct {
-    uint32_t sample_period_us;
-    double lsb_rad;         /* angle of one count */
-    uint8_t algorithm;      /* hc_algorithm_t */
-    uint8_t arithmetic;     /* hc_arithmetic_t */
-    uint8_t rounding;       /* 0 truncate, 1 nearest (fixed point) */
-    uint8_t orthonormalize; /* 1: C <- C - (C C^T - I) C / 2 after each update */
-    uint8_t update_divider; /* 1..8 */
-} hc_config_t;
+#include "hc_core.h" /* hc_config_t, hc_algorithm_t, hc_arithmetic_t */
 
 typedef struct {
     double c[9], e[3], p1[3], p2[3], alpha[3], beta[3];

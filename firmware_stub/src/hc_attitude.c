@@ -27,19 +27,47 @@ static const double k_earth_rate_rad_s = 7.292115e-5;
 #undef ST
 #undef FN
 
-/* ---------------------------------------------------------------- fixed point */
+/* ---------------------------------------------------------------- fixed point
+ *
+ * Every value is an int64 holding a W-bit word (W = 32 or 24), saturated to W bits. Formats (fraction
+ * bits): C, Phi - I, W, S, Q and constants fc = W - 2; increments dtheta, alpha, beta, phi fd = W + 4;
+ * the earth step e fe (hc_attitude.h). Headroom: a product of two words is exact in int64
+ * (|u v| <= 2^(2W-2) <= 2^62); sums of products and every shift's rounding go through q_add / q_mul,
+ * which saturate and count instead of overflowing, so no input (however large a gap or however broken
+ * a matrix) is undefined behaviour; in normal operation they never saturate (the bounds below).
+ */
+
+static int64_t q_add(hc_att_t *a, int64_t x, int64_t y)
+{
+    int64_t r;
+    if (__builtin_add_overflow(x, y, &r)) {
+        a->saturations++;
+        return (x > 0) ? INT64_MAX : INT64_MIN;
+    }
+    return r;
+}
+
+static int64_t q_mul(hc_att_t *a, int64_t x, int64_t y)
+{
+    int64_t r;
+    if (__builtin_mul_overflow(x, y, &r)) {
+        a->saturations++;
+        return ((x > 0) == (y > 0)) ? INT64_MAX : INT64_MIN;
+    }
+    return r;
+}
 
 /* floor(v / 2^s), or v / 2^s to nearest (ties up) when rounding; no shift of negative values. */
-static int64_t q_shift(const hc_att_t *a, int64_t v, int s)
+static int64_t q_shift(hc_att_t *a, int64_t v, int s)
 {
     if (s <= 0) {
-        return v * ((int64_t)1 << -s);
+        return q_mul(a, v, (int64_t)1 << -s);
     }
     if (s > 62) {
         return (v < 0) ? -1 : 0;
     }
     if (a->cfg.rounding) {
-        v += (int64_t)1 << (s - 1);
+        v = q_add(a, v, (int64_t)1 << (s - 1));
     }
     return (v >= 0) ? (v >> s) : ~((~v) >> s);
 }
@@ -58,10 +86,40 @@ static int64_t q_sat(hc_att_t *a, int64_t v)
     return v;
 }
 
-/* A product sum rounded once into the word: (v / 2^s) in W bits. */
+/* A value rounded once into the word: (v / 2^s) in W bits. */
 static int64_t q_round(hc_att_t *a, int64_t v, int s)
 {
     return q_sat(a, q_shift(a, v, s));
+}
+
+/* x y / 2^s in W bits: x with fx fraction bits times y with fy gives fout = fx + fy - s. */
+static int64_t q_prod(hc_att_t *a, int64_t x, int64_t y, int s)
+{
+    return q_round(a, q_mul(a, x, y), s);
+}
+
+/* (u0 v0 + u1 v1 + u2 v2) / 2^s, rounded once. */
+static int64_t q_dot3(hc_att_t *a, int64_t u0, int64_t v0, int64_t u1, int64_t v1, int64_t u2, int64_t v2, int s)
+{
+    return q_round(a, q_add(a, q_add(a, q_mul(a, u0, v0), q_mul(a, u1, v1)), q_mul(a, u2, v2)), s);
+}
+
+/* out = x y / 2^s for row-major 3 x 3 matrices (out must not be x or y). */
+static void q_matmul(hc_att_t *a, int64_t out[9], const int64_t x[9], const int64_t y[9], int s)
+{
+    for (int i = 0; i < 3; i++) {
+        for (int j = 0; j < 3; j++) {
+            out[3 * i + j] = q_dot3(a, x[3 * i], y[j], x[3 * i + 1], y[3 + j], x[3 * i + 2], y[6 + j], s);
+        }
+    }
+}
+
+/* out = u x v / 2^s. */
+static void q_cross(hc_att_t *a, int64_t out[3], const int64_t u[3], const int64_t v[3], int s)
+{
+    out[0] = q_round(a, q_add(a, q_mul(a, u[1], v[2]), -q_mul(a, u[2], v[1])), s);
+    out[1] = q_round(a, q_add(a, q_mul(a, u[2], v[0]), -q_mul(a, u[0], v[2])), s);
+    out[2] = q_round(a, q_add(a, q_mul(a, u[0], v[1]), -q_mul(a, u[1], v[0])), s);
 }
 
 static int fc_of(const hc_att_t *a)
@@ -76,7 +134,12 @@ static int fd_of(const hc_att_t *a)
 
 static int64_t q_from(hc_att_t *a, double x, int frac_bits)
 {
-    return q_sat(a, (int64_t)llround(x * ldexp(1.0, frac_bits)));
+    const double v = x * ldexp(1.0, frac_bits);
+    if (!(v > -0x1p62 && v < 0x1p62)) { /* also NaN */
+        a->saturations++;
+        return q_sat(a, (v > 0.0) ? INT64_MAX : INT64_MIN);
+    }
+    return q_sat(a, (int64_t)llround(v));
 }
 
 static void init_q(hc_att_t *a, const double mat_nb[9])
@@ -88,7 +151,7 @@ static void init_q(hc_att_t *a, const double mat_nb[9])
         const double e = fabs(a->earth_rate_n_rad_s[i] * a->period_s);
         e_max = (e > e_max) ? e : e_max;
     }
-    int fe = 0;
+    int fe = 0; /* the most fraction bits with |e| < 2^fc, i.e. |Omega T| < 2^(fc - fe) */
     while (fe < 60 && e_max * ldexp(1.0, fe + 1) < ldexp(1.0, fc)) {
         fe++;
     }
@@ -101,21 +164,12 @@ static void init_q(hc_att_t *a, const double mat_nb[9])
     }
 }
 
-static void cross_q(hc_att_t *a, int64_t out[3], const int64_t u[3], const int64_t v[3], int s)
-{
-    out[0] = q_round(a, u[1] * v[2] - u[2] * v[1], s);
-    out[1] = q_round(a, u[2] * v[0] - u[0] * v[2], s);
-    out[2] = q_round(a, u[0] * v[1] - u[1] * v[0], s);
-}
-
-static void step_q(hc_att_t *a, const double dtheta_rad[3], uint32_t gap)
+/* One sample into the sums: alpha += d and, for the coning algorithms, beta += coning terms (all fd). */
+static void accumulate_q(hc_att_t *a, const double dtheta_rad[3], uint32_t gap)
 {
     const uint8_t alg = a->cfg.algorithm;
-    const bool coning = alg == HC_ALG_CONING_1_12 || alg == HC_ALG_CONING_TWO_PREVIOUS;
-    const int fc = fc_of(a), fd = fd_of(a), fe = (int)a->fe;
-    const int64_t one = (int64_t)1 << fc;
-    const int64_t d_max = (int64_t)1 << (a->word_bits - 3u); /* +-2^-7 rad */
-    int64_t *c = a->q.c;
+    const int fc = fc_of(a), fd = fd_of(a);
+    const int64_t d_max = (int64_t)1 << (a->word_bits - 3u); /* +-2^-7 rad: |alpha| <= 8 d_max = 2^-4 rad */
     int64_t d[3];
     for (int i = 0; i < 3; i++) {
         const int64_t v = q_from(a, dtheta_rad[i], fd);
@@ -124,83 +178,97 @@ static void step_q(hc_att_t *a, const double dtheta_rad[3], uint32_t gap)
         }
         d[i] = (v > d_max) ? d_max : (v < -d_max) ? -d_max : v;
     }
-    if (coning) {
+    if (alg == HC_ALG_CONING_1_12 || alg == HC_ALG_CONING_TWO_PREVIOUS) {
         int64_t t[3];
-        if (a->have_prev >= 1u) {
+        if (a->have_prev >= 1u) { /* k1 p1 x d: k1 (fc) x cross (fd) -> fd */
             const int64_t k1 = (int64_t)llround(ldexp((alg == HC_ALG_CONING_1_12) ? 1.0 / 12.0 : 7.0 / 60.0, fc));
-            cross_q(a, t, a->q.p1, d, fd);
+            q_cross(a, t, a->q.p1, d, fd);
             for (int i = 0; i < 3; i++) {
-                a->q.beta[i] += q_round(a, k1 * t[i], fc);
+                a->q.beta[i] = q_add(a, a->q.beta[i], q_prod(a, k1, t[i], fc));
             }
         }
         if (alg == HC_ALG_CONING_TWO_PREVIOUS && a->have_prev >= 2u) {
             const int64_t k2 = (int64_t)llround(ldexp(1.0 / 60.0, fc));
-            cross_q(a, t, a->q.p2, d, fd);
+            q_cross(a, t, a->q.p2, d, fd);
             for (int i = 0; i < 3; i++) {
-                a->q.beta[i] -= q_round(a, k2 * t[i], fc);
+                a->q.beta[i] = q_add(a, a->q.beta[i], -q_prod(a, k2, t[i], fc));
             }
         }
-        cross_q(a, t, a->q.alpha, d, fd + 1); /* alpha x d / 2 */
+        q_cross(a, t, a->q.alpha, d, fd + 1); /* alpha x d / 2 */
         for (int i = 0; i < 3; i++) {
-            a->q.beta[i] += t[i];
+            a->q.beta[i] = q_add(a, a->q.beta[i], t[i]);
             a->q.p2[i] = a->q.p1[i];
             a->q.p1[i] = d[i];
         }
         a->have_prev = (uint8_t)((a->have_prev < 2u) ? a->have_prev + 1u : 2u);
     }
     for (int i = 0; i < 3; i++) {
-        a->q.alpha[i] += d[i];
+        a->q.alpha[i] = q_add(a, a->q.alpha[i], d[i]);
     }
     a->minor_gaps += gap;
     a->minor_count++;
-    if (a->minor_count < a->cfg.update_divider) {
-        return;
-    }
+}
 
-    const int64_t g = (int64_t)a->minor_gaps;
-    int64_t phi[3];
-    for (int i = 0; i < 3; i++) {
-        phi[i] = a->q.alpha[i] + (coning ? a->q.beta[i] : 0);
-    }
-    if (!coning && alg != HC_ALG_INERTIAL_APPENDIX_B) {
-        for (int i = 0; i < 3; i++) {
-            const int64_t eb = q_round(a, c[i] * a->q.e[0] + c[3 + i] * a->q.e[1] + c[6 + i] * a->q.e[2], fc + fe - fd);
-            phi[i] -= eb * g;
-        }
-    }
-    /* W in Q1.(W-2), W^2 from it */
-    int64_t w[3];
-    for (int i = 0; i < 3; i++) {
-        w[i] = q_round(a, phi[i], fd - fc);
-    }
+/* Phi - I (fc) of the rotation vector w (fc, |w| <= 2^-4 rad), in the configured algorithm. */
+static void transition_q(hc_att_t *a, int64_t p[9], const int64_t w[3])
+{
+    const int fc = fc_of(a);
+    const int64_t one = (int64_t)1 << fc;
     const int64_t wm[9] = {0, -w[2], w[1], w[2], 0, -w[0], -w[1], w[0], 0};
-    const int64_t xx = w[0] * w[0], yy = w[1] * w[1], zz = w[2] * w[2];
+    const int64_t xx = w[0] * w[0], yy = w[1] * w[1], zz = w[2] * w[2]; /* <= 2^(2 fc - 8): exact */
     const int64_t w2[9] = {-(yy + zz),  w[0] * w[1], w[0] * w[2], w[0] * w[1], -(xx + zz),
-                           w[1] * w[2], w[0] * w[2], w[1] * w[2], -(xx + yy)}; /* 2 fc fraction bits */
-    int64_t p[9];
+                           w[1] * w[2], w[0] * w[2], w[1] * w[2], -(xx + yy)}; /* W^2, 2 fc fraction bits */
+    const uint8_t alg = a->cfg.algorithm;
     if (alg == HC_ALG_FIRST_ORDER) {
-        memcpy(p, wm, sizeof p);
+        memcpy(p, wm, sizeof wm);
     } else if (alg == HC_ALG_SECOND_ORDER || alg == HC_ALG_INERTIAL_APPENDIX_B) {
         for (int k = 0; k < 9; k++) {
             p[k] = wm[k] + q_round(a, w2[k], fc + 1);
         }
-    } else { /* exact: S and Q by their series in b^2 (|b| < 2^-4 here) */
+    } else { /* exact: S and Q by their series in b^2 (|b| <= 2^-4 here) */
         const int64_t b2 = q_round(a, xx + yy + zz, fc);
-        const int64_t b4 = q_round(a, b2 * b2, fc);
+        const int64_t b4 = q_prod(a, b2, b2, fc);
         const int64_t c6 = llround(ldexp(1.0 / 6.0, fc)), c120 = llround(ldexp(1.0 / 120.0, fc));
         const int64_t c24 = llround(ldexp(1.0 / 24.0, fc)), c720 = llround(ldexp(1.0 / 720.0, fc));
-        const int64_t s = one - q_round(a, b2 * c6, fc) + q_round(a, b4 * c120, fc);
-        const int64_t q = one / 2 - q_round(a, b2 * c24, fc) + q_round(a, b4 * c720, fc);
+        const int64_t s = one - q_prod(a, b2, c6, fc) + q_prod(a, b4, c120, fc);
+        const int64_t q = one / 2 - q_prod(a, b2, c24, fc) + q_prod(a, b4, c720, fc);
         for (int k = 0; k < 9; k++) {
-            p[k] = q_round(a, s * wm[k], fc) + q_round(a, q * q_round(a, w2[k], fc), fc);
+            p[k] = q_prod(a, s, wm[k], fc) + q_prod(a, q, q_round(a, w2[k], fc), fc);
         }
     }
-    int64_t t[9];
+}
+
+/* The matrix update of the summed samples: C <- C Phi (less earth rate), then NAV's own turn for the
+ * coning algorithms, then orthonormalisation if configured. */
+static void update_q(hc_att_t *a)
+{
+    const uint8_t alg = a->cfg.algorithm;
+    const bool coning = alg == HC_ALG_CONING_1_12 || alg == HC_ALG_CONING_TWO_PREVIOUS;
+    const int fc = fc_of(a), fd = fd_of(a), fe = (int)a->fe;
+    const int64_t one = (int64_t)1 << fc;
+    const int64_t g = (int64_t)a->minor_gaps; /* sample periods summed: <= 8 HC_MAX_GAP_SAMPLES / 256 */
+    int64_t *c = a->q.c;
+    const int64_t phi_max = (int64_t)1 << (fd - 4); /* +-2^-4 rad: 8 samples of at most 2^-7 rad */
+    int64_t phi[3], w[3];
     for (int i = 0; i < 3; i++) {
-        for (int j = 0; j < 3; j++) {
-            t[3 * i + j] = q_round(a, c[3 * i] * p[j] + c[3 * i + 1] * p[3 + j] + c[3 * i + 2] * p[6 + j], fc);
+        phi[i] = q_add(a, a->q.alpha[i], coning ? a->q.beta[i] : 0);
+    }
+    if (!coning && alg != HC_ALG_INERTIAL_APPENDIX_B) { /* less C^T e g: C (fc) x e (fe) -> fd */
+        for (int i = 0; i < 3; i++) {
+            const int64_t eb = q_dot3(a, c[i], a->q.e[0], c[3 + i], a->q.e[1], c[6 + i], a->q.e[2], fc + fe - fd);
+            phi[i] = q_add(a, phi[i], -q_mul(a, eb, g));
         }
     }
+    for (int i = 0; i < 3; i++) {
+        if (phi[i] > phi_max || phi[i] < -phi_max) { /* only a gap of more than the word can hold */
+            a->saturations++;
+            phi[i] = (phi[i] > phi_max) ? phi_max : -phi_max;
+        }
+        w[i] = q_round(a, phi[i], fd - fc);
+    }
+    int64_t p[9], t[9];
+    transition_q(a, p, w);
+    q_matmul(a, t, c, p, fc); /* C (Phi - I) */
     for (int k = 0; k < 9; k++) {
         c[k] = q_sat(a, c[k] + t[k]);
     }
@@ -208,39 +276,35 @@ static void step_q(hc_att_t *a, const double dtheta_rad[3], uint32_t gap)
         const int64_t *e = a->q.e;
         const int64_t m[9] = {0, e[2], -e[1], -e[2], 0, e[0], e[1], -e[0], 0};
         int64_t t1[9], t2[9];
-        for (int i = 0; i < 3; i++) {
-            for (int j = 0; j < 3; j++) {
-                t1[3 * i + j] = q_round(a, m[3 * i] * c[j] + m[3 * i + 1] * c[3 + j] + m[3 * i + 2] * c[6 + j], fe);
-            }
-        }
-        for (int i = 0; i < 3; i++) {
-            for (int j = 0; j < 3; j++) {
-                t2[3 * i + j] =
-                    q_round(a, m[3 * i] * t1[j] + m[3 * i + 1] * t1[3 + j] + m[3 * i + 2] * t1[6 + j], fe + 1);
-            }
-        }
+        q_matmul(a, t1, m, c, fe);      /* e (fe) x C (fc) -> fc */
+        q_matmul(a, t2, m, t1, fe + 1); /* and / 2 */
         for (int k = 0; k < 9; k++) {
-            c[k] = q_sat(a, c[k] + g * t1[k] + g * g * t2[k]);
+            c[k] = q_sat(a, q_add(a, q_add(a, c[k], q_mul(a, g, t1[k])), q_mul(a, q_mul(a, g, g), t2[k])));
         }
     }
-    if (a->cfg.orthonormalize) {
+    if (a->cfg.orthonormalize) { /* C <- C - (C C^T - I) C / 2 */
         int64_t e[9];
         for (int i = 0; i < 3; i++) {
             for (int j = 0; j < 3; j++) {
                 e[3 * i + j] =
-                    q_round(a, c[3 * i] * c[3 * j] + c[3 * i + 1] * c[3 * j + 1] + c[3 * i + 2] * c[3 * j + 2], fc) -
+                    q_dot3(a, c[3 * i], c[3 * j], c[3 * i + 1], c[3 * j + 1], c[3 * i + 2], c[3 * j + 2], fc) -
                     ((i == j) ? one : 0);
             }
         }
-        for (int i = 0; i < 3; i++) {
-            for (int j = 0; j < 3; j++) {
-                t[3 * i + j] = q_round(a, e[3 * i] * c[j] + e[3 * i + 1] * c[3 + j] + e[3 * i + 2] * c[6 + j], fc + 1);
-            }
-        }
+        q_matmul(a, t, e, c, fc + 1);
         for (int k = 0; k < 9; k++) {
             c[k] = q_sat(a, c[k] - t[k]);
         }
     }
+}
+
+static void step_q(hc_att_t *a, const double dtheta_rad[3], uint32_t gap)
+{
+    accumulate_q(a, dtheta_rad, gap);
+    if (a->minor_count < a->cfg.update_divider) {
+        return;
+    }
+    update_q(a);
     memset(a->q.alpha, 0, sizeof a->q.alpha);
     memset(a->q.beta, 0, sizeof a->q.beta);
     a->minor_gaps = 0u;
