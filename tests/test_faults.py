@@ -68,7 +68,7 @@ def test_silence_beyond_the_sequence_wrap_loses_no_angle(tmp_path: Path) -> None
     from bench.model.scenario import SineTerm
 
     scn = load_scenario("section4", duration_s=10.0)
-    scn = dataclasses.replace(scn, terms=(SineTerm(axis=2, amplitude_rad=0.5, period_s=200.0),))
+    scn = dataclasses.replace(scn, terms=(SineTerm(axis=2, amplitude=0.5, period_s=200.0),))
     opts = session.Options(stem=tmp_path / "run", channel="test", rrd=False)
     s = execute(scn, DirectBus(), opts, faults=event("silence", at_s=5.0, count=300))
     assert s.unit_counters["samples_lost"] == 300

@@ -190,7 +190,7 @@ def test_bus_silence_over_vcan(tmp_path: Path) -> None:
     from bench.model.scenario import SineTerm
 
     scn = load_scenario("section4", duration_s=8.0)
-    scn = dataclasses.replace(scn, terms=(SineTerm(axis=2, amplitude_rad=0.5, period_s=200.0),))
+    scn = dataclasses.replace(scn, terms=(SineTerm(axis=2, amplitude=0.5, period_s=200.0),))
     plan = faults.FaultPlan(events=(faults.FaultEvent("silence", 4.0, 200),))
     with unit_process(str(UNIT), CHANNEL):
         bus = can.Bus(interface="socketcan", channel=CHANNEL, ignore_config=True)

@@ -32,7 +32,7 @@ def test_shipped_scenarios_load(path: Path) -> None:
 def test_section4_reads_as_spec() -> None:
     scn = scenario.load(SCENARIOS / "section4.toml")
     yaw = next(t for t in scn.terms if t.axis == 2)
-    assert (yaw.amplitude_rad, yaw.period_s, yaw.end_s) == (1.5, 384.0, 192.0)
+    assert (yaw.amplitude, yaw.period_s, yaw.end_s) == (1.5, 384.0, 192.0)
     assert scn.pattern_s == 600.0
     assert scn.lsb_deg == 0.06 and scn.sample_period_s == 0.01
 
@@ -41,7 +41,7 @@ def test_degrees_become_radians(tmp_path: Path) -> None:
     p = tmp_path / "s.toml"
     p.write_text(GOOD)
     scn = scenario.load(p)
-    assert scn.terms[0].amplitude_rad == pytest.approx(math.radians(3.0))
+    assert scn.terms[0].amplitude == pytest.approx(math.radians(3.0))
     assert math.isinf(scn.terms[0].end_s)
 
 

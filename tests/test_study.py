@@ -41,7 +41,7 @@ def test_conditions_of_the_cases_are_the_reports() -> None:
     assert by["3.4.1(g)"].quantize is not None and by["3.4.1(g)"].quantize.min_step_rad == pytest.approx(
         math.radians(0.1)
     )
-    assert [t.amplitude_rad for t in by["3.4.1(g)"].terms] == [pytest.approx(math.radians(5.0))]
+    assert [t.amplitude for t in by["3.4.1(g)"].terms] == [pytest.approx(math.radians(5.0))]
     assert [a.bias_deg_h for a in by["3.4.2(c)"].sensors.axes] == [-1.0, -1.0, 1.0]
     assert [a.scale_factor for a in by["3.4.2(f)"].sensors.axes] == [0.95, 0.95, 1.05]
     assert by["3.4.2(j)"].sample_period_s == 0.5 and by["3.4.1(c)"].latitude_deg == 0.0

@@ -272,7 +272,9 @@ def record_section4(path: Path, rows: list[dict[str, Any]]) -> None:
     import rerun as rr
     import rerun.blueprint as rrb
 
-    rec = rr.RecordingStream("heading_bench", recording_id=f"section4-{time.strftime('%Y%m%d-%H%M%S')}")
+    from bench.output import viz
+
+    rec = rr.RecordingStream(viz.APP_ID, recording_id=f"section4-{time.strftime('%Y%m%d-%H%M%S')}")
     rec.save(str(path))
     views = []
     for i, r in enumerate(rows):
@@ -282,7 +284,7 @@ def record_section4(path: Path, rows: list[dict[str, Any]]) -> None:
             ok = np.isfinite(s[key])
             rr.send_columns(
                 f"{base}/{key}",
-                indexes=[rr.TimeColumn("sim_time", duration=s["t_s"][ok])],
+                indexes=[rr.TimeColumn(viz.TIMELINE, duration=s["t_s"][ok])],
                 columns=rr.Scalars.columns(scalars=s[key][ok]),
                 recording=rec,
             )

@@ -1,23 +1,10 @@
-"""Fault injection between the emulator and the bus.
+"""Fault injection between the emulator and the bus: a :class:`~bench.model.faults.FaultPlan` applied to
+the INTEG_COUNTS frames of a run (the kinds, and what the unit should count for each, are listed in
+:mod:`bench.model.faults`).
 
-Declared in a scenario (``[faults]``: ``drop_rate``, ``seed``, ``[[faults.event]]`` with ``kind``,
-``at_s`` in scenario time, ``count``, ``delay_s``) or on the command line (``--fault KIND@AT_S[xCOUNT]``,
-``--drop-rate``). Kinds, on the INTEG_COUNTS frame of the sample at ``at_s`` (``count`` samples on):
-
-    drop               not sent                         unit: SAMPLES_LOST (angle in the next counts)
-    silence            not sent, and the time passes    unit: SAMPLES_LOST, told from its clock past 128
-    duplicate          sent twice                       unit: REJECTED_DUPLICATE
-    reorder            sent after the next sample       unit: SAMPLES_LOST and REJECTED_STALE
-    delay              sent ``delay_s`` late            unit: nothing (the reply is late)
-    corrupt            a byte flipped, old CRC          unit: REJECTED_CHECKSUM, SAMPLES_LOST
-    corrupt_valid_crc  a count corrupted, CRC re-sealed unit: REJECTED_IMPLAUSIBLE, SAMPLES_LOST
-    truncate           only 5 bytes sent                unit: REJECTED_LENGTH, SAMPLES_LOST
-    unknown_id         a frame of an unknown id first   unit: UNKNOWN_ID
-    restart            the unit is restarted            unit: back in IDLE, saying RESTARTED
-
-The plan's types are :mod:`bench.model.faults`. The injector keeps what the unit's counters should
-then show (``expected``) and a log of every fault with its sample and time, which goes to the trace
-(ASC events), the recording and the summary. It sends through a :class:`SampleOut` (the runner).
+The injector keeps what the unit's counters should then show (``expected``) and a log of every fault
+with its sample and time, which goes to the trace (ASC events), the recording and the summary. It
+sends through a :class:`SampleOut` (the runner).
 """
 
 from __future__ import annotations

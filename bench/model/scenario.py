@@ -37,14 +37,14 @@ BIAS_ESTIMATIONS = tuple(BIAS_ESTIMATION.names())
 
 @dataclass(frozen=True)
 class SineTerm:
-    """``amplitude_rad * sin(2 pi tau / period_s + phase_rad)`` added to one axis angle.
+    """``amplitude * sin(2 pi tau / period_s + phase_rad)`` added to one axis angle (or acceleration).
 
     ``tau`` is the time within the pattern (clock "pattern") or the mission time
     (clock "mission"); the term acts while ``start_s <= tau < end_s``.
     """
 
     axis: int
-    amplitude_rad: float
+    amplitude: float  # rad for an angle term (terms, gimbal), m/s^2 for an acceleration term (accel)
     period_s: float
     phase_rad: float = 0.0
     start_s: float = 0.0
@@ -103,7 +103,7 @@ class Scenario:
     terms: tuple[SineTerm, ...]
     sensors: SensorModel = field(default_factory=SensorModel)
     gimbal: tuple[SineTerm, ...] = ()  # rate-table gimbal angles (axis 0 inner/roll, 1 middle/pitch, 2 outer/yaw)
-    accel: tuple[SineTerm, ...] = ()  # vehicle acceleration in NAV (north, east, down); amplitude_rad holds m/s^2
+    accel: tuple[SineTerm, ...] = ()  # vehicle acceleration in NAV (north, east, down), m/s^2
     stops: tuple[Stop, ...] = ()
     quantize: Quantize | None = None
     variant: str = ""
@@ -256,7 +256,7 @@ def _sine(t: _Table, axes: tuple[str, ...] = AXES, amplitude_key: str | None = N
     axis = t.text("axis", choices=axes)
     term = SineTerm(
         axis=axes.index(axis),
-        amplitude_rad=t.angle_rad("amplitude") if amplitude_key is None else t.number(amplitude_key),
+        amplitude=t.angle_rad("amplitude") if amplitude_key is None else t.number(amplitude_key),
         period_s=t.number("period_s", positive=True),
         phase_rad=t.angle_rad("phase", 0.0),
         start_s=t.number("start_s", 0.0, lo=0.0),
@@ -351,7 +351,7 @@ def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = 
         for edge in (g.start_s, g.end_s):
             if not math.isfinite(edge) or (edge == 0 and not g.phase_rad):
                 continue
-            value_deg = math.degrees(g.amplitude_rad * math.sin(2 * math.pi * edge / g.period_s + g.phase_rad))
+            value_deg = math.degrees(g.amplitude * math.sin(2 * math.pi * edge / g.period_s + g.phase_rad))
             if abs(value_deg) > 1e-7:
                 raise ScenarioError(
                     f"{source}: motion.gimbal[{i}]: a gimbal angle cannot jump: expected the sine to be 0 at "

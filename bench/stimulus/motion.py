@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 
 import numpy as np
 import numpy.typing as npt
@@ -35,13 +36,13 @@ def _term_rate(term: SineTerm, pattern_s: float, tm_s: FloatArray) -> FloatArray
     tau, _ = _clock(term, pattern_s, tm_s)
     w = 2.0 * math.pi / term.period_s
     on = (tau >= term.start_s) & (tau < term.end_s) & (tm_s >= 0.0)
-    return np.where(on, term.amplitude_rad * w * np.cos(w * tau + term.phase_rad), 0.0)
+    return np.where(on, term.amplitude * w * np.cos(w * tau + term.phase_rad), 0.0)
 
 
 def _term_integral(term: SineTerm, pattern_s: float, tm_s: FloatArray) -> FloatArray:
     """Integral of the term's rate from motion time 0 to ``tm_s``."""
     w = 2.0 * math.pi / term.period_s
-    a, ph = term.amplitude_rad, term.phase_rad
+    a, ph = term.amplitude, term.phase_rad
     tm = np.maximum(tm_s, 0.0)
     tau, reps = _clock(term, pattern_s, tm)
     s0 = math.sin(w * term.start_s + ph)
@@ -81,30 +82,31 @@ def sine_angle_rad(scn: Scenario, t_s: FloatArray) -> FloatArray:
         tau, _ = _clock(term, scn.pattern_s, np.maximum(tm, 0.0))
         w = 2.0 * math.pi / term.period_s
         on = (tau >= term.start_s) & (tau < term.end_s) & (tm >= 0.0)
-        out[..., term.axis] += np.where(on, term.amplitude_rad * np.sin(w * tau + term.phase_rad), 0.0)
+        out[..., term.axis] += np.where(on, term.amplitude * np.sin(w * tau + term.phase_rad), 0.0)
+    return out
+
+
+def _sum_terms(scn: Scenario, t_s: FloatArray, each: Callable[[SineTerm, float, FloatArray], FloatArray]) -> FloatArray:
+    """Per body axis, the sum over the scenario's terms of ``each(term, pattern_s, motion time)``, (n, 3)."""
+    t = np.asarray(t_s, dtype=np.float64)
+    tm = motion_time_s(scn, t)
+    out = np.zeros((*t.shape, 3))
+    for term in scn.terms:
+        out[..., term.axis] += each(term, scn.pattern_s, tm)
     return out
 
 
 def body_rate_rad_s(scn: Scenario, t_s: FloatArray) -> FloatArray:
     """Body rate relative to NAV at scenario times ``t_s`` (shape (n,)), shape (n, 3), rad/s."""
-    t = np.asarray(t_s, dtype=np.float64)
-    tm = motion_time_s(scn, t)
-    out = np.zeros((*t.shape, 3))
-    for term in scn.terms:
-        out[..., term.axis] += _term_rate(term, scn.pattern_s, tm)
+    out = _sum_terms(scn, t_s, _term_rate)
     if scn.stops:
-        out[in_stop(scn, t)] = 0.0
+        out[in_stop(scn, np.asarray(t_s, dtype=np.float64))] = 0.0
     return out
 
 
 def body_angle_rad(scn: Scenario, t_s: FloatArray) -> FloatArray:
     """Integral of :func:`body_rate_rad_s` from 0 to ``t_s``, shape (n, 3), rad (exact)."""
-    t = np.asarray(t_s, dtype=np.float64)
-    tm = motion_time_s(scn, t)
-    out = np.zeros((*t.shape, 3))
-    for term in scn.terms:
-        out[..., term.axis] += _term_integral(term, scn.pattern_s, tm)
-    return out
+    return _sum_terms(scn, t_s, _term_integral)
 
 
 G_M_S2 = 9.80665

@@ -107,7 +107,6 @@ class Truth:
     """Truth at samples k = 0..n (t_s[k] = k T) and the sensed increments of samples 1..n."""
 
     t_s: FloatArray  # (n+1,)
-    quat_nb: FloatArray  # (n+1, 4)
     mat_nb: FloatArray  # (n+1, 3, 3)
     increment_rad: FloatArray  # (n, 3): integral of the inertial body rate over (t[k-1], t[k]]
 
@@ -210,7 +209,7 @@ def propagate(scn: Scenario, n_samples: int | None = None) -> Truth:
     t = np.arange(n + 1, dtype=np.float64) * period
     angles = motion.body_angle_rad(scn, t)
     increment = np.diff(angles, axis=0) + earth_inc
-    return Truth(t_s=t, quat_nb=q, mat_nb=quat_to_mat(q), increment_rad=increment)
+    return Truth(t_s=t, mat_nb=quat_to_mat(q), increment_rad=increment)
 
 
 def quantized_steps(target_rad: FloatArray, min_step_rad: float) -> FloatArray:
@@ -246,7 +245,7 @@ def quantized(scn: Scenario, n: int) -> Truth:
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     mats = quat_to_mat(q)
     earth = np.einsum("kij,i->kj", mats[:-1], earth_rate_n_rad_s(scn.latitude_deg)) * period
-    return Truth(t_s=t, quat_nb=q, mat_nb=mats, increment_rad=steps + earth)
+    return Truth(t_s=t, mat_nb=mats, increment_rad=steps + earth)
 
 
 def euler_matrix(heading: FloatArray, pitch: FloatArray, roll: FloatArray) -> FloatArray:
@@ -299,8 +298,7 @@ def gimbal(scn: Scenario, n: int) -> Truth:
         a, body = gimbal_state(scn, tq)
         earth = np.einsum("kij,i->kj", euler_matrix(a[:, 0], a[:, 1], a[:, 2]), omega_n)
         inc += 0.5 * period * w * (body + earth)
-    q = np.zeros((n + 1, 4))
-    return Truth(t_s=t, quat_nb=q, mat_nb=mats, increment_rad=inc)
+    return Truth(t_s=t, mat_nb=mats, increment_rad=inc)
 
 
 def coning_matrix(a_rad_s: float, b_rad_s: float, t_s: FloatArray) -> FloatArray:
@@ -337,5 +335,4 @@ def coning_truth(a_rad_s: float, b_rad_s: float, latitude_deg: float, period_s: 
     for x, w in zip(nodes, weights, strict=True):
         tq = t[:-1] + 0.5 * period_s * (x + 1.0)
         earth += 0.5 * period_s * w * np.einsum("kij,i->kj", coning_matrix(a_rad_s, b_rad_s, tq), omega_n)
-    quat = np.zeros((n + 1, 4))  # not needed by the coning studies
-    return Truth(t_s=t, quat_nb=quat, mat_nb=mats, increment_rad=np.diff(body, axis=0) + earth)
+    return Truth(t_s=t, mat_nb=mats, increment_rad=np.diff(body, axis=0) + earth)

@@ -84,6 +84,15 @@ static void emit_config_report(outbox_t *o)
     emit(o, HC_CAN_HC_CONFIG_REPORT_FRAME_ID, data, true);
 }
 
+/* Three per-axis values in rad per second (to the power given by per_hour = 3600^n) as the raw 18-bit
+ * signals of HC_BIAS / HC_BIAS_RATE (0.001 deg/h or deg/h/h), clamped to their range. */
+static void to_raw_deg_h(int32_t raw[3], const double v[3], double per_hour)
+{
+    for (int i = 0; i < 3; i++) {
+        raw[i] = hc_clamp_i32(llround(v[i] * k_rad_to_deg * per_hour / k_deg_h_per_raw_bias), -131072, 131071);
+    }
+}
+
 static void emit_health(outbox_t *o)
 {
     hc_state_t *s = o->s;
@@ -101,13 +110,10 @@ static void emit_health(outbox_t *o)
     (void)hc_can_hc_health_pack(data, &h, sizeof data);
     emit(o, HC_CAN_HC_HEALTH_FRAME_ID, data, true);
 
+    int32_t raw[3];
+    to_raw_deg_h(raw, s->bias_rad_s, 3600.0); /* rad/s -> deg/h */
     struct hc_can_hc_bias_t b;
     hc_can_hc_bias_init(&b);
-    int32_t raw[3];
-    for (int i = 0; i < 3; i++) {
-        raw[i] =
-            hc_clamp_i32(llround(s->bias_rad_s[i] * k_rad_to_deg * 3600.0 / k_deg_h_per_raw_bias), -131072, 131071);
-    }
     b.bias_x = raw[0];
     b.bias_y = raw[1];
     b.bias_z = raw[2];
@@ -115,12 +121,9 @@ static void emit_health(outbox_t *o)
     (void)hc_can_hc_bias_pack(data, &b, sizeof data);
     emit(o, HC_CAN_HC_BIAS_FRAME_ID, data, true);
 
+    to_raw_deg_h(raw, s->bias_rate_rad_s2, 3600.0 * 3600.0); /* rad/s^2 -> deg/h/h */
     struct hc_can_hc_bias_rate_t br;
     hc_can_hc_bias_rate_init(&br);
-    for (int i = 0; i < 3; i++) {
-        raw[i] = hc_clamp_i32(llround(s->bias_rate_rad_s2[i] * k_rad_to_deg * 3600.0 * 3600.0 / k_deg_h_per_raw_bias),
-                              -131072, 131071);
-    }
     br.rate_x = raw[0];
     br.rate_y = raw[1];
     br.rate_z = raw[2];
