@@ -52,9 +52,10 @@ def test_in_process_run_takes_the_unit_time_of_its_samples(direct: DirectBus) ->
     s = summarize(mon)
     assert s.verdict == "pass", s.failures
     assert s.replies == 2201
-    # 2201 samples of 10 ms, then the final command: the unit's heartbeats (every 500 ms) say so
-    assert 22.0 <= bus.clock.now() < 22.1
-    assert mon.unit.uptime_ms == pytest.approx(22000.0, abs=500.0)
+    # a fresh heartbeat (the boot burst on the bus before the run is set aside: 0.5 s), 2201 samples of
+    # 10 ms, then the final command: the unit's heartbeats (every 500 ms) say so
+    assert 22.5 <= bus.clock.now() < 22.6
+    assert mon.unit.uptime_ms == pytest.approx(22500.0, abs=500.0)
 
 
 def test_bad_frames_are_counted_by_the_unit_and_the_run_goes_on(direct: DirectBus) -> None:

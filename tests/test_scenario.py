@@ -51,7 +51,7 @@ def test_degrees_become_radians(tmp_path: Path) -> None:
         (GOOD.replace('name = "t"\n', ""), r"s\.toml: name: missing"),
         (
             GOOD.replace("duration_s = 10.0", "duration_ms = 10.0"),
-            r"mission\.duration_s: missing .*got duration_ms: the unit is part of the name",
+            r"mission\.duration_s: missing .*unknown key 'duration_ms': the unit is part of the name",
         ),
         (
             GOOD.replace("period_s = 1.5", "period_s = -1.5"),

@@ -15,6 +15,7 @@ commands the unit to IDLE.
 
 from __future__ import annotations
 
+import io
 import json
 import time
 from collections.abc import Callable
@@ -23,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import can
+from can.io.canutils import CanutilsLogReader
 
 from bench.contract import dbc
 from bench.errors import BenchError, LinkError, UnitError
@@ -50,6 +52,7 @@ class Options:
     spawn: bool = False
     connect_url: str | None = None
     channel: str = ""
+    interface: str = ""
 
 
 def execute(
@@ -65,18 +68,21 @@ def execute(
     unit_alive: Callable[[], bool] | None = None,
     faults: FaultPlan | None = None,
     restart_unit: Callable[[], None] | None = None,
+    stim: emulator.Stimulus | None = None,
 ) -> RunSummary:
-    """Run ``scn`` over ``bus`` on ``clock``: the procedure, supervision, faults, trace, recording, files."""
+    """Run ``scn`` over ``bus`` on ``clock``: the procedure, supervision, faults, trace, recording, files.
+
+    ``stim``: the scenario's stimulus, computed before the bus was opened (else here)."""
     from bench.output import viz
 
-    stim = emulator.stimulus(scn)
+    stim = stim if stim is not None else emulator.stimulus(scn)
     rec = None
     if (opts.rrd and opts.stem is not None) or opts.spawn or opts.connect_url is not None:
         rrd_path = opts.stem.with_suffix(".rrd") if (opts.rrd and opts.stem is not None) else None
         rec = viz.open_recording(
             opts.stem.name if opts.stem else scn.name, rrd_path, spawn=opts.spawn, connect_url=opts.connect_url
         )
-    trace = Trace(opts.stem) if (opts.trace and opts.stem is not None) else None
+    trace = Trace(opts.stem, trace_channel(opts.channel)) if (opts.trace and opts.stem is not None) else None
     if opts.stem is not None and manifest is not None:
         report.write_json(opts.stem.with_suffix(".manifest.json"), manifest)
     link = CanLink(bus, clock)
@@ -107,7 +113,9 @@ def execute(
         extra_frames=extra_frames,
         injector=injector,
     )
-    facts = RunFacts(pacing=opts.pacing, channel=opts.channel, sample_period_s=scn.sample_period_s)
+    facts = RunFacts(
+        pacing=opts.pacing, channel=opts.channel, interface=opts.interface, sample_period_s=scn.sample_period_s
+    )
     try:
         try:
             stats = runner.run()
@@ -146,10 +154,17 @@ def execute(
         if trace is not None:
             files["trace"] = str(trace.paths[0])
             files["trace_asc"] = str(trace.paths[1])
+            files["trace_blf"] = str(trace.paths[2])
         summary.files = files
         report.write_json(opts.stem.with_suffix(".json"), summary.to_dict())
         opts.stem.with_suffix(".md").write_text(report.markdown(summary, scn.limits))
     return summary
+
+
+def trace_channel(channel: str) -> str:
+    """The channel name the trace gives every frame: the bus's (``inproc`` for the core in-process)."""
+    name = "inproc" if channel in ("", "in-process") else channel
+    return name if name.replace("_", "").replace("-", "").replace(".", "").isalnum() and len(name) < 16 else "can0"
 
 
 def manifest_for(path: str, variant: str | None, duration_s: float | None, scn: scenario.Scenario) -> dict[str, Any]:
@@ -162,23 +177,56 @@ def manifest_for(path: str, variant: str | None, duration_s: float | None, scn: 
     }
 
 
+def read_trace(path: Path) -> tuple[list[can.Message], list[int]]:
+    """The frames of a candump log (python-can's reader, line by line) and the numbers of the lines it
+    could not read: a damaged line is counted, never the end of the replay."""
+    frames: list[can.Message] = []
+    bad: list[int] = []
+    try:
+        lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
+    except OSError as exc:
+        raise BenchError(f"{path}: cannot read: {exc.strerror}") from exc
+    for n, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            frames.extend(CanutilsLogReader(io.StringIO(line + "\n")))
+        except (ValueError, IndexError, KeyError):
+            bad.append(n)
+    return frames, bad
+
+
+def load_manifest(path: Path) -> scenario.Scenario:
+    """The scenario a run's manifest names (with its variant and duration); BenchError naming the file."""
+    if not path.is_file():
+        raise BenchError(f"{path}: no manifest beside the trace (it names the scenario to rebuild truth)")
+    try:
+        m = json.loads(path.read_text(encoding="utf-8"))
+        scn = scenario.load(str(m["scenario"]), m.get("variant"))
+        if m.get("duration_s") is not None:
+            scn = scenario.with_duration(scn, float(m["duration_s"]))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise BenchError(f"{path}: not a manifest (expected JSON: {exc})") from None
+    except (KeyError, TypeError, ValueError) as exc:
+        raise BenchError(f"{path}: expected the keys scenario, variant, duration_s ({exc!r})") from None
+    return scn
+
+
 def replay(trace_path: Path, rrd_path: Path | None = None) -> RunSummary:
-    """Re-run the monitor offline on a run's trace; its measurements are the live run's (``MEASURED``)."""
+    """Re-run the monitor offline on a run's trace; its measurements are the live run's (``MEASURED``).
+
+    Samples are paired by sequence number going forward (drops, duplicates and reorders as the unit
+    saw them); a trace that holds fewer samples than the run, or damaged lines, fails the replay."""
     if not trace_path.is_file():
         raise BenchError(f"{trace_path}: no such trace")
-    manifest_path = trace_path.with_suffix(".manifest.json")
-    if not manifest_path.is_file():
-        raise BenchError(f"{manifest_path}: no manifest beside the trace (it names the scenario to rebuild truth)")
-    m = json.loads(manifest_path.read_text())
-    scn = scenario.load(m["scenario"], m.get("variant"))
-    if m.get("duration_s") is not None:
-        scn = scenario.with_duration(scn, float(m["duration_s"]))
+    scn = load_manifest(trace_path.with_suffix(".manifest.json"))
+    frames, bad = read_trace(trace_path)
     stim = emulator.stimulus(scn)
     link = CanLink(None)
     monitor = Monitor(stim)
     counts = dbc.load().get_message_by_name("INTEG_COUNTS")
     k, last_seq = -1, -1
-    for msg in can.LogReader(str(trace_path)):
+    for msg in frames:
         if msg.is_rx:
             decoded = link.receive(msg)
             if decoded is not None:
@@ -187,12 +235,18 @@ def replay(trace_path: Path, rrd_path: Path | None = None) -> RunSummary:
             try:
                 seq = int(dbc.decode(counts, bytes(msg.data))["SEQUENCE"])
             except dbc.FrameError:
-                continue  # a frame the bench injected, not a sample
-            if last_seq < 0 or seq == (last_seq + 1) % 256:
-                k, last_seq = k + 1, seq
+                continue  # a frame the bench damaged on purpose, not a sample
+            ahead = (seq - last_seq) % 256 if last_seq >= 0 else 1
+            if 1 <= ahead <= 128:  # else a duplicate or an older sample sent late
+                k, last_seq = k + ahead, seq
                 if k <= stim.n:
                     monitor.note_sent(k, float(msg.timestamp))
     summary = summarize(monitor, bench_rejected=dict(link.rejected))
+    if k < stim.n:
+        summary.failures.insert(0, f"the trace is incomplete: it holds {k + 1} of the run's {stim.n + 1} samples")
+    if bad:
+        summary.failures.insert(0, f"{len(bad)} lines of {trace_path} could not be read (first: line {bad[0]})")
+    summary.verdict = "fail" if summary.failures else "pass"
     if rrd_path is not None:
         from bench.output import viz
 

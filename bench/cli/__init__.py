@@ -38,6 +38,16 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"error: {exc}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        if args.debug:
+            raise
+        print("error: interrupted (what the run had written is kept)", file=sys.stderr)
+        return 130
+    except OSError as exc:  # a file or device the bench could not use
+        if args.debug:
+            raise
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

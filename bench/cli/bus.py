@@ -1,7 +1,11 @@
-"""The bench's end of the loop, for the commands: the one place a bus is built and a unit started.
+"""The bench's end of the loop, for the commands: the one place a python-can bus is built and a unit started.
 
-Each yields ``(bus, clock, restart_unit)``: a python-can bus on the wall clock (with the
-``hc_unit`` process when one is named), or the C core in-process on a simulated clock.
+The bus options are python-can's own (``can.cli.add_bus_arguments``: ``-i/-c/-b``, ``--fd``,
+``--data-bitrate``, ``--timing``, ``--bus-kwargs``), and what they leave open comes from
+python-can's configuration as every python-can tool reads it (``CAN_INTERFACE``/``CAN_CHANNEL``,
+``~/.canrc``, ``can.ini``), or from ``--bus-config FILE``; with nothing anywhere, the command's
+default (socketcan on vcan0 for ``run``). The configuration is resolved before the unit is started,
+so the unit listens where the bench talks, and the summary names what was opened.
 """
 
 from __future__ import annotations
@@ -9,28 +13,67 @@ from __future__ import annotations
 import argparse
 from collections.abc import Iterator
 from contextlib import contextmanager
-from pathlib import Path
 from typing import Any
 
 import can
+import can.cli
 
+from bench.cli import checks
 from bench.errors import BenchError
 from bench.loop.clock import WallClock
 from bench.paths import BUILD
 from bench.unit.direct import Loop, in_process
 from bench.unit.process import unit_process
 
-__all__ = ["Loop", "bus_kwargs", "in_process", "python_can", "socketcan_unit"]
+__all__ = ["Loop", "add_arguments", "in_process", "python_can", "resolve", "socketcan_unit"]
+
+BUS_KEYS = ("channel", "interface", "bitrate", "fd", "data_bitrate", "timing")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    can.cli.add_bus_arguments(parser)
+    parser.add_argument(
+        "--bus-config",
+        default=None,
+        metavar="FILE",
+        type=checks.existing_file,
+        help="a python-can configuration file (its [default] section) for what the options above leave open",
+    )
+
+
+def given(args: argparse.Namespace) -> dict[str, Any]:
+    """The bus options given on the command line (None and False left out)."""
+    out: dict[str, Any] = {k: getattr(args, k) for k in BUS_KEYS if getattr(args, k, None) not in (None, False)}
+    out.update(getattr(args, "bus_kwargs", None) or {})
+    return out
+
+
+def resolve(args: argparse.Namespace, default_channel: str) -> dict[str, Any]:
+    """python-can's configuration for this command line: the options, then the environment and the
+    configuration files (or ``--bus-config``), then ``socketcan`` on ``default_channel``."""
+    config = given(args)
+    path = getattr(args, "bus_config", None)
+    try:
+        resolved = dict(can.util.load_config(path=path, config=config))
+    except can.CanInterfaceNotImplementedError as exc:
+        if "interface" in config or path is not None:
+            raise BenchError(f"{path or 'the bus options'}: {exc}") from exc
+        resolved = dict(can.util.load_config(config={"interface": "socketcan", "channel": default_channel, **config}))
+    except (ValueError, KeyError, OSError) as exc:
+        raise BenchError(f"{path or 'python-can configuration'}: {exc}") from exc
+    if resolved.get("channel") is None:
+        resolved["channel"] = default_channel
+    return resolved
 
 
 @contextmanager
-def python_can(kwargs: dict[str, Any], unit_exe: str | None = None) -> Iterator[Loop]:
-    """A python-can bus (``can.Bus(**kwargs)``), with the unit binary started on its channel if given."""
-    with unit_process(unit_exe, str(kwargs.get("channel"))) as proc:
+def python_can(config: dict[str, Any], unit_exe: str | None = None) -> Iterator[Loop]:
+    """A python-can bus (``can.Bus(**config)``), with the unit binary started on its channel if given."""
+    with unit_process(unit_exe, str(config.get("channel"))) as proc:
         try:
-            bus = can.Bus(**kwargs)
-        except (can.CanError, OSError, ValueError, ImportError) as exc:
-            raise BenchError(f"cannot open {kwargs.get('interface')} channel {kwargs.get('channel')}: {exc}") from exc
+            bus = can.Bus(**config, ignore_config=True)
+        except (can.CanError, OSError, ValueError, ImportError, TypeError) as exc:
+            raise BenchError(f"cannot open {config.get('interface')} channel {config.get('channel')}: {exc}") from exc
         try:
             yield bus, WallClock(), proc.restart if proc is not None else None
         finally:
@@ -39,16 +82,4 @@ def python_can(kwargs: dict[str, Any], unit_exe: str | None = None) -> Iterator[
 
 def socketcan_unit(channel: str) -> Any:
     """``build/hc_unit`` on SocketCAN ``channel`` (the studies' ``--bus``); picklable for worker processes."""
-    return python_can({"interface": "socketcan", "channel": channel, "ignore_config": True}, str(BUILD / "hc_unit"))
-
-
-def bus_kwargs(args: argparse.Namespace) -> dict[str, Any]:
-    """python-can's keyword arguments from the command line (``--bus-config FILE``: its [default] section)."""
-    kwargs: dict[str, Any] = {"interface": args.interface, "channel": args.channel, "ignore_config": True}
-    if args.bitrate:
-        kwargs["bitrate"] = args.bitrate
-    if getattr(args, "bus_config", None):
-        if not Path(args.bus_config).is_file():
-            raise BenchError(f"{args.bus_config}: no such python-can configuration file")
-        kwargs = {**can.util.load_file_config(args.bus_config), "ignore_config": True}
-    return kwargs
+    return python_can({"interface": "socketcan", "channel": channel}, str(BUILD / "hc_unit"))

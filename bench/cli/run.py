@@ -15,36 +15,44 @@ from pathlib import Path
 
 from bench.apps import session
 from bench.cli import bus as buses
+from bench.cli import checks
 from bench.cli.progress import progress
 from bench.errors import BenchError
 from bench.model import faults
 from bench.model import scenario as scenario_mod
 from bench.output import report
 from bench.paths import DEFAULT_SCENARIO, RUNS
+from bench.stimulus import emulator
 
 
 def run(args: argparse.Namespace) -> int:
+    operate = args.cmd == "operate"
+    # 1. every option, before anything is read, computed or sent
+    if args.in_process and (buses.given(args) or args.bus_config or args.unit):
+        raise BenchError("--in-process: no bus and no unit process; drop the bus options and --unit")
+    if args.rrd and args.no_rrd:
+        raise BenchError("--rrd names a recording and --no-rrd asks for none: give one of them")
     text_path = args.scenario
     if text_path is None:
         raise BenchError("operate: give the scenario to run (a TOML file, or FILE.toml:VARIANT)")
+    # 2. the scenario, with what the options change in it
     scn = scenario_mod.load(text_path)
     if args.duration_s is not None:
         scn = scenario_mod.with_duration(scn, args.duration_s)
     scn = scenario_mod.with_limits(scn, args.limit)
     plan = faults.parse_cli(args.fault, args.drop_rate) if (args.fault or args.drop_rate) else None
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    stem = Path(args.rrd).with_suffix("") if args.rrd else RUNS / f"{scn.name}{scn.variant}-{stamp}"
+    if plan is not None:
+        scenario_mod.check_faults(scn, plan, "--fault")
+    # 3. the bus, as python-can's configuration resolves it (the unit is started on that channel)
     loop: AbstractContextManager[buses.Loop]
     if args.in_process:
-        channel, loop = "in-process", buses.in_process()
+        interface, channel, loop = "in-process", "in-process", buses.in_process()
     else:
-        kwargs = buses.bus_kwargs(args)
-        channel, loop = str(kwargs.get("channel")), buses.python_can(kwargs, args.unit)
-    print(
-        f"bench: {scn.name}{':' + scn.variant if scn.variant else ''}: {scn.n_samples + 1} samples "
-        f"({scn.align_s:g} s ALIGN + {scn.duration_s:g} s motion) over {channel}, {args.pacing}",
-        file=sys.stderr,
-    )
+        config = buses.resolve(args, "can0" if operate else "vcan0")
+        interface, channel = str(config.get("interface")), str(config.get("channel"))
+        loop = buses.python_can(config, args.unit)
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    stem = Path(args.rrd).with_suffix("") if args.rrd else RUNS / f"{scn.name}{scn.variant}-{stamp}"
     opts = session.Options(
         stem=stem,
         pacing=args.pacing,
@@ -55,13 +63,29 @@ def run(args: argparse.Namespace) -> int:
         spawn=args.spawn,
         connect_url=args.connect,
         channel=channel,
+        interface=interface,
     )
     scenario_path = text_path.partition(".toml:")[0] + ".toml" if ".toml:" in text_path else text_path
     manifest = session.manifest_for(scenario_path, scn.variant, args.duration_s, scn)
+    print(
+        f"bench: {scn.name}{':' + scn.variant if scn.variant else ''}: {scn.n_samples + 1} samples "
+        f"({scn.align_s:g} s ALIGN + {scn.duration_s:g} s motion) over {interface} {channel}, {args.pacing}",
+        file=sys.stderr,
+    )
+    # 4. the stimulus, before the bus is opened (nothing piles up unread meanwhile)
+    stim = emulator.stimulus(scn)
     show: Callable[[int], None] = progress(scn.n_samples, scn.name)
     with loop as (bus, clock, restart):
         summary = session.execute(
-            scn, bus, opts, clock=clock, manifest=manifest, on_progress=show, faults=plan, restart_unit=restart
+            scn,
+            bus,
+            opts,
+            clock=clock,
+            manifest=manifest,
+            on_progress=show,
+            faults=plan,
+            restart_unit=restart,
+            stim=stim,
         )
     if sys.stderr.isatty():
         sys.stderr.write("\n")
@@ -88,26 +112,30 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
             default=None if operate else str(DEFAULT_SCENARIO),
             help="scenario TOML, or FILE.toml:VARIANT" + ("" if operate else " (default: %(default)s)"),
         )
-        r.add_argument("--interface", default="socketcan", help="python-can interface (default: %(default)s)")
-        r.add_argument("--channel", default="can0" if operate else "vcan0", help="bus channel (default: %(default)s)")
-        r.add_argument("--bitrate", type=int, default=None, help="bit rate, for interfaces that set it")
+        buses.add_arguments(r)
         r.add_argument(
-            "--bus-config",
+            "--unit",
             default=None,
-            metavar="FILE",
-            help="a python-can configuration file (its [default] section) instead of the options above",
+            metavar="EXE",
+            type=checks.executable,
+            help="start this unit binary on the channel for the run",
         )
-        r.add_argument("--unit", default=None, metavar="EXE", help="start this unit binary on the channel for the run")
         r.add_argument("--in-process", action="store_true", help="no bus: the same frames to the C core in-process")
         r.add_argument("--pacing", choices=("lockstep", "realtime"), default="realtime" if operate else "lockstep")
-        r.add_argument("--reply-timeout-s", type=float, default=1.0)
+        r.add_argument("--reply-timeout-s", type=checks.POSITIVE, default=1.0)
         r.add_argument(
-            "--silence-timeout-s", type=float, default=2.0, help="stop the run when the unit is silent this long"
+            "--silence-timeout-s",
+            type=checks.POSITIVE,
+            default=2.0,
+            help="stop the run when the unit is silent this long",
         )
-        r.add_argument("--duration-s", type=float, default=None, help="override the scenario's motion duration")
+        r.add_argument(
+            "--duration-s", type=checks.POSITIVE, default=None, help="override the scenario's motion duration"
+        )
         r.add_argument(
             "--rrd",
             default=None,
+            type=checks.writable_file,
             help="recording path; the other files share its stem (default: runs/<scenario>-<time>.rrd)",
         )
         r.add_argument("--no-rrd", action="store_true", help="do not save a recording")
@@ -124,9 +152,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
             const="",
             default=None,
             metavar="URL",
+            type=checks.rerun_url,
             help="also stream live to a running Rerun viewer",
         )
-        r.add_argument("--json", default=None, help="also write the summary here")
+        r.add_argument("--json", default=None, type=checks.writable_file, help="also write the summary here")
         r.add_argument(
             "--fault",
             action="append",
@@ -134,7 +163,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
             metavar="KIND@AT_S[xCOUNT]",
             help="inject a fault (bench.model.faults lists the kinds); repeatable; replaces the scenario's",
         )
-        r.add_argument("--drop-rate", type=float, default=0.0, help="drop this fraction of samples at random")
+        r.add_argument(
+            "--drop-rate", type=checks.number(0.0, 0.5), default=0.0, help="drop this fraction of samples at random"
+        )
         r.add_argument(
             "--limit",
             action="append",

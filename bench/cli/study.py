@@ -9,7 +9,9 @@ from pathlib import Path
 
 from bench.apps import section3
 from bench.apps import study as study_app
+from bench.cli import checks
 from bench.cli.bus import socketcan_unit
+from bench.contract.names import ALGORITHM
 from bench.errors import BenchError
 from bench.paths import RUNS
 
@@ -19,6 +21,8 @@ def study(args: argparse.Namespace) -> int:
     loop = functools.partial(socketcan_unit, args.bus) if args.bus else None
     t0 = time.perf_counter()
     code = 0
+    if args.study != "sweep" and args.scenario:
+        raise BenchError(f"study {args.study}: takes no scenario (got {args.scenario!r})")
     if args.study == "section3":
         rows = section3.run(out, loop, args.cases, args.duration_s, args.workers)
         print(section3.markdown(rows))
@@ -40,6 +44,9 @@ def study(args: argparse.Namespace) -> int:
             raise BenchError("study sweep: give a scenario (e.g. scenarios/report_3_4_4.toml:a)")
         path, _, variant = args.scenario.partition(".toml:")
         path = path if path.endswith(".toml") else path + ".toml"
+        from bench.model import scenario
+
+        scenario.load(path, variant or None)  # a bad file or variant is refused before any work
         _, text = study_app.sweep(
             out,
             Path(path),
@@ -61,12 +68,20 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     st.add_argument("study", choices=("section3", "section4", "sweep"))
     st.add_argument("scenario", nargs="?", default=None, help="sweep: scenario file[:variant]")
     st.add_argument("--out", default=None, help="output folder (default: a new one under runs/)")
-    st.add_argument("--bus", default=None, metavar="CHANNEL", help="over SocketCAN to build/hc_unit (e.g. vcan0)")
-    st.add_argument("--cases", nargs="*", default=None, help="section3: only these cases, e.g. 3.4.1(b)")
-    st.add_argument("--duration-s", type=float, default=None, help="shorten the mission (tests, quick looks)")
-    st.add_argument("--workers", type=int, default=None, help="processes (default: the machine's cores)")
-    st.add_argument("--algorithm", default=None, help="sweep: the unit's algorithm (default: the scenario's)")
-    st.add_argument("--runs", type=int, default=200, help="sweep: runs per scale of the specification")
-    st.add_argument("--goal-deg-h", type=float, default=0.8, help="sweep: drift goal (SPEC 1: 0.8 deg/h)")
-    st.add_argument("--confidence", type=float, default=0.95)
+    st.add_argument(
+        "-c",
+        "--channel",
+        "--bus",
+        dest="bus",
+        default=None,
+        metavar="CHANNEL",
+        help="over SocketCAN to build/hc_unit on this channel (e.g. vcan0)",
+    )
+    st.add_argument("--cases", nargs="+", default=None, help="section3: only these cases, e.g. 3.4.1(b)")
+    st.add_argument("--duration-s", type=checks.POSITIVE, default=None, help="shorten the mission (tests, quick looks)")
+    st.add_argument("--workers", type=checks.whole(1, 256), default=None, help="processes (default: the cores)")
+    st.add_argument("--algorithm", default=None, choices=ALGORITHM.names(), help="sweep: the unit's algorithm")
+    st.add_argument("--runs", type=checks.whole(1), default=200, help="sweep: runs per scale of the specification")
+    st.add_argument("--goal-deg-h", type=checks.POSITIVE, default=0.8, help="sweep: drift goal (SPEC 1: 0.8 deg/h)")
+    st.add_argument("--confidence", type=checks.number(0.0, 1.0, lo_open=True, hi_open=True), default=0.95)
     st.set_defaults(func=study)

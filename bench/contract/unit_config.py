@@ -13,6 +13,9 @@ from bench.contract import dbc
 from bench.contract.names import ALGORITHM, ARITHMETIC, ROUNDING
 from bench.units import round_away
 
+#: HC_MAX_RATE_DEG_S of firmware_stub/include/hc_core.h: counts moving faster are a corrupted frame.
+UNIT_MAX_RATE_DEG_S = 1000.0
+
 
 @dataclass(frozen=True)
 class UnitConfig:

@@ -27,6 +27,7 @@ class RunFacts:
 
     pacing: str = "lockstep"
     channel: str = ""
+    interface: str = ""
     aborted: str | None = None
     unit_left_in_idle: bool | None = None
     unit_exited: bool = False
@@ -59,7 +60,8 @@ class RunSummary:
     bias_rate_deg_h2: list[float]
     latency_ms: dict[str, float]
     pacing: str = "lockstep"
-    channel: str = ""
+    channel: str = ""  # the bus actually opened: python-can's interface and channel
+    interface: str = ""
     aborted: str | None = None
     unit_left_in_idle: bool | None = None
     wall_s: float = math.nan
@@ -94,7 +96,6 @@ MEASURED = (
     "unpaired_replies",
     "bench_rejected",
     "unit_counters",
-    "counters_reports",
     "final_heading_error_deg",
     "max_abs_heading_error_deg",
     "final_tilt_error_deg",
@@ -176,6 +177,7 @@ def summarize(
         latency_ms={"p50": _pct(lat, 50), "p95": _pct(lat, 95), "p99": _pct(lat, 99), "max": _pct(lat, 100)},
         pacing=facts.pacing,
         channel=facts.channel,
+        interface=facts.interface,
         aborted=facts.aborted,
         unit_left_in_idle=facts.unit_left_in_idle,
         wall_s=facts.wall_s,

@@ -129,6 +129,14 @@ class Runner:
             self.replies.handle(decoded)
         return True
 
+    def drain(self) -> int:
+        """Take every frame already waiting (into the trace, not the replies): nothing that was on the bus
+        before a check may satisfy it. Returns how many there were."""
+        n = 0
+        while self.link.recv(0.0) is not None:
+            n += 1
+        return n
+
     def idle(self, seconds: float) -> None:
         """Let ``seconds`` pass, receiving what comes."""
         end = self.clock.now() + seconds
@@ -210,6 +218,7 @@ class Runner:
         """Send the scenario's configuration and refuse to run unless the unit reports it back."""
         cfg = self.stim.scenario.unit_config
         u = self.replies.unit
+        self.drain()
         reports = u.config_reports
         self.link.send("HC_CONFIG", **cfg.signals())
         # The unit answers HC_CONFIG with a report at once, but a periodic one sent before it may come
@@ -318,6 +327,9 @@ class Runner:
         scn = self.stim.scenario
         t_start = self.clock.now()
         u = self.replies.unit
+        stale = self.drain()
+        if stale:
+            self.replies.note_event(self.clock.wall(), f"{stale} frames already on the bus, set aside unread")
         if not self.wait_for(lambda: u.heartbeats > 0, self.timeouts.heartbeat_s):
             raise UnitError(
                 f"no HC_HEARTBEAT from the unit on {self.link.bus.channel_info} within {self.timeouts.heartbeat_s:g} s"
@@ -347,5 +359,9 @@ class Runner:
                 RESET_COUNTERS=0,
                 COMMAND_COUNTER=0,
             )
-            return self.wait_for(lambda: u.mode_updates > rounds and u.mode == MODE.IDLE, self.timeouts.ack_s)
+            reports = u.counter_rounds  # and its final counters, so the summary's are not from before
+            return self.wait_for(
+                lambda: u.mode_updates > rounds and u.mode == MODE.IDLE and u.counter_rounds > reports,
+                self.timeouts.ack_s,
+            )
         return False

@@ -65,8 +65,10 @@ def parse_cli(specs: list[str], drop_rate: float, seed: int = 0) -> FaultPlan:
     """``KIND@AT_S`` or ``KIND@AT_SxCOUNT`` items, e.g. ``drop@12.5x5``."""
     events = []
     for spec in specs:
-        m = re.fullmatch(r"([a-z_]+)@([0-9.]+)(?:x([0-9]+))?", spec)
+        m = re.fullmatch(r"([a-z_]+)@([0-9]+(?:\.[0-9]*)?)(?:x([1-9][0-9]*))?", spec)
         if not m or m.group(1) not in KINDS:
-            raise ScenarioError(f"--fault {spec}: expected KIND@AT_S[xCOUNT] with KIND one of {', '.join(KINDS)}")
+            raise ScenarioError(
+                f"--fault {spec}: expected KIND@AT_S[xCOUNT] (COUNT >= 1) with KIND one of {', '.join(KINDS)}"
+            )
         events.append(FaultEvent(m.group(1), float(m.group(2)), int(m.group(3) or 1)))
     return FaultPlan(drop_rate=drop_rate, seed=seed, events=tuple(events))

@@ -14,15 +14,17 @@ Motion is given per body axis as a sum of sine terms of the axis angle
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import itertools
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from bench.contract.names import ALGORITHM, ARITHMETIC, BIAS_ESTIMATION, ROUNDING
-from bench.contract.unit_config import UnitConfig
+from bench.contract.unit_config import UNIT_MAX_RATE_DEG_S, UnitConfig
 from bench.errors import ScenarioError
 from bench.model.faults import KINDS as FAULT_KINDS
 from bench.model.faults import FaultEvent, FaultPlan
@@ -172,8 +174,13 @@ class _Table:
         if key not in self.data:
             if default is None:
                 stem = key.rsplit("_", 1)[0]
-                other = [k for k in self.data if k.startswith(stem + "_")]
-                hint = f"; got {other[0]}: the unit is part of the name, expected {key}" if other else ""
+                other = [k for k in self.data if k.startswith(stem + "_") or k == stem]
+                other += difflib.get_close_matches(key, [k for k in self.data if k not in other], n=1)
+                hint = (
+                    f"; the table has an unknown key {other[0]!r}: the unit is part of the name, expected {key}"
+                    if other
+                    else ""
+                )
                 raise self.error(key, f"missing (expected a number){hint}")
             return default
         v = self.data[key]
@@ -187,6 +194,12 @@ class _Table:
         if not lo <= x <= hi:
             raise self.error(key, f"expected a number in [{lo:g}, {hi:g}], but got {v!r}")
         return x
+
+    def integer(self, key: str, default: int, *, lo: int = 0, hi: int = 2**31 - 1) -> int:
+        x = self.number(key, float(default), lo=lo, hi=hi)
+        if x != int(x):
+            raise self.error(key, f"expected a whole number, but got {self.data[key]!r}")
+        return int(x)
 
     def text(self, key: str, default: str | None = None, choices: tuple[str, ...] | None = None) -> str:
         self.used.add(key)
@@ -300,15 +313,19 @@ def _sensor_model(t: _Table) -> SensorModel:
         axes=(AXES.index(pair[0]), AXES.index(pair[1])),
     )
     vt.done()
-    seed = t.number("seed", 0.0, lo=0.0)
+    seed = t.integer("seed", 0)
     t.done()
-    return SensorModel(axes=(axes[0], axes[1], axes[2]), vibration=vibration, seed=int(seed))
+    return SensorModel(axes=(axes[0], axes[1], axes[2]), vibration=vibration, seed=seed)
 
 
 def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = None) -> Scenario:
     """Validate a decoded TOML document; errors name ``source``."""
     top = _Table(data, "", source)
     name = top.text("name")
+    if not NAME_RE.fullmatch(name):
+        raise top.error(
+            "name", f"expected letters, digits, '_', '-' or '.' (it names the run's files), but got {name!r}"
+        )
     description = top.text("description", "")
 
     mission = top.table("mission")
@@ -334,9 +351,7 @@ def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = 
     lsb_deg = unit.number("lsb_deg", 0.06, positive=True, hi=1.6777215)
     rounding = unit.text("rounding", "nearest", choices=ROUNDINGS)
     orthonormalize = unit.flag("orthonormalize", False)
-    divider = unit.number("update_divider", 1, lo=1, hi=8)
-    if divider != int(divider):
-        raise unit.error("update_divider", f"expected a whole number of samples 1..8, but got {divider:g}")
+    divider = unit.integer("update_divider", 1, lo=1, hi=8)
     unit.done()
 
     motion = top.table("motion")
@@ -395,14 +410,14 @@ def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = 
             FaultEvent(
                 kind=t.text("kind", choices=FAULT_KINDS),
                 at_s=t.number("at_s", lo=0.0),
-                count=int(t.number("count", 1, lo=1)),
+                count=t.integer("count", 1, lo=1),
                 delay_s=t.number("delay_s", 0.05, lo=0.0),
             )
         )
         t.done()
     faults = FaultPlan(
         drop_rate=ft.number("drop_rate", 0.0, lo=0.0, hi=0.5),
-        seed=int(ft.number("seed", 0, lo=0)),
+        seed=ft.integer("seed", 0),
         events=tuple(events),
     )
     ft.done()
@@ -426,34 +441,104 @@ def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = 
                 f"{source}: {key}: expected a whole number of samples of {sample_period_s:g} s, but got {value:g}"
             )
 
-    return Scenario(
-        name=name,
-        path=path,
-        description=description,
-        duration_s=duration_s,
-        sample_period_s=sample_period_s,
-        latitude_deg=latitude_deg,
-        heading_deg=heading_deg,
-        pitch_deg=pitch_deg,
-        roll_deg=roll_deg,
-        align_s=align_s,
-        bias_estimation=bias_estimation,
-        algorithm=algorithm,
-        arithmetic=arithmetic,
-        lsb_deg=lsb_deg,
-        rounding=rounding,
-        orthonormalize=orthonormalize,
-        update_divider=int(divider),
-        pattern_s=pattern_s,
-        terms=terms,
-        sensors=sensors,
-        limits=limits,
-        stops=tuple(stops),
-        quantize=quantize,
-        faults=faults,
-        gimbal=gimbal,
-        accel=accel,
+    return check(
+        Scenario(
+            name=name,
+            path=path,
+            description=description,
+            duration_s=duration_s,
+            sample_period_s=sample_period_s,
+            latitude_deg=latitude_deg,
+            heading_deg=heading_deg,
+            pitch_deg=pitch_deg,
+            roll_deg=roll_deg,
+            align_s=align_s,
+            bias_estimation=bias_estimation,
+            algorithm=algorithm,
+            arithmetic=arithmetic,
+            lsb_deg=lsb_deg,
+            rounding=rounding,
+            orthonormalize=orthonormalize,
+            update_divider=int(divider),
+            pattern_s=pattern_s,
+            terms=terms,
+            sensors=sensors,
+            limits=limits,
+            stops=tuple(stops),
+            quantize=quantize,
+            faults=faults,
+            gimbal=gimbal,
+            accel=accel,
+        ),
+        source,
     )
+
+
+NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
+MAX_SAMPLES = 5_000_000  # a run is held in memory: about 300 bytes a sample
+
+
+def rate_bound_deg_s(scn: Scenario) -> tuple[float, float, float]:
+    """An upper bound of the body rates the motion makes, deg/s per axis (every sine at its peak at once)."""
+    out = [0.0, 0.0, 0.0]
+    for term in scn.terms:
+        out[term.axis] += math.degrees(abs(term.amplitude) * 2.0 * math.pi / term.period_s)
+    gimbal = sum(math.degrees(abs(g.amplitude) * 2.0 * math.pi / g.period_s) for g in scn.gimbal)
+    out = [r + gimbal for r in out]  # a gimbal's rate reaches every body axis
+    if scn.quantize is not None:  # a quantized step can be the whole swing of a window's sine
+        for term in scn.terms:
+            out[term.axis] = max(out[term.axis], 2.0 * math.degrees(abs(term.amplitude)) / scn.sample_period_s)
+    bias = [abs(a.bias_deg_h) / 3600.0 + abs(a.bias_drift_deg_h_h) * 24.0 / 3600.0 for a in scn.sensors.axes]
+    sf = [a.scale_factor * (1.0 + abs(a.asymmetry) + abs(a.nonlinearity)) for a in scn.sensors.axes]
+    earth = 7.292115e-5 * 180.0 / math.pi
+    return (out[0] * sf[0] + bias[0] + earth, out[1] * sf[1] + bias[1] + earth, out[2] * sf[2] + bias[2] + earth)
+
+
+def check(scn: Scenario, source: str | None = None) -> Scenario:
+    """The checks that need the whole scenario: what the unit can take, what the run can hold, and that the
+    stops and faults fall within the mission. Returns ``scn``; ScenarioError names the file and key."""
+    where = source or str(scn.path or scn.name)
+    if scn.n_samples + 1 > MAX_SAMPLES:
+        hours = MAX_SAMPLES * scn.sample_period_s / 3600.0
+        raise ScenarioError(
+            f"{where}: mission.duration_s: {scn.n_samples + 1} samples, expected at most {MAX_SAMPLES} "
+            f"({hours:.1f} h at {scn.sample_period_s:g} s)"
+        )
+    for axis, rate in zip("xyz", rate_bound_deg_s(scn), strict=True):
+        if rate > UNIT_MAX_RATE_DEG_S:
+            raise ScenarioError(
+                f"{where}: motion: the rate about {axis} can reach {rate:.0f} deg/s, beyond the "
+                f"{UNIT_MAX_RATE_DEG_S:g} deg/s the unit takes as plausible (faster counts are a corrupted frame)"
+            )
+        counts = rate * scn.sample_period_s / scn.lsb_deg
+        if counts > 32767:
+            raise ScenarioError(
+                f"{where}: motion: up to {counts:.0f} counts a sample about {axis}, beyond what a 16-bit counter "
+                f"tells (32767): shorten mission.sample_period_s or raise unit.lsb_deg"
+            )
+    motion_end = scn.duration_s
+    for i, st in enumerate(scn.stops):
+        if st.start_s >= motion_end:
+            raise ScenarioError(
+                f"{where}: stop[{i}].start_s: expected a time within the motion (before {motion_end:g} s), "
+                f"but got {st.start_s:g}"
+            )
+    check_faults(scn, scn.faults, where)
+    return scn
+
+
+def check_faults(scn: Scenario, plan: FaultPlan, where: str) -> None:
+    """Every fault of ``plan`` on a sample of the motion (neither the baseline, ALIGN, nor the last)."""
+    period = scn.sample_period_s
+    first, last = scn.n_align + 2, scn.n_samples - 1
+    for i, ev in enumerate(plan.events):
+        k0 = round(ev.at_s / period)
+        span = ev.count if ev.kind not in ("reorder", "delay", "restart") else 1
+        if not (first <= k0 and k0 + span - 1 <= last):
+            raise ScenarioError(
+                f"{where}: faults.event[{i}] ({ev.kind} at {ev.at_s:g} s x{ev.count}): expected samples of the "
+                f"motion, {first * period:g} s to {last * period:g} s"
+            )
 
 
 def with_duration(scn: Scenario, duration_s: float) -> Scenario:
@@ -464,7 +549,7 @@ def with_duration(scn: Scenario, duration_s: float) -> Scenario:
             f"{scn.path or scn.name}: duration {duration_s:g} s: expected a positive whole number of "
             f"{scn.sample_period_s:g} s samples"
         )
-    return dataclasses.replace(scn, duration_s=duration_s)
+    return check(dataclasses.replace(scn, duration_s=duration_s))
 
 
 def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
@@ -476,7 +561,10 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
 
 def variants(path: str | Path) -> list[str]:
     """Names of the variants a scenario file defines (its ``[variant.NAME]`` tables)."""
-    data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    try:
+        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ScenarioError(f"{path}: cannot read its variants: {exc}") from None
     v = data.get("variant", {})
     return sorted(v) if isinstance(v, dict) else []
 
@@ -493,6 +581,8 @@ def with_limits(scn: Scenario, overrides: list[str]) -> Scenario:
             values[name] = float(value)
         except ValueError:
             raise ScenarioError(f"--limit {item}: expected a number after '=', but got {value!r}") from None
+        if not (values[name] > 0 and math.isfinite(values[name])):
+            raise ScenarioError(f"--limit {item}: expected a positive finite number, but got {value!r}")
     return dataclasses.replace(scn, limits=dataclasses.replace(scn.limits, **values)) if values else scn
 
 
@@ -507,6 +597,8 @@ def load(path: str | Path, variant: str | None = None) -> Scenario:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise ScenarioError(f"{p}: cannot read: {exc.strerror}") from exc
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{p}: not UTF-8 text (byte {exc.start}): expected a TOML file") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

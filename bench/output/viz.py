@@ -141,7 +141,8 @@ class Recorder:
             self.rec.log("health/det_minus_one", rr.Scalars(u.det_minus_one))
         for name, value in u.counters.items():
             self.rec.log(f"bus/unit/{name}", rr.Scalars(float(value)))
-        for _, text in monitor.events[self._events_logged :]:
+        for t_wall, text in monitor.events[self._events_logged :]:
+            self.rec.set_time(TIMELINE, duration=scenario_time(monitor, t_wall))
             self.rec.log("events", rr.TextLog(text))
         self._events_logged = len(monitor.events)
         for k, text in monitor.faults[self._faults_logged :]:
@@ -156,6 +157,14 @@ class Recorder:
         level = rr.TextLogLevel.INFO if summary.verdict == "pass" else rr.TextLogLevel.ERROR
         self.rec.log("events", rr.TextLog(text, level=level))
         self.rec.flush()
+
+
+def scenario_time(monitor: Monitor, t_wall: float) -> float:
+    """The scenario time of an event at frame time ``t_wall``: the time of the last sample sent before it
+    (0 before the first)."""
+    sent = monitor.sent_wall_s
+    k = np.flatnonzero(np.isfinite(sent) & (sent <= t_wall))
+    return float(monitor.stim.truth.t_s[k[-1]]) if k.size else 0.0
 
 
 def open_recording(

@@ -1,0 +1,84 @@
+"""Checks of command-line values, as argparse types: a bad value is refused before anything is done,
+with argparse's one-line error (exit 2) naming the option."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+
+def number(
+    lo: float = -math.inf, hi: float = math.inf, *, lo_open: bool = False, hi_open: bool = False
+) -> Callable[[str], float]:
+    """A finite number in [lo, hi] (an open end with ``lo_open`` / ``hi_open``)."""
+
+    def parse(text: str) -> float:
+        try:
+            x = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, but got {text!r}") from None
+        ok = math.isfinite(x) and (x > lo if lo_open else x >= lo) and (x < hi if hi_open else x <= hi)
+        if not ok:
+            left, right = "(" if lo_open else "[", ")" if hi_open else "]"
+            raise argparse.ArgumentTypeError(f"expected a number in {left}{lo:g}, {hi:g}{right}, but got {text!r}")
+        return x
+
+    return parse
+
+
+def whole(lo: int = 1, hi: int = 2**31 - 1) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, but got {text!r}") from None
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"expected a whole number in [{lo}, {hi}], but got {text!r}")
+        return v
+
+    return parse
+
+
+POSITIVE = number(0.0, lo_open=True)
+
+
+def writable_file(text: str) -> str:
+    """A path a file can be written to: not a folder, in a folder that exists (or can be made) and is writable."""
+    p = Path(text)
+    if p.is_dir():
+        raise argparse.ArgumentTypeError(f"{text}: is a folder, expected a file name")
+    parent = p.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK):
+        raise argparse.ArgumentTypeError(f"{text}: cannot write there ({parent} is not a writable folder)")
+    return text
+
+
+def executable(text: str) -> str:
+    p = Path(text)
+    if not p.is_file():
+        raise argparse.ArgumentTypeError(f"{text}: no such file (run make to build the unit)")
+    if not os.access(p, os.X_OK):
+        raise argparse.ArgumentTypeError(f"{text}: not executable")
+    return text
+
+
+def existing_file(text: str) -> str:
+    if not Path(text).is_file():
+        raise argparse.ArgumentTypeError(f"{text}: no such file")
+    return text
+
+
+def rerun_url(text: str) -> str:
+    """A Rerun viewer's gRPC address, e.g. rerun+http://127.0.0.1:9876/proxy (empty: the default)."""
+    if text and not (
+        text.startswith(("rerun://", "rerun+http://", "rerun+https://")) and ":" in text.split("//", 1)[1]
+    ):
+        raise argparse.ArgumentTypeError(
+            f"expected a Rerun URL like rerun+http://127.0.0.1:9876/proxy, but got {text!r}"
+        )
+    return text
