@@ -22,7 +22,10 @@ class UnitProcess:
         self.proc = self._start()
 
     def _start(self) -> subprocess.Popen[bytes]:
-        proc = subprocess.Popen([str(self.exe.resolve()), self.channel])
+        try:
+            proc = subprocess.Popen([str(self.exe.resolve()), self.channel])
+        except OSError as exc:
+            raise UnitError(f"{self.exe}: cannot start the unit: {exc.strerror}") from exc
         time.sleep(0.05)
         if proc.poll() is not None:
             raise UnitError(f"{self.exe} {self.channel}: exited at once with status {proc.returncode}")
