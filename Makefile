@@ -42,12 +42,14 @@ $(VENV)/.stamp: pyproject.toml
 	$(VENV)/bin/pip install -q -e '.[dev]'
 	touch $@
 
-# Debian packages (installed when root): clang-format for the C format check, and
+# Debian packages (installed when root): clang-format for the C format check, can-utils (the vcan tests
+# replay the bench's traces with canplayer and convert them with log2asc), and
 # where the kernel has no CAN, what the VM that runs the vcan parts needs.
 deps:
 	@need=""; command -v clang-format >/dev/null || need="$$need clang-format"; \
 	command -v clang >/dev/null || need="$$need clang"; \
 	ls /usr/lib/llvm-*/lib/clang/*/lib/linux/libclang_rt.fuzzer-x86_64.a >/dev/null 2>&1 || need="$$need libclang-rt-14-dev"; \
+	command -v canplayer >/dev/null || need="$$need can-utils"; \
 	if [ -e /sys/class/net/vcan0 ] || ip link add dev vcan0 type vcan 2>/dev/null; then \
 	  ip link set up vcan0 2>/dev/null || true; \
 	else \

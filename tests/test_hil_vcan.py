@@ -11,6 +11,7 @@ import json
 import math
 import os
 import socket
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -124,8 +125,8 @@ def test_operator_real_time_run_over_vcan_and_its_replay(tmp_path: Path) -> None
             str(UNIT),
             "--duration-s",
             "30",
-            "--rrd",
-            str(rrd),
+            "--stem",
+            str(rrd.with_suffix("")),
             "--no-rrd",
             "--limit",
             "max_latency_ms=250",  # the software-emulated VM's 2 vCPUs on 2 host cores delay the unit at times
@@ -162,8 +163,8 @@ def test_unit_restart_over_vcan(tmp_path: Path) -> None:
             str(UNIT),
             "--duration-s",
             "8",
-            "--rrd",
-            str(rrd),
+            "--stem",
+            str(rrd.with_suffix("")),
             "--no-rrd",
             "--trace",
             "--fault",
@@ -207,3 +208,51 @@ def test_bus_silence_over_vcan(tmp_path: Path) -> None:
     assert s.unit_counters["samples_lost"] == 200
     assert s.verdict == "pass", s.failures
     assert "bench fault: silence" in (tmp_path / "silence.asc").read_text()
+
+
+def test_canplayer_replays_a_bench_trace_to_a_fresh_unit_byte_for_byte(tmp_path: Path) -> None:
+    """A trace the bench wrote (in-process, channel "inproc"), replayed unmodified by can-utils' canplayer
+    to a fresh hc_unit on vcan0: the unit answers every sample with the very bytes it answered then; and
+    can-utils' log2asc and python-can's LogReader read the trace with every frame on one channel."""
+    require_vcan()
+    import collections
+    import subprocess
+
+    from bench.apps import session
+    from bench.unit.direct import DirectBus
+
+    stem = tmp_path / "run"
+    scn = load_scenario("section4", duration_s=3.0)
+    live = execute(scn, DirectBus(), session.Options(stem=stem, rrd=False, channel="in-process"))
+    assert live.verdict == "pass", live.failures
+    trace = stem.with_suffix(".log")
+    frames = list(can.LogReader(str(trace)))
+    assert {m.channel for m in frames} == {"inproc"}
+    asc = tmp_path / "log2asc.asc"
+    subprocess.run(["log2asc", "-I", str(trace), "-O", str(asc), "inproc"], check=True, timeout=60)
+    assert sum(1 for line in asc.read_text().splitlines() if " d 8 " in line) == len(frames)
+
+    replies = (0x200, 0x201)  # ATTITUDE, ATTITUDE_TILT: what the unit answers to each sample
+    recorded = collections.Counter(
+        bytes(m.data) + bytes([m.arbitration_id & 1]) for m in frames if m.is_rx and m.arbitration_id in replies
+    )
+    capture = tmp_path / "capture.log"
+    with unit_process(str(UNIT), CHANNEL), capture.open("w") as out:
+        dump = subprocess.Popen(["candump", "-L", CHANNEL], stdout=out)
+        try:
+            time.sleep(0.5)
+            subprocess.run(["canplayer", "-I", str(trace), f"{CHANNEL}=inproc"], check=True, timeout=120)
+            time.sleep(0.5)
+        finally:
+            dump.terminate()
+            dump.wait(timeout=5)
+    seen = collections.Counter(
+        bytes(m.data) + bytes([m.arbitration_id & 1])
+        for m in can.LogReader(str(capture))
+        if m.arbitration_id in replies
+    )
+    # on the bus: each recorded reply once as canplayer replays it, and once more from the fresh unit
+    assert seen == collections.Counter({k: 2 * v for k, v in recorded.items()}), (
+        sum(seen.values()),
+        sum(recorded.values()),
+    )

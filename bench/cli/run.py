@@ -31,7 +31,11 @@ def run(args: argparse.Namespace) -> int:
     if args.in_process and (buses.given(args) or args.bus_config or args.unit):
         raise BenchError("--in-process: no bus and no unit process; drop the bus options and --unit")
     if args.rrd and args.no_rrd:
-        raise BenchError("--rrd names a recording and --no-rrd asks for none: give one of them")
+        raise BenchError(
+            "--rrd names a recording and --no-rrd asks for none: give one of them (--stem names the files)"
+        )
+    if args.rrd and args.stem and Path(args.rrd).with_suffix("") != Path(args.stem):
+        raise BenchError(f"--rrd {args.rrd} and --stem {args.stem}: the recording is STEM.rrd; give one of them")
     text_path = args.scenario
     if text_path is None:
         raise BenchError("operate: give the scenario to run (a TOML file, or FILE.toml:VARIANT)")
@@ -52,7 +56,12 @@ def run(args: argparse.Namespace) -> int:
         interface, channel = str(config.get("interface")), str(config.get("channel"))
         loop = buses.python_can(config, args.unit)
     stamp = time.strftime("%Y%m%d-%H%M%S")
-    stem = Path(args.rrd).with_suffix("") if args.rrd else RUNS / f"{scn.name}{scn.variant}-{stamp}"
+    if args.stem:
+        stem = Path(args.stem)
+    elif args.rrd:
+        stem = Path(args.rrd).with_suffix("")
+    else:
+        stem = RUNS / f"{scn.name}{scn.variant}-{stamp}"
     opts = session.Options(
         stem=stem,
         pacing=args.pacing,
@@ -137,6 +146,12 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
             default=None,
             type=checks.writable_file,
             help="recording path; the other files share its stem (default: runs/<scenario>-<time>.rrd)",
+        )
+        r.add_argument(
+            "--stem",
+            default=None,
+            type=checks.writable_file,
+            help="the run's files are STEM.rrd, STEM.log, STEM.json ... (default: runs/<scenario>-<time>)",
         )
         r.add_argument("--no-rrd", action="store_true", help="do not save a recording")
         r.add_argument(
