@@ -235,3 +235,12 @@ def test_bad_manifest_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[s
         trace.with_suffix(".manifest.json").write_text(text)
         code, err = run_cli(["replay", str(trace)], capsys)
         refused(code, err, needle)
+
+
+def test_review_binds_its_own_viewer_to_localhost() -> None:
+    from bench.cli import review
+
+    cmd = review.command(Path("x.rrd"), web=True, grpc_port=45001, web_port=45002)
+    assert cmd[cmd.index("--bind") + 1] == "127.0.0.1"
+    assert cmd[cmd.index("--port") + 1] == "45001" and cmd[cmd.index("--web-viewer-port") + 1] == "45002"
+    assert review.free_port() not in (9876, 9090)  # never Rerun's default ports, where another viewer may listen

@@ -85,9 +85,12 @@ def parallel(fn: Callable[[Any], dict[str, Any]], jobs: list[Any], workers: int,
     def progress(row: dict[str, Any]) -> None:
         out.append(row)
         name = row.get("case") or row.get("config") or ""
-        if tty or len(out) == len(jobs):
-            sys.stderr.write(f"\r{label}: {len(out)}/{len(jobs)} done ({time.perf_counter() - t0:.0f} s) {name:<30}")
-            sys.stderr.flush()
+        line = f"{label}: {len(out)}/{len(jobs)} done ({time.perf_counter() - t0:.0f} s) {name}"
+        if tty:
+            sys.stderr.write(f"\r{line:<70}")
+        else:  # a line per job in CI logs
+            sys.stderr.write(line + "\n")
+        sys.stderr.flush()
 
     if workers <= 1:
         for job in jobs:
@@ -96,7 +99,8 @@ def parallel(fn: Callable[[Any], dict[str, Any]], jobs: list[Any], workers: int,
         with ProcessPoolExecutor(max_workers=workers) as pool:
             for row in pool.map(fn, jobs):
                 progress(row)
-    sys.stderr.write("\n")
+    if tty:
+        sys.stderr.write("\n")
     return out
 
 

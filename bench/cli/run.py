@@ -16,7 +16,7 @@ from pathlib import Path
 from bench.apps import session
 from bench.cli import bus as buses
 from bench.cli import checks
-from bench.cli.progress import progress
+from bench.cli.progress import note, progress
 from bench.errors import BenchError
 from bench.model import faults
 from bench.model import scenario as scenario_mod
@@ -82,7 +82,10 @@ def run(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     # 4. the stimulus, before the bus is opened (nothing piles up unread meanwhile)
+    t0 = time.perf_counter()
+    note(f"bench: preparing truth, sensors and integrator counts for {scn.n_samples + 1} samples")
     stim = emulator.stimulus(scn)
+    note(f"bench: prepared in {time.perf_counter() - t0:.1f} s; opening the bus")
     show: Callable[[int], None] = progress(scn.n_samples, scn.name)
     with loop as (bus, clock, restart):
         summary = session.execute(

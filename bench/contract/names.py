@@ -64,6 +64,7 @@ FAULT_COUNTERS = (
     "rejected_duplicate",
     "rejected_implausible",
     "unknown_id",
+    "rejected_remote",
 )
 
 

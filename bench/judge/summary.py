@@ -235,6 +235,11 @@ def judge(
         )
     elif lost < dropped:
         out.append(f"unit: counted {lost} samples lost, but the bench dropped {dropped}")
+    if s.unit_counters.get("rx_overflow", 0):
+        out.append(
+            f"bus: the unit's receive queue dropped {s.unit_counters['rx_overflow']} frames "
+            "(the bench sent faster than the unit read)"
+        )
     for reason, count in s.bench_rejected.items():
         out.append(f"the bench rejected {count} frames from the unit ({reason})")
     return out

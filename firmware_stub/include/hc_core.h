@@ -97,7 +97,9 @@ typedef enum {
     HC_CNT_REJECTED_DUPLICATE = 12,   /* INTEG_COUNTS repeating the last sequence number */
     HC_CNT_SATURATIONS = 13,          /* fixed-point values clamped to their word (the matrix, an increment) */
     HC_CNT_GAPS_BOUNDED = 14,         /* gaps longer than HC_MAX_UPDATES_PER_SAMPLE updates, spread over fewer */
-    HC_CNT_COUNT = 15
+    HC_CNT_RX_OVERFLOW = 15,          /* frames the shell's receive queue dropped (SO_RXQ_OVFL), told by the shell */
+    HC_CNT_REJECTED_REMOTE = 16,      /* remote (RTR) and error frames, told by the shell */
+    HC_CNT_COUNT = 17
 } hc_counter_id_t;
 
 typedef struct {
@@ -154,6 +156,10 @@ void hc_attitude(const hc_state_t *s, hc_attitude_t *out);
  * gives it ("?" for an unknown id). */
 uint32_t hc_counter(const hc_state_t *s, uint8_t id);
 const char *hc_counter_name(uint8_t id);
+/* What the shell saw below the frame API: frames its receive queue dropped (n more), and a remote or
+ * error frame it did not hand in. Counted (RX_OVERFLOW, REJECTED_REMOTE) like every other loss. */
+void hc_note_rx_dropped(hc_state_t *s, uint32_t n);
+void hc_note_remote_frame(hc_state_t *s);
 
 /* Batch: n samples; counts is n x 3, seq n. heading_bam (n) and mat_nb
  * (n x 9, row-major) receive the state after each sample (either may be NULL;

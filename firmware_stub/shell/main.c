@@ -19,6 +19,7 @@
 #include <sys/ioctl.h>
 #include <sys/prctl.h>
 #include <sys/socket.h>
+#include <sys/uio.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -74,7 +75,37 @@ static int open_can(const char *channel)
         close(fd);
         return -1;
     }
+    const int on = 1; /* the kernel tells, with each frame, how many the socket's queue has dropped */
+    if (setsockopt(fd, SOL_SOCKET, SO_RXQ_OVFL, &on, sizeof on) < 0) {
+        perror("setsockopt(SO_RXQ_OVFL)");
+        close(fd);
+        return -1;
+    }
     return fd;
+}
+
+/* One frame, and what the kernel says its queue dropped since the last (SO_RXQ_OVFL), told to the core. */
+static ssize_t read_frame(int fd, struct can_frame *f, hc_state_t *hc)
+{
+    static uint32_t dropped_before = 0;
+    struct iovec iov = {.iov_base = f, .iov_len = sizeof *f};
+    char control[CMSG_SPACE(sizeof(uint32_t))];
+    struct msghdr msg;
+    memset(&msg, 0, sizeof msg);
+    msg.msg_iov = &iov;
+    msg.msg_iovlen = 1;
+    msg.msg_control = control;
+    msg.msg_controllen = sizeof control;
+    const ssize_t r = recvmsg(fd, &msg, 0);
+    for (struct cmsghdr *c = CMSG_FIRSTHDR(&msg); r >= 0 && c != NULL; c = CMSG_NXTHDR(&msg, c)) {
+        if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SO_RXQ_OVFL) {
+            uint32_t dropped;
+            memcpy(&dropped, CMSG_DATA(c), sizeof dropped);
+            hc_note_rx_dropped(hc, dropped - dropped_before);
+            dropped_before = dropped;
+        }
+    }
+    return r;
 }
 
 static unsigned long g_write_errors = 0;
@@ -141,13 +172,15 @@ int main(int argc, char **argv)
         }
         if (pr > 0 && (pfd.revents & POLLIN)) {
             struct can_frame f;
-            const ssize_t r = read(fd, &f, sizeof f);
+            const ssize_t r = read_frame(fd, &f, hc);
             if (r < 0) {
                 if (errno != EINTR && errno != EAGAIN) {
-                    perror("read");
+                    perror("recvmsg");
                     break;
                 }
-            } else if (r == (ssize_t)sizeof f && !(f.can_id & (CAN_ERR_FLAG | CAN_RTR_FLAG))) {
+            } else if (r == (ssize_t)sizeof f && (f.can_id & (CAN_ERR_FLAG | CAN_RTR_FLAG))) {
+                hc_note_remote_frame(hc);
+            } else if (r == (ssize_t)sizeof f) {
                 const uint32_t id = f.can_id & ((f.can_id & CAN_EFF_FLAG) ? CAN_EFF_MASK : CAN_SFF_MASK);
                 const uint32_t key = (f.can_id & CAN_EFF_FLAG) ? (id | 0x80000000u) : id;
                 const size_t n = hc_handle_frame(hc, monotonic_us(), key, f.data, f.len, tx, HC_TX_MAX);

@@ -413,11 +413,24 @@ uint32_t hc_counter(const hc_state_t *s, uint8_t id)
 
 /* As the DBC's VAL_ table of HC_COUNTERS.COUNTER_ID (the values are checked against it in hc_frames.c;
  * tests/test_contract.py checks the names). */
-static const char *const k_counter_names[HC_CNT_COUNT] = {
+static const char *const k_counter_names[] = {
     "SAMPLES_ACCEPTED", "REJECTED_CHECKSUM",    "REJECTED_LENGTH",    "REJECTED_STALE",  "SAMPLES_LOST",
     "GAP_EVENTS",       "UNKNOWN_ID",           "COMMANDS_REFUSED",   "CONFIGS_REFUSED", "ENTRIES_REJECTED",
     "TX_OVERFLOW",      "REJECTED_IMPLAUSIBLE", "REJECTED_DUPLICATE", "SATURATIONS",     "GAPS_BOUNDED",
+    "RX_OVERFLOW",      "REJECTED_REMOTE",
 };
+_Static_assert(sizeof k_counter_names / sizeof k_counter_names[0] == HC_CNT_COUNT, "a name for every counter");
+
+void hc_note_rx_dropped(hc_state_t *s, uint32_t n)
+{
+    const uint64_t total = (uint64_t)s->counters[HC_CNT_RX_OVERFLOW] + n;
+    s->counters[HC_CNT_RX_OVERFLOW] = (total > UINT32_MAX) ? UINT32_MAX : (uint32_t)total;
+}
+
+void hc_note_remote_frame(hc_state_t *s)
+{
+    hc_count(s, HC_CNT_REJECTED_REMOTE);
+}
 
 const char *hc_counter_name(uint8_t id)
 {

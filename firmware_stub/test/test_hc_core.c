@@ -552,6 +552,12 @@ static void test_far_times_and_bounds(void)
     CHECK(fabs(att.det_minus_one) < 1e-3, "the matrix survives (det - 1 = %g)", att.det_minus_one);
     CHECK(strcmp(hc_counter_name(HC_CNT_GAPS_BOUNDED), "GAPS_BOUNDED") == 0 && strcmp(hc_counter_name(99u), "?") == 0,
           "counter names");
+    /* what the shell tells: its queue's drops add up (and saturate), remote frames count one each */
+    hc_note_rx_dropped(&s, 5u);
+    hc_note_rx_dropped(&s, UINT32_MAX);
+    hc_note_remote_frame(&s);
+    CHECK(s.counters[HC_CNT_RX_OVERFLOW] == UINT32_MAX && s.counters[HC_CNT_REJECTED_REMOTE] == 1u,
+          "shell-side losses counted");
 }
 
 /* Fixed point saturates on a 5 deg sample (beyond its +-2^-7 rad increment): counted, and flagged. */
