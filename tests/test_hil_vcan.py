@@ -111,10 +111,12 @@ def test_bad_frames_over_vcan_are_counted_and_the_run_goes_on(unit_on_vcan: can.
 
 
 def test_operator_real_time_run_over_vcan_and_its_replay(tmp_path: Path) -> None:
-    """bench operate against the C process on vcan0: 30 s of motion in real time, pass; the replay of its
-    trace gives the live summary exactly."""
+    """bench operate against the C process on vcan0: 30 s of motion in real time. What real-time pacing
+    must do, with limits a loaded host cannot fail (the latency and jitter figures belong to make bench):
+    every sample sent on its absolute deadline (no cumulative drift), late sends counted and reported,
+    every sample answered, and the replay of its trace gives the live summary."""
     require_vcan()
-    rrd = tmp_path / "op.rrd"
+    stem = tmp_path / "op"
     code = cli.main(
         [
             "operate",
@@ -126,26 +128,26 @@ def test_operator_real_time_run_over_vcan_and_its_replay(tmp_path: Path) -> None
             "--duration-s",
             "30",
             "--stem",
-            str(rrd.with_suffix("")),
+            str(stem),
             "--no-rrd",
+            "--silence-timeout-s",
+            "20",  # supervision still runs; a loaded VM may stall the unit for seconds
             "--limit",
-            "max_latency_ms=250",  # the software-emulated VM's 2 vCPUs on 2 host cores delay the unit at times
+            "max_latency_ms=20000",
         ]
     )
-    live = json.loads(rrd.with_suffix(".json").read_text())
-    print(
-        "operate over vcan:",
-        live["verdict"],
-        "jitter ms",
-        live["send_jitter_ms"],
-        "late",
-        live["late_sends"],
-        "latency ms",
-        live["latency_ms"],
-    )
+    live = json.loads(stem.with_suffix(".json").read_text())
+    print("operate over vcan:", live["verdict"], "jitter ms", live["send_jitter_ms"], "late", live["late_sends"])
     assert code == 0 and live["verdict"] == "pass", live["failures"]
     assert live["frames_sent"] == live["replies"] == 3201
-    assert cli.main(["replay", str(rrd.with_suffix(".log")), "--rrd", str(tmp_path / "replay.rrd")]) == 0
+    assert isinstance(live["late_sends"], int) and "late sends" in stem.with_suffix(".md").read_text()
+    sent = [
+        m.timestamp for m in can.LogReader(str(stem.with_suffix(".log"))) if not m.is_rx and m.arbitration_id == 0x100
+    ]
+    assert len(sent) == 3201
+    mean_interval_s = (sent[-1] - sent[201]) / (len(sent) - 1 - 201)  # the motion's samples, after ALIGN's
+    assert abs(mean_interval_s - 0.01) < 1e-3  # absolute deadlines: a late send does not delay the rest
+    assert cli.main(["replay", str(stem.with_suffix(".log")), "--rrd", str(tmp_path / "replay.rrd")]) == 0
 
 
 def test_unit_restart_over_vcan(tmp_path: Path) -> None:

@@ -116,3 +116,16 @@ def test_sweep_short(tmp_path: Path) -> None:
     assert low["meets_goal"] and not high["meets_goal"]
     assert result["requirement_scale"] == 0.1
     assert (tmp_path / "sweep.md").exists()
+
+
+def _second_job_is_interrupted(job: int) -> dict[str, int]:
+    if job == 2:
+        raise KeyboardInterrupt
+    return {"case": job, "value": 10 * job}
+
+
+def test_an_interrupted_study_keeps_its_finished_rows(tmp_path: Path) -> None:
+    keep = tmp_path / "s.rows.jsonl"
+    with pytest.raises(KeyboardInterrupt):
+        study.parallel(_second_job_is_interrupted, [1, 2, 3], 1, "s", keep)
+    assert [json.loads(line) for line in keep.read_text().splitlines()] == [{"case": 1, "value": 10}]

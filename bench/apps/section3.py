@@ -271,7 +271,7 @@ def run(
             )
     jobs = [(c, str(p), v, loop, duration_s) for c, p, v in known if not wanted or c in wanted]
     n_workers = 1 if loop else (workers or os.cpu_count() or 1)
-    rows = study.parallel(_job, jobs, n_workers, "section3")
+    rows = study.parallel(_job, jobs, n_workers, "section3", out_dir / "section3.rows.jsonl")
     order = {c: i for i, (c, _, _) in enumerate(known)}
     rows.sort(key=lambda r: order[r["case"]])
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -112,6 +112,7 @@ def execute(
         on_progress=progress,
         extra_frames=extra_frames,
         injector=injector,
+        max_replies_behind=max(50, round(opts.silence_timeout_s / scn.sample_period_s)),
     )
     facts = RunFacts(
         pacing=opts.pacing, channel=opts.channel, interface=opts.interface, sample_period_s=scn.sample_period_s

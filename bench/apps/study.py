@@ -75,15 +75,24 @@ def describe_errors(model: sensors.SensorModel) -> str:
     return ", ".join(parts) or "none"
 
 
-def parallel(fn: Callable[[Any], dict[str, Any]], jobs: list[Any], workers: int, label: str) -> list[dict[str, Any]]:
-    """Run ``fn`` over ``jobs`` on ``workers`` processes, with a progress line on stderr."""
+def parallel(
+    fn: Callable[[Any], dict[str, Any]], jobs: list[Any], workers: int, label: str, keep: Path | None = None
+) -> list[dict[str, Any]]:
+    """Run ``fn`` over ``jobs`` on ``workers`` processes, with a progress line on stderr. With ``keep``,
+    each finished row is appended to that JSON-lines file at once, so an interrupted study keeps them."""
     out: list[dict[str, Any]] = []
     t0 = time.perf_counter()
+    if keep is not None:
+        keep.parent.mkdir(parents=True, exist_ok=True)
+        keep.write_text("")
 
     tty = sys.stderr.isatty()
 
     def progress(row: dict[str, Any]) -> None:
         out.append(row)
+        if keep is not None:
+            with keep.open("a") as f:
+                f.write(json.dumps(clean_row(row)) + "\n")
         name = row.get("case") or row.get("config") or ""
         line = f"{label}: {len(out)}/{len(jobs)} done ({time.perf_counter() - t0:.0f} s) {name}"
         if tty:
@@ -104,11 +113,20 @@ def parallel(fn: Callable[[Any], dict[str, Any]], jobs: list[Any], workers: int,
     return out
 
 
+def clean_row(row: dict[str, Any]) -> dict[str, Any]:
+    """A row for JSON: non-finite floats as null, the long series left out."""
+    return {
+        k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+        for k, v in row.items()
+        if k not in ("series", "expanded")
+    }
+
+
 def write_table(out_dir: Path, name: str, rows: list[dict[str, Any]], markdown: str) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / f"{name}.md").write_text(markdown)
-    clean = [{k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()} for r in rows]
-    (out_dir / f"{name}.json").write_text(json.dumps(clean, indent=2) + "\n")
+    (out_dir / f"{name}.json").write_text(json.dumps([clean_row(r) for r in rows], indent=2) + "\n")
+    (out_dir / f"{name}.rows.jsonl").unlink(missing_ok=True)  # the table is complete
 
 
 # ------------------------------------------------------------------ Section 4
@@ -201,7 +219,13 @@ def section4(
     rrd: bool = True,
 ) -> tuple[list[dict[str, Any]], str]:
     jobs = [(label, unit, loop, duration_s) for label, unit in SECTION4_CONFIGS]
-    rows = parallel(section4_config, jobs, 1 if loop else (workers or os.cpu_count() or 1), "section4")
+    rows = parallel(
+        section4_config,
+        jobs,
+        1 if loop else (workers or os.cpu_count() or 1),
+        "section4",
+        out_dir / "section4.rows.jsonl",
+    )
     order = [label for label, _ in SECTION4_CONFIGS]
     rows.sort(key=lambda r: order.index(r["config"]))
     ref = reference_2ms(duration_s)

@@ -41,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         if args.debug:
             raise
-        print("error: interrupted (what the run had written is kept)", file=sys.stderr)
+        print("error: interrupted (what was written is kept: a run's files, a study's finished rows)", file=sys.stderr)
         return 130
     except OSError as exc:  # a file or device the bench could not use
         if args.debug:
