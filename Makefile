@@ -43,13 +43,15 @@ $(VENV)/.stamp: pyproject.toml
 	touch $@
 
 # Debian packages (installed when root): clang-format for the C format check, can-utils (the vcan tests
-# replay the bench's traces with canplayer and convert them with log2asc), and
+# replay the bench's traces with canplayer and convert them with log2asc), chromium (the review's web
+# viewer is tested in it), and
 # where the kernel has no CAN, what the VM that runs the vcan parts needs.
 deps:
 	@need=""; command -v clang-format >/dev/null || need="$$need clang-format"; \
 	command -v clang >/dev/null || need="$$need clang"; \
 	ls /usr/lib/llvm-*/lib/clang/*/lib/linux/libclang_rt.fuzzer-x86_64.a >/dev/null 2>&1 || need="$$need libclang-rt-14-dev"; \
 	command -v canplayer >/dev/null || need="$$need can-utils"; \
+	command -v chromium >/dev/null || need="$$need chromium"; \
 	if [ -e /sys/class/net/vcan0 ] || ip link add dev vcan0 type vcan 2>/dev/null; then \
 	  ip link set up vcan0 2>/dev/null || true; \
 	else \
@@ -130,7 +132,7 @@ test-c: $(BUILD)/test_hc_core $(BUILD)/test_hc_core_san $(BUILD)/test_hc_core_cl
 	$(BUILD)/test_hc_core_san tests/vectors
 	$(BUILD)/test_hc_core_clang_ub tests/vectors
 
-test-py: $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/hc_unit
+test-py: deps $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/hc_unit
 	$(VPY) -m pytest -q -p no:cacheprovider -n auto --ignore=tests/test_hil_vcan.py
 
 test-vcan: deps $(VENV)/.stamp $(BUILD)/hc_unit

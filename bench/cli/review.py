@@ -46,13 +46,19 @@ def command(path: Path, web: bool, grpc_port: int, web_port: int) -> list[str]:
     return [*cmd, str(path)]
 
 
+def web_url(grpc_port: int, web_port: int) -> str:
+    """The page of the web viewer, pointed at the recording's own gRPC server."""
+    return f"http://127.0.0.1:{web_port}/?url=rerun%2Bhttp://127.0.0.1:{grpc_port}/proxy"
+
+
 def review(args: argparse.Namespace) -> int:
     path = Path(args.file)
     check_recording(path)
-    cmd = command(path, args.web, free_port(), free_port())
-    if args.web:
-        print(f"web viewer on http://127.0.0.1:{cmd[cmd.index('--web-viewer-port') + 1]}", file=sys.stderr)
+    grpc_port, web_port = free_port(), free_port()
+    cmd = command(path, args.web, grpc_port, web_port)
     print(" ".join(cmd), file=sys.stderr)
+    if args.web:
+        print(f"web viewer: {web_url(grpc_port, web_port)}", file=sys.stderr, flush=True)
     return subprocess.call(cmd)
 
 

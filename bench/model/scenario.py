@@ -318,50 +318,54 @@ def _sensor_model(t: _Table) -> SensorModel:
     return SensorModel(axes=(axes[0], axes[1], axes[2]), vibration=vibration, seed=seed)
 
 
-def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = None) -> Scenario:
-    """Validate a decoded TOML document; errors name ``source``."""
-    top = _Table(data, "", source)
-    name = top.text("name")
-    if not NAME_RE.fullmatch(name):
-        raise top.error(
-            "name", f"expected letters, digits, '_', '-' or '.' (it names the run's files), but got {name!r}"
-        )
-    description = top.text("description", "")
+def _mission(top: _Table) -> dict[str, Any]:
+    t = top.table("mission")
+    out = {
+        "duration_s": t.number("duration_s", positive=True),
+        "sample_period_s": t.number("sample_period_s", 0.01, lo=1e-4, hi=1.0),
+        "latitude_deg": t.number("latitude_deg", 45.0, lo=-90.0, hi=90.0),
+    }
+    t.done()
+    return out
 
-    mission = top.table("mission")
-    duration_s = mission.number("duration_s", positive=True)
-    sample_period_s = mission.number("sample_period_s", 0.01, lo=1e-4, hi=1.0)
-    latitude_deg = mission.number("latitude_deg", 45.0, lo=-90.0, hi=90.0)
-    mission.done()
 
-    initial = top.table("initial")
-    heading_deg = initial.number("heading_deg", 0.0, lo=0.0, hi=360.0)
-    pitch_deg = initial.number("pitch_deg", 0.0, lo=-90.0, hi=90.0)
-    roll_deg = initial.number("roll_deg", 0.0, lo=-180.0, hi=180.0)
-    initial.done()
+def _initial(top: _Table) -> dict[str, Any]:
+    t = top.table("initial")
+    out = {
+        "heading_deg": t.number("heading_deg", 0.0, lo=0.0, hi=360.0),
+        "pitch_deg": t.number("pitch_deg", 0.0, lo=-90.0, hi=90.0),
+        "roll_deg": t.number("roll_deg", 0.0, lo=-180.0, hi=180.0),
+    }
+    t.done()
+    return out
 
-    align = top.table("align")
-    align_s = align.number("duration_s", 1.0, lo=0.0)
-    bias_estimation = align.text("bias_estimation", "none", choices=BIAS_ESTIMATIONS)
-    align.done()
 
-    unit = top.table("unit")
-    algorithm = unit.text("algorithm", "second_order", choices=ALGORITHMS)
-    arithmetic = unit.text("arithmetic", "double", choices=ARITHMETICS)
-    lsb_deg = unit.number("lsb_deg", 0.06, positive=True, hi=1.6777215)
-    rounding = unit.text("rounding", "nearest", choices=ROUNDINGS)
-    orthonormalize = unit.flag("orthonormalize", False)
-    divider = unit.integer("update_divider", 1, lo=1, hi=8)
-    unit.done()
+def _align(top: _Table) -> dict[str, Any]:
+    t = top.table("align")
+    out = {
+        "align_s": t.number("duration_s", 1.0, lo=0.0),
+        "bias_estimation": t.text("bias_estimation", "none", choices=BIAS_ESTIMATIONS),
+    }
+    t.done()
+    return out
 
-    motion = top.table("motion")
-    pattern_s = motion.number("pattern_s", math.inf, positive=True)
-    terms = tuple(_sine(t) for t in motion.tables("sine"))
-    gimbal = tuple(_sine(t, GIMBALS) for t in motion.tables("gimbal"))
-    # vehicle acceleration along NAV axes: amplitude_m_s2 sin(2 pi tau / period_s + phase)
-    accel = tuple(_sine(t, NAV_AXES, "amplitude_m_s2") for t in motion.tables("accel"))
-    if gimbal and terms:
-        raise motion.error("gimbal", "give body-axis sine terms or rate-table gimbal angles, not both")
+
+def _unit(top: _Table) -> dict[str, Any]:
+    t = top.table("unit")
+    out = {
+        "algorithm": t.text("algorithm", "second_order", choices=ALGORITHMS),
+        "arithmetic": t.text("arithmetic", "double", choices=ARITHMETICS),
+        "lsb_deg": t.number("lsb_deg", 0.06, positive=True, hi=1.6777215),
+        "rounding": t.text("rounding", "nearest", choices=ROUNDINGS),
+        "orthonormalize": t.flag("orthonormalize", False),
+        "update_divider": t.integer("update_divider", 1, lo=1, hi=8),
+    }
+    t.done()
+    return out
+
+
+def _check_gimbal_edges(gimbal: tuple[SineTerm, ...], source: str) -> None:
+    """A rate table's gimbal angle cannot jump: every window edge must fall on a zero of its sine."""
     for i, g in enumerate(gimbal):
         for edge in (g.start_s, g.end_s):
             if not math.isfinite(edge) or (edge == 0 and not g.phase_rad):
@@ -372,9 +376,21 @@ def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = 
                     f"{source}: motion.gimbal[{i}]: a gimbal angle cannot jump: expected the sine to be 0 at "
                     f"{edge:g} s (the window edge), but it is {value_deg:.6g} deg"
                 )
+
+
+def _motion(top: _Table, sample_period_s: float, source: str) -> dict[str, Any]:
+    t = top.table("motion")
+    pattern_s = t.number("pattern_s", math.inf, positive=True)
+    terms = tuple(_sine(x) for x in t.tables("sine"))
+    gimbal = tuple(_sine(x, GIMBALS) for x in t.tables("gimbal"))
+    # vehicle acceleration along NAV axes: amplitude_m_s2 sin(2 pi tau / period_s + phase)
+    accel = tuple(_sine(x, NAV_AXES, "amplitude_m_s2") for x in t.tables("accel"))
+    if gimbal and terms:
+        raise t.error("gimbal", "give body-axis sine terms or rate-table gimbal angles, not both")
+    _check_gimbal_edges(gimbal, source)
     quantize = None
-    if motion.has("quantized"):
-        q = motion.table("quantized")
+    if t.has("quantized"):
+        q = t.table("quantized")
         quantize = Quantize(
             interval_s=q.number("interval_s", positive=True, hi=1.0), min_step_rad=q.angle_rad("min_step", 0.0)
         )
@@ -385,7 +401,17 @@ def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = 
                 f"expected mission.sample_period_s = {sample_period_s:g} (the unit samples "
                 f"at the quantizing interval), but got {quantize.interval_s:g}",
             )
-    motion.done()
+    t.done()
+    for i, term in enumerate(terms):
+        if term.clock == "pattern" and math.isfinite(term.end_s) and term.end_s > pattern_s:
+            raise ScenarioError(
+                f"{source}: motion.sine[{i}].end_s: expected at most motion.pattern_s = {pattern_s:g}, "
+                f"but got {term.end_s:g}"
+            )
+    return {"pattern_s": pattern_s, "terms": terms, "gimbal": gimbal, "accel": accel, "quantize": quantize}
+
+
+def _stops(top: _Table, source: str) -> tuple[Stop, ...]:
     stops = []
     for t in top.tables("stop"):
         stops.append(Stop(start_s=t.number("start_s", lo=0.0), duration_s=t.number("duration_s", positive=True)))
@@ -394,15 +420,10 @@ def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = 
     for a, b in itertools.pairwise(stops):
         if b.start_s < a.start_s + a.duration_s:
             raise ScenarioError(f"{source}: stop: the stop at {b.start_s:g} s overlaps the one at {a.start_s:g} s")
-    for i, term in enumerate(terms):
-        if term.clock == "pattern" and math.isfinite(term.end_s) and term.end_s > pattern_s:
-            raise ScenarioError(
-                f"{source}: motion.sine[{i}].end_s: expected at most motion.pattern_s = {pattern_s:g}, "
-                f"but got {term.end_s:g}"
-            )
+    return tuple(stops)
 
-    sensors = _sensor_model(top.table("sensor"))
 
+def _faults(top: _Table) -> FaultPlan:
     ft = top.table("faults")
     events = []
     for t in ft.tables("event"):
@@ -415,63 +436,53 @@ def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = 
             )
         )
         t.done()
-    faults = FaultPlan(
-        drop_rate=ft.number("drop_rate", 0.0, lo=0.0, hi=0.5),
-        seed=ft.integer("seed", 0),
-        events=tuple(events),
+    plan = FaultPlan(
+        drop_rate=ft.number("drop_rate", 0.0, lo=0.0, hi=0.5), seed=ft.integer("seed", 0), events=tuple(events)
     )
     ft.done()
+    return plan
 
-    lim = top.table("limits")
+
+def _limits(top: _Table) -> Limits:
+    t = top.table("limits")
     limits = Limits(
-        max_heading_error_deg=lim.number("max_heading_error_deg", 0.1, positive=True),
-        max_tilt_error_deg=lim.number("max_tilt_error_deg", 0.1, positive=True),
-        max_latency_ms=lim.number("max_latency_ms", 100.0, positive=True),
-        max_drift_deg_h=lim.number("max_drift_deg_h", math.inf, positive=True),
-        abort_heading_error_deg=lim.number("abort_heading_error_deg", math.inf, positive=True),
+        max_heading_error_deg=t.number("max_heading_error_deg", 0.1, positive=True),
+        max_tilt_error_deg=t.number("max_tilt_error_deg", 0.1, positive=True),
+        max_latency_ms=t.number("max_latency_ms", 100.0, positive=True),
+        max_drift_deg_h=t.number("max_drift_deg_h", math.inf, positive=True),
+        abort_heading_error_deg=t.number("abort_heading_error_deg", math.inf, positive=True),
     )
-    lim.done()
+    t.done()
+    return limits
+
+
+def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = None) -> Scenario:
+    """Validate a decoded TOML document, table by table; errors name ``source`` and the key."""
+    top = _Table(data, "", source)
+    name = top.text("name")
+    if not NAME_RE.fullmatch(name):
+        raise top.error(
+            "name", f"expected letters, digits, '_', '-' or '.' (it names the run's files), but got {name!r}"
+        )
+    fields: dict[str, Any] = {"name": name, "path": path, "description": top.text("description", "")}
+    fields |= _mission(top) | _initial(top) | _align(top) | _unit(top)
+    fields |= _motion(top, fields["sample_period_s"], source)
+    fields["stops"] = _stops(top, source)
+    fields["sensors"] = _sensor_model(top.table("sensor"))
+    fields["faults"] = _faults(top)
+    fields["limits"] = _limits(top)
     top.done()
 
-    timed = [("mission.duration_s", duration_s), ("align.duration_s", align_s)]
-    timed += [("stop.start_s", st.start_s) for st in stops] + [("stop.duration_s", st.duration_s) for st in stops]
+    period = fields["sample_period_s"]
+    timed = [("mission.duration_s", fields["duration_s"]), ("align.duration_s", fields["align_s"])]
+    timed += [("stop.start_s", st.start_s) for st in fields["stops"]]
+    timed += [("stop.duration_s", st.duration_s) for st in fields["stops"]]
     for key, value in timed:
-        if abs(value / sample_period_s - round(value / sample_period_s)) > 1e-6:
+        if abs(value / period - round(value / period)) > 1e-6:
             raise ScenarioError(
-                f"{source}: {key}: expected a whole number of samples of {sample_period_s:g} s, but got {value:g}"
+                f"{source}: {key}: expected a whole number of samples of {period:g} s, but got {value:g}"
             )
-
-    return check(
-        Scenario(
-            name=name,
-            path=path,
-            description=description,
-            duration_s=duration_s,
-            sample_period_s=sample_period_s,
-            latitude_deg=latitude_deg,
-            heading_deg=heading_deg,
-            pitch_deg=pitch_deg,
-            roll_deg=roll_deg,
-            align_s=align_s,
-            bias_estimation=bias_estimation,
-            algorithm=algorithm,
-            arithmetic=arithmetic,
-            lsb_deg=lsb_deg,
-            rounding=rounding,
-            orthonormalize=orthonormalize,
-            update_divider=int(divider),
-            pattern_s=pattern_s,
-            terms=terms,
-            sensors=sensors,
-            limits=limits,
-            stops=tuple(stops),
-            quantize=quantize,
-            faults=faults,
-            gimbal=gimbal,
-            accel=accel,
-        ),
-        source,
-    )
+    return check(Scenario(**fields), source)
 
 
 NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
