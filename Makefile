@@ -31,7 +31,7 @@ CORE_HDR := $(FW)/include/hc_core.h $(wildcard $(FW)/src/*.h) $(FW)/src/hc_att_r
 # clang's UBSan, with what gcc's lacks (float-cast-overflow): the tests and the fuzzer run under it
 CLANG_UB := -fsanitize=undefined,float-cast-overflow,integer-divide-by-zero -fno-sanitize-recover=all
 
-.PHONY: all gen run test test-c test-py test-vcan lint bench deps vcan vectors clean fuzz fuzz-short
+.PHONY: all gen run test test-c test-py test-web test-vcan lint bench deps vcan vectors clean fuzz fuzz-short
 
 all: $(BUILD)/hc_unit $(BUILD)/libhc_core.so
 
@@ -125,7 +125,7 @@ run: deps $(VENV)/.stamp $(BUILD)/hc_unit
 	scripts/with_vcan.sh $(CURDIR)/$(VENV)/bin/bench run $(SCENARIO) --channel vcan0 --unit $(BUILD)/hc_unit
 
 # ---------------------------------------------------------------- tests
-test: test-c fuzz-short test-py lint test-vcan
+test: test-c fuzz-short test-py lint test-web test-vcan
 
 test-c: $(BUILD)/test_hc_core $(BUILD)/test_hc_core_san $(BUILD)/test_hc_core_clang_ub
 	$(BUILD)/test_hc_core tests/vectors
@@ -133,7 +133,11 @@ test-c: $(BUILD)/test_hc_core $(BUILD)/test_hc_core_san $(BUILD)/test_hc_core_cl
 	$(BUILD)/test_hc_core_clang_ub tests/vectors
 
 test-py: deps $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/hc_unit
-	$(VPY) -m pytest -q -p no:cacheprovider -n auto --ignore=tests/test_hil_vcan.py
+	$(VPY) -m pytest -q -p no:cacheprovider -n auto --ignore=tests/test_hil_vcan.py --ignore=tests/test_review_web.py
+
+# the review's web viewer in headless Chromium (a browser and a viewer beside the tests: a stage of its own)
+test-web: deps $(VENV)/.stamp $(BUILD)/libhc_core.so
+	$(VPY) -m pytest -q -p no:cacheprovider tests/test_review_web.py
 
 test-vcan: deps $(VENV)/.stamp $(BUILD)/hc_unit
 	$(VPY) -m compileall -q bench tests
