@@ -237,6 +237,30 @@ def test_bad_manifest_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[s
         refused(code, err, needle)
 
 
+def test_bus_config_files_are_checked(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    for text, needle in (
+        ("[other]\ninterface = virtual\n", "no [default] section"),
+        ("[default\n", "not a python-can"),
+    ):
+        ini = tmp_path / "bus.ini"
+        ini.write_text(text)
+        code, err = run_cli(["run", "--bus-config", str(ini), "--duration-s", "1"], capsys)
+        refused(code, err, str(ini), needle)
+
+
+def test_bus_config_file_names_the_bus_the_unit_is_started_on(tmp_path: Path) -> None:
+    import argparse
+
+    from bench.cli import bus
+
+    ini = tmp_path / "bus.ini"
+    ini.write_text("[default]\ninterface = virtual\nchannel = from-file\nbitrate = 500000\n")
+    args = argparse.Namespace(channel=None, interface=None, bitrate=None, fd=False, bus_kwargs={}, bus_config=str(ini))
+    assert bus.resolve(args, "vcan0") == {"interface": "virtual", "channel": "from-file", "bitrate": 500000}
+    args.channel = "from-options"  # the command line wins over the file, as in every python-can tool
+    assert bus.resolve(args, "vcan0")["channel"] == "from-options"
+
+
 def test_review_binds_its_own_viewer_to_localhost() -> None:
     from bench.cli import review
 

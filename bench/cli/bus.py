@@ -11,6 +11,7 @@ so the unit listens where the bench talks, and the summary names what was opened
 from __future__ import annotations
 
 import argparse
+import configparser
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
@@ -53,6 +54,14 @@ def resolve(args: argparse.Namespace, default_channel: str) -> dict[str, Any]:
     configuration files (or ``--bus-config``), then ``socketcan`` on ``default_channel``."""
     config = given(args)
     path = getattr(args, "bus_config", None)
+    if path is not None:
+        parser = configparser.ConfigParser()
+        try:
+            parser.read(path, encoding="utf-8")
+        except (configparser.Error, UnicodeDecodeError) as exc:
+            raise BenchError(f"{path}: not a python-can configuration file ({exc})") from None
+        if not parser.has_section("default"):
+            raise BenchError(f"{path}: no [default] section (python-can reads the bus from there)")
     try:
         resolved = dict(can.util.load_config(path=path, config=config))
     except can.CanInterfaceNotImplementedError as exc:

@@ -50,6 +50,7 @@ class RunSummary:
     bench_rejected: dict[str, int]
     unit_counters: dict[str, int]
     counters_reports: int
+    counters_t_s: float  # when the unit's last complete HC_COUNTERS report came (frame time, epoch s)
     final_heading_error_deg: float
     max_abs_heading_error_deg: float
     final_tilt_error_deg: float
@@ -166,6 +167,7 @@ def summarize(
         bench_rejected=dict(bench_rejected or {}),
         unit_counters=dict(u.counters),
         counters_reports=u.counter_rounds,
+        counters_t_s=u.counters_t_s,
         final_heading_error_deg=float(he[last]) if last >= 0 else math.nan,
         max_abs_heading_error_deg=float(np.nanmax(np.abs(he[nav]))) if nav.any() else math.nan,
         final_tilt_error_deg=float(te[last]) if last >= 0 else math.nan,

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from pathlib import Path
 from typing import Any
 
@@ -42,7 +43,9 @@ def text(s: RunSummary) -> str:
         f"  matrix          det(C)-1 = {s.det_minus_one:.3e}",
         f"  frames          sent {s.frames_sent}, replies {s.replies}, missing {s.missing_replies}, "
         f"bench rejected {sum(s.bench_rejected.values())} {s.bench_rejected or ''}",
-        "  unit counters   " + ", ".join(f"{k} {v}" for k, v in s.unit_counters.items() if v or k.startswith("s")),
+        "  unit counters   "
+        + ", ".join(f"{k} {v}" for k, v in s.unit_counters.items() if v or k.startswith("s"))
+        + (f" (reported {time.strftime('%H:%M:%S', time.localtime(s.counters_t_s))})" if s.counters_reports else ""),
         f"  reply latency   p50 {lat['p50']:.2f} ms, p95 {lat['p95']:.2f} ms, p99 {lat['p99']:.2f} ms, "
         f"max {lat['max']:.2f} ms",
     ]

@@ -75,6 +75,19 @@ static int open_can(const char *channel)
         close(fd);
         return -1;
     }
+    /* Not the frames of our own transmit ids (0x2xx, 0x3xx: another unit's, or a replay of ours), which
+     * the core would only count as unknown; every other id, extended frames included, still comes in. */
+    const struct can_filter mine[2] = {
+        {.can_id = 0x200u | CAN_INV_FILTER, .can_mask = 0x700u | CAN_EFF_FLAG | CAN_RTR_FLAG},
+        {.can_id = 0x300u | CAN_INV_FILTER, .can_mask = 0x700u | CAN_EFF_FLAG | CAN_RTR_FLAG},
+    };
+    const int join = 1;
+    if (setsockopt(fd, SOL_CAN_RAW, CAN_RAW_FILTER, mine, sizeof mine) < 0 ||
+        setsockopt(fd, SOL_CAN_RAW, CAN_RAW_JOIN_FILTERS, &join, sizeof join) < 0) {
+        perror("setsockopt(CAN_RAW_FILTER)");
+        close(fd);
+        return -1;
+    }
     const int on = 1; /* the kernel tells, with each frame, how many the socket's queue has dropped */
     if (setsockopt(fd, SOL_SOCKET, SO_RXQ_OVFL, &on, sizeof on) < 0) {
         perror("setsockopt(SO_RXQ_OVFL)");
