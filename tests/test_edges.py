@@ -179,3 +179,22 @@ def test_recording_events_are_at_their_own_times(tmp_path: Path) -> None:
                 t.total_seconds() if hasattr(t, "total_seconds") else t / 1e9 for t in batch["sim_time"].to_pylist()
             ]
     assert times and min(times) < 1.0  # the procedure's first events come at the start, not at a batch's end
+
+
+@pytest.mark.parametrize(
+    "kind", ["drop", "duplicate", "reorder", "corrupt", "corrupt_valid_crc", "truncate", "unknown_id"]
+)
+def test_replay_of_a_run_with_faults_gives_its_summary(tmp_path: Path, kind: str) -> None:
+    from bench.model.faults import FaultEvent, FaultPlan
+
+    scn = load_scenario("section4", duration_s=5.0)
+    plan = FaultPlan(events=(FaultEvent(kind, 4.0, 3),))
+    stem = tmp_path / "run"
+    manifest = session.manifest_for(str(SCENARIOS / "section4.toml"), None, 5.0, scn, plan)
+    live = execute(
+        scn, DirectBus(), session.Options(stem=stem, rrd=False, channel="test"), manifest=manifest, faults=plan
+    )
+    assert live.verdict == "pass", live.failures
+    again = session.replay(stem.with_suffix(".log"))
+    assert again.verdict == "pass", again.failures  # the unit's counters show what the plan caused
+    assert again.differences(json.loads(stem.with_suffix(".json").read_text())) == []

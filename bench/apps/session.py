@@ -15,6 +15,7 @@ commands the unit to IDLE.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import time
@@ -35,7 +36,7 @@ from bench.loop.faults import Injector
 from bench.loop.link import CanLink
 from bench.loop.runner import Runner, Timeouts
 from bench.model import scenario
-from bench.model.faults import FaultPlan
+from bench.model.faults import FaultEvent, FaultPlan
 from bench.output import report
 from bench.output.trace import Trace
 from bench.stimulus import emulator
@@ -168,14 +169,51 @@ def trace_channel(channel: str) -> str:
     return name if name.replace("_", "").replace("-", "").replace(".", "").isalnum() and len(name) < 16 else "can0"
 
 
-def manifest_for(path: str, variant: str | None, duration_s: float | None, scn: scenario.Scenario) -> dict[str, Any]:
+def manifest_for(
+    path: str,
+    variant: str | None,
+    duration_s: float | None,
+    scn: scenario.Scenario,
+    faults: FaultPlan | None = None,
+) -> dict[str, Any]:
+    """What a replay needs to rebuild the run: the scenario file, variant and duration, and the fault plan
+    the bench applied (when it is not the scenario's own)."""
     return {
         "scenario": str(Path(path).resolve()),
         "variant": variant or scn.variant or None,
         "duration_s": duration_s,
         "sample_period_s": scn.sample_period_s,
+        "faults": dataclasses.asdict(faults) if faults is not None else None,
         "created": time.strftime("%FT%T%z"),
     }
+
+
+class _NoBus:
+    """The injector's view of a replay: it only keeps its books (what the unit should count)."""
+
+    def send_frame(self, frame: can.Message) -> float:
+        return 0.0
+
+    def sent(self, k: int, t_s: float) -> None:
+        pass
+
+    def idle(self, seconds: float) -> None:
+        pass
+
+    def fault(self, k: int, text: str) -> None:
+        pass
+
+
+def expected_of(plan: FaultPlan, stim: emulator.Stimulus, last_sample: int) -> tuple[dict[str, int], set[int]]:
+    """What the plan's faults made the unit count, and the samples they left unanswered, for a run that
+    sent samples 0..last_sample: the injector's own books, kept without a bus."""
+    if plan.empty:
+        return {}, set()
+    injector = Injector(plan, stim, restart_unit=lambda: None)
+    books = _NoBus()
+    for k in range(last_sample + 1):
+        injector.send(k, can.Message(arbitration_id=0, data=bytes(8), is_extended_id=False), books)
+    return {**injector.expected, "unit_restarted": int(injector.restarted)}, injector.no_reply
 
 
 def read_trace(path: Path) -> tuple[list[can.Message], list[int]]:
@@ -197,8 +235,9 @@ def read_trace(path: Path) -> tuple[list[can.Message], list[int]]:
     return frames, bad
 
 
-def load_manifest(path: Path) -> scenario.Scenario:
-    """The scenario a run's manifest names (with its variant and duration); BenchError naming the file."""
+def load_manifest(path: Path) -> tuple[scenario.Scenario, FaultPlan]:
+    """The scenario a run's manifest names (with its variant and duration) and the fault plan the run
+    applied; BenchError naming the file."""
     if not path.is_file():
         raise BenchError(f"{path}: no manifest beside the trace (it names the scenario to rebuild truth)")
     try:
@@ -206,11 +245,19 @@ def load_manifest(path: Path) -> scenario.Scenario:
         scn = scenario.load(str(m["scenario"]), m.get("variant"))
         if m.get("duration_s") is not None:
             scn = scenario.with_duration(scn, float(m["duration_s"]))
+        plan = scn.faults
+        if m.get("faults") is not None:
+            f = m["faults"]
+            plan = FaultPlan(
+                drop_rate=float(f["drop_rate"]),
+                seed=int(f["seed"]),
+                events=tuple(FaultEvent(**e) for e in f["events"]),
+            )
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise BenchError(f"{path}: not a manifest (expected JSON: {exc})") from None
     except (KeyError, TypeError, ValueError) as exc:
-        raise BenchError(f"{path}: expected the keys scenario, variant, duration_s ({exc!r})") from None
-    return scn
+        raise BenchError(f"{path}: expected the keys scenario, variant, duration_s, faults ({exc!r})") from None
+    return scn, plan
 
 
 def replay(trace_path: Path, rrd_path: Path | None = None) -> RunSummary:
@@ -220,7 +267,7 @@ def replay(trace_path: Path, rrd_path: Path | None = None) -> RunSummary:
     saw them); a trace that holds fewer samples than the run, or damaged lines, fails the replay."""
     if not trace_path.is_file():
         raise BenchError(f"{trace_path}: no such trace")
-    scn = load_manifest(trace_path.with_suffix(".manifest.json"))
+    scn, plan = load_manifest(trace_path.with_suffix(".manifest.json"))
     frames, bad = read_trace(trace_path)
     stim = emulator.stimulus(scn)
     link = CanLink(None)
@@ -242,7 +289,8 @@ def replay(trace_path: Path, rrd_path: Path | None = None) -> RunSummary:
                 k, last_seq = k + ahead, seq
                 if k <= stim.n:
                     monitor.note_sent(k, float(msg.timestamp))
-    summary = summarize(monitor, bench_rejected=dict(link.rejected))
+    injected, no_reply = expected_of(plan, stim, min(k, stim.n))
+    summary = summarize(monitor, bench_rejected=dict(link.rejected), injected=injected, no_reply=no_reply)
     if k < stim.n:
         summary.failures.insert(0, f"the trace is incomplete: it holds {k + 1} of the run's {stim.n + 1} samples")
     if bad:

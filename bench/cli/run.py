@@ -75,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
         interface=interface,
     )
     scenario_path = text_path.partition(".toml:")[0] + ".toml" if ".toml:" in text_path else text_path
-    manifest = session.manifest_for(scenario_path, scn.variant, args.duration_s, scn)
+    manifest = session.manifest_for(scenario_path, scn.variant, args.duration_s, scn, plan)
     print(
         f"bench: {scn.name}{':' + scn.variant if scn.variant else ''}: {scn.n_samples + 1} samples "
         f"({scn.align_s:g} s ALIGN + {scn.duration_s:g} s motion) over {interface} {channel}, {args.pacing}",
