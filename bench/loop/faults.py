@@ -20,6 +20,7 @@ import numpy as np
 from bench.contract import dbc
 from bench.errors import ScenarioError
 from bench.model.faults import UNKNOWN_ID, FaultPlan
+from bench.model.scenario import check_faults, fault_samples
 from bench.stimulus.emulator import Stimulus
 
 
@@ -51,7 +52,8 @@ class Injector:
         scn = self.stim.scenario
         period = scn.sample_period_s
         self.by_sample: dict[int, list[str]] = {}
-        first, last = scn.n_align + 2, self.stim.n - 1  # never the baseline, ALIGN, or the last sample
+        check_faults(scn, self.plan, "faults")  # ScenarioError for a fault outside the motion
+        first, last = fault_samples(scn)
         if self.plan.drop_rate > 0:
             rng = np.random.default_rng(self.plan.seed)
             for hit in np.flatnonzero(rng.random(self.stim.n + 1) < self.plan.drop_rate).tolist():
@@ -59,17 +61,7 @@ class Injector:
                     self.by_sample.setdefault(int(hit), []).append("drop")
         for ev in self.plan.events:
             k0 = round(ev.at_s / period)
-            span = (
-                ev.count
-                if ev.kind in ("drop", "silence", "duplicate", "corrupt", "corrupt_valid_crc", "truncate", "unknown_id")
-                else 1
-            )
-            for k in range(k0, k0 + span):
-                if not first <= k <= last:
-                    raise ScenarioError(
-                        f"fault {ev.kind} at {ev.at_s:g} s: expected a sample of the motion "
-                        f"({first * period:g} s to {last * period:g} s), but sample {k} is not"
-                    )
+            for k in range(k0, k0 + ev.span):
                 self.by_sample.setdefault(k, []).append(ev.kind)
         self.delays = {round(ev.at_s / period): ev.delay_s for ev in self.plan.events if ev.kind == "delay"}
         self._held: can.Message | None = None

@@ -42,12 +42,21 @@ KINDS = (
 UNKNOWN_ID = 0x6AB
 
 
+#: Kinds that act once, whatever the count: the sample is reordered, delayed, or the unit restarted.
+ONCE = ("reorder", "delay", "restart")
+
+
 @dataclass(frozen=True)
 class FaultEvent:
     kind: str
     at_s: float
     count: int = 1
     delay_s: float = 0.05
+
+    @property
+    def span(self) -> int:
+        """How many consecutive samples it touches."""
+        return 1 if self.kind in ONCE else self.count
 
 
 @dataclass(frozen=True)

@@ -538,14 +538,18 @@ def check(scn: Scenario, source: str | None = None) -> Scenario:
     return scn
 
 
+def fault_samples(scn: Scenario) -> tuple[int, int]:
+    """The first and last sample a fault may touch: neither the baseline, ALIGN, nor the last sample."""
+    return scn.n_align + 2, scn.n_samples - 1
+
+
 def check_faults(scn: Scenario, plan: FaultPlan, where: str) -> None:
-    """Every fault of ``plan`` on a sample of the motion (neither the baseline, ALIGN, nor the last)."""
+    """Every fault of ``plan`` on samples of the motion (:func:`fault_samples`)."""
     period = scn.sample_period_s
-    first, last = scn.n_align + 2, scn.n_samples - 1
+    first, last = fault_samples(scn)
     for i, ev in enumerate(plan.events):
         k0 = round(ev.at_s / period)
-        span = ev.count if ev.kind not in ("reorder", "delay", "restart") else 1
-        if not (first <= k0 and k0 + span - 1 <= last):
+        if not (first <= k0 and k0 + ev.span - 1 <= last):
             raise ScenarioError(
                 f"{where}: faults.event[{i}] ({ev.kind} at {ev.at_s:g} s x{ev.count}): expected samples of the "
                 f"motion, {first * period:g} s to {last * period:g} s"
