@@ -10,6 +10,8 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
+import signal
 import socket
 import time
 from collections.abc import Iterator
@@ -258,3 +260,37 @@ def test_canplayer_replays_a_bench_trace_to_a_fresh_unit_byte_for_byte(tmp_path:
         sum(seen.values()),
         sum(recorded.values()),
     )
+
+
+def test_a_flood_is_counted_frame_for_frame(tmp_path: Path) -> None:
+    """can-utils' cangen floods vcan0 with 20,000 frames of an id the unit does not know while the unit is
+    stalled (SIGSTOP): every one is either taken (UNKNOWN_ID) or dropped by the unit's full socket queue
+    and counted (RX_OVERFLOW, from SO_RXQ_OVFL); none is lost uncounted. The kernel tells the drops with
+    the next frame the unit receives, so one more frame follows the flood."""
+    require_vcan()
+    import subprocess
+
+    log = tmp_path / "unit.err"
+    with log.open("w") as err:
+        unit = subprocess.Popen([str(UNIT), CHANNEL], stderr=err)
+        try:
+            time.sleep(0.5)
+            unit.send_signal(signal.SIGSTOP)  # a stalled unit: its receive queue fills and overflows
+            subprocess.run(
+                ["cangen", CHANNEL, "-g", "0", "-n", "20000", "-I", "6AB", "-L", "8", "-p", "10"],
+                check=True,
+                timeout=120,
+            )
+            unit.send_signal(signal.SIGCONT)
+            time.sleep(1.0)  # it reads what its queue kept; the drops come with the next frame it gets
+            subprocess.run(["cansend", CHANNEL, "6AB#00"], check=True, timeout=10)
+            time.sleep(0.5)
+        finally:
+            unit.send_signal(signal.SIGCONT)
+            unit.terminate()
+            unit.wait(timeout=10)
+    text = log.read_text()
+    counts = {m.group(1): int(m.group(2)) for m in re.finditer(r"\b([A-Z_]+) (\d+)", text.split("counters:")[-1])}
+    print("flood:", {k: counts[k] for k in ("UNKNOWN_ID", "RX_OVERFLOW")})
+    assert counts["RX_OVERFLOW"] > 0, text  # the queue did overflow
+    assert counts["UNKNOWN_ID"] + counts["RX_OVERFLOW"] == 20001, text
