@@ -33,13 +33,8 @@ BUS_KEYS = ("channel", "interface", "bitrate", "fd", "data_bitrate", "timing")
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     can.cli.add_bus_arguments(parser)
-    parser.add_argument(
-        "--bus-config",
-        default=None,
-        metavar="FILE",
-        type=checks.existing_file,
-        help="a python-can configuration file (its [default] section) for what the options above leave open",
-    )
+    what = "a python-can configuration file (its [default] section) for what the options above leave open"
+    parser.add_argument("--bus-config", metavar="FILE", type=checks.existing_file, help=what)
 
 
 def given(args: argparse.Namespace) -> dict[str, Any]:

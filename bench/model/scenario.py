@@ -19,6 +19,7 @@ import itertools
 import math
 import re
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -129,16 +130,9 @@ class Scenario:
 
     @property
     def unit_config(self) -> UnitConfig:
-        """The configuration the unit must be in for this scenario (sent as HC_CONFIG)."""
-        return UnitConfig(
-            sample_period_us=self.sample_period_us,
-            lsb_deg=self.lsb_deg,
-            algorithm=self.algorithm,
-            arithmetic=self.arithmetic,
-            rounding=self.rounding,
-            orthonormalize=self.orthonormalize,
-            update_divider=self.update_divider,
-        )
+        """The configuration the unit must be in for this scenario (sent as HC_CONFIG): the scenario's
+        fields of the same names."""
+        return UnitConfig(**{f.name: getattr(self, f.name) for f in dataclasses.fields(UnitConfig)})
 
 
 class _Table:
@@ -318,41 +312,39 @@ def _sensor_model(t: _Table) -> SensorModel:
     return SensorModel(axes=(axes[0], axes[1], axes[2]), vibration=vibration, seed=seed)
 
 
-def _mission(top: _Table) -> dict[str, Any]:
-    t = top.table("mission")
-    out = {
+def _read(top: _Table, name: str, read: Callable[[_Table], dict[str, Any]]) -> dict[str, Any]:
+    """The fields ``read`` takes from table ``name``; any other key of it is an error."""
+    t = top.table(name)
+    out = read(t)
+    t.done()
+    return out
+
+
+def _mission(t: _Table) -> dict[str, Any]:
+    return {
         "duration_s": t.number("duration_s", positive=True),
         "sample_period_s": t.number("sample_period_s", 0.01, lo=1e-4, hi=1.0),
         "latitude_deg": t.number("latitude_deg", 45.0, lo=-90.0, hi=90.0),
     }
-    t.done()
-    return out
 
 
-def _initial(top: _Table) -> dict[str, Any]:
-    t = top.table("initial")
-    out = {
+def _initial(t: _Table) -> dict[str, Any]:
+    return {
         "heading_deg": t.number("heading_deg", 0.0, lo=0.0, hi=360.0),
         "pitch_deg": t.number("pitch_deg", 0.0, lo=-90.0, hi=90.0),
         "roll_deg": t.number("roll_deg", 0.0, lo=-180.0, hi=180.0),
     }
-    t.done()
-    return out
 
 
-def _align(top: _Table) -> dict[str, Any]:
-    t = top.table("align")
-    out = {
+def _align(t: _Table) -> dict[str, Any]:
+    return {
         "align_s": t.number("duration_s", 1.0, lo=0.0),
         "bias_estimation": t.text("bias_estimation", "none", choices=BIAS_ESTIMATIONS),
     }
-    t.done()
-    return out
 
 
-def _unit(top: _Table) -> dict[str, Any]:
-    t = top.table("unit")
-    out = {
+def _unit(t: _Table) -> dict[str, Any]:
+    return {
         "algorithm": t.text("algorithm", "second_order", choices=ALGORITHMS),
         "arithmetic": t.text("arithmetic", "double", choices=ARITHMETICS),
         "lsb_deg": t.number("lsb_deg", 0.06, positive=True, hi=1.6777215),
@@ -360,8 +352,6 @@ def _unit(top: _Table) -> dict[str, Any]:
         "orthonormalize": t.flag("orthonormalize", False),
         "update_divider": t.integer("update_divider", 1, lo=1, hi=8),
     }
-    t.done()
-    return out
 
 
 def _check_gimbal_edges(gimbal: tuple[SineTerm, ...], source: str) -> None:
@@ -465,7 +455,8 @@ def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = 
             "name", f"expected letters, digits, '_', '-' or '.' (it names the run's files), but got {name!r}"
         )
     fields: dict[str, Any] = {"name": name, "path": path, "description": top.text("description", "")}
-    fields |= _mission(top) | _initial(top) | _align(top) | _unit(top)
+    for table, read in (("mission", _mission), ("initial", _initial), ("align", _align), ("unit", _unit)):
+        fields |= _read(top, table, read)
     fields |= _motion(top, fields["sample_period_s"], source)
     fields["stops"] = _stops(top, source)
     fields["sensors"] = _sensor_model(top.table("sensor"))

@@ -38,13 +38,12 @@ class _Config(ctypes.Structure):
 
 
 class _Attitude(ctypes.Structure):
+    """hc_attitude_t: three angles, the heading as BAM, two health figures."""
+
     _fields_ = [
-        ("heading_rad", ctypes.c_double),
-        ("pitch_rad", ctypes.c_double),
-        ("roll_rad", ctypes.c_double),
+        *((name, ctypes.c_double) for name in ("heading_rad", "pitch_rad", "roll_rad")),
         ("heading_bam", ctypes.c_uint32),
-        ("det_minus_one", ctypes.c_double),
-        ("ortho_error", ctypes.c_double),
+        *((name, ctypes.c_double) for name in ("det_minus_one", "ortho_error")),
     ]
 
 

@@ -327,6 +327,25 @@ bool hc_att_supported(const hc_config_t *cfg)
            cfg->sample_period_us >= 100u && cfg->sample_period_us <= 1000000u && cfg->lsb_rad > 0.0;
 }
 
+/* Each arithmetic's init, step and matrix (fixed point: one set for both word lengths). */
+typedef struct {
+    void (*init)(hc_att_t *a, const double mat_nb[9]);
+    void (*step)(hc_att_t *a, const double dtheta_rad[3], uint32_t gap);
+    void (*matrix)(const hc_att_t *a, double mat_nb[9]);
+} arith_ops_t;
+
+static const arith_ops_t k_arith[HC_ARITH_COUNT] = {
+    [HC_ARITH_DOUBLE] = {init_d, step_d, matrix_d},
+    [HC_ARITH_FLOAT] = {init_f, step_f, matrix_f},
+    [HC_ARITH_FIXED32] = {init_q, step_q, matrix_q},
+    [HC_ARITH_FIXED24] = {init_q, step_q, matrix_q},
+};
+
+static const arith_ops_t *arith_of(const hc_att_t *a)
+{
+    return &k_arith[(a->cfg.arithmetic < HC_ARITH_COUNT) ? a->cfg.arithmetic : HC_ARITH_DOUBLE];
+}
+
 void hc_att_init(hc_att_t *a, const hc_config_t *cfg, const double mat_nb[9], const double earth_rate_n_rad_s[3],
                  double lat_rad)
 {
@@ -336,26 +355,22 @@ void hc_att_init(hc_att_t *a, const hc_config_t *cfg, const double mat_nb[9], co
     memcpy(a->earth_rate_n_rad_s, earth_rate_n_rad_s, sizeof a->earth_rate_n_rad_s);
     a->lat_rad = lat_rad;
     a->word_bits = (cfg->arithmetic == HC_ARITH_FIXED24) ? 24u : 32u;
-    switch ((hc_arithmetic_t)cfg->arithmetic) {
-    case HC_ARITH_FLOAT: init_f(a, mat_nb); break;
-    case HC_ARITH_FIXED32:
-    case HC_ARITH_FIXED24: init_q(a, mat_nb); break;
-    case HC_ARITH_DOUBLE:
-    case HC_ARITH_COUNT:
-    default: init_d(a, mat_nb); break;
-    }
+    arith_of(a)->init(a, mat_nb);
 }
 
 void hc_att_step(hc_att_t *a, const double dtheta_rad[3], uint32_t gap)
 {
     a->t_nav_s += (double)gap * a->period_s;
-    switch ((hc_arithmetic_t)a->cfg.arithmetic) {
-    case HC_ARITH_FLOAT: step_f(a, dtheta_rad, gap); break;
-    case HC_ARITH_FIXED32:
-    case HC_ARITH_FIXED24: step_q(a, dtheta_rad, gap); break;
-    case HC_ARITH_DOUBLE:
-    case HC_ARITH_COUNT:
-    default: step_d(a, dtheta_rad, gap); break;
+    arith_of(a)->step(a, dtheta_rad, gap);
+}
+
+/* out = x y for row-major 3 x 3 matrices of doubles (out must not be x or y). */
+static void mat_mul(double out[9], const double x[9], const double y[9])
+{
+    for (int i = 0; i < 3; i++) {
+        for (int j = 0; j < 3; j++) {
+            out[3 * i + j] = x[3 * i] * y[j] + x[3 * i + 1] * y[3 + j] + x[3 * i + 2] * y[6 + j];
+        }
     }
 }
 
@@ -371,36 +386,17 @@ static void inertial_to_nav(const hc_att_t *a, double r[9])
     const double rx[9] = {1.0, 0.0, 0.0, 0.0, cw, -sw, 0.0, sw, cw};
     const double ryt[9] = {cl, 0.0, -sl, 0.0, 1.0, 0.0, sl, 0.0, cl};
     double t[9];
-    for (int i = 0; i < 3; i++) {
-        for (int j = 0; j < 3; j++) {
-            t[3 * i + j] = ry[3 * i] * rx[j] + ry[3 * i + 1] * rx[3 + j] + ry[3 * i + 2] * rx[6 + j];
-        }
-    }
-    for (int i = 0; i < 3; i++) {
-        for (int j = 0; j < 3; j++) {
-            r[3 * i + j] = t[3 * i] * ryt[j] + t[3 * i + 1] * ryt[3 + j] + t[3 * i + 2] * ryt[6 + j];
-        }
-    }
+    mat_mul(t, ry, rx);
+    mat_mul(r, t, ryt);
 }
 
 void hc_att_matrix(const hc_att_t *a, double mat_nb[9])
 {
-    switch ((hc_arithmetic_t)a->cfg.arithmetic) {
-    case HC_ARITH_FLOAT: matrix_f(a, mat_nb); break;
-    case HC_ARITH_FIXED32:
-    case HC_ARITH_FIXED24: matrix_q(a, mat_nb); break;
-    case HC_ARITH_DOUBLE:
-    case HC_ARITH_COUNT:
-    default: matrix_d(a, mat_nb); break;
-    }
+    arith_of(a)->matrix(a, mat_nb);
     if (a->cfg.algorithm == HC_ALG_INERTIAL_APPENDIX_B) {
         double r[9], m[9];
         inertial_to_nav(a, r);
         memcpy(m, mat_nb, sizeof m);
-        for (int i = 0; i < 3; i++) {
-            for (int j = 0; j < 3; j++) {
-                mat_nb[3 * i + j] = r[3 * i] * m[j] + r[3 * i + 1] * m[3 + j] + r[3 * i + 2] * m[6 + j];
-            }
-        }
+        mat_mul(mat_nb, r, m);
     }
 }

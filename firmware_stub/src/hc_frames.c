@@ -37,12 +37,13 @@ static void emit(outbox_t *o, uint32_t id, const uint8_t data[8], bool has_crc)
     }
 }
 
+/* ATTITUDE and ATTITUDE_TILT, the reply to an accepted sample. */
 static void emit_attitude(outbox_t *o)
 {
     hc_state_t *s = o->s;
+    uint8_t data[8];
     hc_attitude_t att;
     hc_attitude(s, &att);
-    uint8_t data[8];
 
     struct hc_can_attitude_t a;
     hc_can_attitude_init(&a);
@@ -93,42 +94,34 @@ static void to_raw_deg_h(int32_t raw[3], const double v[3], double per_hour)
     }
 }
 
+/* HC_HEALTH (det(C) - 1 and orthogonality of the matrix in force), HC_BIAS and HC_BIAS_RATE. */
 static void emit_health(outbox_t *o)
 {
     hc_state_t *s = o->s;
-    hc_attitude_t att;
-    hc_attitude(s, &att);
+    hc_attitude_t m;
+    hc_attitude(s, &m);
     uint8_t data[8];
 
     struct hc_can_hc_health_t h;
     hc_can_hc_health_init(&h);
-    h.det_minus_one = (float)att.det_minus_one;
+    h.det_minus_one = (float)m.det_minus_one;
     h.mode = s->mode;
     h.bias_state = s->bias_state;
-    h.ortho_error = (uint16_t)hc_clamp_i32(llround(att.ortho_error * 1e6), 0, 2047);
+    h.ortho_error = (uint16_t)hc_clamp_i32(llround(m.ortho_error * 1e6), 0, 2047);
     h.health_counter = s->tx_counter[1]++;
     (void)hc_can_hc_health_pack(data, &h, sizeof data);
     emit(o, HC_CAN_HC_HEALTH_FRAME_ID, data, true);
 
-    int32_t raw[3];
-    to_raw_deg_h(raw, s->bias_rad_s, 3600.0); /* rad/s -> deg/h */
-    struct hc_can_hc_bias_t b;
-    hc_can_hc_bias_init(&b);
-    b.bias_x = raw[0];
-    b.bias_y = raw[1];
-    b.bias_z = raw[2];
-    b.bias_state = s->bias_state;
+    int32_t v[3];
+    to_raw_deg_h(v, s->bias_rad_s, 3600.0); /* rad/s -> deg/h; the CRC is sealed by emit */
+    const struct hc_can_hc_bias_t b = {.bias_x = v[0], .bias_y = v[1], .bias_z = v[2], .bias_state = s->bias_state};
     (void)hc_can_hc_bias_pack(data, &b, sizeof data);
     emit(o, HC_CAN_HC_BIAS_FRAME_ID, data, true);
 
-    to_raw_deg_h(raw, s->bias_rate_rad_s2, 3600.0 * 3600.0); /* rad/s^2 -> deg/h/h */
-    struct hc_can_hc_bias_rate_t br;
-    hc_can_hc_bias_rate_init(&br);
-    br.rate_x = raw[0];
-    br.rate_y = raw[1];
-    br.rate_z = raw[2];
-    br.bias_state = s->bias_state;
-    (void)hc_can_hc_bias_rate_pack(data, &br, sizeof data);
+    to_raw_deg_h(v, s->bias_rate_rad_s2, 3600.0 * 3600.0); /* rad/s^2 -> deg/h/h */
+    const struct hc_can_hc_bias_rate_t r = {
+        .rate_x = v[0], .rate_y = v[1], .rate_z = v[2], .bias_state = s->bias_state};
+    (void)hc_can_hc_bias_rate_pack(data, &r, sizeof data);
     emit(o, HC_CAN_HC_BIAS_RATE_FRAME_ID, data, true);
 }
 
