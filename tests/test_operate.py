@@ -132,3 +132,10 @@ def test_replay_needs_its_manifest(tmp_path: Path) -> None:
     (tmp_path / "x.log").write_text("")
     with pytest.raises(BenchError, match="no manifest beside the trace"):
         session.replay(tmp_path / "x.log")
+
+
+def test_a_unit_process_that_exited_fails_the_run(tmp_path: Path) -> None:
+    s = execute(
+        load_scenario("section4", duration_s=2.0), DirectBus(), opts(tmp_path, "lockstep"), unit_alive=lambda: False
+    )
+    assert s.verdict == "fail" and "the unit process exited" in s.failures

@@ -50,7 +50,7 @@ LoopFactory = Callable[[], AbstractContextManager[Loop]]
 
 def through_loop(stim: emulator.Stimulus, loop: LoopFactory | None = None) -> Monitor:
     """The scenario of ``stim`` through the unit, unsupervised (a bad unit runs on, to be measured)."""
-    with (loop or in_process)() as (bus, clock, _):
+    with (loop or in_process)() as (bus, clock, _, _alive):
         link = CanLink(bus, clock)
         mon = Monitor(stim)
         Runner(stim, link, mon, clock, timeouts=Timeouts(reply_s=2.0), supervised=False).run()

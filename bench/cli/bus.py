@@ -79,7 +79,10 @@ def python_can(config: dict[str, Any], unit_exe: str | None = None) -> Iterator[
         except (can.CanError, OSError, ValueError, ImportError, TypeError) as exc:
             raise BenchError(f"cannot open {config.get('interface')} channel {config.get('channel')}: {exc}") from exc
         try:
-            yield bus, WallClock(), proc.restart if proc is not None else None
+            if proc is None:
+                yield bus, WallClock(), None, None
+            else:
+                yield bus, WallClock(), proc.restart, proc.alive
         finally:
             bus.shutdown()
 

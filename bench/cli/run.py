@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
     stim = emulator.stimulus(scn)
     note(f"bench: prepared in {time.perf_counter() - t0:.1f} s; opening the bus")
     show: Callable[[int], None] = progress(scn.n_samples, scn.name)
-    with loop as (bus, clock, restart):
+    with loop as (bus, clock, restart, alive):
         summary = session.execute(
             scn,
             bus,
@@ -97,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
             on_progress=show,
             faults=plan,
             restart_unit=restart,
+            unit_alive=alive,
             stim=stim,
         )
     if sys.stderr.isatty():

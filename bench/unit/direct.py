@@ -117,8 +117,9 @@ class DirectBus(can.BusABC):
         super().shutdown()
 
 
-#: The bench's end of a loop: a bus, the clock its unit runs on, and how to restart the unit (or None).
-Loop = tuple[can.BusABC, Clock, Callable[[], None] | None]
+#: The bench's end of a loop: a bus, the clock its unit runs on, how to restart the unit, and whether the
+#: unit process is still alive (None where there is no process to restart or watch).
+Loop = tuple[can.BusABC, Clock, Callable[[], None] | None, Callable[[], bool] | None]
 
 
 @contextmanager
@@ -126,6 +127,6 @@ def in_process() -> Iterator[Loop]:
     """The C core in-process behind a :class:`DirectBus`, on its simulated clock."""
     direct = DirectBus()
     try:
-        yield direct, direct.clock, direct.restart
+        yield direct, direct.clock, direct.restart, None
     finally:
         direct.shutdown()
