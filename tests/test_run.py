@@ -48,7 +48,7 @@ def test_section4_through_the_loop_over_python_can(unit_bus: tuple[can.BusABC, V
 
 def test_in_process_run_takes_the_unit_time_of_its_samples(direct: DirectBus) -> None:
     bus = direct
-    mon, _ = run(bus, bus.clock, "section4", 20.0)
+    mon, runner = run(bus, bus.clock, "section4", 20.0)
     s = summarize(mon)
     assert s.verdict == "pass", s.failures
     assert s.replies == 2201
@@ -56,6 +56,7 @@ def test_in_process_run_takes_the_unit_time_of_its_samples(direct: DirectBus) ->
     # 10 ms, then the final command: the unit's heartbeats (every 500 ms) say so
     assert 22.5 <= bus.clock.now() < 22.6
     assert mon.unit.uptime_ms == pytest.approx(22500.0, abs=500.0)
+    assert runner.stats.wall_s != pytest.approx(bus.clock.now(), abs=0.5)  # the host's time, not the simulation's
 
 
 def test_bad_frames_are_counted_by_the_unit_and_the_run_goes_on(direct: DirectBus) -> None:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -66,7 +67,7 @@ class Replies(Protocol):
 @dataclass
 class RunStats:
     pacing: str
-    wall_s: float = 0.0
+    wall_s: float = 0.0  # host time the run took (time.perf_counter, whatever the run's clock)
     late_sends: int = 0
     send_interval_s: list[float] = field(default_factory=list)
 
@@ -325,7 +326,7 @@ class Runner:
     # ------------------------------------------------------------- procedure
     def run(self) -> RunStats:
         scn = self.stim.scenario
-        t_start = self.clock.now()
+        t_start = time.perf_counter()  # the host's time: throughput is the host's, not the simulation's
         u = self.replies.unit
         stale = self.drain()
         if stale:
@@ -341,7 +342,7 @@ class Runner:
         for mode, k0, k1 in self.stim.phases():
             self.command(mode, scn.bias_estimation)
             self.samples(k0, k1)
-        self.stats.wall_s = self.clock.now() - t_start
+        self.stats.wall_s = time.perf_counter() - t_start
         self.command("IDLE")
         return self.stats
 
