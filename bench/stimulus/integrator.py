@@ -30,13 +30,13 @@ def pulse_counts(increment_rad: FloatArray, lsb_rad: float) -> npt.NDArray[np.in
     """
     n = increment_rad.shape[0]
     counts = np.zeros((n + 1, 3), dtype=np.int64)
-    inc = (increment_rad / lsb_rad).tolist()  # in LSB; a python loop over floats is fastest here
     for axis in range(3):
+        inc = (increment_rad[:, axis] / lsb_rad).tolist()  # in LSB; a python loop over floats is fastest here
         r = 0.0
         c = 0
         col = [0] * (n + 1)
         for k in range(n):
-            r += inc[k][axis]
+            r += inc[k]
             if r >= 1.0 or r <= -1.0:
                 p = math.trunc(r)
                 c += p

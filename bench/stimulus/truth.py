@@ -151,6 +151,38 @@ def _rotate_inverse_soa(q: Quat, v: FloatArray) -> tuple[FloatArray, FloatArray,
     )
 
 
+def _sample_rotations(scn: Scenario, k0: int, k1: int, m: int) -> tuple[Quat, Quat]:
+    """The rotation of each sample k0..k1-1 over the whole sample and over its first half (its m
+    substeps composed), as SoA quaternions: the samples are independent, so they go in chunks."""
+    h = scn.sample_period_s / m
+    c = math.sqrt(3.0) / 6.0
+    s3 = math.sqrt(3.0) / 12.0 * h * h
+    j = np.arange(k0 * m, k1 * m, dtype=np.float64).reshape(k1 - k0, m).T.copy()  # (m, samples): substep i
+    w1 = motion.body_rate_rad_s(scn, (j + 0.5 - c) * h)
+    w2 = motion.body_rate_rad_s(scn, (j + 0.5 + c) * h)
+    del j
+    ph = [0.5 * h * (w1[..., i] + w2[..., i]) for i in range(3)]
+    ph[0] += s3 * (w1[..., 1] * w2[..., 2] - w1[..., 2] * w2[..., 1])
+    ph[1] += s3 * (w1[..., 2] * w2[..., 0] - w1[..., 0] * w2[..., 2])
+    ph[2] += s3 * (w1[..., 0] * w2[..., 1] - w1[..., 1] * w2[..., 0])
+    del w1, w2
+    ang = np.sqrt(ph[0] ** 2 + ph[1] ** 2 + ph[2] ** 2)
+    small = ang < 1e-8
+    k = np.where(small, 0.5 - ang**2 / 48.0, np.sin(0.5 * ang) / np.where(small, 1.0, ang))
+    dq = (np.cos(0.5 * ang), ph[0] * k, ph[1] * k, ph[2] * k)  # each (m, samples)
+    del ph, ang, k, small
+    part: Quat = (dq[0][0], dq[1][0], dq[2][0], dq[3][0])
+    mid: Quat = part
+    for i in range(1, m):
+        part = _qmul_soa(part, (dq[0][i], dq[1][i], dq[2][i], dq[3][i]))
+        if i == m // 2 - 1:
+            mid = part
+    return part, mid
+
+
+CHUNK_SAMPLES = 1 << 16  # samples whose substeps are computed at once (bounds the memory of long runs)
+
+
 def propagate(scn: Scenario, n_samples: int | None = None) -> Truth:
     """Truth for ``n_samples`` samples (default: the whole scenario).
 
@@ -166,30 +198,10 @@ def propagate(scn: Scenario, n_samples: int | None = None) -> Truth:
         return gimbal(scn, n)
     period = scn.sample_period_s
     m = max(2, 2 * math.ceil(period / MAX_SUBSTEP_S / 2 - 1e-9))
-    h = period / m
-    c = math.sqrt(3.0) / 6.0
-    s3 = math.sqrt(3.0) / 12.0 * h * h
-    j = np.arange(n * m, dtype=np.float64).reshape(n, m).T.copy()  # (m, n): substep i of every sample
-    w1 = motion.body_rate_rad_s(scn, (j + 0.5 - c) * h)
-    w2 = motion.body_rate_rad_s(scn, (j + 0.5 + c) * h)
-    del j
-    ph = [0.5 * h * (w1[..., i] + w2[..., i]) for i in range(3)]
-    ph[0] += s3 * (w1[..., 1] * w2[..., 2] - w1[..., 2] * w2[..., 1])
-    ph[1] += s3 * (w1[..., 2] * w2[..., 0] - w1[..., 0] * w2[..., 2])
-    ph[2] += s3 * (w1[..., 0] * w2[..., 1] - w1[..., 1] * w2[..., 0])
-    del w1, w2
-    ang = np.sqrt(ph[0] ** 2 + ph[1] ** 2 + ph[2] ** 2)
-    small = ang < 1e-8
-    k = np.where(small, 0.5 - ang**2 / 48.0, np.sin(0.5 * ang) / np.where(small, 1.0, ang))
-    dq = (np.cos(0.5 * ang), ph[0] * k, ph[1] * k, ph[2] * k)  # each (m, n)
-    del ph, ang, k, small
-    part: Quat = (dq[0][0], dq[1][0], dq[2][0], dq[3][0])
-    mid: Quat = part
-    for i in range(1, m):
-        part = _qmul_soa(part, (dq[0][i], dq[1][i], dq[2][i], dq[3][i]))
-        if i == m // 2 - 1:
-            mid = part
-    del dq
+    chunks = [_sample_rotations(scn, k0, min(k0 + CHUNK_SAMPLES, n), m) for k0 in range(0, n, CHUNK_SAMPLES)]
+    part: Quat = tuple(np.concatenate([c[0][i] for c in chunks]) for i in range(4))  # type: ignore[assignment]
+    mid: Quat = tuple(np.concatenate([c[1][i] for c in chunks]) for i in range(4))  # type: ignore[assignment]
+    del chunks
     q0 = euler_to_quat(scn.heading_deg * RAD_PER_DEG, scn.pitch_deg * RAD_PER_DEG, scn.roll_deg * RAD_PER_DEG)
     q0s: Quat = (np.array([q0[0]]), np.array([q0[1]]), np.array([q0[2]]), np.array([q0[3]]))
     steps = _prefix_soa(part)
@@ -197,19 +209,27 @@ def propagate(scn: Scenario, n_samples: int | None = None) -> Truth:
     qs = [np.concatenate(([q0[i]], ends[i])) for i in range(4)]
     norm = np.sqrt(qs[0] ** 2 + qs[1] ** 2 + qs[2] ** 2 + qs[3] ** 2)
     q = np.stack([c_ / norm for c_ in qs], axis=1)
-    starts: Quat = (q[:-1, 0], q[:-1, 1], q[:-1, 2], q[:-1, 3])
-    mids = _qmul_soa(starts, mid)
+    del qs, norm, ends, steps
 
     omega_n = earth_rate_n_rad_s(scn.latitude_deg)
-    e0 = _rotate_inverse_soa(starts, omega_n)
-    em = _rotate_inverse_soa(mids, omega_n)
-    e1 = _rotate_inverse_soa((q[1:, 0], q[1:, 1], q[1:, 2], q[1:, 3]), omega_n)
-    earth_inc = np.column_stack([period / 6.0 * (e0[i] + 4.0 * em[i] + e1[i]) for i in range(3)])
-
     t = np.arange(n + 1, dtype=np.float64) * period
-    angles = motion.body_angle_rad(scn, t)
-    increment = np.diff(angles, axis=0) + earth_inc
-    return Truth(t_s=t, mat_nb=quat_to_mat(q), increment_rad=increment)
+    increment = np.diff(motion.body_angle_rad(scn, t), axis=0)
+    mats = np.empty((n + 1, 3, 3))
+    for k0 in range(0, n + 1, CHUNK_SAMPLES):  # in chunks: these are per sample, and long runs are long
+        k1 = min(k0 + CHUNK_SAMPLES, n)
+        mats[k0 : k1 + 1] = quat_to_mat(q[k0 : k1 + 1])
+        if k1 <= k0:
+            continue
+        starts: Quat = (q[k0:k1, 0], q[k0:k1, 1], q[k0:k1, 2], q[k0:k1, 3])
+        mids = _qmul_soa(starts, (mid[0][k0:k1], mid[1][k0:k1], mid[2][k0:k1], mid[3][k0:k1]))
+        e0 = _rotate_inverse_soa(starts, omega_n)
+        em = _rotate_inverse_soa(mids, omega_n)
+        e1 = _rotate_inverse_soa(
+            (q[k0 + 1 : k1 + 1, 0], q[k0 + 1 : k1 + 1, 1], q[k0 + 1 : k1 + 1, 2], q[k0 + 1 : k1 + 1, 3]), omega_n
+        )
+        for i in range(3):
+            increment[k0:k1, i] += period / 6.0 * (e0[i] + 4.0 * em[i] + e1[i])
+    return Truth(t_s=t, mat_nb=mats, increment_rad=increment)
 
 
 def quantized_steps(target_rad: FloatArray, min_step_rad: float) -> FloatArray:
