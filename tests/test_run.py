@@ -113,6 +113,13 @@ def test_cli_run_writes_recording_and_summary(tmp_path: Path, capsys: pytest.Cap
         paths[str(chunk.entity_path)] = paths.get(str(chunk.entity_path), 0) + 1
     for entity in ("/heading/truth", "/heading/unit", "/heading_error", "/tilt_error", "/world/unit/vehicle"):
         assert entity in paths, sorted(paths)
+    # the plots are decimated to 10 points a second (peaks kept); every sample is in STEM.npz
+    points = sum(c.num_rows for c in RrdReader(str(rrd)).stream() if str(c.entity_path) == "/heading_error")
+    assert 0 < points <= 75  # 7 s: 70, and the last sample of a batch may stand alone
+    samples = np.load(rrd.with_suffix(".npz"))
+    assert len(samples["heading_error_deg"]) == 701 and len(samples["mode"]) == 701
+    worst = float(np.nanmax(np.abs(samples["heading_error_deg"][201:])))
+    assert worst == pytest.approx(summary["max_abs_heading_error_deg"])
     _ = viz  # entity names are owned by bench.viz
 
 

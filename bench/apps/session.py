@@ -91,15 +91,13 @@ def execute(
         link.tracers.append(trace)
         link.annotators.append(trace.note)
     monitor = Monitor(stim)
-    recorder = viz.Recorder(rec) if rec is not None else None
+    recorder = viz.Recorder(rec, scn.sample_period_s) if rec is not None else None
 
     def progress(k: int) -> None:
         if on_progress is not None:
             on_progress(k)
-        if recorder is not None and k % 100 == 0:
-            recorder.log_samples(monitor, k)
-            if k % 2000 == 0:
-                recorder.rec.flush()
+        if recorder is not None:
+            recorder.keep_up(monitor, k)
 
     plan = faults if faults is not None else scn.faults
     injector = None if plan.empty else Injector(plan, stim, restart_unit)
@@ -151,6 +149,9 @@ def execute(
         recorder.rec.disconnect()
     if opts.stem is not None:
         files = {"summary": str(opts.stem.with_suffix(".json")), "report": str(opts.stem.with_suffix(".md"))}
+        if rec is not None and opts.rrd:
+            report.write_samples(opts.stem.with_suffix(".npz"), monitor.errors(), monitor.mode, monitor.flags)
+            files["samples"] = str(opts.stem.with_suffix(".npz"))
         if rec is not None and opts.rrd:
             files["recording"] = str(opts.stem.with_suffix(".rrd"))
         if trace is not None:
@@ -300,7 +301,7 @@ def replay(trace_path: Path, rrd_path: Path | None = None) -> RunSummary:
         from bench.output import viz
 
         rec = viz.open_recording(rrd_path.stem, rrd_path)
-        recorder = viz.Recorder(rec)
+        recorder = viz.Recorder(rec, scn.sample_period_s)
         recorder.finish(monitor, summary, report.text(summary))
         rec.flush()
         rec.disconnect()

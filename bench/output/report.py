@@ -86,3 +86,13 @@ def markdown(s: RunSummary, lim: Limits) -> str:
     ]
     lines += ["", "```", text(s), "```", ""]
     return "\n".join(lines)
+
+
+def write_samples(path: Path, e: dict[str, Any], mode: Any, flags: Any) -> None:
+    """Every sample of the run, column by column (``numpy.load``): the monitor's series (deg, ms; NaN where
+    no reply), the unit's mode and flags. The recording's plots are decimated; this file is not."""
+    import numpy as np
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    columns: dict[str, Any] = {k: np.asarray(v) for k, v in e.items()}
+    np.savez_compressed(path, mode=mode, flags=flags, **columns)

@@ -12,6 +12,7 @@ scenario time in seconds):
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +29,10 @@ APP_ID = "heading_bench"
 TIMELINE = "sim_time"
 TRUTH_COLOR = (40, 120, 220)
 UNIT_COLOR = (230, 110, 30)
-ATTITUDE_EVERY = 5  # samples between 3D attitude updates
+BATCH_SAMPLES = 2000  # samples logged in one go at most ...
+BATCH_WALL_S = 0.5  # ... or what came in this much of the host's time
+SERIES_HZ = 10.0  # a recording's plots hold at most this many points per second (every sample is in STEM.npz)
+ATTITUDE_PER_SERIES = 5  # the 3D view's attitude, once every this many plotted points
 
 
 def blueprint() -> rrb.Blueprint:
@@ -62,9 +66,11 @@ def euler_to_mat(heading_deg: FloatArray, pitch_deg: FloatArray, roll_deg: Float
 class Recorder:
     """Logs a run into ``rec``; call :meth:`log_samples` as samples complete, :meth:`finish` at the end."""
 
-    def __init__(self, rec: rr.RecordingStream) -> None:
+    def __init__(self, rec: rr.RecordingStream, sample_period_s: float = 0.01) -> None:
         self.rec = rec
+        self.every = max(1, round(1.0 / (SERIES_HZ * sample_period_s)))  # samples per plotted point
         self._done = 0  # samples [0, _done) are logged
+        self._last_batch = time.monotonic()
         self._events_logged = 0
         self._faults_logged = 0
         rec.send_blueprint(blueprint())
@@ -87,7 +93,10 @@ class Recorder:
         ):
             rec.log(path, rr.SeriesLines(colors=[color], names=[name]), static=True)
 
-    def _scalars(self, path: str, t_s: FloatArray, values: FloatArray) -> None:
+    def _scalars(self, path: str, t_s: FloatArray, values: FloatArray, extremes: bool = False) -> None:
+        """One point per ``every`` samples: the first of each block, or with ``extremes`` the largest in
+        magnitude (so that a plot of errors shows their peaks)."""
+        t_s, values = decimate(t_s, values, self.every, extremes)
         ok = np.isfinite(values)
         if ok.any():
             rr.send_columns(
@@ -96,6 +105,16 @@ class Recorder:
                 columns=rr.Scalars.columns(scalars=values[ok]),
                 recording=self.rec,
             )
+
+    def keep_up(self, monitor: Monitor, upto: int) -> None:
+        """Log what came since the last batch when a batch is worth it: every BATCH_SAMPLES samples, or
+        after BATCH_WALL_S of the host's time (a live viewer stays current; a file is not one chunk per
+        100 samples, which costs more than the data)."""
+        now = time.monotonic()
+        if upto - self._done >= BATCH_SAMPLES or (now - self._last_batch >= BATCH_WALL_S and upto > self._done):
+            self._last_batch = now
+            self.log_samples(monitor, upto)
+            self.rec.flush()
 
     def log_samples(self, monitor: Monitor, upto: int) -> None:
         """Log samples [done, upto) of ``monitor`` (only those with a reply, for the unit)."""
@@ -106,14 +125,14 @@ class Recorder:
         t = e["t_s"]
         self._scalars("heading/truth", t, e["truth_heading_deg"])
         self._scalars("heading/unit", t, e["unit_heading_deg"])
-        self._scalars("heading_error", t, e["heading_error_deg"])
+        self._scalars("heading_error", t, e["heading_error_deg"], extremes=True)
         self._scalars("tilt/truth", t, e["truth_tilt_deg"])
         self._scalars("tilt/unit", t, e["unit_tilt_deg"])
-        self._scalars("tilt_error", t, e["tilt_error_deg"])
-        self._scalars("bus/latency_ms", t, e["latency_ms"])
+        self._scalars("tilt_error", t, e["tilt_error_deg"], extremes=True)
+        self._scalars("bus/latency_ms", t, e["latency_ms"], extremes=True)
 
         sel = np.arange(k0, k1)
-        sel = sel[sel % ATTITUDE_EVERY == 0]
+        sel = sel[sel % (self.every * ATTITUDE_PER_SERIES) == 0]
         if sel.size:
             ts = monitor.stim.truth.t_s[sel]
             rr.send_columns(
@@ -157,6 +176,24 @@ class Recorder:
         level = rr.TextLogLevel.INFO if summary.verdict == "pass" else rr.TextLogLevel.ERROR
         self.rec.log("events", rr.TextLog(text, level=level))
         self.rec.flush()
+
+
+def decimate(t_s: FloatArray, values: FloatArray, every: int, extremes: bool) -> tuple[FloatArray, FloatArray]:
+    """One sample of each block of ``every``: the first, or the largest in magnitude (NaN where none)."""
+    if every <= 1 or len(values) == 0:
+        return t_s, values
+    n = len(values)
+    blocks = -(-n // every)
+    padded = np.full(blocks * every, np.nan)
+    padded[:n] = values
+    grid = padded.reshape(blocks, every)
+    if extremes:
+        pick = np.where(np.isfinite(grid), np.abs(grid), -1.0).argmax(axis=1)
+    else:
+        pick = np.zeros(blocks, dtype=np.int64)
+    rows = np.arange(blocks) * every + pick
+    rows = rows[rows < n]
+    return t_s[rows], values[rows]
 
 
 def scenario_time(monitor: Monitor, t_wall: float) -> float:
