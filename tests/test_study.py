@@ -96,6 +96,9 @@ def test_section4_short(tmp_path: Path) -> None:
     assert len(pngs) == len(study.SECTION4_CONFIGS) and all(p.stat().st_size > 10_000 for p in pngs)
     assert (tmp_path / "section4.rrd").stat().st_size > 100_000
     assert "32-bit, second order, truncation" in (tmp_path / "section4.md").read_text()
+    assert "heading at the end" in (tmp_path / "section4.md").read_text()  # a long study shows its end
+    assert abs(fixed32["heading_error_end_deg"]) <= fixed32["max_abs_heading_error_deg"]
+    assert fixed32["max_tilt_error_deg"] >= fixed32["tilt_error_10min_deg"]
 
 
 def test_sweep_short(tmp_path: Path) -> None:

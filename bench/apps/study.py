@@ -182,7 +182,10 @@ def section4_config(args: tuple[str, dict[str, Any], LoopFactory | None, float])
         row[f"heading_error_{minutes}min_deg"] = float(e["heading_error_deg"][k])
         row[f"tilt_error_{minutes}min_deg"] = float(e["tilt_error_deg"][k])
         row[f"det_minus_one_{minutes}min"] = float(after[0, 1]) if len(after) else float(mon.unit.det_minus_one)
+    row["heading_error_end_deg"] = float(e["heading_error_deg"][stim.n])
+    row["tilt_error_end_deg"] = float(e["tilt_error_deg"][stim.n])
     row["max_abs_heading_error_deg"] = float(np.nanmax(np.abs(e["heading_error_deg"][scn.n_align + 1 :])))
+    row["max_tilt_error_deg"] = float(np.nanmax(e["tilt_error_deg"][scn.n_align + 1 :]))
     row["wall_s"] = time.perf_counter() - t0
     every = max(1, round(0.1 / scn.sample_period_s))
     first_30_s = slice(scn.n_align, scn.n_align + round(30.0 / scn.sample_period_s))
@@ -246,14 +249,16 @@ def section4_markdown(rows: list[dict[str, Any]], ref: dict[str, Any], duration_
         f"Section 4 motion for {duration_s / 60:.0f} min, 0.06 deg integrators read every 10 ms. Errors, deg.",
         f"Reference (the report's): {ref['config']}: max |heading error| {ref['max_abs_heading_error_deg']:.2e} deg.",
         "",
-        "| unit | heading 10 min | heading 30 min | tilt 10 min | tilt 30 min | det-1 10 min | det-1 30 min |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| unit | heading 10 min | heading 30 min | heading at the end | max abs heading | tilt 10 min "
+        "| tilt 30 min | max tilt | det-1 10 min | det-1 30 min |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in rows:
         lines.append(
             f"| {r['config']} | {r['heading_error_10min_deg']:+.3f} | {r['heading_error_30min_deg']:+.3f} | "
-            f"{r['tilt_error_10min_deg']:.3f} | {r['tilt_error_30min_deg']:.3f} | {r['det_minus_one_10min']:+.1e} | "
-            f"{r['det_minus_one_30min']:+.1e} |"
+            f"{r['heading_error_end_deg']:+.3f} | {r['max_abs_heading_error_deg']:.3f} | "
+            f"{r['tilt_error_10min_deg']:.3f} | {r['tilt_error_30min_deg']:.3f} | {r['max_tilt_error_deg']:.3f} | "
+            f"{r['det_minus_one_10min']:+.1e} | {r['det_minus_one_30min']:+.1e} |"
         )
     return "\n".join(lines) + "\n"
 
