@@ -19,7 +19,7 @@ import dataclasses
 import io
 import json
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -217,23 +217,21 @@ def expected_of(plan: FaultPlan, stim: emulator.Stimulus, last_sample: int) -> t
     return {**injector.expected, "unit_restarted": int(injector.restarted)}, injector.no_reply
 
 
-def read_trace(path: Path) -> tuple[list[can.Message], list[int]]:
-    """The frames of a candump log (python-can's reader, line by line) and the numbers of the lines it
-    could not read: a damaged line is counted, never the end of the replay."""
-    frames: list[can.Message] = []
-    bad: list[int] = []
+def read_trace(path: Path, bad: list[int]) -> Iterator[can.Message]:
+    """The frames of a candump log, read as they go (python-can's reader, line by line); the numbers of
+    the lines it could not read go to ``bad``: a damaged line is counted, never the end of the replay."""
     try:
-        lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
+        f = path.open(encoding="utf-8", errors="replace")
     except OSError as exc:
         raise BenchError(f"{path}: cannot read: {exc.strerror}") from exc
-    for n, line in enumerate(lines, 1):
-        if not line.strip():
-            continue
-        try:
-            frames.extend(CanutilsLogReader(io.StringIO(line + "\n")))
-        except (ValueError, IndexError, KeyError):
-            bad.append(n)
-    return frames, bad
+    with f:
+        for n, line in enumerate(f, 1):
+            if not line.strip():
+                continue
+            try:
+                yield from CanutilsLogReader(io.StringIO(line if line.endswith("\n") else line + "\n"))
+            except (ValueError, IndexError, KeyError):
+                bad.append(n)
 
 
 def load_manifest(path: Path) -> tuple[scenario.Scenario, FaultPlan]:
@@ -269,13 +267,13 @@ def replay(trace_path: Path, rrd_path: Path | None = None) -> RunSummary:
     if not trace_path.is_file():
         raise BenchError(f"{trace_path}: no such trace")
     scn, plan = load_manifest(trace_path.with_suffix(".manifest.json"))
-    frames, bad = read_trace(trace_path)
+    bad: list[int] = []
     stim = emulator.stimulus(scn)
     link = CanLink(None)
     monitor = Monitor(stim)
     counts = dbc.load().get_message_by_name("INTEG_COUNTS")
     k, last_seq = -1, -1
-    for msg in frames:
+    for msg in read_trace(trace_path, bad):
         if msg.is_rx:
             decoded = link.receive(msg)
             if decoded is not None:

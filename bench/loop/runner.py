@@ -154,20 +154,24 @@ class Runner:
         return True
 
     # ------------------------------------------------------------- commands
+    def _send_command(self, mode: int, bias_estimation: int) -> None:
+        """HC_COMMAND with a report request (the unit answers with health and counters), counted."""
+        self._cmd_counter = (self._cmd_counter + 1) % 256
+        self.link.send(
+            "HC_COMMAND",
+            MODE_REQUEST=mode,
+            BIAS_ESTIMATION=bias_estimation,
+            REPORT_REQUEST=1,
+            RESET_COUNTERS=0,
+            COMMAND_COUNTER=self._cmd_counter,
+        )
+
     def command(self, mode: str, bias_estimation: str = "none") -> None:
         """Send HC_COMMAND with a report request; wait for a complete report in that mode."""
         want = MODE.value(mode)
         u = self.replies.unit
         rounds = u.counter_rounds
-        self._cmd_counter = (self._cmd_counter + 1) % 256
-        self.link.send(
-            "HC_COMMAND",
-            MODE_REQUEST=want,
-            BIAS_ESTIMATION=BIAS_ESTIMATION.value(bias_estimation),
-            REPORT_REQUEST=1,
-            RESET_COUNTERS=0,
-            COMMAND_COUNTER=self._cmd_counter,
-        )
+        self._send_command(want, BIAS_ESTIMATION.value(bias_estimation))
         if not self.wait_for(lambda: u.mode == want and u.counter_rounds > rounds, self.timeouts.ack_s):
             raise UnitError(
                 f"the unit did not enter {mode} within {self.timeouts.ack_s:g} s "
@@ -352,14 +356,7 @@ class Runner:
         u = self.replies.unit
         with contextlib.suppress(Exception):
             rounds = u.mode_updates
-            self.link.send(
-                "HC_COMMAND",
-                MODE_REQUEST=MODE.IDLE,
-                BIAS_ESTIMATION=BIAS_ESTIMATION.NONE,
-                REPORT_REQUEST=1,
-                RESET_COUNTERS=0,
-                COMMAND_COUNTER=0,
-            )
+            self._send_command(MODE.IDLE, BIAS_ESTIMATION.NONE)
             reports = u.counter_rounds  # and its final counters, so the summary's are not from before
             return self.wait_for(
                 lambda: u.mode_updates > rounds and u.mode == MODE.IDLE and u.counter_rounds > reports,
