@@ -139,3 +139,13 @@ def test_a_unit_process_that_exited_fails_the_run(tmp_path: Path) -> None:
         load_scenario("section4", duration_s=2.0), DirectBus(), opts(tmp_path, "lockstep"), unit_alive=lambda: False
     )
     assert s.verdict == "fail" and "the unit process exited" in s.failures
+
+
+def test_replay_judges_by_the_limits_the_run_was_judged_by(tmp_path: Path) -> None:
+    from bench.model import scenario
+
+    scn = scenario.with_limits(load_scenario("section4", duration_s=5.0), ["max_heading_error_deg=0.0001"])
+    manifest = session.manifest_for(str(SCENARIOS / "section4.toml"), None, 5.0, scn)
+    live = execute(scn, DirectBus(), opts(tmp_path, "lockstep"), manifest=manifest)
+    again = session.replay(tmp_path / "run.log")
+    assert live.verdict == again.verdict == "fail" and live.failures == again.failures

@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import io
 import json
+import math
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -177,14 +178,15 @@ def manifest_for(
     scn: scenario.Scenario,
     faults: FaultPlan | None = None,
 ) -> dict[str, Any]:
-    """What a replay needs to rebuild the run: the scenario file, variant and duration, and the fault plan
-    the bench applied (when it is not the scenario's own)."""
+    """What a replay needs to rebuild and judge the run: the scenario file, variant and duration, the
+    limits it was judged by, and the fault plan the bench applied (when it is not the scenario's own)."""
     return {
         "scenario": str(Path(path).resolve()),
         "variant": variant or scn.variant or None,
         "duration_s": duration_s,
         "sample_period_s": scn.sample_period_s,
         "faults": dataclasses.asdict(faults) if faults is not None else None,
+        "limits": dataclasses.asdict(scn.limits),  # as the run judged them (--limit included); null: none
         "created": time.strftime("%FT%T%z"),
     }
 
@@ -244,6 +246,9 @@ def load_manifest(path: Path) -> tuple[scenario.Scenario, FaultPlan]:
         scn = scenario.load(str(m["scenario"]), m.get("variant"))
         if m.get("duration_s") is not None:
             scn = scenario.with_duration(scn, float(m["duration_s"]))
+        if m.get("limits") is not None:
+            given = {k: math.inf if v is None else float(v) for k, v in m["limits"].items()}
+            scn = dataclasses.replace(scn, limits=dataclasses.replace(scn.limits, **given))
         plan = scn.faults
         if m.get("faults") is not None:
             f = m["faults"]
