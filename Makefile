@@ -33,7 +33,7 @@ CLANG_UB := -fsanitize=undefined,float-cast-overflow,integer-divide-by-zero -fno
 
 .PHONY: all gen run test test-c test-py test-web test-vcan lint bench deps vcan vectors clean fuzz fuzz-short
 
-all: $(BUILD)/hc_unit $(BUILD)/libhc_core.so
+all: $(BUILD)/hc_unit $(BUILD)/libhc_core.so $(BUILD)/libhcx.so $(BUILD)/hcx_raw
 
 # ---------------------------------------------------------------- set-up
 $(VENV)/.stamp: pyproject.toml
@@ -92,6 +92,17 @@ $(BUILD)/hc_unit: $(FW)/shell/main.c $(FW)/include/hc_core.h $(BUILD)/libhc_core
 $(BUILD)/libhc_core.so: $(CORE_SRC) $(CORE_HDR) $(BUILD)/hc_can.o
 	$(CC) $(WARN) $(OPT) $(INC) -fPIC -shared -o $@ $(CORE_SRC) $(BUILD)/hc_can.o -lm
 
+# the bench's native per-sample exchange on SocketCAN (bench/native: the bench's, not the unit's), and the
+# raw C<->C sender `bench perf vcan` measures the bench against
+NATIVE := bench/native
+$(BUILD)/libhcx.so: $(NATIVE)/hcx.c $(NATIVE)/hcx.h
+	mkdir -p $(BUILD)
+	$(CC) $(WARN) $(OPT) -fPIC -shared -o $@ $(NATIVE)/hcx.c
+
+$(BUILD)/hcx_raw: $(NATIVE)/hcx_raw.c $(NATIVE)/hcx.c $(NATIVE)/hcx.h
+	mkdir -p $(BUILD)
+	$(CC) $(WARN) $(OPT) -o $@ $(NATIVE)/hcx_raw.c $(NATIVE)/hcx.c -lm
+
 TEST_SRC := $(FW)/test/test_hc_core.c
 $(BUILD)/test_hc_core: $(TEST_SRC) $(CORE_SRC) $(CORE_HDR) $(GEN)/hc_can.c
 	$(CC) $(WARN) $(OPT) $(INC) -o $@ $(TEST_SRC) $(CORE_SRC) $(GEN)/hc_can.c -lm
@@ -120,7 +131,7 @@ fuzz-short: $(BUILD)/fuzz_hc_frame $(BUILD)/fuzz_corpus/.stamp
 	$(BUILD)/fuzz_hc_frame -runs=100000 -max_len=512 -timeout=5 -print_final_stats=1 $(BUILD)/fuzz_corpus
 
 # ---------------------------------------------------------------- run
-run: deps $(VENV)/.stamp $(BUILD)/hc_unit
+run: deps $(VENV)/.stamp $(BUILD)/hc_unit $(BUILD)/libhcx.so
 	$(VPY) -m compileall -q bench
 	scripts/with_vcan.sh $(CURDIR)/$(VENV)/bin/bench run $(SCENARIO) --channel vcan0 --unit $(BUILD)/hc_unit
 
@@ -132,19 +143,19 @@ test-c: $(BUILD)/test_hc_core $(BUILD)/test_hc_core_san $(BUILD)/test_hc_core_cl
 	$(BUILD)/test_hc_core_san tests/vectors
 	$(BUILD)/test_hc_core_clang_ub tests/vectors
 
-test-py: deps $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/hc_unit
+test-py: deps $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/hc_unit $(BUILD)/libhcx.so
 	$(VPY) -m pytest -q -p no:cacheprovider -n auto --ignore=tests/test_hil_vcan.py --ignore=tests/test_review_web.py
 
 # the review's web viewer in headless Chromium (a browser and a viewer beside the tests: a stage of its own)
 test-web: deps $(VENV)/.stamp $(BUILD)/libhc_core.so
 	$(VPY) -m pytest -q -p no:cacheprovider tests/test_review_web.py
 
-test-vcan: deps $(VENV)/.stamp $(BUILD)/hc_unit
+test-vcan: deps $(VENV)/.stamp $(BUILD)/hc_unit $(BUILD)/libhcx.so
 	$(VPY) -m compileall -q bench tests
 	scripts/with_vcan.sh $(CURDIR)/$(VPY) -m pytest -q -p no:cacheprovider tests/test_hil_vcan.py
 
 lint: deps $(VENV)/.stamp
-	clang-format --dry-run --Werror $(FW)/*/*.c $(FW)/*/*.h
+	clang-format --dry-run --Werror $(FW)/*/*.c $(FW)/*/*.h $(NATIVE)/*.c $(NATIVE)/*.h
 	$(VENV)/bin/ruff check bench tests
 	$(VENV)/bin/ruff format --check bench tests
 	$(VENV)/bin/mypy

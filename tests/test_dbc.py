@@ -103,3 +103,24 @@ def test_every_signal_is_documented_and_every_message_has_a_sender() -> None:
         for sig in msg.signals:
             assert sig.comment, f"{msg.name}.{sig.name}"
             assert sig.receivers, f"{msg.name}.{sig.name}"
+
+
+@pytest.mark.parametrize("name", [m.name for m in dbc.load().messages if dbc.Layout.supports(m)])
+def test_decode_many_matches_decode_frame_by_frame(name: str) -> None:
+    msg = dbc.load().get_message_by_name(name)
+    fast = dbc.layout(msg)
+    assert fast is not None
+    rng = np.random.default_rng(11)
+    data = rng.integers(0, 256, (300, 8), dtype=np.uint8)
+    if fast.crc:
+        for row in data[::2]:  # every other row sealed, the rest (almost all) with a bad CRC
+            row[7] = dbc.crc8(row[:7].tobytes())
+    columns, ok = fast.decode_many(data)
+    for i, row in enumerate(data):
+        try:
+            want = fast.decode(row.tobytes())
+        except dbc.FrameError:
+            assert not ok[i]
+            continue
+        assert ok[i]
+        assert {k: float(v[i]) for k, v in columns.items()} == want

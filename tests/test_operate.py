@@ -87,16 +87,21 @@ def test_unit_that_stops_replying_mid_run(tmp_path: Path) -> None:
 
 
 def test_operator_interrupt(tmp_path: Path) -> None:
+    """Ctrl-C between blocks of the exchange: the run stops there (the block path reports progress once a
+    block), the unit is left in IDLE, and the trace holds every sample sent."""
+    from bench.loop.runner import BLOCK_SAMPLES
+
     def interrupt(k: int) -> None:
         if k >= 500:
             raise KeyboardInterrupt
 
     s = execute(
-        load_scenario("section4", duration_s=10.0), DirectBus(), opts(tmp_path, "lockstep"), on_progress=interrupt
+        load_scenario("section4", duration_s=60.0), DirectBus(), opts(tmp_path, "lockstep"), on_progress=interrupt
     )
     assert s.verdict == "fail" and s.aborted == "interrupted by the operator"
-    assert s.unit_left_in_idle is True and s.frames_sent == 501
-    check_files(tmp_path / "run")
+    assert s.unit_left_in_idle is True and 500 < s.frames_sent <= 201 + BLOCK_SAMPLES < 6201
+    frames = check_files(tmp_path / "run")
+    assert sum(1 for m in frames if not m.is_rx and m.arbitration_id == INTEG_COUNTS_ID) == s.frames_sent
 
 
 def test_abort_limit(tmp_path: Path) -> None:

@@ -41,6 +41,7 @@ from bench.model.faults import FaultEvent, FaultPlan
 from bench.output import report
 from bench.output.trace import Trace
 from bench.stimulus import emulator
+from bench.unit.direct import exchange_for
 
 
 @dataclass
@@ -55,6 +56,8 @@ class Options:
     connect_url: str | None = None
     channel: str = ""
     interface: str = ""
+    blocks: bool = True  # the per-sample phase in blocks where the bus has an exchange (False: frame by frame)
+    window: int = 16  # lockstep: samples in flight
 
 
 def execute(
@@ -102,6 +105,7 @@ def execute(
 
     plan = faults if faults is not None else scn.faults
     injector = None if plan.empty else Injector(plan, stim, restart_unit)
+    exchange, threaded = exchange_for(bus) if opts.blocks else (None, False)
     runner = Runner(
         stim,
         link,
@@ -113,6 +117,9 @@ def execute(
         extra_frames=extra_frames,
         injector=injector,
         max_replies_behind=max(50, round(opts.silence_timeout_s / scn.sample_period_s)),
+        exchange=exchange,
+        threaded_exchange=threaded,
+        window=opts.window,
     )
     facts = RunFacts(
         pacing=opts.pacing, channel=opts.channel, interface=opts.interface, sample_period_s=scn.sample_period_s
@@ -128,6 +135,8 @@ def execute(
         if facts.aborted is not None:
             facts.unit_left_in_idle = runner.abort_to_idle()
         facts.late_sends = runner.stats.late_sends
+        facts.phase_s = runner.stats.phase_s
+        facts.path = "blocks" if runner.exchange is not None and injector is None and not extra_frames else "frames"
         facts.send_interval_s = runner.stats.send_interval_s
         facts.unit_exited = unit_alive is not None and not unit_alive()
         if injector is not None:
@@ -151,7 +160,7 @@ def execute(
     if opts.stem is not None:
         files = {"summary": str(opts.stem.with_suffix(".json")), "report": str(opts.stem.with_suffix(".md"))}
         if rec is not None and opts.rrd:
-            report.write_samples(opts.stem.with_suffix(".npz"), monitor.errors(), monitor.mode, monitor.flags)
+            report.write_samples(opts.stem.with_suffix(".npz"), _sample_columns(monitor))
             files["samples"] = str(opts.stem.with_suffix(".npz"))
         if rec is not None and opts.rrd:
             files["recording"] = str(opts.stem.with_suffix(".rrd"))
@@ -163,6 +172,15 @@ def execute(
         report.write_json(opts.stem.with_suffix(".json"), summary.to_dict())
         opts.stem.with_suffix(".md").write_text(report.markdown(summary, scn.limits))
     return summary
+
+
+def _sample_columns(monitor: Monitor) -> dict[str, Callable[[], Any]]:
+    """The columns of STEM.npz, each made when it is written (bench.output.report.write_samples)."""
+
+    def series(name: str) -> Callable[[], Any]:
+        return lambda: monitor.column(name)
+
+    return {"mode": lambda: monitor.mode, "flags": lambda: monitor.flags} | {n: series(n) for n in monitor.COLUMNS}
 
 
 def trace_channel(channel: str) -> str:

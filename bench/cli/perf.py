@@ -1,4 +1,5 @@
-"""``bench perf [coning|loop|truth|all] [--json FILE]``: the benchmarks (``make bench``)."""
+"""``bench perf [coning|loop|truth|all] [--json FILE]``: the benchmarks (``make bench``);
+``bench perf vcan [--channel vcan0] [--unit build/hc_unit]``: the speed over a SocketCAN bus (in the VM)."""
 
 from __future__ import annotations
 
@@ -6,10 +7,20 @@ import argparse
 from pathlib import Path
 
 from bench.apps import perf as perf_app
+from bench.cli import checks
 from bench.output import report
+from bench.paths import BUILD
 
 
 def perf(args: argparse.Namespace) -> int:
+    if args.what == "vcan":
+        from bench.apps import perf_vcan
+
+        row = perf_vcan.rows(args.channel, Path(args.unit), args.duration_s, args.realtime_s)
+        print(perf_vcan.table(row))
+        if args.json:
+            report.write_json(Path(args.json), row)
+        return 0
     text, rows = perf_app.report(args.what)
     print(text)
     if args.json:
@@ -19,6 +30,10 @@ def perf(args: argparse.Namespace) -> int:
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     f = sub.add_parser("perf", help="benchmarks")
-    f.add_argument("what", choices=("coning", "loop", "truth", "all"), nargs="?", default="all")
+    f.add_argument("what", choices=("coning", "loop", "truth", "all", "vcan"), nargs="?", default="all")
     f.add_argument("--json", default=None)
+    f.add_argument("--channel", default="vcan0", help="vcan: the SocketCAN channel (default vcan0)")
+    f.add_argument("--unit", default=str(BUILD / "hc_unit"), help="vcan: the unit binary (default build/hc_unit)")
+    f.add_argument("--duration-s", type=checks.number(1.0, 3600.0), default=60.0, help="vcan: lockstep runs' length")
+    f.add_argument("--realtime-s", type=checks.number(1.0, 3600.0), default=30.0, help="vcan: the real-time run")
     f.set_defaults(func=perf)

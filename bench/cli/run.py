@@ -84,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
     # 4. the stimulus, before the bus is opened (nothing piles up unread meanwhile)
     t0 = time.perf_counter()
     note(f"bench: preparing truth, sensors and integrator counts for {scn.n_samples + 1} samples")
-    stim = emulator.stimulus(scn)
+    stim = emulator.stimulus(scn, increments=False)
     note(f"bench: prepared in {time.perf_counter() - t0:.1f} s; opening the bus")
     show: Callable[[int], None] = progress(scn.n_samples, scn.name)
     with loop as (bus, clock, restart, alive):

@@ -157,6 +157,29 @@ class Layout:
             out[name] = raw * scale + offset
         return out
 
+    def decode_many(
+        self, data: npt.NDArray[np.uint8]
+    ) -> tuple[dict[str, npt.NDArray[np.float64]], npt.NDArray[np.bool_]]:
+        """Decode (n, 8) payloads at once: (signal columns, scaled as :meth:`decode` gives them; the rows
+        whose CRC holds). Columns of the rows that fail are garbage: select with the mask."""
+        data = np.ascontiguousarray(data, dtype=np.uint8).reshape(-1, 8)
+        n = data.shape[0]
+        ok = np.ones(n, dtype=bool)
+        if self.crc:
+            crc = np.full(n, 0xFF, dtype=np.uint8)
+            table = np.asarray(_CRC_TABLE, dtype=np.uint8)
+            for i in range(7):
+                crc = table[crc ^ data[:, i]]
+            ok = (crc ^ 0xFF) == data[:, 7]
+        word = data.view("<u8").reshape(n)
+        out = {}
+        for name, start, length, signed, scale, offset in self.fields:
+            raw = ((word >> np.uint64(start)) & np.uint64((1 << length) - 1)).astype(np.int64)
+            if signed:
+                raw = np.where(raw >> (length - 1) != 0, raw - (1 << length), raw)
+            out[name] = (raw * scale + offset).astype(np.float64)
+        return out, np.asarray(ok, dtype=np.bool_)
+
     def encode_many(self, columns: Mapping[str, npt.NDArray[Any]]) -> npt.NDArray[np.uint8]:
         """Pack raw integer columns (one per signal but CRC) into (n, 8) payloads, CRC sealed."""
         n = len(next(iter(columns.values())))

@@ -15,7 +15,8 @@ import math
 import numpy as np
 
 from bench.contract.names import AttitudeFlags
-from bench.loop.link import Decoded
+from bench.loop.exchange import NO_SAMPLE, Frames
+from bench.loop.link import Decoded, DecodedRows
 from bench.loop.unit_status import STATUS_FRAMES, UnitStatus
 from bench.stimulus.emulator import Stimulus
 from bench.units import FloatArray, wrap_deg
@@ -105,11 +106,79 @@ class Monitor:
             if d.name == "HC_HEALTH":
                 self.det_series.append((self.last_sent, s["DET_MINUS_ONE"]))
 
+    def handle_block(self, frames: Frames, decoded: dict[str, DecodedRows]) -> None:
+        """A block of an exchange (bench.loop.exchange), as :meth:`note_sent` and :meth:`handle` frame by
+        frame in the block's order would take it, in bulk."""
+        k_row = frames["k"].astype(np.int64)
+        k_row[frames["k"] == NO_SAMPLE] = -1
+        tx = (frames["rx"] == 0) & (k_row >= 0)
+        ks = k_row[tx]
+        self.sent_wall_s[ks] = frames["t_s"][tx]
+        # the newest sample sent when each row came (what _k_for pairs with)
+        last_sent_row = np.maximum.accumulate(np.maximum(k_row, self.last_sent))
+        if ks.size:
+            self.last_sent = max(self.last_sent, int(ks.max()))
+        att_rows = np.empty(0, dtype=np.intp)
+        att_k = np.empty(0, dtype=np.int64)
+        if "ATTITUDE" in decoded:
+            rows, sig = decoded["ATTITUDE"]
+            ls = last_sent_row[rows]
+            seq = sig["SEQUENCE_ECHO"].astype(np.int64)
+            k = ls - ((ls - seq) % 256)
+            paired = (k >= 0) & (ls >= 0)
+            self.unpaired += int(np.count_nonzero(~paired))
+            rows, k = rows[paired], k[paired]
+            sig = {name: v[paired] for name, v in sig.items()}
+            # a duplicate: the sample had a heading before, or has another reply earlier in this block
+            _, first = np.unique(k, return_index=True)
+            repeated = np.ones(k.shape[0], dtype=bool)
+            repeated[first] = False
+            self.duplicates += int(np.count_nonzero(~np.isnan(self.heading_deg[k]) | repeated))
+            # the last of repeated replies wins, as one by one
+            self.heading_deg[k] = sig["HEADING"]
+            self.mode[k] = sig["MODE"].astype(np.int16)
+            flags = (
+                sig["ATTITUDE_VALID"].astype(np.uint8)
+                | sig["BIAS_APPLIED"].astype(np.uint8) << 1
+                | sig["CONFIG_ERROR"].astype(np.uint8) << 2
+                | sig["NUMERIC_FAULT"].astype(np.uint8) << 3
+                | sig["GAP_BEFORE"].astype(np.uint8) << 4
+            )
+            self.flags[k] = flags
+            self.reply_wall_s[k] = frames["t_s"][rows]
+            att_rows, att_k = rows, k
+        if "ATTITUDE_TILT" in decoded:
+            rows, sig = decoded["ATTITUDE_TILT"]
+            low = sig["SEQUENCE_ECHO_LOW"].astype(np.int64)
+            before = np.searchsorted(att_rows, rows, side="left") - 1  # the latest paired ATTITUDE before
+            k_att = np.where(before >= 0, att_k[np.maximum(before, 0)], self._last_attitude_k)
+            ls = last_sent_row[rows]
+            k_low = ls - ((ls - low) % 128)
+            k_low = np.where(ls >= 0, k_low, -1)
+            k = np.where((k_att >= 0) & ((k_att & 0x7F) == low), k_att, k_low)
+            paired = k >= 0
+            self.unpaired += int(np.count_nonzero(~paired))
+            self.pitch_deg[k[paired]] = sig["PITCH"][paired]
+            self.roll_deg[k[paired]] = sig["ROLL"][paired]
+        if att_k.size:
+            self._last_attitude_k = int(att_k[-1])
+            self._last_reply = max(self._last_reply, int(att_k.max()))
+        # the unit's own frames (few) one by one, in the block's order, each with the sample sent before it
+        status = sorted(
+            (int(r), name, i) for name, (rs, _) in decoded.items() if name in STATUS_FRAMES for i, r in enumerate(rs)
+        )
+        keep = self.last_sent
+        for r, name, i in status:
+            self.last_sent = int(last_sent_row[r])
+            signals = {n: float(v[i]) for n, v in decoded[name].signals.items()}
+            self.handle(Decoded(name, signals, float(frames["t_s"][r])))
+        self.last_sent = keep
+
     # ------------------------------------------------------------- errors
     def errors(self, k0: int = 0, k1: int | None = None) -> dict[str, FloatArray]:
         """Truth, unit and error series of samples [k0, k1) (NaN where no reply), degrees."""
         sl = slice(k0, k1)
-        mat = self.stim.truth.mat_nb[sl]
+        mat = self.stim.truth.mat_nb_at(sl)
         truth_heading = np.degrees(np.arctan2(mat[:, 1, 0], mat[:, 0, 0]))
         truth_tilt = np.degrees(np.arccos(np.clip(mat[:, 2, 2], -1.0, 1.0)))
         heading = self.heading_deg[sl]
@@ -126,6 +195,28 @@ class Monitor:
             "tilt_error_deg": np.degrees(np.arccos(cos_err)),
             "latency_ms": (self.reply_wall_s[sl] - self.sent_wall_s[sl]) * 1e3,
         }
+
+    COLUMNS = (
+        "t_s",
+        "truth_heading_deg",
+        "unit_heading_deg",
+        "heading_error_deg",
+        "truth_tilt_deg",
+        "unit_tilt_deg",
+        "tilt_error_deg",
+        "latency_ms",
+    )
+
+    def column(self, name: str, chunk: int = 1 << 16) -> FloatArray:
+        """One series of :meth:`errors` over the whole run, computed a chunk at a time (a 3-hour run's
+        errors all at once would hold a dozen full-length arrays)."""
+        if name == "t_s":
+            return self.stim.truth.t_s
+        n1 = self.stim.n + 1
+        out = np.empty(n1)
+        for k0 in range(0, n1, chunk):
+            out[k0 : k0 + chunk] = self.errors(k0, min(k0 + chunk, n1))[name]
+        return out
 
     def angles_deg(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         return self.heading_deg, self.pitch_deg, self.roll_deg

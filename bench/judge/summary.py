@@ -35,6 +35,8 @@ class RunFacts:
     late_sends: int = 0
     send_interval_s: list[float] = field(default_factory=list)
     sample_period_s: float = math.nan
+    phase_s: dict[str, tuple[int, float]] = field(default_factory=dict)  # samples, host seconds, per phase
+    path: str = ""  # how the samples went: "blocks" (the exchange) or "frames" (one by one)
 
 
 @dataclass
@@ -67,6 +69,8 @@ class RunSummary:
     unit_left_in_idle: bool | None = None
     wall_s: float = math.nan
     throughput_samples_s: float = math.nan
+    phase_samples_s: dict[str, float] = field(default_factory=dict)  # samples per host second, per phase
+    sample_path: str = ""  # "blocks": the per-sample exchange in bulk; "frames": frame by frame
     late_sends: int = 0
     send_jitter_ms: dict[str, float] = field(
         default_factory=lambda: {"p50": math.nan, "p99": math.nan, "max": math.nan}
@@ -121,6 +125,24 @@ def _close(a: Any, b: Any, rel: float) -> bool:
     return bool(a == b)
 
 
+def _pcts(values: Any, qs: tuple[float, ...]) -> list[float]:
+    """Several percentiles at once (one sort of a long run's values, not one each)."""
+    return [float(v) for v in np.percentile(values, qs)] if len(values) else [math.nan] * len(qs)
+
+
+def _slope(x: Any, y: Any, mask: Any, chunk: int = 1 << 16) -> float:
+    """Least-squares slope of y on x over ``mask`` (np.polyfit's degree 1), a chunk at a time."""
+    n = int(np.count_nonzero(mask))
+    x_mean = sum(float(x[i : i + chunk][mask[i : i + chunk]].sum()) for i in range(0, len(x), chunk)) / n
+    sxy = sxx = 0.0
+    for i in range(0, len(x), chunk):
+        m = mask[i : i + chunk]
+        dx = x[i : i + chunk][m] - x_mean
+        sxy += float(np.dot(dx, y[i : i + chunk][m]))
+        sxx += float(np.dot(dx, dx))
+    return sxy / sxx
+
+
 def _pct(values: Any, q: float) -> float:
     return float(np.percentile(values, q)) if len(values) else math.nan
 
@@ -140,7 +162,8 @@ def summarize(
     those faults leave without a reply (not held against the unit)."""
     scn = monitor.stim.scenario
     facts = facts or RunFacts()
-    e = monitor.errors()
+    # (a 3-hour run's series are 8.6 MB each: only those needed, made a chunk at a time)
+    e = {name: monitor.column(name) for name in ("t_s", "heading_error_deg", "tilt_error_deg")}
     sent = np.isfinite(monitor.sent_wall_s)
     if no_reply:
         sent[list(no_reply)] = False
@@ -148,11 +171,12 @@ def summarize(
     nav = replied.copy()
     nav[: scn.n_align + 1] = False
     he, te = e["heading_error_deg"], e["tilt_error_deg"]
-    lat = e["latency_ms"][replied & np.isfinite(e["latency_ms"])]
+    timed = replied & np.isfinite(monitor.reply_wall_s)
+    lat = (monitor.reply_wall_s[timed] - monitor.sent_wall_s[timed]) * 1e3
     last = int(np.flatnonzero(replied)[-1]) if replied.any() else -1
     drift = math.nan
-    if nav.sum() >= 2:
-        drift = float(np.polyfit(e["t_s"][nav] / 3600.0, he[nav], 1)[0])
+    if nav.sum() >= 2:  # least-squares slope, deg/h (np.polyfit's, without its n x 2 matrix)
+        drift = _slope(e["t_s"] / 3600.0, he, nav)
     u = monitor.unit
     dev = np.abs(np.asarray(facts.send_interval_s) - facts.sample_period_s) * 1e3
     s = RunSummary(
@@ -176,7 +200,7 @@ def summarize(
         det_minus_one=u.det_minus_one,
         bias_deg_h=list(u.bias_deg_h),
         bias_rate_deg_h2=list(u.bias_rate_deg_h2),
-        latency_ms={"p50": _pct(lat, 50), "p95": _pct(lat, 95), "p99": _pct(lat, 99), "max": _pct(lat, 100)},
+        latency_ms=dict(zip(("p50", "p95", "p99", "max"), _pcts(lat, (50, 95, 99, 100)), strict=True)),
         pacing=facts.pacing,
         channel=facts.channel,
         interface=facts.interface,
@@ -184,6 +208,8 @@ def summarize(
         unit_left_in_idle=facts.unit_left_in_idle,
         wall_s=facts.wall_s,
         throughput_samples_s=(monitor.stim.n + 1) / facts.wall_s if facts.wall_s > 0 else math.nan,
+        phase_samples_s={mode: n / secs for mode, (n, secs) in facts.phase_s.items() if secs > 0},
+        sample_path=facts.path,
         late_sends=facts.late_sends,
         send_jitter_ms={"p50": _pct(dev, 50), "p99": _pct(dev, 99), "max": _pct(dev, 100)},
         faults=faults or {},

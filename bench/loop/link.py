@@ -13,16 +13,32 @@ from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import can
+import numpy as np
+import numpy.typing as npt
 
 from bench.contract import dbc
 from bench.errors import LinkError
 from bench.loop.clock import Clock, WallClock
+from bench.loop.exchange import CAN_EFF_FLAG, CAN_EFF_MASK, CAN_ERR_FLAG, CAN_RTR_FLAG, Frames, as_message
 
 
 class Decoded(NamedTuple):
     name: str
     signals: dict[str, float]
     t_s: float  # the frame's timestamp (python-can: seconds, epoch-based)
+
+
+def _add(counter: Counter[str], key: str, n: int | np.integer) -> None:
+    """Count n more under key; a key is there only once something was counted (as one by one)."""
+    if n:
+        counter[key] += int(n)
+
+
+class DecodedRows(NamedTuple):
+    """The frames of one message in a block: their rows in the block, and their signals as columns."""
+
+    rows: npt.NDArray[np.intp]
+    signals: dict[str, npt.NDArray[np.float64]]
 
 
 class CanLink:
@@ -123,3 +139,69 @@ class CanLink:
         if frame is None:
             return None
         return frame, self.receive(frame)
+
+    # ------------------------------------------------------------- blocks (bench.loop.exchange)
+    def take(self, frames: Frames) -> dict[str, DecodedRows]:
+        """A block of records from an exchange, in the order the bench saw them: stamped (in place),
+        traced, counted and decoded, as :meth:`send_frame` and :meth:`receive` would one by one.
+        Returns the received frames that decode, by message name."""
+        if frames.shape[0] == 0:
+            return {}
+        t = np.maximum.accumulate(np.maximum(frames["t_s"], self._last_t_s))
+        frames["t_s"] = np.round(t, 6)
+        self._last_t_s = float(frames["t_s"][-1])
+        for tracer in self.tracers:
+            write_block = getattr(tracer, "write_block", None)
+            if write_block is not None:
+                write_block(frames)
+            else:
+                for row in frames:
+                    tracer.on_message_received(as_message(row))
+        cid = frames["can_id"]
+        rx = frames["rx"] == 1
+        plain = (cid & (CAN_EFF_FLAG | CAN_RTR_FLAG | CAN_ERR_FLAG)) == 0
+        ids = cid & CAN_EFF_MASK
+        for frame_id, count in zip(*np.unique(ids[~rx & plain], return_counts=True), strict=True):
+            msg = self._by_id.get(int(frame_id))
+            self.sent[msg.name if msg is not None else "other"] += int(count)
+        _add(self.sent, "other", np.count_nonzero(~rx & ~plain))
+        _add(self.rejected, "error_or_remote", np.count_nonzero(rx & (cid & (CAN_RTR_FLAG | CAN_ERR_FLAG) != 0)))
+        out: dict[str, DecodedRows] = {}
+        rx_plain = rx & plain
+        known = np.zeros(frames.shape[0], dtype=bool)
+        for frame_id in np.unique(ids[rx_plain]):
+            msg = self._by_id.get(int(frame_id))
+            if msg is None or msg.is_extended_frame:
+                continue
+            rows = np.flatnonzero(rx_plain & (ids == frame_id))
+            known[rows] = True
+            fast = self._fast[int(frame_id)]
+            right_length = frames["dlc"][rows] == msg.length
+            _add(self.rejected, "length", np.count_nonzero(~right_length))
+            rows = rows[right_length]
+            if fast is not None:
+                signals, ok = fast.decode_many(frames["data"][rows])
+                _add(self.rejected, "checksum", np.count_nonzero(~ok))
+                out[msg.name] = DecodedRows(rows[ok], {k: v[ok] for k, v in signals.items()})
+            else:
+                good, columns = [], []
+                for r in rows:
+                    try:
+                        columns.append(dbc.decode(msg, bytes(frames["data"][r][: msg.length])))
+                        good.append(r)
+                    except dbc.FrameError as exc:
+                        self.rejected[exc.reason] += 1
+                names = [s.name for s in msg.signals]
+                out[msg.name] = DecodedRows(
+                    np.asarray(good, dtype=np.intp),
+                    {n: np.asarray([c[n] for c in columns], dtype=np.float64) for n in names},
+                )
+            _add(self.received, msg.name, len(out[msg.name].rows))
+        ext_rx = rx & plain & ~known
+        _add(
+            self.rejected,
+            "unknown_id",
+            np.count_nonzero(ext_rx)
+            + np.count_nonzero(rx & ((cid & CAN_EFF_FLAG) != 0) & ((cid & (CAN_RTR_FLAG | CAN_ERR_FLAG)) == 0)),
+        )
+        return out

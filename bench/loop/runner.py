@@ -3,10 +3,17 @@
 heartbeat -> HC_CONFIG, checked against HC_CONFIG_REPORT -> ALIGN_ENTRY x 4 ->
 ALIGN (stationary samples) -> NAVIGATE (the motion) -> IDLE, final report.
 
-Pacing: ``lockstep`` sends sample k and waits for the unit's reply to k (with a
-timeout), for CI and long runs; ``realtime`` sends on absolute deadlines t0 + k T
-and receives between them. Every wait goes through the run's :class:`Clock`
-(seconds), so on a simulated clock no test waits on the wall.
+Pacing: ``lockstep`` keeps a window of samples in flight (``window``; 1 is strict
+lockstep: send sample k, wait for the reply to k), each waited for with a timeout,
+for CI and long runs; ``realtime`` sends on absolute deadlines t0 + k T and receives
+between them. Every wait goes through the run's :class:`Clock` (seconds), so on a
+simulated clock no test waits on the wall.
+
+The samples go by one of two paths with the same frames, trace and verdict: in
+blocks through an :class:`~bench.loop.exchange.Exchange` (python-can's SocketCAN
+socket driven by the bench's C loop, or the in-process core), the link, trace and
+monitor taking each block in bulk while the next is on the bus; or frame by frame
+through python-can (every other interface, and runs with faults injected).
 
 The runner meets the rest of the bench through small interfaces: a
 :class:`~bench.loop.link.CanLink` to send and receive, a :class:`Replies` sink
@@ -19,6 +26,9 @@ from __future__ import annotations
 
 import contextlib
 import math
+import queue
+import sys
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -29,14 +39,18 @@ import numpy as np
 
 from bench.contract import dbc
 from bench.contract.names import BIAS_ESTIMATION, BIAS_STATE, MODE, AttitudeFlags
-from bench.errors import UnitError
+from bench.errors import LinkError, UnitError
 from bench.loop.clock import Clock
+from bench.loop.exchange import Block, Exchange
 from bench.loop.faults import Injector
 from bench.loop.link import CanLink, Decoded
 from bench.loop.unit_status import UnitStatus
 from bench.stimulus.emulator import Stimulus
 
 MAX_CONSECUTIVE_MISSING = 20
+LOCKSTEP_WINDOW = 16  # samples in flight: the unit's receive queue holds far more (vcan has no back-pressure)
+BLOCK_SAMPLES = 1024  # lockstep: samples per block of the exchange
+REALTIME_BLOCK_S = 0.25  # realtime: a block's length in time (supervision runs between blocks)
 
 
 class Replies(Protocol):
@@ -59,6 +73,10 @@ class Replies(Protocol):
 
     def heading_error_deg(self, k: int) -> float: ...
 
+    def handle_block(self, frames: Any, decoded: Any) -> None:
+        """A block of the exchange: its records and, by message name, the frames received that decode."""
+        ...
+
     def note_event(self, t_s: float, text: str) -> None: ...
 
     def note_fault(self, k: int, text: str) -> None: ...
@@ -70,6 +88,7 @@ class RunStats:
     wall_s: float = 0.0  # host time the run took (time.perf_counter, whatever the run's clock)
     late_sends: int = 0
     send_interval_s: list[float] = field(default_factory=list)
+    phase_s: dict[str, tuple[int, float]] = field(default_factory=dict)  # samples, host seconds of each phase
 
 
 @dataclass(frozen=True)
@@ -97,6 +116,9 @@ class Runner:
         max_replies_behind: int = 50,
         supervised: bool = True,
         injector: Injector | None = None,
+        exchange: Exchange | None = None,
+        threaded_exchange: bool = False,
+        window: int = LOCKSTEP_WINDOW,
     ) -> None:
         if pacing not in ("lockstep", "realtime"):
             raise ValueError(f"pacing: expected lockstep or realtime, but got {pacing!r}")
@@ -108,15 +130,21 @@ class Runner:
         self.supervised = supervised  # studies let a bad unit run on to be measured
         self.injector = injector
         self.max_replies_behind = max_replies_behind
+        self.exchange = exchange  # the block path; None: frame by frame
+        self.threaded_exchange = threaded_exchange  # the exchange runs in a thread of its own (a real bus)
+        self.window = window
         self.phase = "IDLE"  # the mode the bench has commanded
         self._last_rx = clock.now()
         self.stats = RunStats(pacing)
         self._cmd_counter = 0
         self._phase_start = 0
         self._t_sample0: float | None = None  # lockstep: when sample 0 went
+        self._last_send_t: float | None = None
         msg = link.message("INTEG_COUNTS")
         self._counts_id = msg.frame_id
-        self._payloads = self._pack(msg)
+        self._layout = dbc.layout(msg)
+        assert self._layout is not None, "INTEG_COUNTS must stay a plain integer frame"
+        self._chunk: tuple[int, np.ndarray] = (-1, np.empty((0, 8), dtype=np.uint8))
 
     # ------------------------------------------------------------- receiving
     def pump(self, timeout_s: float) -> bool:
@@ -243,14 +271,23 @@ class Runner:
             self.link.send("ALIGN_ENTRY", ENTRY_ITEM=i, ENTRY_COUNTER=i, **{name: value})
 
     # ------------------------------------------------------------- samples
-    def _pack(self, msg: Any) -> list[bytes]:
-        """Every INTEG_COUNTS payload of the run, packed by the DBC layout before the run starts."""
-        fast = dbc.layout(msg)
-        assert fast is not None, "INTEG_COUNTS must stay a plain integer frame"
-        r = self.stim.readings
-        k = np.arange(r.shape[0])
-        data = fast.encode_many({"COUNT_X": r[:, 0], "COUNT_Y": r[:, 1], "COUNT_Z": r[:, 2], "SEQUENCE": k})
-        return [row.tobytes() for row in data]
+    def payloads(self, a: int, b: int) -> np.ndarray:
+        """The INTEG_COUNTS payloads of samples a..b (b - a + 1, 8), packed by the DBC layout from the
+        readings (as they are sent: a 3-hour run's are not all held at once)."""
+        r = self.stim.readings[a : b + 1]
+        cols: dict[str, np.ndarray] = {"COUNT_X": r[:, 0], "COUNT_Y": r[:, 1], "COUNT_Z": r[:, 2]}
+        cols["SEQUENCE"] = np.arange(a, b + 1)
+        assert self._layout is not None
+        return self._layout.encode_many(cols)
+
+    def payload(self, k: int) -> bytes:
+        """Sample k's payload (frame by frame: packed a thousand at a time)."""
+        start, rows = self._chunk
+        if not start <= k < start + rows.shape[0]:
+            start = k
+            rows = self.payloads(k, min(k + 1023, self.stim.n))
+            self._chunk = (start, rows)
+        return bytes(rows[k - start].tobytes())
 
     # The injector's view of the runner (bench.loop.faults.SampleOut)
     def send_frame(self, frame: can.Message) -> float:
@@ -267,7 +304,7 @@ class Runner:
         """Send sample k (through the fault injector, if any); True if a reply to it is due."""
         for extra in self.extra_frames.get(k, ()):
             self.link.send_frame(extra)
-        frame = can.Message(arbitration_id=self._counts_id, data=self._payloads[k], is_extended_id=False)
+        frame = can.Message(arbitration_id=self._counts_id, data=self.payload(k), is_extended_id=False)
         if self.injector is not None:
             return self.injector.send(k, frame, self)
         self.sent(k, self.link.send_frame(frame))
@@ -321,8 +358,130 @@ class Runner:
                 self.on_progress(k)
         self.wait_for(lambda: self.replies.has_reply(k1), self.timeouts.reply_s)
 
-    def samples(self, k0: int, k1: int) -> None:
+    # ------------------------------------------------------------- samples in blocks
+    def _take(self, block: Block) -> None:
+        decoded = self.link.take(block.frames)
+        self.replies.handle_block(block.frames, decoded)
+        rx = block.frames["rx"] == 1
+        if rx.any():
+            self._last_rx = self.clock.now()
+        if self.pacing == "realtime":
+            sent_t = block.frames["t_s"][~rx & (block.frames["k"] != 0xFFFFFFFF)]
+            if sent_t.size:
+                if self._last_send_t is not None:
+                    self.stats.send_interval_s.append(float(sent_t[0]) - self._last_send_t)
+                self.stats.send_interval_s.extend(np.diff(sent_t).tolist())
+                self._last_send_t = float(sent_t[-1])
+            self.stats.late_sends += block.late
+
+    def samples_blocks(self, k0: int, k1: int) -> None:
+        """Samples k0..k1 through the exchange, block by block; each block is taken (trace, monitor) and
+        the unit supervised while, with a threaded exchange, the next is already on the bus."""
+        assert self.exchange is not None
+        ex = self.exchange
+        period = self.stim.scenario.sample_period_s
+        while self.pump(0.0):  # what the procedure left waiting comes first
+            pass
+        self._phase_start = k0
+        self._last_send_t = None
         if self.pacing == "lockstep":
+            if self._t_sample0 is None:
+                self._t_sample0 = self.clock.now() - k0 * period
+            t_sample0 = self._t_sample0
+            step = BLOCK_SAMPLES
+
+            def produce(a: int, b: int) -> Block:
+                return ex.lockstep(
+                    a,
+                    self.payloads(a, b),
+                    t_sample0 + a * period,
+                    period,
+                    window=self.window,
+                    reply_s=self.timeouts.reply_s,
+                    max_missing=MAX_CONSECUTIVE_MISSING,
+                )
+        else:
+            t0 = self.clock.now() + 0.01
+            step = max(1, round(REALTIME_BLOCK_S / period))
+
+            def produce(a: int, b: int) -> Block:
+                return ex.realtime(a, self.payloads(a, b), t0 + (a - k0) * period, period)
+
+        ranges = [(a, min(a + step - 1, k1)) for a in range(k0, k1 + 1, step)]
+        blocks: queue.Queue[tuple[int, int, Block] | BaseException | None] = queue.Queue(maxsize=2)
+        stop = threading.Event()
+
+        def worker() -> None:
+            try:
+                for a, b in ranges:
+                    if stop.is_set():
+                        break
+                    blocks.put((a, b, produce(a, b)))
+            except BaseException as exc:  # handed to the runner's thread
+                blocks.put(exc)
+            blocks.put(None)
+
+        thread = None
+        switch_s = sys.getswitchinterval()
+        if self.threaded_exchange:
+            # the exchange thread takes the GIL back within 1 ms when its C call returns (a block's end)
+            sys.setswitchinterval(min(switch_s, 0.001))
+            thread = threading.Thread(target=worker, name="exchange", daemon=True)
+            thread.start()
+        pending = iter(ranges)
+        done = thread is None
+        try:
+            while True:
+                if thread is not None:
+                    item = blocks.get()
+                    if item is None:
+                        done = True
+                        break
+                    if isinstance(item, BaseException):
+                        done = True  # the worker puts None after it
+                        blocks.get()
+                        raise item
+                    a, b, block = item
+                else:
+                    nxt = next(pending, None)
+                    if nxt is None:
+                        break
+                    a, b = nxt
+                    block = produce(a, b)
+                self._take(block)
+                self._check_block(a, b, block)
+                self.supervise(b)
+                if self.on_progress is not None:
+                    self.on_progress(b)
+        finally:
+            if thread is not None:
+                stop.set()
+                # the blocks already on the bus go to the trace and the monitor too
+                while not done:
+                    item = blocks.get()
+                    if item is None:
+                        break
+                    if not isinstance(item, BaseException):
+                        with contextlib.suppress(Exception):
+                            self._take(item[2])
+                thread.join()
+                sys.setswitchinterval(switch_s)
+        if self.pacing == "realtime":
+            self.wait_for(lambda: self.replies.has_reply(k1), self.timeouts.reply_s)
+
+    def _check_block(self, a: int, b: int, block: Block) -> None:
+        if block.error:
+            raise LinkError(f"samples {a}..{b} on {self.link.bus.channel_info}: {block.error}")
+        if block.stopped:
+            last = a + block.sent - 1
+            raise UnitError(
+                f"the unit stopped replying: no reply to samples {last - MAX_CONSECUTIVE_MISSING + 1}..{last}"
+            )
+
+    def samples(self, k0: int, k1: int) -> None:
+        if self.exchange is not None and self.injector is None and not self.extra_frames:
+            self.samples_blocks(k0, k1)
+        elif self.pacing == "lockstep":
             self.samples_lockstep(k0, k1)
         else:
             self.samples_realtime(k0, k1)
@@ -345,7 +504,9 @@ class Runner:
         self.enter_alignment()
         for mode, k0, k1 in self.stim.phases():
             self.command(mode, scn.bias_estimation)
+            t_phase = time.perf_counter()
             self.samples(k0, k1)
+            self.stats.phase_s[mode] = (k1 - k0 + 1, time.perf_counter() - t_phase)
         self.stats.wall_s = time.perf_counter() - t_start
         self.command("IDLE")
         return self.stats

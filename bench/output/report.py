@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -88,11 +89,17 @@ def markdown(s: RunSummary, lim: Limits) -> str:
     return "\n".join(lines)
 
 
-def write_samples(path: Path, e: dict[str, Any], mode: Any, flags: Any) -> None:
-    """Every sample of the run, column by column (``numpy.load``): the monitor's series (deg, ms; NaN where
-    no reply), the unit's mode and flags. The recording's plots are decimated; this file is not."""
+def write_samples(path: Path, columns: Mapping[str, Callable[[], Any]]) -> None:
+    """Every sample of the run, column by column (``numpy.load``; the layout of ``numpy.savez_compressed``):
+    the monitor's series (deg, ms; NaN where no reply), the unit's mode and flags. Each column is made and
+    written in turn, so a 3-hour run holds one at a time. The recording's plots are decimated; this file
+    is not."""
+    import zipfile
+
     import numpy as np
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    columns: dict[str, Any] = {k: np.asarray(v) for k, v in e.items()}
-    np.savez_compressed(path, mode=mode, flags=flags, **columns)
+    with zipfile.ZipFile(path, mode="w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as zf:
+        for name, make in columns.items():
+            with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.asarray(make()), allow_pickle=False)

@@ -138,7 +138,7 @@ class Recorder:
             rr.send_columns(
                 "world/truth/vehicle",
                 indexes=[rr.TimeColumn(TIMELINE, duration=ts)],
-                columns=rr.Transform3D.columns(mat3x3=monitor.stim.truth.mat_nb[sel].reshape(-1, 9)),
+                columns=rr.Transform3D.columns(mat3x3=monitor.stim.truth.mat_nb_at(sel).reshape(-1, 9)),
                 recording=self.rec,
             )
             h, p, r = (a[sel] for a in monitor.angles_deg())

@@ -7,6 +7,7 @@ Counts are free-running 16-bit readings (:mod:`bench.integrator`).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,13 +21,18 @@ from bench.stimulus import integrator, truth
 class Stimulus:
     scenario: Scenario
     truth: truth.Truth
-    counts: npt.NDArray[np.int64]  # (n+1, 3) unwrapped cumulative pulse counts
     readings: npt.NDArray[np.uint16]  # (n+1, 3) what the 16-bit counters show
 
     @property
     def n(self) -> int:
         """Index of the last sample."""
-        return int(self.counts.shape[0] - 1)
+        return int(self.readings.shape[0] - 1)
+
+    @property
+    def counts(self) -> npt.NDArray[np.int64]:
+        """(n+1, 3) unwrapped cumulative pulse counts: the readings unwrapped (a sample's counts are within
+        half the counter's range, as the scenario's rate bound makes them), computed when asked."""
+        return integrator.unwrap16(self.readings)
 
     def seq(self, k: int) -> int:
         return k % 256
@@ -51,7 +57,11 @@ class Stimulus:
         return out
 
 
-def stimulus(scn: Scenario) -> Stimulus:
+def stimulus(scn: Scenario, *, increments: bool = True) -> Stimulus:
+    """The scenario's stimulus. ``increments=False``: without the truth's increments (a run over a bus
+    needs the readings and the attitude only; a 3-hour run's increments are 26 MB)."""
     tr = truth.propagate(scn)
-    counts = integrator.counts_for(scn, tr)
-    return Stimulus(scenario=scn, truth=tr, counts=counts, readings=integrator.wrap16(counts))
+    readings = integrator.wrap16(integrator.counts_for(scn, tr))
+    if not increments:
+        tr = dataclasses.replace(tr, increment_rad=np.empty((0, 3)))
+    return Stimulus(scenario=scn, truth=tr, readings=readings)

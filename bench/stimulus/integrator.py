@@ -30,19 +30,21 @@ def pulse_counts(increment_rad: FloatArray, lsb_rad: float) -> npt.NDArray[np.in
     """
     n = increment_rad.shape[0]
     counts = np.zeros((n + 1, 3), dtype=np.int64)
+    chunk = 1 << 16  # python lists of a chunk at a time: a long run's memory stays bounded
     for axis in range(3):
-        inc = (increment_rad[:, axis] / lsb_rad).tolist()  # in LSB; a python loop over floats is fastest here
         r = 0.0
         c = 0
-        col = [0] * (n + 1)
-        for k in range(n):
-            r += inc[k]
-            if r >= 1.0 or r <= -1.0:
-                p = math.trunc(r)
-                c += p
-                r -= p
-            col[k + 1] = c
-        counts[:, axis] = col
+        for k0 in range(0, n, chunk):
+            inc = (increment_rad[k0 : k0 + chunk, axis] / lsb_rad).tolist()  # in LSB; a python loop is fastest
+            col = [0] * len(inc)
+            for k, x in enumerate(inc):
+                r += x
+                if r >= 1.0 or r <= -1.0:
+                    p = math.trunc(r)
+                    c += p
+                    r -= p
+                col[k] = c
+            counts[k0 + 1 : k0 + 1 + len(col), axis] = col
     return counts
 
 
@@ -54,5 +56,15 @@ def wrap16(counts: npt.NDArray[np.int64]) -> npt.NDArray[np.uint16]:
 def counts_for(scn: Scenario, tr: Truth) -> npt.NDArray[np.int64]:
     """Unwrapped cumulative counts of a scenario's sensors (bench.sensors) for its truth."""
     accel = motion.accel_n_g(scn, 0.5 * (tr.t_s[1:] + tr.t_s[:-1])) if scn.accel else None
-    sensed = sensors.sense(scn.sensors, tr.increment_rad, tr.t_s, tr.mat_nb, accel)
+    needs_attitude = any(any(ax.g_sensitivity_deg_h_g) for ax in scn.sensors.axes)
+    sensed = sensors.sense(scn.sensors, tr.increment_rad, tr.t_s, tr.mat_nb if needs_attitude else None, accel)
     return pulse_counts(sensed, scn.lsb_deg * RAD_PER_DEG)
+
+
+def unwrap16(readings: npt.NDArray[np.uint16]) -> npt.NDArray[np.int64]:
+    """Unwrapped counts (from 0) of 16-bit readings whose steps are within half the counter's range."""
+    step = np.diff(readings.astype(np.int64), axis=0)
+    step = np.mod(step + COUNTER_MODULUS // 2, COUNTER_MODULUS) - COUNTER_MODULUS // 2
+    out = np.zeros(readings.shape, dtype=np.int64)
+    np.cumsum(step, axis=0, out=out[1:])
+    return out

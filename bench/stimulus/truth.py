@@ -20,6 +20,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from bench.model.scenario import Scenario
 from bench.stimulus import motion
@@ -104,11 +105,29 @@ def earth_rate_n_rad_s(latitude_deg: float) -> FloatArray:
 
 @dataclass(frozen=True)
 class Truth:
-    """Truth at samples k = 0..n (t_s[k] = k T) and the sensed increments of samples 1..n."""
+    """Truth at samples k = 0..n (t_s[k] = k T) and the sensed increments of samples 1..n.
+
+    The attitude is held as matrices or as the unit quaternions they come from (``quat_nb``, (n+1, 4):
+    less than half the memory of a long run's matrices); :attr:`mat_nb` and :meth:`mat_nb_at` give
+    matrices either way, the same numbers."""
 
     t_s: FloatArray  # (n+1,)
-    mat_nb: FloatArray  # (n+1, 3, 3)
-    increment_rad: FloatArray  # (n, 3): integral of the inertial body rate over (t[k-1], t[k]]
+    increment_rad: FloatArray  # (n, 3): integral of the inertial body rate over (t[k-1], t[k]]; (0, 3) when
+    # the stimulus was made without them (emulator.stimulus(increments=False), for runs over a bus)
+    mats: FloatArray | None = None  # (n+1, 3, 3) mat_nb, or None with quat_nb
+    quat_nb: FloatArray | None = None  # (n+1, 4) (w, x, y, z), or None with mats
+
+    @property
+    def mat_nb(self) -> FloatArray:
+        """(n+1, 3, 3), body to NAV (made whole from the quaternions when those are what is held)."""
+        return self.mat_nb_at(slice(None))
+
+    def mat_nb_at(self, index: slice | npt.NDArray[np.intp]) -> FloatArray:
+        """mat_nb[index] without making the rest."""
+        if self.mats is not None:
+            return self.mats[index]
+        assert self.quat_nb is not None
+        return quat_to_mat(self.quat_nb[index])
 
     @property
     def heading_rad(self) -> FloatArray:
@@ -180,7 +199,7 @@ def _sample_rotations(scn: Scenario, k0: int, k1: int, m: int) -> tuple[Quat, Qu
     return part, mid
 
 
-CHUNK_SAMPLES = 1 << 16  # samples whose substeps are computed at once (bounds the memory of long runs)
+CHUNK_SAMPLES = 1 << 14  # samples whose substeps are computed at once (bounds the memory of long runs)
 
 
 def propagate(scn: Scenario, n_samples: int | None = None) -> Truth:
@@ -198,38 +217,36 @@ def propagate(scn: Scenario, n_samples: int | None = None) -> Truth:
         return gimbal(scn, n)
     period = scn.sample_period_s
     m = max(2, 2 * math.ceil(period / MAX_SUBSTEP_S / 2 - 1e-9))
-    chunks = [_sample_rotations(scn, k0, min(k0 + CHUNK_SAMPLES, n), m) for k0 in range(0, n, CHUNK_SAMPLES)]
-    part: Quat = tuple(np.concatenate([c[0][i] for c in chunks]) for i in range(4))  # type: ignore[assignment]
-    mid: Quat = tuple(np.concatenate([c[1][i] for c in chunks]) for i in range(4))  # type: ignore[assignment]
-    del chunks
-    q0 = euler_to_quat(scn.heading_deg * RAD_PER_DEG, scn.pitch_deg * RAD_PER_DEG, scn.roll_deg * RAD_PER_DEG)
-    q0s: Quat = (np.array([q0[0]]), np.array([q0[1]]), np.array([q0[2]]), np.array([q0[3]]))
-    steps = _prefix_soa(part)
-    ends = _qmul_soa(q0s, steps)
-    qs = [np.concatenate(([q0[i]], ends[i])) for i in range(4)]
-    norm = np.sqrt(qs[0] ** 2 + qs[1] ** 2 + qs[2] ** 2 + qs[3] ** 2)
-    q = np.stack([c_ / norm for c_ in qs], axis=1)
-    del qs, norm, ends, steps
-
     omega_n = earth_rate_n_rad_s(scn.latitude_deg)
     t = np.arange(n + 1, dtype=np.float64) * period
-    increment = np.diff(motion.body_angle_rad(scn, t), axis=0)
-    mats = np.empty((n + 1, 3, 3))
-    for k0 in range(0, n + 1, CHUNK_SAMPLES):  # in chunks: these are per sample, and long runs are long
+    quats = np.empty((n + 1, 4))
+    increment = np.empty((n, 3))
+    q_prev = np.asarray(
+        euler_to_quat(scn.heading_deg * RAD_PER_DEG, scn.pitch_deg * RAD_PER_DEG, scn.roll_deg * RAD_PER_DEG),
+        dtype=np.float64,
+    )
+    quats[0] = q_prev
+    # In chunks of samples (a long run's memory stays that of a chunk): the chunk's rotations by the
+    # parallel prefix product, carried on from the attitude the chunk before ended at.
+    for k0 in range(0, n, CHUNK_SAMPLES):
         k1 = min(k0 + CHUNK_SAMPLES, n)
-        mats[k0 : k1 + 1] = quat_to_mat(q[k0 : k1 + 1])
-        if k1 <= k0:
-            continue
-        starts: Quat = (q[k0:k1, 0], q[k0:k1, 1], q[k0:k1, 2], q[k0:k1, 3])
-        mids = _qmul_soa(starts, (mid[0][k0:k1], mid[1][k0:k1], mid[2][k0:k1], mid[3][k0:k1]))
+        part, mid = _sample_rotations(scn, k0, k1, m)
+        carry: Quat = (q_prev[0:1], q_prev[1:2], q_prev[2:3], q_prev[3:4])
+        ends = _qmul_soa(carry, _prefix_soa(part))
+        norm = np.sqrt(ends[0] ** 2 + ends[1] ** 2 + ends[2] ** 2 + ends[3] ** 2)
+        q = np.stack([c_ / norm for c_ in ends], axis=1)  # samples k0+1 .. k1
+        del ends, norm, part
+        quats[k0 + 1 : k1 + 1] = q
+        first = np.vstack((q_prev[None, :], q[:-1]))  # the attitude each sample starts from
+        starts: Quat = (first[:, 0], first[:, 1], first[:, 2], first[:, 3])
         e0 = _rotate_inverse_soa(starts, omega_n)
-        em = _rotate_inverse_soa(mids, omega_n)
-        e1 = _rotate_inverse_soa(
-            (q[k0 + 1 : k1 + 1, 0], q[k0 + 1 : k1 + 1, 1], q[k0 + 1 : k1 + 1, 2], q[k0 + 1 : k1 + 1, 3]), omega_n
-        )
+        em = _rotate_inverse_soa(_qmul_soa(starts, mid), omega_n)
+        e1 = _rotate_inverse_soa((q[:, 0], q[:, 1], q[:, 2], q[:, 3]), omega_n)
+        increment[k0:k1] = np.diff(motion.body_angle_rad(scn, t[k0 : k1 + 1]), axis=0)
         for i in range(3):
             increment[k0:k1, i] += period / 6.0 * (e0[i] + 4.0 * em[i] + e1[i])
-    return Truth(t_s=t, mat_nb=mats, increment_rad=increment)
+        q_prev = q[-1].copy()
+    return Truth(t_s=t, increment_rad=increment, quat_nb=quats)
 
 
 def quantized_steps(target_rad: FloatArray, min_step_rad: float) -> FloatArray:
@@ -265,7 +282,7 @@ def quantized(scn: Scenario, n: int) -> Truth:
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     mats = quat_to_mat(q)
     earth = np.einsum("kij,i->kj", mats[:-1], earth_rate_n_rad_s(scn.latitude_deg)) * period
-    return Truth(t_s=t, mat_nb=mats, increment_rad=steps + earth)
+    return Truth(t_s=t, mats=mats, increment_rad=steps + earth)
 
 
 def euler_matrix(heading: FloatArray, pitch: FloatArray, roll: FloatArray) -> FloatArray:
@@ -318,7 +335,7 @@ def gimbal(scn: Scenario, n: int) -> Truth:
         a, body = gimbal_state(scn, tq)
         earth = np.einsum("kij,i->kj", euler_matrix(a[:, 0], a[:, 1], a[:, 2]), omega_n)
         inc += 0.5 * period * w * (body + earth)
-    return Truth(t_s=t, mat_nb=mats, increment_rad=inc)
+    return Truth(t_s=t, mats=mats, increment_rad=inc)
 
 
 def coning_matrix(a_rad_s: float, b_rad_s: float, t_s: FloatArray) -> FloatArray:
@@ -355,4 +372,4 @@ def coning_truth(a_rad_s: float, b_rad_s: float, latitude_deg: float, period_s: 
     for x, w in zip(nodes, weights, strict=True):
         tq = t[:-1] + 0.5 * period_s * (x + 1.0)
         earth += 0.5 * period_s * w * np.einsum("kij,i->kj", coning_matrix(a_rad_s, b_rad_s, tq), omega_n)
-    return Truth(t_s=t, mat_nb=mats, increment_rad=np.diff(body, axis=0) + earth)
+    return Truth(t_s=t, mats=mats, increment_rad=np.diff(body, axis=0) + earth)

@@ -51,6 +51,17 @@ class _Frame(ctypes.Structure):
     _fields_ = [("id", ctypes.c_uint32), ("len", ctypes.c_uint8), ("data", ctypes.c_uint8 * 8)]
 
 
+#: hc_frame_t as a numpy record, for the batches of frames (checked against ``_Frame``'s layout)
+FRAME_RECORD = np.dtype(
+    {
+        "names": ["id", "len", "data"],
+        "formats": ["<u4", "u1", ("u1", (8,))],
+        "offsets": [_Frame.id.offset, _Frame.len.offset, _Frame.data.offset],
+        "itemsize": ctypes.sizeof(_Frame),
+    }
+)
+
+
 _lib: ctypes.CDLL | None = None
 
 
@@ -97,6 +108,18 @@ def library() -> ctypes.CDLL:
         lib.hc_handle_frame.restype = ctypes.c_size_t
         lib.hc_poll.argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.POINTER(_Frame), ctypes.c_size_t]
         lib.hc_poll.restype = ctypes.c_size_t
+        lib.hc_handle_frames.argtypes = [
+            ctypes.c_void_p,
+            ctypes.c_size_t,
+            ctypes.c_void_p,
+            ctypes.c_void_p,
+            ctypes.c_void_p,
+            ctypes.c_void_p,
+            ctypes.c_void_p,
+            ctypes.c_size_t,
+            ctypes.POINTER(ctypes.c_size_t),
+        ]
+        lib.hc_handle_frames.restype = ctypes.c_size_t
         lib.hc_ingest_angles.argtypes = [ctypes.c_void_p, dp, ctypes.c_uint32]
         lib.hc_ingest_angles.restype = ctypes.c_bool
         lib.hc_run_angles.argtypes = [ctypes.c_void_p, ctypes.c_size_t, dp, dp]
@@ -214,6 +237,32 @@ class Core:
         buf = (ctypes.c_uint8 * max(1, len(data))).from_buffer_copy(data.ljust(1, b"\0"))
         n = self._lib.hc_handle_frame(self._state, now_us, frame_id, buf, len(data), self._tx, TX_MAX)
         return self._frames(int(n))
+
+    def handle_frames(
+        self, now_us: npt.NDArray[np.int64], frame_id: npt.NDArray[np.uint32], data: npt.NDArray[np.uint8]
+    ) -> tuple[npt.NDArray[np.void], npt.NDArray[np.uint32], int]:
+        """n frames of 8 bytes, frame i at now_us[i], each after what fell due before it (hc_handle_frames):
+        (replies as FRAME_RECORD rows, the index of the frame each came before or by, frames taken)."""
+        t = np.ascontiguousarray(now_us, dtype=np.int64)
+        ids = np.ascontiguousarray(frame_id, dtype=np.uint32)
+        d = np.ascontiguousarray(data, dtype=np.uint8)
+        n = t.shape[0]
+        cap = 2 * TX_MAX + 4 * n
+        tx = np.zeros(cap, dtype=FRAME_RECORD)
+        src = np.zeros(cap, dtype=np.uint32)
+        done = ctypes.c_size_t(0)
+        m = self._lib.hc_handle_frames(
+            self._state,
+            n,
+            t.ctypes.data,
+            ids.ctypes.data,
+            d.ctypes.data,
+            tx.ctypes.data,
+            src.ctypes.data,
+            cap,
+            ctypes.byref(done),
+        )
+        return tx[:m], src[:m], int(done.value)
 
     def poll(self, now_us: int) -> list[tuple[int, bytes]]:
         return self._frames(int(self._lib.hc_poll(self._state, now_us, self._tx, TX_MAX)))

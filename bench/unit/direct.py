@@ -17,8 +17,12 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 import can
+import numpy as np
+import numpy.typing as npt
 
+from bench.contract import dbc
 from bench.loop.clock import Clock, SimClock
+from bench.loop.exchange import FRAME_DTYPE, NO_SAMPLE, Block, Exchange, native_for
 from bench.unit.core import Core
 
 
@@ -84,6 +88,9 @@ class DirectBus(can.BusABC):
         self.core = Core(self.clock.now_us())
         self._queue: deque[can.Message] = deque()
         self.channel_info = "C core in-process (direct)"
+        db = dbc.load()
+        self.sample_id = db.get_message_by_name("INTEG_COUNTS").frame_id
+        self.reply_id = db.get_message_by_name("ATTITUDE_TILT").frame_id  # the last frame of a reply
 
     def _push(self, frames: list[tuple[int, bytes]]) -> None:
         t = self.clock.wall()
@@ -109,6 +116,50 @@ class DirectBus(can.BusABC):
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         return self.recv(timeout), False
 
+    # -- the runner's exchange in blocks (bench.loop.exchange.Exchange)
+    def lockstep(
+        self,
+        k0: int,
+        payloads: npt.NDArray[np.uint8],
+        due_s: float,
+        period_s: float,
+        *,
+        window: int,
+        reply_s: float,
+        max_missing: int,
+    ) -> Block:
+        """Samples k0.. each at its due time (``due_s`` + j period, never before now): the frames a lockstep
+        run of :meth:`send` and :meth:`recv` gives, in one call to the core."""
+        if self._queue:  # frames of the procedure not yet taken come first
+            raise RuntimeError("DirectBus.lockstep with replies still queued: drain the bus first")
+        n = payloads.shape[0]
+        t_s = np.maximum.accumulate(np.maximum(due_s + np.arange(n) * period_s, self.clock.now()))
+        now_us = np.round(t_s * 1e6).astype(np.int64)
+        tx, src, done = self.core.handle_frames(now_us, np.full(n, self.sample_id, dtype=np.uint32), payloads)
+        if done < n:  # cannot happen with the capacity handle_frames gives; never silently
+            raise RuntimeError(f"the core took {done} of {n} frames")
+        out = np.zeros(n + tx.shape[0], dtype=FRAME_DTYPE)
+        pos_tx = np.arange(n) + np.searchsorted(src, np.arange(n), side="left")
+        pos_rx = np.arange(tx.shape[0]) + src.astype(np.int64) + 1
+        wall = self.clock.epoch_s + t_s
+        out["t_s"][pos_tx] = wall
+        out["can_id"][pos_tx] = self.sample_id
+        out["k"][pos_tx] = np.arange(k0, k0 + n)
+        out["dlc"][pos_tx] = 8
+        out["data"][pos_tx] = payloads
+        out["t_s"][pos_rx] = wall[src]
+        out["can_id"][pos_rx] = tx["id"]
+        out["k"][pos_rx] = NO_SAMPLE
+        out["rx"][pos_rx] = 1
+        out["dlc"][pos_rx] = tx["len"]
+        out["data"][pos_rx] = tx["data"]
+        self.clock.catch_up(float(t_s[-1]))
+        replies = int(np.count_nonzero(tx["id"] == self.reply_id))
+        return Block(out, sent=n, answered=replies, missing=n - replies)
+
+    def realtime(self, k0: int, payloads: npt.NDArray[np.uint8], t0_s: float, period_s: float) -> Block:
+        return self.lockstep(k0, payloads, t0_s, period_s, window=1, reply_s=0.0, max_missing=0)
+
     def restart(self) -> None:
         """Power-cycle the unit: a new core, in IDLE, saying RESTARTED."""
         self.core = Core(self.clock.now_us())
@@ -130,3 +181,18 @@ def in_process() -> Iterator[Loop]:
         yield direct, direct.clock, direct.restart, None
     finally:
         direct.shutdown()
+
+
+def exchange_for(bus: can.BusABC) -> tuple[Exchange | None, bool]:
+    """The block path for ``bus`` and whether it runs in a thread of its own: the in-process core's own
+    (on its simulated clock, in the bench's thread), the native loop on python-can's SocketCAN socket,
+    or (None) frame by frame for every other interface."""
+    if isinstance(bus, DirectBus):
+        # a DirectBus whose send or recv is changed (a test's lossy bus) goes frame by frame through them
+        plain = type(bus).send is DirectBus.send and type(bus).recv is DirectBus.recv
+        return (bus, False) if plain else (None, False)
+    db = dbc.load()
+    native = native_for(
+        bus, db.get_message_by_name("INTEG_COUNTS").frame_id, db.get_message_by_name("ATTITUDE_TILT").frame_id
+    )
+    return native, native is not None

@@ -173,5 +173,11 @@ size_t hc_run_counts(hc_state_t *s, size_t n, const uint16_t *counts, const uint
 size_t hc_handle_frame(hc_state_t *s, hc_us_t now_us, uint32_t id, const uint8_t *data, size_t len, hc_frame_t *tx,
                        size_t tx_max);
 size_t hc_poll(hc_state_t *s, hc_us_t now_us, hc_frame_t *tx, size_t tx_max);
+/* Batch of the frame API for a host loop (in-process runs): n frames of 8 bytes (data n x 8), frame i at
+ * now_us[i]; for each, what falls due (hc_poll) and then the frame (hc_handle_frame). Replies go to tx in
+ * order, src[j] = the index of the frame before or by which tx[j] was sent. Stops early rather than
+ * drop a reply when tx runs short; *n_done = frames taken. Returns the replies written. */
+size_t hc_handle_frames(hc_state_t *s, size_t n, const hc_us_t *now_us, const uint32_t *id, const uint8_t *data,
+                        hc_frame_t *tx, uint32_t *src, size_t tx_max, size_t *n_done);
 
 #endif /* HC_CORE_H */

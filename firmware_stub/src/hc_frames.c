@@ -308,3 +308,23 @@ _Static_assert(HC_CNT_GAPS_BOUNDED == HC_CAN_HC_COUNTERS_COUNTER_ID_GAPS_BOUNDED
 _Static_assert(HC_CNT_RX_OVERFLOW == HC_CAN_HC_COUNTERS_COUNTER_ID_RX_OVERFLOW_CHOICE, "COUNTER_ID");
 _Static_assert(HC_CNT_REJECTED_REMOTE == HC_CAN_HC_COUNTERS_COUNTER_ID_REJECTED_REMOTE_CHOICE, "COUNTER_ID");
 _Static_assert(HC_CNT_COUNT == HC_CNT_REJECTED_REMOTE + 1, "COUNTER_ID: a counter the DBC does not name");
+
+size_t hc_handle_frames(hc_state_t *s, size_t n, const hc_us_t *now_us, const uint32_t *id, const uint8_t *data,
+                        hc_frame_t *tx, uint32_t *src, size_t tx_max, size_t *n_done)
+{
+    size_t out = 0u;
+    size_t i = 0u;
+    /* Room for the most one frame can bring: what falls due (hc_poll) and the frame's own replies. */
+    const size_t room = 2u * (size_t)HC_TX_MAX;
+    for (; i < n && tx_max - out >= room; ++i) {
+        const size_t polled = hc_poll(s, now_us[i], tx + out, tx_max - out);
+        const size_t replied =
+            hc_handle_frame(s, now_us[i], id[i], data + 8u * i, 8u, tx + out + polled, tx_max - out - polled);
+        for (size_t j = 0u; j < polled + replied; ++j) {
+            src[out + j] = (uint32_t)i;
+        }
+        out += polled + replied;
+    }
+    *n_done = i;
+    return out;
+}

@@ -1,0 +1,224 @@
+"""The per-sample exchange in blocks: the fast path of a lockstep or real-time run.
+
+A block is samples k0..k1: their INTEG_COUNTS payloads go to the unit and every frame
+both ways comes back as one record (:data:`FRAME_DTYPE`, in the order the bench saw
+them), which the link, the trace and the monitor then take in bulk. Two kinds:
+
+* :class:`NativeExchange`: python-can's own SocketCAN socket driven by the bench's C loop
+  (``bench/native/hcx.c``, ``build/libhcx.so``): a window of samples in flight, replies
+  matched by sequence number, or absolute 100 Hz deadlines; python-can opens, configures
+  and owns the socket, and remains the path of every frame outside the per-sample phase.
+* the in-process unit's own (:meth:`bench.unit.direct.DirectBus.exchange`), on its
+  simulated clock.
+
+Every other python-can interface runs the per-frame path of the runner, with the same
+frames, trace and verdict. Record fields: ``t_s`` epoch seconds (as python-can stamps),
+``can_id`` the Linux can_id (``CAN_EFF_FLAG`` / ``CAN_RTR_FLAG`` / ``CAN_ERR_FLAG`` kept),
+``k`` the sample a sent INTEG_COUNTS frame carries (:data:`NO_SAMPLE` otherwise), ``rx``
+1 for a frame received, ``dlc``, ``data``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import can
+import numpy as np
+import numpy.typing as npt
+
+from bench.errors import LinkError
+from bench.paths import BUILD
+
+FRAME_DTYPE = np.dtype(
+    [
+        ("t_s", "<f8"),
+        ("can_id", "<u4"),
+        ("k", "<u4"),
+        ("rx", "u1"),
+        ("dlc", "u1"),
+        ("data", "u1", (8,)),
+        ("pad", "u1", (6,)),
+    ]
+)
+NO_SAMPLE = 0xFFFFFFFF
+CAN_EFF_FLAG = 0x80000000
+CAN_RTR_FLAG = 0x40000000
+CAN_ERR_FLAG = 0x20000000
+CAN_EFF_MASK = 0x1FFFFFFF
+
+Frames = npt.NDArray[np.void]
+
+
+@dataclass
+class Block:
+    """What one block of the exchange did."""
+
+    frames: Frames
+    sent: int = 0  # samples sent
+    answered: int = 0  # samples whose reply completed (lockstep)
+    missing: int = 0  # lockstep: samples given up after the reply timeout
+    late: int = 0  # realtime: sends more than half a period late
+    rx_overflow: int = 0
+    stopped: bool = False  # lockstep: too many consecutive samples without a reply
+    error: str = ""  # what failed (a system call, the record running short); "" if nothing
+
+
+class Exchange(Protocol):
+    """Sends a block of samples and records the frames both ways."""
+
+    def lockstep(
+        self,
+        k0: int,
+        payloads: npt.NDArray[np.uint8],
+        due_s: float,
+        period_s: float,
+        *,
+        window: int,
+        reply_s: float,
+        max_missing: int,
+    ) -> Block:
+        """Samples k0.. (payloads (n, 8)), at most ``window`` without a reply in flight; sample k0 + j is
+        due at ``due_s`` + j ``period_s`` on the run's clock (a simulated clock moves on to it; a wall
+        clock's lockstep goes as fast as the unit answers)."""
+        ...
+
+    def realtime(self, k0: int, payloads: npt.NDArray[np.uint8], t0_s: float, period_s: float) -> Block:
+        """Samples k0.. at the absolute deadlines t0_s + (k - k0) period_s on the run's clock."""
+        ...
+
+
+class _Params(ctypes.Structure):
+    _fields_ = [
+        ("fd", ctypes.c_int),
+        ("sample_id", ctypes.c_uint32),
+        ("reply_id", ctypes.c_uint32),
+        ("window", ctypes.c_uint32),
+        ("max_missing", ctypes.c_uint32),
+        ("reply_timeout_ns", ctypes.c_int64),
+        ("period_ns", ctypes.c_int64),
+        ("t0_ns", ctypes.c_int64),
+    ]
+
+
+class _Result(ctypes.Structure):
+    _fields_ = [
+        *((name, ctypes.c_uint32) for name in ("sent", "answered", "missing", "late", "rx_overflow")),
+        ("error", ctypes.c_int32),
+        ("stopped", ctypes.c_uint32),
+    ]
+
+
+LIB_PATH = Path(os.environ.get("HCX_LIB", BUILD / "libhcx.so"))
+_lib: ctypes.CDLL | None = None
+
+
+def library() -> ctypes.CDLL:
+    """``build/libhcx.so`` (``make`` builds it), its record layout checked against :data:`FRAME_DTYPE`."""
+    global _lib
+    if _lib is None:
+        if not LIB_PATH.exists():
+            raise LinkError(f"{LIB_PATH}: the bench's native exchange is not built (run make)")
+        lib = ctypes.CDLL(str(LIB_PATH))
+        lib.hcx_frame_size.restype = ctypes.c_size_t
+        if lib.hcx_frame_size() != FRAME_DTYPE.itemsize:
+            raise LinkError(
+                f"{LIB_PATH}: hcx_frame_t is {lib.hcx_frame_size()} bytes, FRAME_DTYPE {FRAME_DTYPE.itemsize}"
+            )
+        lib.hcx_exchange.argtypes = [
+            ctypes.POINTER(_Params),
+            ctypes.c_uint32,
+            ctypes.c_uint32,
+            ctypes.c_void_p,
+            ctypes.c_void_p,
+            ctypes.c_size_t,
+            ctypes.POINTER(_Result),
+        ]
+        lib.hcx_exchange.restype = ctypes.c_size_t
+        _lib = lib
+    return _lib
+
+
+def record_capacity(n: int) -> int:
+    """Records a block of n samples may need: each sample, its two replies, and what the unit sends on its
+    own in the meantime (heartbeat, health, counter rounds) with room to spare."""
+    return 4 * n + 2048
+
+
+class NativeExchange:
+    """The C loop on ``bus``'s SocketCAN socket (python-can's :class:`can.interfaces.socketcan.SocketcanBus`).
+
+    The C call releases the GIL: the runner overlaps it with the processing of the block before."""
+
+    def __init__(self, bus: can.BusABC, sample_id: int, reply_id: int) -> None:
+        self._lib = library()
+        self._fd = bus.fileno()
+        self._sample_id, self._reply_id = sample_id, reply_id
+
+    def _run(self, params: _Params, k0: int, payloads: npt.NDArray[np.uint8]) -> Block:
+        data = np.ascontiguousarray(payloads, dtype=np.uint8)
+        n = data.shape[0]
+        out = np.zeros(record_capacity(n), dtype=FRAME_DTYPE)
+        res = _Result()
+        got = self._lib.hcx_exchange(
+            ctypes.byref(params), k0, n, data.ctypes.data, out.ctypes.data, out.shape[0], ctypes.byref(res)
+        )
+        error = ""
+        if res.error:
+            error = os.strerror(res.error) if res.error != 28 else "more frames than the block's record holds"
+        return Block(
+            out[:got], res.sent, res.answered, res.missing, res.late, res.rx_overflow, bool(res.stopped), error
+        )
+
+    def lockstep(
+        self,
+        k0: int,
+        payloads: npt.NDArray[np.uint8],
+        due_s: float,
+        period_s: float,
+        *,
+        window: int,
+        reply_s: float,
+        max_missing: int,
+    ) -> Block:
+        p = _Params(self._fd, self._sample_id, self._reply_id, max(1, window), max_missing, round(reply_s * 1e9), 0, 0)
+        return self._run(p, k0, payloads)
+
+    def realtime(self, k0: int, payloads: npt.NDArray[np.uint8], t0_s: float, period_s: float) -> Block:
+        # the run's clock is time.perf_counter, which is CLOCK_MONOTONIC on Linux
+        p = _Params(self._fd, self._sample_id, self._reply_id, 0, 0, 0, round(period_s * 1e9), round(t0_s * 1e9))
+        return self._run(p, k0, payloads)
+
+
+def native_for(bus: can.BusABC, sample_id: int, reply_id: int) -> NativeExchange | None:
+    """The native exchange for a python-can SocketCAN bus (None for any other interface, or without
+    ``build/libhcx.so``, or with ``HC_BENCH_NATIVE=0`` to force the per-frame path)."""
+    if os.environ.get("HC_BENCH_NATIVE", "1") == "0":
+        return None
+    try:
+        from can.interfaces.socketcan import SocketcanBus
+    except ImportError:  # pragma: no cover - python-can always has it
+        return None
+    if not isinstance(bus, SocketcanBus) or not LIB_PATH.exists():
+        return None
+    return NativeExchange(bus, sample_id, reply_id)
+
+
+def as_message(row: np.void, channel: str | None = None) -> can.Message:
+    """One record as a python-can message (for a tracer without a bulk writer)."""
+    cid = int(row["can_id"])
+    dlc = int(row["dlc"])
+    return can.Message(
+        timestamp=float(row["t_s"]),
+        arbitration_id=cid & CAN_EFF_MASK,
+        is_extended_id=bool(cid & CAN_EFF_FLAG),
+        is_remote_frame=bool(cid & CAN_RTR_FLAG),
+        is_error_frame=bool(cid & CAN_ERR_FLAG),
+        dlc=dlc,
+        data=bytes(row["data"][:dlc]),
+        is_rx=bool(row["rx"]),
+        channel=channel,
+    )
