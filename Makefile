@@ -4,7 +4,7 @@
 #                  unit over vcan0, summary and Rerun recording under runs/
 #   make test      C tests (plain and ASan+UBSan), Python tests and lint,
 #                  and the HIL tests on vcan0 (host, or the VM where the kernel has no CAN)
-#   make bench     benchmarks
+#   make bench     benchmarks (in-process, and over vcan0 against the raw C<->C limit)
 #   make vcan      bring up vcan0 on a host whose kernel has CAN (root or sudo)
 #   make clean
 
@@ -164,8 +164,12 @@ lint: deps $(VENV)/.stamp
 vectors: $(VENV)/.stamp
 	$(VPY) -m bench.apps.vectors tests/vectors
 
-bench: $(VENV)/.stamp $(BUILD)/libhc_core.so
+# in-process benchmarks, then the speed over vcan0 against the raw C<->C limit (bench perf vcan, in the VM
+# where the kernel has no CAN; its figures also in runs/perf-vcan.json)
+bench: deps $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/hc_unit $(BUILD)/libhcx.so $(BUILD)/hcx_raw
 	$(VENV)/bin/bench perf all
+	$(VPY) -m compileall -q bench
+	scripts/with_vcan.sh $(CURDIR)/$(VENV)/bin/bench perf vcan --json $(CURDIR)/runs/perf-vcan.json
 
 clean:
 	rm -rf $(BUILD)

@@ -29,6 +29,7 @@ from bench.loop.link import CanLink
 from bench.loop.runner import Runner
 from bench.paths import SCENARIOS
 from bench.stimulus import emulator
+from bench.unit.direct import exchange_for
 from bench.unit.process import unit_process
 from conftest import ROOT, bad_frames, execute, load_scenario
 
@@ -67,11 +68,16 @@ def unit_on_vcan() -> Iterator[can.BusABC]:
         assert proc is not None and proc.alive(), "the unit process died during the test"
 
 
-def run(bus: can.BusABC, name: str, duration_s: float, **kw: object) -> Monitor:
+def run(bus: can.BusABC, name: str, duration_s: float, blocks: bool = True, **kw: object) -> Monitor:
+    """A run through the Runner: by default the samples in blocks through the bench's native exchange on
+    python-can's SocketCAN socket (as `bench run` does), else frame by frame through python-can."""
     stim = emulator.stimulus(load_scenario(name, duration_s=duration_s))
     clock = WallClock()
     mon = Monitor(stim)
-    Runner(stim, CanLink(bus, clock), mon, clock, **kw).run()  # type: ignore[arg-type]
+    exchange, threaded = exchange_for(bus) if blocks else (None, False)
+    assert (exchange is not None) == blocks, "no native exchange on a SocketCAN bus: is build/libhcx.so built?"
+    runner = Runner(stim, CanLink(bus, clock), mon, clock, exchange=exchange, threaded_exchange=threaded, **kw)  # type: ignore[arg-type]
+    runner.run()
     return mon
 
 
@@ -83,6 +89,20 @@ def test_section4_60_s_over_vcan(unit_on_vcan: can.BusABC) -> None:
     assert s.frames_sent == s.replies == 6201
     assert s.max_abs_heading_error_deg <= 0.1
     assert s.max_tilt_error_deg <= 0.1
+
+
+def test_blocks_and_frame_by_frame_get_the_same_replies_over_vcan() -> None:
+    """The native exchange (window of 16 in flight) and python-can frame by frame, each against a fresh unit
+    process: the same replies to the last bit (the unit is deterministic in its inputs)."""
+    require_vcan()
+    mons = []
+    for in_blocks in (True, False):
+        with unit_process(str(UNIT), CHANNEL), can.Bus(interface="socketcan", channel=CHANNEL) as bus:
+            mons.append(run(bus, "section4", 10.0, blocks=in_blocks))
+    blocks, frames = mons
+    for field in ("heading_deg", "pitch_deg", "roll_deg", "mode", "flags"):
+        np.testing.assert_array_equal(getattr(blocks, field), getattr(frames, field), err_msg=field)
+    assert summarize(blocks).replies == summarize(frames).replies == 1201
 
 
 def test_coning_closed_form_over_vcan(unit_on_vcan: can.BusABC) -> None:

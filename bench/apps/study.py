@@ -156,15 +156,7 @@ SECTION4_CONFIGS: tuple[tuple[str, dict[str, Any]], ...] = (
 
 
 #: The monitor's series kept for the figures and the recording of the Section 4 study.
-FIGURE_SERIES = (
-    "t_s",
-    "truth_heading_deg",
-    "unit_heading_deg",
-    "heading_error_deg",
-    "truth_tilt_deg",
-    "unit_tilt_deg",
-    "tilt_error_deg",
-)
+FIGURE_SERIES = tuple(name for name in Monitor.COLUMNS if name != "latency_ms")
 
 
 def section4_config(args: tuple[str, dict[str, Any], LoopFactory | None, float]) -> dict[str, Any]:

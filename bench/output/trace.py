@@ -192,6 +192,15 @@ def _seconds(us: np.ndarray) -> list[tuple[slice, np.ndarray]]:
     return out
 
 
+def _lines(lead: str, us: np.ndarray, tail: np.ndarray) -> str:
+    """Lines of ``lead``, the time "S.ffffff" of ``us`` and the rows of ``tail``."""
+    parts = []
+    for rows, stamp in _seconds(us):
+        m = stamp.shape[0]
+        parts.append(np.concatenate([_fixed(m, lead), stamp, tail[rows]], axis=1).tobytes())
+    return b"".join(parts).decode("ascii")
+
+
 def _log_lines(frames: Frames, channel: str) -> str:
     n = frames.shape[0]
     us = np.rint(frames["t_s"] * 1e6).astype(np.int64)
@@ -205,11 +214,7 @@ def _log_lines(frames: Frames, channel: str) -> str:
         ],
         axis=1,
     )
-    parts = []
-    for rows, stamp in _seconds(us):
-        m = stamp.shape[0]
-        parts.append(np.concatenate([_fixed(m, "("), stamp, tail[rows]], axis=1).tobytes())
-    return b"".join(parts).decode("ascii")
+    return _lines("(", us, tail)
 
 
 def _asc_lines(frames: Frames, started: float, channel: int) -> str:
@@ -227,8 +232,4 @@ def _asc_lines(frames: Frames, started: float, channel: int) -> str:
         ],
         axis=1,
     )
-    parts = []
-    for rows, stamp in _seconds(us):
-        m = stamp.shape[0]
-        parts.append(np.concatenate([_fixed(m, " "), stamp, tail[rows]], axis=1).tobytes())
-    return b"".join(parts).decode("ascii")
+    return _lines(" ", us, tail)

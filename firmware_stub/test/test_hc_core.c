@@ -386,6 +386,50 @@ static void test_vector(const char *dir, const char *name)
         bad += fabs((double)hc_bam_diff(heading[k], (uint32_t)v.rows[k][5])) > (double)v.rows[k][6];
     }
     CHECK(bad == 0, "%s: batch API: %ld rows outside tolerance", path, bad);
+
+    /* The frame batch (hc_handle_frames) sends what hc_poll and hc_handle_frame send frame by frame, in
+     * order, the periodic frames included. */
+    static hc_state_t one;
+    setup_unit(&s, &v);
+    setup_unit(&one, &v);
+    CHECK(hc_command(&s, HC_MODE_NAVIGATE, 0u) && hc_command(&one, HC_MODE_NAVIGATE, 0u), "NAVIGATE");
+    hc_us_t *t_us = malloc(n * sizeof *t_us);
+    uint32_t *ids = malloc(n * sizeof *ids);
+    uint8_t *data = malloc(8u * n);
+    const size_t cap = 4u * n + 2u * HC_TX_MAX;
+    hc_frame_t *batch = malloc(cap * sizeof *batch);
+    uint32_t *src = malloc(cap * sizeof *src);
+    for (size_t k = 0; k < n; k++) {
+        const hc_frame_t in = counts_frame(v.rows[k]);
+        t_us[k] = (hc_us_t)v.rows[k][0] + 1000000; /* a second on: heartbeats and reports fall due */
+        ids[k] = in.id;
+        memcpy(data + 8u * k, in.data, 8u);
+    }
+    size_t done = 0u;
+    const size_t m = hc_handle_frames(&s, n, t_us, ids, data, batch, src, cap, &done);
+    CHECK(done == n, "%s: frame batch took %zu of %zu", path, done, n);
+    size_t j = 0u, periodic = 0u;
+    hc_frame_t tx[2u * HC_TX_MAX];
+    for (size_t k = 0; k < n && j <= m; k++) {
+        size_t got = hc_poll(&one, t_us[k], tx, HC_TX_MAX);
+        periodic += got;
+        got += hc_handle_frame(&one, t_us[k], ids[k], data + 8u * k, 8u, tx + got, HC_TX_MAX);
+        for (size_t i = 0; i < got; i++, j++) {
+            const int same = j < m && batch[j].id == tx[i].id && batch[j].len == tx[i].len &&
+                             memcmp(batch[j].data, tx[i].data, 8u) == 0 && src[j] == (uint32_t)k;
+            if (!same) {
+                CHECK(0, "%s: frame batch differs at reply %zu (frame %zu)", path, j, k);
+                k = n;
+                break;
+            }
+        }
+    }
+    CHECK(j == m && periodic > 0u, "%s: frame batch: %zu replies, one by one %zu (%zu periodic)", path, m, j, periodic);
+    free(t_us);
+    free(ids);
+    free(data);
+    free(batch);
+    free(src);
     free(counts);
     free(seq);
     free(heading);
