@@ -28,6 +28,7 @@ from typing import Any
 import can
 from can.io.canutils import CanutilsLogReader
 
+from bench import heap
 from bench.contract import dbc
 from bench.errors import BenchError, LinkError, UnitError
 from bench.judge.monitor import Monitor
@@ -134,6 +135,7 @@ def execute(
             facts.aborted = str(exc)
         if facts.aborted is not None:
             facts.unit_left_in_idle = runner.abort_to_idle()
+        heap.trim()  # what the run's blocks left, before the summary's series
         facts.late_sends = runner.stats.late_sends
         facts.phase_s = runner.stats.phase_s
         facts.path = "blocks" if runner.exchange is not None and injector is None and not extra_frames else "frames"
@@ -152,6 +154,7 @@ def execute(
     finally:
         if trace is not None:
             trace.stop()
+    heap.trim()  # the summary's series
     text = report.text(summary)
     if recorder is not None:
         recorder.finish(monitor, summary, text)

@@ -14,9 +14,6 @@ Errors print one ``error: ...`` line and exit 1 (``--debug`` shows the traceback
 from __future__ import annotations
 
 import argparse
-import contextlib
-import ctypes
-import ctypes.util
 import sys
 
 from bench.cli import perf, replay, review, run, study, vectors
@@ -32,19 +29,7 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-def _bounded_heap() -> None:
-    """glibc raises its mmap threshold to the size of each large block freed (up to 32 MB), after which a
-    long run's many-megabyte temporaries come from the heap and stay in the process when freed: fixed at
-    1 MB, they go back to the system (a 3-hour run peaks at under 300 MB instead of 340)."""
-    name = ctypes.util.find_library("c")
-    if name is None or not sys.platform.startswith("linux"):
-        return
-    with contextlib.suppress(OSError, AttributeError):  # not glibc
-        ctypes.CDLL(name).mallopt(-3, 1 << 20)  # M_MMAP_THRESHOLD
-
-
 def main(argv: list[str] | None = None) -> int:
-    _bounded_heap()
     args = parser().parse_args(argv)
     try:
         return int(args.func(args))

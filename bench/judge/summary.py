@@ -126,8 +126,9 @@ def _close(a: Any, b: Any, rel: float) -> bool:
 
 
 def _pcts(values: Any, qs: tuple[float, ...]) -> list[float]:
-    """Several percentiles at once (one sort of a long run's values, not one each)."""
-    return [float(v) for v in np.percentile(values, qs)] if len(values) else [math.nan] * len(qs)
+    """Several percentiles at once, one partial sort in place (``values`` is reordered; a long run has
+    8.6 MB of them)."""
+    return [float(v) for v in np.percentile(values, qs, overwrite_input=True)] if len(values) else [math.nan] * len(qs)
 
 
 def _slope(x: Any, y: Any, mask: Any, chunk: int = 1 << 16) -> float:

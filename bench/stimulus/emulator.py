@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from bench import heap
 from bench.model.scenario import Scenario
 from bench.stimulus import integrator, truth
 
@@ -64,4 +65,5 @@ def stimulus(scn: Scenario, *, increments: bool = True) -> Stimulus:
     readings = integrator.wrap16(integrator.counts_for(scn, tr))
     if not increments:
         tr = dataclasses.replace(tr, increment_rad=np.empty((0, 3)))
+    heap.trim()  # the chunks' temporaries
     return Stimulus(scenario=scn, truth=tr, readings=readings)
