@@ -3,6 +3,7 @@ and the trace and recording intact; a replay of the trace gives the live summary
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -12,6 +13,7 @@ from rerun.chunk import RrdReader
 
 from bench.apps import session
 from bench.contract import dbc
+from bench.judge.summary import RunSummary
 from bench.loop.clock import SimClock
 from bench.paths import SCENARIOS
 from bench.unit.direct import DirectBus
@@ -52,6 +54,9 @@ def check_files(stem: Path) -> list[can.Message]:
     assert chunks
     summary = json.loads(stem.with_suffix(".json").read_text())
     assert stem.with_suffix(".md").read_text().startswith(f"# Run of {summary['scenario']}")
+    # every key of the summary, whatever ended the run (a reader never meets a KeyError)
+    assert set(summary) == {f.name for f in dataclasses.fields(RunSummary)}
+    assert set(summary["send_jitter_ms"]) == {"p50", "p99", "max"} and set(summary["latency_ms"]) >= {"p99"}
     return frames
 
 
