@@ -97,11 +97,11 @@ $(BUILD)/libhc_core.so: $(CORE_SRC) $(CORE_HDR) $(BUILD)/hc_can.o
 NATIVE := bench/native
 $(BUILD)/libhcx.so: $(NATIVE)/hcx.c $(NATIVE)/hcx.h
 	mkdir -p $(BUILD)
-	$(CC) $(WARN) $(OPT) -fPIC -shared -o $@ $(NATIVE)/hcx.c
+	$(CC) $(WARN) $(OPT) -fPIC -shared -pthread -o $@ $(NATIVE)/hcx.c -lm
 
 $(BUILD)/hcx_raw: $(NATIVE)/hcx_raw.c $(NATIVE)/hcx.c $(NATIVE)/hcx.h
 	mkdir -p $(BUILD)
-	$(CC) $(WARN) $(OPT) -o $@ $(NATIVE)/hcx_raw.c $(NATIVE)/hcx.c -lm
+	$(CC) $(WARN) $(OPT) -pthread -o $@ $(NATIVE)/hcx_raw.c $(NATIVE)/hcx.c -lm
 
 TEST_SRC := $(FW)/test/test_hc_core.c
 $(BUILD)/test_hc_core: $(TEST_SRC) $(CORE_SRC) $(CORE_HDR) $(GEN)/hc_can.c

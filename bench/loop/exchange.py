@@ -138,6 +138,11 @@ def library() -> ctypes.CDLL:
             ctypes.POINTER(_Result),
         ]
         lib.hcx_exchange.restype = ctypes.c_size_t
+        size_t, ptr = ctypes.c_size_t, ctypes.c_void_p  # the trace's lines (bench.output.trace)
+        lib.hcx_format_log.argtypes = [ptr, size_t, ctypes.c_char_p, ptr, size_t]
+        lib.hcx_format_log.restype = size_t
+        lib.hcx_format_asc.argtypes = [ptr, size_t, ctypes.c_double, ctypes.c_uint, ptr, size_t]
+        lib.hcx_format_asc.restype = size_t
         _lib = lib
     return _lib
 

@@ -6,7 +6,10 @@
 #include "hcx.h"
 
 #include <errno.h>
+#include <math.h>
 #include <poll.h>
+#include <pthread.h>
+#include <sched.h>
 #include <string.h>
 #include <sys/socket.h>
 #include <sys/uio.h>
@@ -14,6 +17,7 @@
 #include <unistd.h>
 
 #include <linux/can.h>
+#include <stdio.h>
 
 #ifndef SO_RXQ_OVFL
 #define SO_RXQ_OVFL 40
@@ -221,7 +225,24 @@ static size_t lockstep(rec_t *c, uint32_t k0, uint32_t n, const uint8_t *payload
 
 /* Receives until each deadline, sends on it; returns just after the last send, so that the caller has a
  * whole period to call again for the next block (whose first wait takes the replies to this one's last). */
+static size_t realtime_paced(rec_t *c, uint32_t k0, uint32_t n, const uint8_t *payload);
+
+/* At real-time priority (SCHED_FIFO) where the process may have it (root, CAP_SYS_NICE), as before after. */
 static size_t realtime(rec_t *c, uint32_t k0, uint32_t n, const uint8_t *payload)
+{
+    int policy;
+    struct sched_param before;
+    const struct sched_param rt = {.sched_priority = 20};
+    const int raised = pthread_getschedparam(pthread_self(), &policy, &before) == 0 &&
+                       pthread_setschedparam(pthread_self(), SCHED_FIFO, &rt) == 0;
+    const size_t got = realtime_paced(c, k0, n, payload);
+    if (raised) {
+        (void)pthread_setschedparam(pthread_self(), policy, &before);
+    }
+    return got;
+}
+
+static size_t realtime_paced(rec_t *c, uint32_t k0, uint32_t n, const uint8_t *payload)
 {
     const hcx_params_t *p = c->p;
     const int64_t early_ns = 300000; /* stop receiving this long before a deadline, then sleep to it */
@@ -264,4 +285,53 @@ size_t hcx_exchange(const hcx_params_t *p, uint32_t k0, uint32_t n, const uint8_
     memset(r, 0, sizeof *r);
     rec_t c = {p, out, 0u, out_max, r, 0u, 0};
     return p->window > 0u ? lockstep(&c, k0, n, payload) : realtime(&c, k0, n, payload);
+}
+
+/* ---------------------------------------------------------------- trace lines */
+
+static const char k_hex[] = "0123456789ABCDEF";
+
+static char *put_us(char *o, long long us)
+{
+    return o + sprintf(o, "%lld.%06lld", us / 1000000, us % 1000000);
+}
+
+size_t hcx_format_log(const hcx_frame_t *f, size_t n, const char *channel, char *out, size_t cap)
+{
+    if (cap < n * (HCX_LINE_MAX + strlen(channel))) {
+        return 0u;
+    }
+    char *o = out;
+    for (size_t i = 0; i < n; i++) {
+        *o++ = '(';
+        o = put_us(o, llrint(f[i].t_s * 1e6));
+        o += sprintf(o, ") %s %03X#", channel, (unsigned)f[i].can_id);
+        for (size_t b = 0; b < 8u; b++) {
+            *o++ = k_hex[f[i].data[b] >> 4];
+            *o++ = k_hex[f[i].data[b] & 0xFu];
+        }
+        memcpy(o, f[i].rx ? " R\n" : " T\n", 3u);
+        o += 3;
+    }
+    return (size_t)(o - out);
+}
+
+size_t hcx_format_asc(const hcx_frame_t *f, size_t n, double started_s, unsigned channel, char *out, size_t cap)
+{
+    if (cap < n * HCX_LINE_MAX) {
+        return 0u;
+    }
+    char *o = out;
+    for (size_t i = 0; i < n; i++) {
+        *o++ = ' ';
+        o = put_us(o, llrint((f[i].t_s - started_s) * 1e6));
+        o += sprintf(o, " %u  %-15X %s d 8", channel, (unsigned)f[i].can_id, f[i].rx ? "Rx  " : "Tx  ");
+        for (size_t b = 0; b < 8u; b++) {
+            *o++ = ' ';
+            *o++ = k_hex[f[i].data[b] >> 4];
+            *o++ = k_hex[f[i].data[b] & 0xFu];
+        }
+        *o++ = '\n';
+    }
+    return (size_t)(o - out);
 }

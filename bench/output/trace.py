@@ -10,6 +10,7 @@ comments; a candump log has none.
 from __future__ import annotations
 
 import copy
+import ctypes
 from datetime import datetime
 from pathlib import Path
 
@@ -18,7 +19,21 @@ import can.io.blf as blf
 import numpy as np
 from can.util import channel2int
 
+from bench.errors import LinkError
 from bench.loop.exchange import CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_RTR_FLAG, Frames, as_message
+from bench.loop.exchange import library as native_library
+
+HCX_LINE_MAX = 128  # bench/native/hcx.h
+
+
+def _native() -> ctypes.CDLL | None:
+    """The bench's C library, whose hcx_format_log/asc print a block's lines (None: not built; then
+    python-can's writers take the frames one by one, the same lines slower)."""
+    try:
+        return native_library()
+    except LinkError:
+        return None
+
 
 # One BLF CAN_MESSAGE object as python-can's BLFWriter packs it (base header, v1 header, CAN_MSG_STRUCT)
 _BLF_OBJECT = np.dtype(
@@ -64,6 +79,7 @@ class Trace(can.Listener):
         # zlib level 1 (python-can's default is 6): a third of the time for a file 15 % larger
         self._blf = can.BLFWriter(str(self.paths[2]), compression_level=1)
         self.frames = 0
+        self._buf = np.empty(0, dtype=np.uint8)  # the lines of a block, printed by the bench's C
 
     def on_message_received(self, msg: can.Message) -> None:
         self.frames += 1
@@ -85,18 +101,26 @@ class Trace(can.Listener):
             return
         cid = frames["can_id"]
         special = (cid & (CAN_EFF_FLAG | CAN_RTR_FLAG | CAN_ERR_FLAG)) != 0
-        if self.frames == 0 or special.any() or (frames["dlc"] != 8).any():
+        lib = _native()
+        if lib is None or self.frames == 0 or special.any() or (frames["dlc"] != 8).any():
             for row in frames:  # the writers' own first line and header; frames out of the common run
                 self.on_message_received(as_message(row, self.channel))
             return
         self.frames += n
         t = frames["t_s"]
         rx = frames["rx"] == 1
-        self._log.file.write(_log_lines(frames, self.channel))
+        recs = np.ascontiguousarray(frames)
+        need = n * (HCX_LINE_MAX + len(self.channel))
+        if self._buf.shape[0] < need:
+            self._buf = np.empty(need, dtype=np.uint8)
+        out = self._buf.ctypes.data
+        size = lib.hcx_format_log(recs.ctypes.data, n, self.channel.encode("ascii"), out, need)
+        self._log.file.write(self._buf[:size].tobytes().decode("ascii"))
         self._log.last_timestamp = float(t[-1])
         asc_ch = channel2int(self.channel)
         asc_ch = self._asc.channel if asc_ch is None else asc_ch + 1
-        self._asc.file.write(_asc_lines(frames, self._asc.started, asc_ch))
+        size = lib.hcx_format_asc(recs.ctypes.data, n, float(self._asc.started), asc_ch, out, need)
+        self._asc.file.write(self._buf[:size].tobytes().decode("ascii"))
         self._asc.last_timestamp = float(t[-1])
         w = self._blf
         blf_ch = channel2int(self.channel)
@@ -130,106 +154,3 @@ class Trace(can.Listener):
         self._log.stop()
         self._asc.stop()
         self._blf.stop()
-
-
-# ---------------------------------------------------------------- bulk formatting
-# The lines python-can's CanutilsLogWriter and ASCWriter write for plain 8-byte frames with standard ids,
-# built as byte matrices: "(%f) CH III#HEX16 R|T" and "% 9.6f CH  III<15 Rx|Tx  d 8 HH HH ...". Times
-# are on the microsecond grid (CanLink.stamp), so rint(t 1e6) is the microsecond "%f" prints.
-_HEX = np.frombuffer(b"0123456789ABCDEF", dtype=np.uint8)
-_POW10 = 10 ** np.arange(1, 19, dtype=np.int64)
-
-
-def _digits(values: np.ndarray, width: int) -> np.ndarray:
-    """Non-negative integers as (n, width) ASCII digits, zero-padded on the left."""
-    out = np.empty((values.shape[0], width), dtype=np.uint8)
-    v = values.astype(np.int64)
-    for i in range(width - 1, -1, -1):
-        out[:, i] = 48 + v % 10
-        v //= 10
-    return out
-
-
-def _fixed(n: int, text: str) -> np.ndarray:
-    return np.broadcast_to(np.frombuffer(text.encode("ascii"), dtype=np.uint8), (n, len(text)))
-
-
-def _ids(cid: np.ndarray) -> np.ndarray:
-    return np.stack([_HEX[(cid >> 8) & 0xF], _HEX[(cid >> 4) & 0xF], _HEX[cid & 0xF]], axis=1)
-
-
-def _asc_ids(cid: np.ndarray) -> np.ndarray:
-    """Standard ids as ASC writes them: hex without leading zeros, left-justified in 15 columns."""
-    digits = _ids(cid)
-    nd = 1 + (cid > 0xF).astype(np.int64) + (cid > 0xFF).astype(np.int64)
-    out = np.full((cid.shape[0], 15), 32, dtype=np.uint8)
-    for col in range(3):
-        src = 3 - nd + col  # the digit that lands in this column (none past the last digit)
-        has = col < nd
-        out[has, col] = digits[np.flatnonzero(has), src[has]]
-    return out
-
-
-def _hex(data: np.ndarray, sep: bool) -> np.ndarray:
-    n = data.shape[0]
-    hi, lo = _HEX[data >> 4], _HEX[data & 0xF]
-    if not sep:
-        return np.stack([hi, lo], axis=2).reshape(n, 16)
-    cells = np.stack([hi, lo, np.full_like(hi, 32)], axis=2).reshape(n, 24)
-    return cells[:, :23]
-
-
-def _seconds(us: np.ndarray) -> list[tuple[slice, np.ndarray]]:
-    """Microseconds as "S.ffffff", in runs of rows whose S has the same number of digits."""
-    sec, frac = np.divmod(us, 1_000_000)
-    widths = 1 + np.searchsorted(_POW10, sec, side="right")
-    out = []
-    cuts = np.flatnonzero(np.diff(widths)) + 1
-    for a, b in zip(np.r_[0, cuts], np.r_[cuts, sec.size], strict=True):
-        w = int(widths[a])
-        part = np.concatenate([_digits(sec[a:b], w), _fixed(b - a, "."), _digits(frac[a:b], 6)], axis=1)
-        out.append((slice(int(a), int(b)), part))
-    return out
-
-
-def _lines(lead: str, us: np.ndarray, tail: np.ndarray) -> str:
-    """Lines of ``lead``, the time "S.ffffff" of ``us`` and the rows of ``tail``."""
-    parts = []
-    for rows, stamp in _seconds(us):
-        m = stamp.shape[0]
-        parts.append(np.concatenate([_fixed(m, lead), stamp, tail[rows]], axis=1).tobytes())
-    return b"".join(parts).decode("ascii")
-
-
-def _log_lines(frames: Frames, channel: str) -> str:
-    n = frames.shape[0]
-    us = np.rint(frames["t_s"] * 1e6).astype(np.int64)
-    tail = np.concatenate(
-        [
-            _fixed(n, f") {channel} "),
-            _ids(frames["can_id"]),
-            _fixed(n, "#"),
-            _hex(frames["data"], sep=False),
-            np.where((frames["rx"] == 1)[:, None], _fixed(n, " R\n"), _fixed(n, " T\n")),
-        ],
-        axis=1,
-    )
-    return _lines("(", us, tail)
-
-
-def _asc_lines(frames: Frames, started: float, channel: int) -> str:
-    n = frames.shape[0]
-    us = np.rint((frames["t_s"] - started) * 1e6).astype(np.int64)
-    tail = np.concatenate(
-        [
-            _fixed(n, f" {channel}  "),
-            _asc_ids(frames["can_id"]),
-            _fixed(n, " "),
-            np.where((frames["rx"] == 1)[:, None], _fixed(n, "Rx  "), _fixed(n, "Tx  ")),
-            _fixed(n, " d 8 "),
-            _hex(frames["data"], sep=True),
-            _fixed(n, "\n"),
-        ],
-        axis=1,
-    )
-    return _lines(" ", us, tail)
