@@ -5,15 +5,18 @@ from __future__ import annotations
 
 import itertools
 from pathlib import Path
+from typing import Any
 
 import can
 import numpy as np
 import pytest
 
 from bench.apps import session
+from bench.errors import UnitError
 from bench.judge.monitor import Monitor
-from bench.loop.exchange import FRAME_DTYPE, NO_SAMPLE, as_message
+from bench.loop.exchange import FRAME_DTYPE, NO_SAMPLE, Block, as_message
 from bench.loop.link import CanLink
+from bench.loop.runner import BLOCK_SAMPLES, Runner
 from bench.output.trace import Trace
 from bench.stimulus import emulator
 from bench.unit import direct
@@ -147,3 +150,32 @@ def test_monitor_pairs_a_block_as_it_pairs_frames_one_by_one() -> None:
         one.last_sent,
     )
     assert one.duplicates > 0 and one.unpaired >= 0 and bulk.unit.heartbeats == one.unit.heartbeats > 0
+
+
+class _Stopping:
+    """The in-process core's exchange, but the unit goes quiet after the first block of NAVIGATE."""
+
+    def __init__(self, bus: direct.DirectBus) -> None:
+        self.bus, self.blocks = bus, 0
+
+    def lockstep(self, k0: int, payloads: np.ndarray, due_s: float, period_s: float, **kw: Any) -> Block:
+        self.blocks += 1
+        if self.blocks <= 2:  # ALIGN, and NAVIGATE's first block
+            return self.bus.lockstep(k0, payloads, due_s, period_s, **kw)
+        return Block(np.zeros(0, dtype=FRAME_DTYPE), sent=20, missing=20, stopped=True)
+
+    def realtime(self, k0: int, payloads: np.ndarray, t0_s: float, period_s: float) -> Block:
+        raise AssertionError("not used")
+
+
+@pytest.mark.parametrize("threaded", [False, True])
+def test_a_unit_that_stops_replying_stops_the_block_path(threaded: bool) -> None:
+    stim = emulator.stimulus(load_scenario("section4", duration_s=60.0))
+    bus = direct.DirectBus()
+    mon = Monitor(stim)
+    ex = _Stopping(bus)
+    runner = Runner(stim, CanLink(bus, bus.clock), mon, bus.clock, exchange=ex, threaded_exchange=threaded)
+    with pytest.raises(UnitError, match=r"the unit stopped replying: no reply to samples \d+\.\.\d+"):
+        runner.run()
+    assert ex.blocks == 3  # and the worker sent no block after the one that stopped
+    assert mon.last_reply == 200 + BLOCK_SAMPLES

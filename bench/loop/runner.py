@@ -416,7 +416,10 @@ class Runner:
                 for a, b in ranges:
                     if stop.is_set():
                         break
-                    blocks.put((a, b, produce(a, b)))
+                    block = produce(a, b)
+                    blocks.put((a, b, block))
+                    if block.stopped or block.error:  # the runner will stop on it: send no more
+                        break
             except BaseException as exc:  # handed to the runner's thread
                 blocks.put(exc)
             blocks.put(None)
