@@ -87,8 +87,10 @@ static int send_sample(rec_t *c, uint32_t k, const uint8_t *payload)
             return 0;
         }
         if (w < 0 && (errno == ENOBUFS || errno == EAGAIN) && mono_ns() < give_up) {
-            struct pollfd pfd = {c->p->fd, POLLOUT, 0};
-            (void)poll(&pfd, 1, 1);
+            /* the interface's queue is full (a real bus drains it a frame at a time); POLLOUT does not
+             * say when it has room, so wait a little and try again */
+            const struct timespec pause = {0, 200000};
+            (void)nanosleep(&pause, NULL);
             continue;
         }
         c->r->error = w < 0 ? errno : EIO;
