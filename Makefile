@@ -4,7 +4,7 @@
 #                  unit over vcan0, summary and Rerun recording under runs/
 #   make test      C tests (plain and ASan+UBSan), Python tests and lint,
 #                  and the HIL tests on vcan0 (host, or the VM where the kernel has no CAN)
-#   make bench     benchmarks (in-process, and over vcan0 against the raw C<->C limit)
+#   make bench     benchmarks (in-process, the sweep on Dask, and over vcan0 against the raw C<->C limit)
 #   make vcan      bring up vcan0 on a host whose kernel has CAN (root or sudo)
 #   make clean
 
@@ -33,7 +33,7 @@ CLANG_UB := -fsanitize=undefined,float-cast-overflow,integer-divide-by-zero -fno
 
 .PHONY: all gen run test test-c test-py test-web test-vcan lint bench deps vcan vectors clean fuzz fuzz-short
 
-all: $(BUILD)/hc_unit $(BUILD)/libhc_core.so $(BUILD)/libhcx.so $(BUILD)/hcx_raw
+all: $(BUILD)/hc_unit $(BUILD)/libhc_core.so $(BUILD)/libhcx.so $(BUILD)/hcx_raw $(BUILD)/libhcs.so
 
 # ---------------------------------------------------------------- set-up
 $(VENV)/.stamp: pyproject.toml
@@ -99,6 +99,12 @@ $(BUILD)/libhcx.so: $(NATIVE)/hcx.c $(NATIVE)/hcx.h
 	mkdir -p $(BUILD)
 	$(CC) $(WARN) $(OPT) -fPIC -shared -pthread -o $@ $(NATIVE)/hcx.c -lm
 
+# the emulator's sensors and integrators in one pass (bench.stimulus.integrator.readings_for): the numpy
+# model's operations in its order, so no contraction into fused multiply-adds
+$(BUILD)/libhcs.so: $(NATIVE)/hcs.c $(NATIVE)/hcs.h
+	mkdir -p $(BUILD)
+	$(CC) $(WARN) $(OPT) -ffp-contract=off -fPIC -shared -o $@ $(NATIVE)/hcs.c -lm
+
 $(BUILD)/hcx_raw: $(NATIVE)/hcx_raw.c $(NATIVE)/hcx.c $(NATIVE)/hcx.h
 	mkdir -p $(BUILD)
 	$(CC) $(WARN) $(OPT) -pthread -o $@ $(NATIVE)/hcx_raw.c $(NATIVE)/hcx.c -lm
@@ -131,7 +137,7 @@ fuzz-short: $(BUILD)/fuzz_hc_frame $(BUILD)/fuzz_corpus/.stamp
 	$(BUILD)/fuzz_hc_frame -runs=100000 -max_len=512 -timeout=5 -print_final_stats=1 $(BUILD)/fuzz_corpus
 
 # ---------------------------------------------------------------- run
-run: deps $(VENV)/.stamp $(BUILD)/hc_unit $(BUILD)/libhcx.so
+run: deps $(VENV)/.stamp $(BUILD)/hc_unit $(BUILD)/libhcx.so $(BUILD)/libhcs.so
 	$(VPY) -m compileall -q bench
 	scripts/with_vcan.sh $(CURDIR)/$(VENV)/bin/bench run $(SCENARIO) --channel vcan0 --unit $(BUILD)/hc_unit
 
@@ -143,14 +149,14 @@ test-c: $(BUILD)/test_hc_core $(BUILD)/test_hc_core_san $(BUILD)/test_hc_core_cl
 	$(BUILD)/test_hc_core_san tests/vectors
 	$(BUILD)/test_hc_core_clang_ub tests/vectors
 
-test-py: deps $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/hc_unit $(BUILD)/libhcx.so
+test-py: deps $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/hc_unit $(BUILD)/libhcx.so $(BUILD)/libhcs.so
 	$(VPY) -m pytest -q -p no:cacheprovider -n auto --ignore=tests/test_hil_vcan.py --ignore=tests/test_review_web.py
 
 # the review's web viewer in headless Chromium (a browser and a viewer beside the tests: a stage of its own)
-test-web: deps $(VENV)/.stamp $(BUILD)/libhc_core.so
+test-web: deps $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/libhcs.so
 	$(VPY) -m pytest -q -p no:cacheprovider tests/test_review_web.py
 
-test-vcan: deps $(VENV)/.stamp $(BUILD)/hc_unit $(BUILD)/libhcx.so
+test-vcan: deps $(VENV)/.stamp $(BUILD)/hc_unit $(BUILD)/libhcx.so $(BUILD)/libhcs.so
 	$(VPY) -m compileall -q bench tests
 	scripts/with_vcan.sh $(CURDIR)/$(VPY) -m pytest -q -p no:cacheprovider tests/test_hil_vcan.py
 
@@ -164,10 +170,12 @@ lint: deps $(VENV)/.stamp
 vectors: $(VENV)/.stamp
 	$(VPY) -m bench.apps.vectors tests/vectors
 
-# in-process benchmarks, then the speed over vcan0 against the raw C<->C limit (bench perf vcan, in the VM
-# where the kernel has no CAN; its figures also in runs/perf-vcan.json)
-bench: deps $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/hc_unit $(BUILD)/libhcx.so $(BUILD)/hcx_raw
+# in-process benchmarks, the Monte Carlo sweep on Dask (1 worker against 2, and the two goal sweeps: about
+# 4 minutes; runs/perf-sweep.json), then the speed over vcan0 against the raw C<->C limit (bench perf vcan,
+# in the VM where the kernel has no CAN; its figures also in runs/perf-vcan.json)
+bench: deps $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/hc_unit $(BUILD)/libhcx.so $(BUILD)/hcx_raw $(BUILD)/libhcs.so
 	$(VENV)/bin/bench perf all
+	$(VENV)/bin/bench perf sweep --json $(CURDIR)/runs/perf-sweep.json
 	$(VPY) -m compileall -q bench
 	scripts/with_vcan.sh $(CURDIR)/$(VENV)/bin/bench perf vcan --json $(CURDIR)/runs/perf-vcan.json
 

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from bench.model.sensors import SensorModel
 from bench.paths import SCENARIOS
 from bench.stimulus import integrator
 
@@ -51,3 +52,61 @@ def test_three_hour_scenario_counts_within_one_lsb_across_wraps() -> None:
     lsb = math.radians(0.06)
     assert np.abs(integral - stim.counts * lsb).max() < lsb
     assert stim.counts[:, 2].max() > 65536 and stim.counts[:, 0].min() < -65536  # wrapped both ways
+
+
+def _random_model(rng: np.random.Generator, scale: float) -> SensorModel:
+    from bench.model.sensors import SensorErrors
+
+    def axis() -> SensorErrors:
+        return SensorErrors(
+            bias_deg_h=float(rng.normal(0, 1.0 * scale)),
+            bias_drift_deg_h_h=float(rng.normal(0, 0.1 * scale)),
+            scale_factor=float(1.0 + rng.normal(0, 0.005 * scale)),
+            asymmetry=float(rng.normal(0, 0.0002 * scale)),
+            nonlinearity=float(rng.normal(0, 0.0001 * scale)) if rng.random() < 0.7 else 0.0,
+        )
+
+    return SensorModel(axes=(axis(), axis(), axis()))
+
+
+def test_native_readings_are_the_python_models_to_the_bit() -> None:
+    """build/libhcs.so (sense + pulse_counts in one C pass) against the numpy model, on the scenarios'
+    motions and random sensor errors from none to 100 times the sweep's nominal ones."""
+    import dataclasses
+
+    from bench.model import scenario
+    from bench.stimulus import truth
+
+    assert integrator._library() is not None, "build/libhcs.so: run make"
+    rng = np.random.default_rng(7)
+    for name in ("section4", "report_3_4_4", "coning", "rate_table", "report_3_4_1"):
+        scn = scenario.with_duration(scenario.load(SCENARIOS / f"{name}.toml"), 300.0)
+        tr = truth.propagate(scn)
+        for scale in (0.0, 1.0, 30.0, 100.0):
+            run = dataclasses.replace(scn, sensors=_random_model(rng, scale)) if scale else scn
+            assert integrator._native_axes(run.sensors) is not None
+            got = integrator.readings_for(run, tr)
+            want = integrator.wrap16(integrator.counts_for(run, tr))
+            assert np.array_equal(got, want), (name, scale)
+            buf = np.full((tr.t_s.shape[0] + 5, 3), 7, dtype=np.uint16)  # into a larger reused buffer
+            assert np.array_equal(integrator.readings_for(run, tr, out=buf), want)
+
+
+def test_models_c_lacks_take_the_python_path() -> None:
+    import dataclasses
+
+    from bench.model import scenario
+    from bench.model.sensors import SensorErrors, Vibration
+    from bench.stimulus import truth
+
+    scn = scenario.with_duration(scenario.load(SCENARIOS / "section4.toml"), 60.0)
+    tr = truth.propagate(scn)
+    for model in (
+        SensorModel(axes=(SensorErrors(hysteresis_deg_s=0.01), SensorErrors(), SensorErrors())),
+        SensorModel(axes=(SensorErrors(), SensorErrors(cross_axis=(1e-3, 0.0, 0.0)), SensorErrors())),
+        SensorModel(axes=(SensorErrors(), SensorErrors(), SensorErrors(arw_deg_rt_h=0.1)), seed=3),
+        SensorModel(vibration=Vibration(amplitude_deg=0.1, frequency_hz=5.0)),
+    ):
+        run = dataclasses.replace(scn, sensors=model)
+        assert integrator._native_axes(model) is None
+        assert np.array_equal(integrator.readings_for(run, tr), integrator.wrap16(integrator.counts_for(run, tr)))

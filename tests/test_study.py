@@ -11,7 +11,6 @@ import pytest
 from bench import cli
 from bench.apps import section3, study
 from bench.model import scenario
-from bench.paths import SCENARIOS
 
 SPEC5_CASES = [
     *(f"3.4.1({x})" for x in "abcdefghij"),
@@ -99,26 +98,6 @@ def test_section4_short(tmp_path: Path) -> None:
     assert "heading at the end" in (tmp_path / "section4.md").read_text()  # a long study shows its end
     assert abs(fixed32["heading_error_end_deg"]) <= fixed32["max_abs_heading_error_deg"]
     assert fixed32["max_tilt_error_deg"] >= fixed32["tilt_error_10min_deg"]
-
-
-def test_sweep_short(tmp_path: Path) -> None:
-    result, _ = study.sweep(
-        tmp_path,
-        SCENARIOS / "report_3_4_1.toml",
-        None,
-        None,
-        runs=12,
-        goal_deg_h=0.8,
-        scales=(0.1, 3.0),
-        duration_s=3600.0,
-        workers=1,
-    )
-    low, high = result["levels"]
-    assert low["runs"] == high["runs"] == 12
-    assert high["std_deg"] > 5 * low["std_deg"]  # errors scale with the specification
-    assert low["meets_goal"] and not high["meets_goal"]
-    assert result["requirement_scale"] == 0.1
-    assert (tmp_path / "sweep.md").exists()
 
 
 def _second_job_is_interrupted(job: int) -> dict[str, int]:

@@ -1,6 +1,6 @@
-"""``bench study``: the loop the studies share, the report's Section 4 study, and a Monte Carlo sweep.
+"""``bench study``: the loop the studies share and the report's Section 4 study.
 
-Section 3 is :mod:`bench.section3`.
+Section 3 is :mod:`bench.apps.section3`, the Monte Carlo sweep :mod:`bench.apps.sweep`.
 
 Every study case goes through the loop: INTEG_COUNTS frames encoded from the
 DBC, the C heading computer, the monitor. In-process (the default) the frames
@@ -35,7 +35,7 @@ from bench.loop.link import CanLink
 from bench.loop.runner import Runner, Timeouts
 from bench.model import scenario, sensors
 from bench.paths import SCENARIOS
-from bench.stimulus import emulator, integrator
+from bench.stimulus import emulator
 from bench.unit import core
 from bench.unit.direct import Loop, in_process
 from bench.units import wrap_deg
@@ -322,139 +322,3 @@ def record_section4(path: Path, rows: list[dict[str, Any]]) -> None:
         )
     rec.send_blueprint(rrb.Blueprint(rrb.Tabs(*views)))
     rec.flush()
-
-
-# ------------------------------------------------------------------ Monte Carlo sweep
-
-#: One-sigma sensor errors of the nominal specification the sweep scales (report Sections 4, 6).
-SWEEP_SIGMA = {
-    "bias_deg_h": 1.0,
-    "scale_factor": 0.005,  # 0.5 %
-    "asymmetry": 0.0002,  # 0.02 % (SPEC 4: the matching needed)
-    "nonlinearity": 0.0001,  # 0.01 % (SPEC 4: realistic)
-    "bias_drift_deg_h_h": 0.1,
-}
-
-
-def draw_model(rng: np.random.Generator, scale: float) -> sensors.SensorModel:
-    axes = []
-    for _ in range(3):
-        axes.append(
-            sensors.SensorErrors(
-                bias_deg_h=float(rng.normal(0, SWEEP_SIGMA["bias_deg_h"] * scale)),
-                scale_factor=float(1.0 + rng.normal(0, SWEEP_SIGMA["scale_factor"] * scale)),
-                asymmetry=float(rng.normal(0, SWEEP_SIGMA["asymmetry"] * scale)),
-                nonlinearity=float(rng.normal(0, SWEEP_SIGMA["nonlinearity"] * scale)),
-                bias_drift_deg_h_h=float(rng.normal(0, SWEEP_SIGMA["bias_drift_deg_h_h"] * scale)),
-            )
-        )
-    return sensors.SensorModel(axes=(axes[0], axes[1], axes[2]))
-
-
-def sweep_batch(args: tuple[str, str | None, str, float, int, int, float | None]) -> dict[str, Any]:
-    """Runs ``count`` draws at one ``scale`` of the specification; the C core in-process (batch API)."""
-    path, variant, algorithm, scale, count, seed, duration_s = args
-    scn = scenario.load(path, variant)
-    scn = dataclasses.replace(scn, algorithm=algorithm or scn.algorithm)
-    if duration_s is not None:
-        scn = scenario.with_duration(scn, duration_s)
-    from bench.stimulus import truth
-
-    tr = truth.propagate(scn)
-    rng = np.random.default_rng(seed)
-    finals = []
-    for _ in range(count):
-        model = draw_model(rng, scale)
-        run = dataclasses.replace(scn, sensors=model)
-        counts = integrator.wrap16(integrator.counts_for(run, tr))
-        c = core.Core()
-        core.setup_for(c, run)
-        seq = np.arange(len(counts))
-        na = run.n_align + 1
-        c.run_counts(counts[:na], seq[:na])
-        c.command("NAVIGATE")
-        _, heading_bam, _ = c.run_counts(counts[na:], seq[na:])
-        unit_deg = float(heading_bam[-1]) * 360.0 / 2**32
-        finals.append(float(wrap_deg(np.array(unit_deg - math.degrees(tr.heading_rad[-1])))))
-    return {"scale": scale, "final_heading_error_deg": finals}
-
-
-def sweep(
-    out_dir: Path,
-    path: Path,
-    variant: str | None,
-    algorithm: str | None,
-    runs: int,
-    goal_deg_h: float,
-    confidence: float = 0.95,
-    scales: tuple[float, ...] = (0.1, 0.25, 0.5, 1.0, 2.0),
-    duration_s: float | None = None,
-    workers: int | None = None,
-) -> tuple[dict[str, Any], str]:
-    """Monte Carlo of the mission's final heading error over sensor errors drawn at several scales of the
-    nominal specification; the largest scale whose ``confidence`` quantile of |error| / mission time
-    meets ``goal_deg_h`` is the requirement found."""
-    n_workers = workers or os.cpu_count() or 1
-    per = max(1, math.ceil(runs / n_workers))
-    jobs = [
-        (str(path), variant, algorithm, s, per, 1000 * i + j, duration_s)
-        for i, s in enumerate(scales)
-        for j in range(n_workers)
-    ]
-    batches = parallel(sweep_batch, jobs, n_workers, "sweep")
-    scn = scenario.load(path, variant)
-    if duration_s is not None:
-        scn = scenario.with_duration(scn, duration_s)
-    algorithm = algorithm or scn.algorithm
-    hours = (scn.n_samples * scn.sample_period_s) / 3600.0
-    levels = []
-    for s in scales:
-        finals = np.concatenate([b["final_heading_error_deg"] for b in batches if b["scale"] == s])[:runs]
-        q = float(np.quantile(np.abs(finals), confidence))
-        levels.append(
-            {
-                "scale": s,
-                "runs": len(finals),
-                "mean_deg": float(finals.mean()),
-                "std_deg": float(finals.std()),
-                f"p{round(confidence * 100)}_abs_deg": q,
-                "p_abs_drift_deg_h": q / hours,
-                "meets_goal": q / hours <= goal_deg_h,
-            }
-        )
-    met = [lv["scale"] for lv in levels if lv["meets_goal"]]
-    result = {
-        "scenario": scn.name + (f":{variant}" if variant else ""),
-        "algorithm": algorithm,
-        "mission_h": hours,
-        "goal_deg_h": goal_deg_h,
-        "confidence": confidence,
-        "nominal_sigma": SWEEP_SIGMA,
-        "levels": levels,
-        "requirement_scale": max(met) if met else None,
-        "requirement_sigma": {k: v * max(met) for k, v in SWEEP_SIGMA.items()} if met else None,
-    }
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "sweep.json").write_text(json.dumps(result, indent=2) + "\n")
-    lines = [
-        f"# Monte Carlo sweep: {result['scenario']}, {algorithm}, {hours:.2f} h, goal {goal_deg_h} deg/h "
-        f"at {confidence:.0%}",
-        "",
-        "| scale of the nominal sigmas | runs | mean, deg | std, deg | "
-        f"p{round(confidence * 100)} abs, deg | drift, deg/h | meets |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
-    ]
-    for lv in levels:
-        lines.append(
-            f"| {lv['scale']:g} | {lv['runs']} | {lv['mean_deg']:+.3f} | {lv['std_deg']:.3f} | "
-            f"{lv[f'p{round(confidence * 100)}_abs_deg']:.3f} | {lv['p_abs_drift_deg_h']:.3f} | "
-            f"{'yes' if lv['meets_goal'] else 'no'} |"
-        )
-    lines += [
-        "",
-        "Nominal one-sigma errors per axis: " + ", ".join(f"{k} {v:g}" for k, v in SWEEP_SIGMA.items()),
-        f"Requirement found: {result['requirement_sigma'] or 'none of the scales meets the goal'}",
-    ]
-    text = "\n".join(lines) + "\n"
-    (out_dir / "sweep.md").write_text(text)
-    return result, text

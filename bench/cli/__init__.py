@@ -4,7 +4,7 @@
     bench operate SCENARIO [--interface socketcan --channel can0 | --bus-config FILE] ...
     bench replay STEM.log                                                              (cli/replay.py)
     bench review FILE.rrd [--web]                                                      (cli/review.py)
-    bench perf [coning|loop|truth|all] [--json FILE]                                   (cli/perf.py)
+    bench perf [coning|loop|truth|all|vcan|sweep] [--json FILE]                        (cli/perf.py)
     bench study section3|section4|sweep ...                                            (cli/study.py)
     bench vectors [DIR]                                                                (cli/vectors.py)
 

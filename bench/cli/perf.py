@@ -1,5 +1,6 @@
 """``bench perf [coning|loop|truth|all] [--json FILE]``: the benchmarks (``make bench``);
-``bench perf vcan [--channel vcan0] [--unit build/hc_unit]``: the speed over a SocketCAN bus (in the VM)."""
+``bench perf vcan [--channel vcan0] [--unit build/hc_unit]``: the speed over a SocketCAN bus (in the VM);
+``bench perf sweep [--missions N] [--no-goals]``: the Monte Carlo sweep on Dask, 1 worker against 2."""
 
 from __future__ import annotations
 
@@ -13,6 +14,14 @@ from bench.paths import BUILD
 
 
 def perf(args: argparse.Namespace) -> int:
+    if args.what == "sweep":
+        from bench.apps import perf_sweep
+
+        r = perf_sweep.rows(args.missions, goals=not args.no_goals)
+        print(perf_sweep.table(r))
+        if args.json:
+            report.write_json(Path(args.json), r)
+        return 0
     if args.what == "vcan":
         from bench.apps import perf_vcan
 
@@ -30,10 +39,12 @@ def perf(args: argparse.Namespace) -> int:
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     f = sub.add_parser("perf", help="benchmarks")
-    f.add_argument("what", choices=("coning", "loop", "truth", "all", "vcan"), nargs="?", default="all")
+    f.add_argument("what", choices=("coning", "loop", "truth", "all", "vcan", "sweep"), nargs="?", default="all")
     f.add_argument("--json", default=None)
     f.add_argument("--channel", default="vcan0", help="vcan: the SocketCAN channel (default vcan0)")
     f.add_argument("--unit", default=str(BUILD / "hc_unit"), help="vcan: the unit binary (default build/hc_unit)")
     f.add_argument("--duration-s", type=checks.number(1.0, 3600.0), default=60.0, help="vcan: lockstep runs' length")
     f.add_argument("--realtime-s", type=checks.number(1.0, 3600.0), default=30.0, help="vcan: the real-time run")
+    f.add_argument("--missions", type=checks.whole(10), default=1500, help="sweep: missions of the scaling runs")
+    f.add_argument("--no-goals", action="store_true", help="sweep: the scaling only, not the 10,000 and 1,000 runs")
     f.set_defaults(func=perf)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import sys
 import time
 from pathlib import Path
 
@@ -17,6 +18,8 @@ from bench.paths import RUNS
 
 
 def study(args: argparse.Namespace) -> int:
+    if args.study == "sweep":
+        return sweep(args)
     out = Path(args.out) if args.out else RUNS / f"{args.study}-{time.strftime('%Y%m%d-%H%M%S')}"
     loop = functools.partial(socketcan_unit, args.bus) if args.bus else None
     t0 = time.perf_counter()
@@ -39,28 +42,48 @@ def study(args: argparse.Namespace) -> int:
     elif args.study == "section4":
         _, text = study_app.section4(out, loop, args.duration_s or 1800.0, args.workers)
         print(text)
-    else:
-        if not args.scenario:
-            raise BenchError("study sweep: give a scenario (e.g. scenarios/report_3_4_4.toml:a)")
-        path, _, variant = args.scenario.partition(".toml:")
-        path = path if path.endswith(".toml") else path + ".toml"
-        from bench.model import scenario
-
-        scenario.load(path, variant or None)  # a bad file or variant is refused before any work
-        _, text = study_app.sweep(
-            out,
-            Path(path),
-            variant or None,
-            args.algorithm,
-            args.runs,
-            args.goal_deg_h,
-            args.confidence,
-            duration_s=args.duration_s,
-            workers=args.workers,
-        )
-        print(text)
     print(f"written to {out}")
     return code
+
+
+def sweep(args: argparse.Namespace) -> int:
+    """Every argument checked and the scheduler reached before a mission is flown."""
+    from bench.apps import sweep as sweep_app
+
+    if not args.scenario:
+        raise BenchError("study sweep: give a scenario (e.g. scenarios/report_3_4_4.toml)")
+    sw = sweep_app.make(
+        args.scenario,
+        args.grid or [],
+        args.runs,
+        args.seed,
+        args.goal_deg_h,
+        args.confidence,
+        duration_s=args.duration_s,
+        algorithm=args.algorithm,
+        batch=args.batch,
+    )
+    out = Path(args.out) if args.out else sw.default_out(RUNS)
+    sweep_app.prepare_out(sw, out, write=False)  # a folder of another sweep is refused now
+    client = sweep_app.connect(args.scheduler, args.workers, args.dashboard)
+    try:
+        outcome = sweep_app.run(sw, out, client, progress=not args.quiet)
+    except KeyboardInterrupt:
+        print(f"sweep: the finished tasks' missions are kept in {out}/parts: the same command resumes", file=sys.stderr)
+        raise
+    finally:
+        _close(client)
+    t = sweep_app.write_table(sw, out)
+    print(sweep_app.report(sw, out, t, outcome))
+    print(f"written to {out} (missions.parquet, sweep.md, sweep.json, PNGs)")
+    return 0
+
+
+def _close(client: object) -> None:
+    cluster = getattr(client, "cluster", None)
+    client.close()  # type: ignore[attr-defined]
+    if cluster is not None:
+        cluster.close()
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -81,7 +104,25 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     st.add_argument("--duration-s", type=checks.POSITIVE, default=None, help="shorten the mission (tests, quick looks)")
     st.add_argument("--workers", type=checks.whole(1, 256), default=None, help="processes (default: the cores)")
     st.add_argument("--algorithm", default=None, choices=ALGORITHM.names(), help="sweep: the unit's algorithm")
-    st.add_argument("--runs", type=checks.whole(1), default=200, help="sweep: runs per scale of the specification")
+    st.add_argument("--runs", type=checks.whole(1), default=200, help="sweep: missions per grid point")
+    st.add_argument(
+        "--grid",
+        action="append",
+        default=None,
+        metavar="KEY=V1,V2,...",
+        help="sweep: a grid axis (repeat for more); keys: one-sigmas "
+        "bias_deg_h, scale_factor, asymmetry, nonlinearity, bias_drift_deg_h_h, their multiplier scale, "
+        "and algorithm, arithmetic (default: scale=0.1,0.25,0.5,1,2)",
+    )
+    st.add_argument("--seed", type=checks.whole(0), default=0, help="sweep: the seed missions' seeds derive from")
+    st.add_argument(
+        "--scheduler", default=None, metavar="ADDRESS", help="sweep: a running Dask scheduler (tcp://HOST:8786)"
+    )
+    st.add_argument(
+        "--dashboard", default=":8787", help="sweep: the local cluster's dashboard address (none: no dashboard)"
+    )
+    st.add_argument("--batch", type=checks.whole(1), default=None, help="sweep: missions per task")
+    st.add_argument("--quiet", action="store_true", help="sweep: no progress bar")
     st.add_argument("--goal-deg-h", type=checks.POSITIVE, default=0.8, help="sweep: drift goal (SPEC 1: 0.8 deg/h)")
     st.add_argument("--confidence", type=checks.number(0.0, 1.0, lo_open=True, hi_open=True), default=0.95)
     st.set_defaults(func=study)

@@ -131,16 +131,18 @@ def _pcts(values: Any, qs: tuple[float, ...]) -> list[float]:
     return [float(v) for v in np.percentile(values, qs, overwrite_input=True)] if len(values) else [math.nan] * len(qs)
 
 
-def _slope(x: Any, y: Any, mask: Any, chunk: int = 1 << 16) -> float:
-    """Least-squares slope of y on x over ``mask`` (np.polyfit's degree 1), a chunk at a time."""
+def slope(x: Any, y: Any, mask: Any, chunk: int = 1 << 16) -> float:
+    """Least-squares slope of y on x over ``mask`` (np.polyfit's degree 1), a chunk at a time. Sums are
+    numpy's pairwise ones, not BLAS's (whose threads would make the last bits depend on the process): a
+    sweep's mission (bench.apps.sweep) calls this on the same arrays and gets the same bits."""
     n = int(np.count_nonzero(mask))
     x_mean = sum(float(x[i : i + chunk][mask[i : i + chunk]].sum()) for i in range(0, len(x), chunk)) / n
     sxy = sxx = 0.0
     for i in range(0, len(x), chunk):
         m = mask[i : i + chunk]
         dx = x[i : i + chunk][m] - x_mean
-        sxy += float(np.dot(dx, y[i : i + chunk][m]))
-        sxx += float(np.dot(dx, dx))
+        sxy += float((dx * y[i : i + chunk][m]).sum())
+        sxx += float((dx * dx).sum())
     return sxy / sxx
 
 
@@ -177,7 +179,7 @@ def summarize(
     last = int(np.flatnonzero(replied)[-1]) if replied.any() else -1
     drift = math.nan
     if nav.sum() >= 2:  # least-squares slope, deg/h (np.polyfit's, without its n x 2 matrix)
-        drift = _slope(e["t_s"] / 3600.0, he, nav)
+        drift = slope(e["t_s"] / 3600.0, he, nav)
     u = monitor.unit
     dev = np.abs(np.asarray(facts.send_interval_s) - facts.sample_period_s) * 1e3
     s = RunSummary(

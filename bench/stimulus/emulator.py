@@ -62,7 +62,7 @@ def stimulus(scn: Scenario, *, increments: bool = True) -> Stimulus:
     """The scenario's stimulus. ``increments=False``: without the truth's increments (a run over a bus
     needs the readings and the attitude only; a 3-hour run's increments are 26 MB)."""
     tr = truth.propagate(scn)
-    readings = integrator.wrap16(integrator.counts_for(scn, tr))
+    readings = integrator.readings_for(scn, tr)
     if not increments:
         tr = dataclasses.replace(tr, increment_rad=np.empty((0, 3)))
     heap.trim()  # the chunks' temporaries

@@ -211,14 +211,31 @@ class Core:
         return str(library().hc_counter_name(counter_id).decode())
 
     def run_counts(
-        self, counts: npt.NDArray[np.integer], seq: npt.NDArray[np.integer], with_matrices: bool = False
+        self,
+        counts: npt.NDArray[np.integer],
+        seq: npt.NDArray[np.integer],
+        with_matrices: bool = False,
+        *,
+        heading_out: npt.NDArray[np.uint32] | None = None,
+        mats_out: npt.NDArray[np.float64] | None = None,
     ) -> tuple[int, npt.NDArray[np.uint32], npt.NDArray[np.float64] | None]:
-        """Feed n samples (counts (n, 3) wrapped to 16 bits, seq (n,)); returns (accepted, heading_bam, mats)."""
-        c = np.ascontiguousarray(np.mod(np.asarray(counts, dtype=np.int64), 1 << 16), dtype=np.uint16)
-        s = np.ascontiguousarray(np.mod(np.asarray(seq, dtype=np.int64), 256), dtype=np.uint8)
+        """Feed n samples (counts (n, 3) wrapped to 16 bits, seq (n,)); returns (accepted, heading_bam, mats).
+        Counts already uint16 and seq uint8 (contiguous) go as they are; ``heading_out`` (n,) and
+        ``mats_out`` (n, 3, 3) are buffers to fill instead of new arrays (a sweep's missions reuse them)."""
+        c = counts if counts.dtype == np.uint16 and counts.flags.c_contiguous else None
+        if c is None:
+            c = np.ascontiguousarray(np.mod(np.asarray(counts, dtype=np.int64), 1 << 16), dtype=np.uint16)
+        s = seq if seq.dtype == np.uint8 and seq.flags.c_contiguous else None
+        if s is None:
+            s = np.ascontiguousarray(np.mod(np.asarray(seq, dtype=np.int64), 256), dtype=np.uint8)
         n = c.shape[0]
-        heading = np.empty(n, dtype=np.uint32)
-        mats = np.empty((n, 3, 3), dtype=np.float64) if with_matrices else None
+        if c.shape != (n, 3) or s.shape != (n,):
+            raise ValueError(f"run_counts: counts {c.shape} and seq {s.shape} do not make n samples")
+        heading = np.empty(n, dtype=np.uint32) if heading_out is None else heading_out
+        mats = mats_out if mats_out is not None else np.empty((n, 3, 3)) if with_matrices else None
+        for name, a, shape, dtype in (("heading_out", heading, (n,), np.uint32), ("mats_out", mats, (n, 3, 3), None)):
+            if a is not None and (a.shape != shape or not a.flags.c_contiguous or a.dtype != (dtype or np.float64)):
+                raise ValueError(f"run_counts: {name} must be contiguous {shape}, got {a.shape} {a.dtype}")
         accepted = self._lib.hc_run_counts(
             self._state,
             n,
