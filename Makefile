@@ -4,7 +4,8 @@
 #                  unit over vcan0, summary and Rerun recording under runs/
 #   make test      C tests (plain and ASan+UBSan), Python tests and lint,
 #                  and the HIL tests on vcan0 (host, or the VM where the kernel has no CAN)
-#   make bench     benchmarks (in-process, the sweep on Dask, and over vcan0 against the raw C<->C limit)
+#   make pil       processor in the loop: the default scenario through the Cortex-M3 firmware in QEMU (slcan)
+#   make bench     benchmarks (in-process, the sweep on Dask, the update on Cortex-M, and over vcan0)
 #   make vcan      bring up vcan0 on a host whose kernel has CAN (root or sudo)
 #   make clean
 
@@ -31,7 +32,7 @@ CORE_HDR := $(FW)/include/hc_core.h $(wildcard $(FW)/src/*.h) $(FW)/src/hc_att_r
 # clang's UBSan, with what gcc's lacks (float-cast-overflow): the tests and the fuzzer run under it
 CLANG_UB := -fsanitize=undefined,float-cast-overflow,integer-divide-by-zero -fno-sanitize-recover=all
 
-.PHONY: all gen run test test-c test-py test-web test-vcan lint bench deps vcan vectors clean fuzz fuzz-short
+.PHONY: all gen run test test-c test-py test-web test-vcan test-target test-pil pil lint bench deps vcan vectors clean fuzz fuzz-short
 
 all: $(BUILD)/hc_unit $(BUILD)/libhc_core.so $(BUILD)/libhcx.so $(BUILD)/hcx_raw $(BUILD)/libhcs.so
 
@@ -44,7 +45,8 @@ $(VENV)/.stamp: pyproject.toml
 
 # Debian packages (installed when root): clang-format for the C format check, can-utils (the vcan tests
 # replay the bench's traces with canplayer and convert them with log2asc), chromium (the review's web
-# viewer is tested in it), and
+# viewer is tested in it), the Cortex-M toolchain with newlib and QEMU's ARM boards (processor in the
+# loop), and
 # where the kernel has no CAN, what the VM that runs the vcan parts needs.
 deps:
 	@need=""; command -v clang-format >/dev/null || need="$$need clang-format"; \
@@ -52,6 +54,9 @@ deps:
 	ls /usr/lib/llvm-*/lib/clang/*/lib/linux/libclang_rt.fuzzer-x86_64.a >/dev/null 2>&1 || need="$$need libclang-rt-14-dev"; \
 	command -v canplayer >/dev/null || need="$$need can-utils"; \
 	command -v chromium >/dev/null || need="$$need chromium"; \
+	command -v arm-none-eabi-gcc >/dev/null || need="$$need gcc-arm-none-eabi"; \
+	[ -e /usr/lib/arm-none-eabi/newlib/libc.a ] || [ -e /usr/lib/arm-none-eabi/lib/libc.a ] || need="$$need libnewlib-arm-none-eabi"; \
+	command -v qemu-system-arm >/dev/null || need="$$need qemu-system-arm"; \
 	if [ -e /sys/class/net/vcan0 ] || ip link add dev vcan0 type vcan 2>/dev/null; then \
 	  ip link set up vcan0 2>/dev/null || true; \
 	else \
@@ -136,13 +141,63 @@ fuzz: $(BUILD)/fuzz_hc_frame $(BUILD)/fuzz_corpus/.stamp
 fuzz-short: $(BUILD)/fuzz_hc_frame $(BUILD)/fuzz_corpus/.stamp
 	$(BUILD)/fuzz_hc_frame -runs=100000 -max_len=512 -timeout=5 -print_final_stats=1 $(BUILD)/fuzz_corpus
 
+# ---------------------------------------------------------------- the target (processor in the loop)
+# The same core as bare-metal Cortex-M firmware (firmware_stub/target: startup, board, SLCAN shell) for the
+# MPS2 boards QEMU emulates: M3 (mps2-an385; the PIL unit), M0+ (Thumb-1, no FPU, no divider; run on the
+# M3 board, whose instruction set contains it) and M4F (mps2-an386). The test harness, semihosted (newlib's
+# rdimon: argv and the vector files through the host), replays tests/vectors on each.
+ARM_CC := arm-none-eabi-gcc
+TGT := $(FW)/target
+TGT_SRC := $(TGT)/startup.c $(TGT)/board.c $(TGT)/slcan.c $(TGT)/main.c
+TGT_HDR := $(TGT)/board.h $(TGT)/slcan.h $(TGT)/mps2.ld
+CPU_m3 := -mcpu=cortex-m3 -mthumb
+CPU_m0plus := -mcpu=cortex-m0plus -mthumb
+CPU_m4f := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard
+TGT_CFLAGS = $(WARN) -O2 -g -ffunction-sections -fdata-sections $(INC) -I$(TGT)
+TGT_LDFLAGS := -T $(TGT)/mps2.ld -Wl,--gc-sections
+QEMU_ARM := qemu-system-arm
+
+$(BUILD)/fw_%.elf: $(TGT_SRC) $(TGT_HDR) $(CORE_SRC) $(CORE_HDR) $(GEN)/hc_can.c | deps
+	$(ARM_CC) $(CPU_$*) $(TGT_CFLAGS) $(TGT_LDFLAGS) -nostartfiles --specs=nano.specs --specs=nosys.specs \
+	  -Wl,-Map,$(BUILD)/fw_$*.map -o $@ $(TGT_SRC) $(CORE_SRC) $(GEN)/hc_can.c -lm
+
+# the update alone, for bench perf pil (an instruction-counting emulator calls its functions)
+$(BUILD)/perf_%.elf: $(TGT)/perf.c $(TGT)/startup.c $(TGT_HDR) $(CORE_SRC) $(CORE_HDR) $(GEN)/hc_can.c | deps
+	$(ARM_CC) $(CPU_$*) $(TGT_CFLAGS) $(TGT_LDFLAGS) -nostartfiles --specs=nano.specs --specs=nosys.specs \
+	  -Wl,-u,perf_setup,-u,perf_update,-u,perf_frame -o $@ $(TGT)/startup.c $(TGT)/perf.c $(CORE_SRC) $(GEN)/hc_can.c -lm
+
+$(BUILD)/test_hc_core_%.elf: $(TEST_SRC) $(TGT)/startup.c $(TGT_HDR) $(CORE_SRC) $(CORE_HDR) $(GEN)/hc_can.c | deps
+	$(ARM_CC) $(CPU_$*) $(TGT_CFLAGS) -DHC_TARGET_SEMIHOSTED $(TGT_LDFLAGS) --specs=rdimon.specs \
+	  -o $@ $(TGT)/startup.c $(TEST_SRC) $(CORE_SRC) $(GEN)/hc_can.c -lm
+
+BOARD_m3 := mps2-an385
+BOARD_m0plus := mps2-an385
+BOARD_m4f := mps2-an386
+TARGETS := m0plus m3 m4f
+test-target: $(foreach t,$(TARGETS),$(BUILD)/test_hc_core_$(t).elf)
+	printf '%s\n' $(foreach t,$(TARGETS),"$(t) $(BOARD_$(t))") | xargs -P 2 -L 1 sh -c \
+	  'timeout 900 $(QEMU_ARM) -M $$1 -nographic -monitor none -serial none \
+	     -semihosting-config enable=on,target=native,arg=test_hc_core,arg=tests/vectors \
+	     -kernel $(BUILD)/test_hc_core_$$0.elf > $(BUILD)/test_target_$$0.txt 2>&1; rc=$$?; \
+	   echo "target $$0 on $$1: $$(tail -1 $(BUILD)/test_target_$$0.txt)"; exit $$rc' \
+	  || { tail -20 $(BUILD)/test_target_*.txt; exit 1; }
+
+# the default scenario's Section 4 motion for 60 s through the M3 firmware in QEMU, over python-can's slcan
+PIL_FW := $(foreach t,$(TARGETS),$(BUILD)/fw_$(t).elf)
+PIL_PERF := $(foreach t,$(TARGETS),$(BUILD)/perf_$(t).elf)
+pil: deps $(VENV)/.stamp $(PIL_FW) $(BUILD)/libhcs.so
+	$(VENV)/bin/bench run $(SCENARIO) --duration-s 60 --pil $(BUILD)/fw_m3.elf --trace --no-rrd
+
+test-pil: deps $(VENV)/.stamp pil $(PIL_PERF) $(BUILD)/libhc_core.so
+	$(VPY) -m pytest -q -p no:cacheprovider tests/test_pil.py
+
 # ---------------------------------------------------------------- run
 run: deps $(VENV)/.stamp $(BUILD)/hc_unit $(BUILD)/libhcx.so $(BUILD)/libhcs.so
 	$(VPY) -m compileall -q bench
 	scripts/with_vcan.sh $(CURDIR)/$(VENV)/bin/bench run $(SCENARIO) --channel vcan0 --unit $(BUILD)/hc_unit
 
 # ---------------------------------------------------------------- tests
-test: test-c fuzz-short test-py lint test-web test-vcan
+test: test-c fuzz-short test-py lint test-web test-target test-pil test-vcan
 
 test-c: $(BUILD)/test_hc_core $(BUILD)/test_hc_core_san $(BUILD)/test_hc_core_clang_ub
 	$(BUILD)/test_hc_core tests/vectors
@@ -173,9 +228,11 @@ vectors: $(VENV)/.stamp
 # in-process benchmarks, the Monte Carlo sweep on Dask (1 worker against 2, and the two goal sweeps: about
 # 4 minutes; runs/perf-sweep.json), then the speed over vcan0 against the raw C<->C limit (bench perf vcan,
 # in the VM where the kernel has no CAN; its figures also in runs/perf-vcan.json)
-bench: deps $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/hc_unit $(BUILD)/libhcx.so $(BUILD)/hcx_raw $(BUILD)/libhcs.so
+bench: deps $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/hc_unit $(BUILD)/libhcx.so $(BUILD)/hcx_raw $(BUILD)/libhcs.so \
+       $(PIL_FW) $(PIL_PERF)
 	$(VENV)/bin/bench perf all
 	$(VENV)/bin/bench perf sweep --json $(CURDIR)/runs/perf-sweep.json
+	$(VENV)/bin/bench perf pil --json $(CURDIR)/runs/perf-pil.json
 	$(VPY) -m compileall -q bench
 	scripts/with_vcan.sh $(CURDIR)/$(VENV)/bin/bench perf vcan --json $(CURDIR)/runs/perf-vcan.json
 

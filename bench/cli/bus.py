@@ -14,6 +14,7 @@ import argparse
 import configparser
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 import can
@@ -85,6 +86,17 @@ def python_can(config: dict[str, Any], unit_exe: str | None = None) -> Iterator[
                 yield bus, WallClock(), proc.restart, proc.alive
         finally:
             bus.shutdown()
+
+
+@contextmanager
+def pil(elf: Path) -> Iterator[Loop]:
+    """The firmware on QEMU (bench.unit.pil), reached through python-can's ``slcan`` interface."""
+    from bench.unit.pil import pil_unit
+
+    with pil_unit(elf) as unit:
+        config = {"interface": "slcan", "channel": unit.url, "sleep_after_open": 0.0}
+        with python_can(config) as (bus, clock, _restart, _alive):
+            yield bus, clock, None, unit.alive
 
 
 def socketcan_unit(channel: str) -> Any:

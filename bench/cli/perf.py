@@ -1,6 +1,7 @@
 """``bench perf [coning|loop|truth|all] [--json FILE]``: the benchmarks (``make bench``);
 ``bench perf vcan [--channel vcan0] [--unit build/hc_unit]``: the speed over a SocketCAN bus (in the VM);
-``bench perf sweep [--missions N] [--no-goals]``: the Monte Carlo sweep on Dask, 1 worker against 2."""
+``bench perf sweep [--missions N] [--no-goals]``: the Monte Carlo sweep on Dask, 1 worker against 2;
+``bench perf pil``: instructions and cycles of one update on Cortex-M0+, M3 and M4F (build/perf_*.elf)."""
 
 from __future__ import annotations
 
@@ -14,6 +15,14 @@ from bench.paths import BUILD
 
 
 def perf(args: argparse.Namespace) -> int:
+    if args.what == "pil":
+        from bench.apps import perf_pil
+
+        rs = perf_pil.rows()
+        print(perf_pil.table(rs))
+        if args.json:
+            report.write_json(Path(args.json), rs)
+        return 0
     if args.what == "sweep":
         from bench.apps import perf_sweep
 
@@ -39,7 +48,7 @@ def perf(args: argparse.Namespace) -> int:
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     f = sub.add_parser("perf", help="benchmarks")
-    f.add_argument("what", choices=("coning", "loop", "truth", "all", "vcan", "sweep"), nargs="?", default="all")
+    f.add_argument("what", choices=("coning", "loop", "truth", "all", "vcan", "sweep", "pil"), nargs="?", default="all")
     f.add_argument("--json", default=None)
     f.add_argument("--channel", default="vcan0", help="vcan: the SocketCAN channel (default vcan0)")
     f.add_argument("--unit", default=str(BUILD / "hc_unit"), help="vcan: the unit binary (default build/hc_unit)")

@@ -30,6 +30,10 @@ def run(args: argparse.Namespace) -> int:
     # 1. every option, before anything is read, computed or sent
     if args.in_process and (buses.given(args) or args.bus_config or args.unit):
         raise BenchError("--in-process: no bus and no unit process; drop the bus options and --unit")
+    if args.pil and (args.in_process or buses.given(args) or args.bus_config or args.unit):
+        raise BenchError("--pil: the bus is QEMU's serial link (slcan); drop --in-process, the bus options and --unit")
+    if args.pil and not Path(args.pil).is_file():
+        raise BenchError(f"--pil {args.pil}: no such firmware image (run make {args.pil})")
     if args.rrd and args.no_rrd:
         raise BenchError(
             "--rrd names a recording and --no-rrd asks for none: give one of them (--stem names the files)"
@@ -51,6 +55,8 @@ def run(args: argparse.Namespace) -> int:
     loop: AbstractContextManager[buses.Loop]
     if args.in_process:
         interface, channel, loop = "in-process", "in-process", buses.in_process()
+    elif args.pil:
+        interface, channel, loop = "slcan", f"QEMU {Path(args.pil).name}", buses.pil(Path(args.pil))
     else:
         config = buses.resolve(args, "can0" if operate else "vcan0")
         interface, channel = str(config.get("interface")), str(config.get("channel"))
@@ -134,6 +140,15 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
             help="start this unit binary on the channel for the run",
         )
         r.add_argument("--in-process", action="store_true", help="no bus: the same frames to the C core in-process")
+        r.add_argument(
+            "--pil",
+            nargs="?",
+            const="build/fw_m3.elf",
+            default=None,
+            metavar="ELF",
+            help="processor in the loop: start QEMU with this firmware (default build/fw_m3.elf, Cortex-M3) "
+            "and talk to it with python-can's slcan interface",
+        )
         r.add_argument("--pacing", choices=("lockstep", "realtime"), default="realtime" if operate else "lockstep")
         r.add_argument("--reply-timeout-s", type=checks.POSITIVE, default=1.0)
         r.add_argument(

@@ -99,7 +99,8 @@ typedef enum {
     HC_CNT_GAPS_BOUNDED = 14,         /* gaps longer than HC_MAX_UPDATES_PER_SAMPLE updates, spread over fewer */
     HC_CNT_RX_OVERFLOW = 15,          /* frames the shell's receive queue dropped (SO_RXQ_OVFL), told by the shell */
     HC_CNT_REJECTED_REMOTE = 16,      /* remote (RTR) and error frames, told by the shell */
-    HC_CNT_COUNT = 17
+    HC_CNT_LINK_ERRORS = 17,          /* malformed lines on a serial link (SLCAN), told by the shell */
+    HC_CNT_COUNT = 18
 } hc_counter_id_t;
 
 typedef struct {
@@ -160,6 +161,8 @@ const char *hc_counter_name(uint8_t id);
  * error frame it did not hand in. Counted (RX_OVERFLOW, REJECTED_REMOTE) like every other loss. */
 void hc_note_rx_dropped(hc_state_t *s, uint32_t n);
 void hc_note_remote_frame(hc_state_t *s);
+/* A shell on a serial link (firmware_stub/target: SLCAN) that dropped a malformed line: LINK_ERRORS. */
+void hc_note_link_error(hc_state_t *s);
 
 /* Batch: n samples; counts is n x 3, seq n. heading_bam (n) and mat_nb
  * (n x 9, row-major) receive the state after each sample (either may be NULL;

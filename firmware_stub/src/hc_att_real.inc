@@ -1,7 +1,7 @@
 /*
  * hc_att_real.inc: the attitude update in a floating-point type, included by
  * hc_attitude.c once per type with T (the type), ST (the state member of
- * hc_att_t) and FN(name) (a suffixed name) defined. See hc_attitude.h.
+ * hc_att_t), FN(name) (a suffixed name) and FSIN, FSQRT (the type's functions) defined. See hc_attitude.h.
  */
 
 static void FN(cross)(T out[3], const T a[3], const T b[3])
@@ -42,9 +42,9 @@ static void FN(phi_minus_i)(T p[9], const T phi[3], uint8_t algorithm)
             s = (T)1 - b2 / (T)6 * ((T)1 - b2 / (T)20 * ((T)1 - b2 / (T)42));
             q = (T)0.5 - b2 / (T)24 * ((T)1 - b2 / (T)30 * ((T)1 - b2 / (T)56));
         } else {
-            const T b = sqrt(b2);
-            const T h = sin(b * (T)0.5);
-            s = sin(b) / b;
+            const T b = FSQRT(b2);
+            const T h = FSIN(b * (T)0.5);
+            s = FSIN(b) / b;
             q = (T)2 * h * h / b2;
         }
     }

@@ -5,27 +5,35 @@
 
 #include <math.h>
 #include <string.h>
-#include <tgmath.h> /* sin(x) follows the type of x in the templates */
 
 static const double k_earth_rate_rad_s = 7.292115e-5;
 
 /* ---------------------------------------------------------------- double and float */
 
+/* (the functions by name, not <tgmath.h>: newlib's, on the target, lacks the complex ones it names) */
 #define T        double
 #define ST       d
 #define FN(name) name##_d
+#define FSIN     sin
+#define FSQRT    sqrt
 #include "hc_att_real.inc"
 #undef T
 #undef ST
 #undef FN
+#undef FSIN
+#undef FSQRT
 
 #define T        float
 #define ST       f
 #define FN(name) name##_f
+#define FSIN     sinf
+#define FSQRT    sqrtf
 #include "hc_att_real.inc"
 #undef T
 #undef ST
 #undef FN
+#undef FSIN
+#undef FSQRT
 
 /* ---------------------------------------------------------------- fixed point
  *

@@ -417,7 +417,7 @@ static const char *const k_counter_names[] = {
     "SAMPLES_ACCEPTED", "REJECTED_CHECKSUM",    "REJECTED_LENGTH",    "REJECTED_STALE",  "SAMPLES_LOST",
     "GAP_EVENTS",       "UNKNOWN_ID",           "COMMANDS_REFUSED",   "CONFIGS_REFUSED", "ENTRIES_REJECTED",
     "TX_OVERFLOW",      "REJECTED_IMPLAUSIBLE", "REJECTED_DUPLICATE", "SATURATIONS",     "GAPS_BOUNDED",
-    "RX_OVERFLOW",      "REJECTED_REMOTE",
+    "RX_OVERFLOW",      "REJECTED_REMOTE",      "LINK_ERRORS",
 };
 _Static_assert(sizeof k_counter_names / sizeof k_counter_names[0] == HC_CNT_COUNT, "a name for every counter");
 
@@ -430,6 +430,11 @@ void hc_note_rx_dropped(hc_state_t *s, uint32_t n)
 void hc_note_remote_frame(hc_state_t *s)
 {
     hc_count(s, HC_CNT_REJECTED_REMOTE);
+}
+
+void hc_note_link_error(hc_state_t *s)
+{
+    hc_count(s, HC_CNT_LINK_ERRORS);
 }
 
 const char *hc_counter_name(uint8_t id)

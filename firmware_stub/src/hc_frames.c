@@ -307,7 +307,8 @@ _Static_assert(HC_CNT_SATURATIONS == HC_CAN_HC_COUNTERS_COUNTER_ID_SATURATIONS_C
 _Static_assert(HC_CNT_GAPS_BOUNDED == HC_CAN_HC_COUNTERS_COUNTER_ID_GAPS_BOUNDED_CHOICE, "COUNTER_ID");
 _Static_assert(HC_CNT_RX_OVERFLOW == HC_CAN_HC_COUNTERS_COUNTER_ID_RX_OVERFLOW_CHOICE, "COUNTER_ID");
 _Static_assert(HC_CNT_REJECTED_REMOTE == HC_CAN_HC_COUNTERS_COUNTER_ID_REJECTED_REMOTE_CHOICE, "COUNTER_ID");
-_Static_assert(HC_CNT_COUNT == HC_CNT_REJECTED_REMOTE + 1, "COUNTER_ID: a counter the DBC does not name");
+_Static_assert(HC_CNT_LINK_ERRORS == HC_CAN_HC_COUNTERS_COUNTER_ID_LINK_ERRORS_CHOICE, "COUNTER_ID");
+_Static_assert(HC_CNT_COUNT == HC_CNT_LINK_ERRORS + 1, "COUNTER_ID: a counter the DBC does not name");
 
 size_t hc_handle_frames(hc_state_t *s, size_t n, const hc_us_t *now_us, const uint32_t *id, const uint8_t *data,
                         hc_frame_t *tx, uint32_t *src, size_t tx_max, size_t *n_done)

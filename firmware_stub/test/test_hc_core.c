@@ -4,6 +4,7 @@
  *
  * usage: test_hc_core VECTOR_DIR
  */
+#include <inttypes.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -328,14 +329,14 @@ static double replay_frames(const char *path, const vector_t *v, long skip_every
         const double ratio = fabs((double)err) / (double)v->rows[k][6];
         worst = (ratio > worst) ? ratio : worst;
         if (ratio > 1.0) {
-            fprintf(stderr, "%s:%ld: heading_bam %u, want %lld (tol %lld)\n", path, k, a.heading, v->rows[k][5],
-                    v->rows[k][6]);
+            fprintf(stderr, "%s:%ld: heading_bam %" PRIu32 ", want %lld (tol %lld)\n", path, k, a.heading,
+                    v->rows[k][5], v->rows[k][6]);
             g_failures++;
             break;
         }
     }
     if (skip_every > 0) {
-        CHECK(s->counters[HC_CNT_SAMPLES_LOST] == (uint32_t)dropped, "%s: lost %u, dropped %ld", path,
+        CHECK(s->counters[HC_CNT_SAMPLES_LOST] == (uint32_t)dropped, "%s: lost %" PRIu32 ", dropped %ld", path,
               s->counters[HC_CNT_SAMPLES_LOST], dropped);
         CHECK(s->counters[HC_CNT_GAP_EVENTS] == (uint32_t)dropped, "%s: gap events", path);
     }
@@ -357,7 +358,7 @@ static void test_vector(const char *dir, const char *name)
     if (worst > g_worst) {
         g_worst = worst;
     }
-    CHECK(s.counters[HC_CNT_SAMPLES_ACCEPTED] == (uint32_t)v.n, "accepted %u of %ld", s.counters[0], v.n);
+    CHECK(s.counters[HC_CNT_SAMPLES_ACCEPTED] == (uint32_t)v.n, "accepted %" PRIu32 " of %ld", s.counters[0], v.n);
 
     const double worst_gaps = replay_frames(path, &v, 7, &s);
     if (worst_gaps > g_worst) {
@@ -456,7 +457,8 @@ static void test_rejections(void)
     hc_frame_t bad = counts_frame(row1);
     bad.data[0] ^= 0x01u; /* corrupt a count, keep the old CRC */
     CHECK(feed(&s, bad.id, bad.data, 8u) == 0u, "bad CRC not answered");
-    CHECK(s.counters[HC_CNT_REJECTED_CHECKSUM] == 1u, "checksum counter %u", s.counters[HC_CNT_REJECTED_CHECKSUM]);
+    CHECK(s.counters[HC_CNT_REJECTED_CHECKSUM] == 1u, "checksum counter %" PRIu32 "",
+          s.counters[HC_CNT_REJECTED_CHECKSUM]);
 
     CHECK(feed(&s, f.id, f.data, 7u) == 0u, "short frame not answered");
     CHECK(s.counters[HC_CNT_REJECTED_LENGTH] == 1u, "length counter");
@@ -475,9 +477,9 @@ static void test_rejections(void)
     const long long row_gap[7] = {0, 13, 23, 33, 9, 0, 0};
     hc_frame_t gap = counts_frame(row_gap);
     CHECK(feed(&s, gap.id, gap.data, 8u) == 2u, "frame after a gap answered");
-    CHECK(s.counters[HC_CNT_SAMPLES_LOST] == 3u && s.counters[HC_CNT_GAP_EVENTS] == 1u, "lost %u",
+    CHECK(s.counters[HC_CNT_SAMPLES_LOST] == 3u && s.counters[HC_CNT_GAP_EVENTS] == 1u, "lost %" PRIu32 "",
           s.counters[HC_CNT_SAMPLES_LOST]);
-    CHECK(s.counters[HC_CNT_SAMPLES_ACCEPTED] == 2u, "accepted %u", s.counters[HC_CNT_SAMPLES_ACCEPTED]);
+    CHECK(s.counters[HC_CNT_SAMPLES_ACCEPTED] == 2u, "accepted %" PRIu32 "", s.counters[HC_CNT_SAMPLES_ACCEPTED]);
 
     CHECK(feed(&s, f.id, NULL, 0u) == 0u, "empty frame not answered");
     CHECK(s.counters[HC_CNT_REJECTED_LENGTH] == 2u, "length counter 2");
@@ -551,7 +553,7 @@ static void test_periodic(void)
     CHECK(hc_poll(&s, 1000 + 100000, tx, 4u) == 0u, "not twice");
     CHECK(hc_poll(&s, 1000 + 1000000, tx, HC_TX_MAX) == 2u + HC_HEALTH_FRAMES + HC_CNT_COUNT, "all at 1 s");
     CHECK(hc_poll(&s, 1000 + 2000000, tx, 4u) == 4u, "truncated to the caller's array");
-    CHECK(s.counters[HC_CNT_TX_OVERFLOW] == 2u + HC_HEALTH_FRAMES + HC_CNT_COUNT - 4u, "overflow counted %u",
+    CHECK(s.counters[HC_CNT_TX_OVERFLOW] == 2u + HC_HEALTH_FRAMES + HC_CNT_COUNT - 4u, "overflow counted %" PRIu32 "",
           s.counters[HC_CNT_TX_OVERFLOW]);
 }
 
@@ -577,10 +579,10 @@ static void test_far_times_and_bounds(void)
     CHECK(hc_ingest_counts_at(&s, 0, c0, 0u), "baseline");
     /* an hour of silence at 10 ms: 360,000 samples, told from the clock, spread over at most 256 updates */
     CHECK(hc_ingest_counts_at(&s, 3600000000LL, c1, 1u), "after an hour");
-    CHECK(s.counters[HC_CNT_GAPS_BOUNDED] == 1u, "the long gap is counted as bounded (%u)",
+    CHECK(s.counters[HC_CNT_GAPS_BOUNDED] == 1u, "the long gap is counted as bounded (%" PRIu32 ")",
           s.counters[HC_CNT_GAPS_BOUNDED]);
     /* the gap that is 1 modulo 256 (the sequence distance) nearest 360,000: 1 + 256 x 1406 */
-    CHECK(s.counters[HC_CNT_SAMPLES_LOST] == 256u * 1406u, "lost samples told from the clock (%u)",
+    CHECK(s.counters[HC_CNT_SAMPLES_LOST] == 256u * 1406u, "lost samples told from the clock (%" PRIu32 ")",
           s.counters[HC_CNT_SAMPLES_LOST]);
     /* times at the ends of the range: clamped, no overflow (the sanitizer builds check) */
     const hc_us_t far[] = {INT64_MAX, INT64_MIN, -1, (hc_us_t)1 << 62, INT64_MAX - 1};
@@ -612,7 +614,7 @@ static void test_saturation_is_reported(void)
     navigate_fixed32(&s, 0);
     const uint16_t c0[3] = {0u, 0u, 0u}, c1[3] = {84u, 0u, 0u}; /* 5.04 deg in 10 ms: plausible, too big */
     CHECK(hc_ingest_counts_at(&s, 0, c0, 0u) && hc_ingest_counts_at(&s, 10000, c1, 1u), "samples taken");
-    CHECK(s.counters[HC_CNT_SATURATIONS] >= 1u, "saturation counted (%u)", s.counters[HC_CNT_SATURATIONS]);
+    CHECK(s.counters[HC_CNT_SATURATIONS] >= 1u, "saturation counted (%" PRIu32 ")", s.counters[HC_CNT_SATURATIONS]);
     const size_t n = hc_poll(&s, 10000, tx, HC_TX_MAX);
     CHECK(n >= 1u && tx[0].id == HC_CAN_HC_HEARTBEAT_FRAME_ID, "heartbeat");
     struct hc_can_hc_heartbeat_t hb;
