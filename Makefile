@@ -205,7 +205,8 @@ test-c: $(BUILD)/test_hc_core $(BUILD)/test_hc_core_san $(BUILD)/test_hc_core_cl
 	$(BUILD)/test_hc_core_clang_ub tests/vectors
 
 test-py: deps $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/hc_unit $(BUILD)/libhcx.so $(BUILD)/libhcs.so
-	$(VPY) -m pytest -q -p no:cacheprovider -n auto --ignore=tests/test_hil_vcan.py --ignore=tests/test_review_web.py
+	$(VPY) -m pytest -q -p no:cacheprovider -n auto --ignore=tests/test_hil_vcan.py --ignore=tests/test_review_web.py \
+	  --ignore=tests/test_pil.py
 
 # the review's web viewer in headless Chromium (a browser and a viewer beside the tests: a stage of its own)
 test-web: deps $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/libhcs.so

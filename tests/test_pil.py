@@ -9,6 +9,7 @@ from __future__ import annotations
 import socket
 import subprocess
 from collections.abc import Iterator
+from pathlib import Path
 
 import can
 import pytest
@@ -17,6 +18,7 @@ from bench.apps import perf_pil
 from bench.contract import dbc
 from bench.paths import BUILD
 from bench.unit.pil import FIRMWARE, PilUnit
+from conftest import execute, load_scenario
 
 COUNTERS = dbc.load().get_message_by_name("HC_COUNTERS")
 LINK_ERRORS = dbc.choice_value("HC_COUNTERS", "COUNTER_ID", "LINK_ERRORS")
@@ -158,3 +160,22 @@ def test_the_reports_unit_on_a_16_bit_class_part_fits_a_quarter_of_its_10_ms() -
     assert counts[0] == counts[1]
     share = counts[0].cycles / (16e6 * perf_pil.SAMPLE_S)
     assert 0.05 < share <= 0.25, share
+
+
+def test_the_firmware_computes_what_the_host_core_computes(tmp_path: Path) -> None:
+    """The Section 4 motion over the serial link to the M3 firmware and in-process to the host's core:
+    the same errors to the bit (soft-float double on the target is IEEE double)."""
+    from bench.apps import session
+    from bench.cli import bus as buses
+    from bench.unit.direct import DirectBus
+
+    scn = load_scenario("section4", 10.0)
+    with buses.pil(FIRMWARE) as (bus, clock, _restart, alive):
+        target = session.execute(scn, bus, session.Options(stem=tmp_path / "pil", rrd=False), clock=clock,
+                                 unit_alive=alive)  # fmt: skip
+    host = execute(scn, DirectBus(), session.Options(stem=None, channel="in-process", rrd=False))
+    assert target.verdict == host.verdict == "pass", target.failures
+    assert target.replies == target.frames_sent == scn.n_samples + 1
+    for name in ("final_heading_error_deg", "max_abs_heading_error_deg", "final_tilt_error_deg", "drift_deg_h"):
+        assert getattr(target, name) == getattr(host, name), name
+    assert (tmp_path / "pil.log").stat().st_size > 0  # the trace of the serial run
