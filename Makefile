@@ -131,15 +131,22 @@ $(BUILD)/fuzz_hc_frame: $(FW)/fuzz/fuzz_hc_frame.c $(CORE_SRC) $(CORE_HDR) $(GEN
 	clang $(WARN) -Wno-unused-command-line-argument $(FUZZ_FLAGS) $(INC) -o $@ $(FW)/fuzz/fuzz_hc_frame.c \
 	  $(CORE_SRC) $(GEN)/hc_can.c -lm
 
+# and on the firmware's SLCAN line protocol (the serial link's every byte)
+$(BUILD)/fuzz_slcan: $(FW)/fuzz/fuzz_slcan.c $(FW)/target/slcan.c $(FW)/target/slcan.h | deps
+	clang $(WARN) -Wno-unused-command-line-argument $(FUZZ_FLAGS) -I$(FW)/target -o $@ $(FW)/fuzz/fuzz_slcan.c \
+	  $(FW)/target/slcan.c
+
 $(BUILD)/fuzz_corpus/.stamp: tests/vectors/frames.csv $(VENV)/.stamp
 	$(VPY) -m bench.apps.vectors --fuzz-corpus $(BUILD)/fuzz_corpus
 	touch $@
 
-fuzz: $(BUILD)/fuzz_hc_frame $(BUILD)/fuzz_corpus/.stamp
+fuzz: $(BUILD)/fuzz_hc_frame $(BUILD)/fuzz_corpus/.stamp $(BUILD)/fuzz_slcan
 	$(BUILD)/fuzz_hc_frame -runs=$(FUZZ_RUNS) -max_len=512 -timeout=5 -print_final_stats=1 $(BUILD)/fuzz_corpus
+	$(BUILD)/fuzz_slcan -runs=$(FUZZ_RUNS) -max_len=256 -timeout=5 -print_final_stats=1 -dict=$(FW)/fuzz/slcan.dict
 
-fuzz-short: $(BUILD)/fuzz_hc_frame $(BUILD)/fuzz_corpus/.stamp
+fuzz-short: $(BUILD)/fuzz_hc_frame $(BUILD)/fuzz_corpus/.stamp $(BUILD)/fuzz_slcan
 	$(BUILD)/fuzz_hc_frame -runs=100000 -max_len=512 -timeout=5 -print_final_stats=1 $(BUILD)/fuzz_corpus
+	$(BUILD)/fuzz_slcan -runs=200000 -max_len=256 -timeout=5 -print_final_stats=1 -dict=$(FW)/fuzz/slcan.dict
 
 # ---------------------------------------------------------------- the target (processor in the loop)
 # The same core as bare-metal Cortex-M firmware (firmware_stub/target: startup, board, SLCAN shell) for the
