@@ -269,3 +269,32 @@ def test_a_killed_sweep_resumes_and_computes_only_what_is_missing(reference: pa.
     assert f"resuming: {2 * kept} of 48 done" in stderr
     assert f"Computed {48 - 2 * kept} missions" in stdout and f"{2 * kept} kept from before" in stdout
     assert pq.read_table(out / "missions.parquet").equals(reference)
+
+
+def test_bench_run_flies_a_row_of_missions_parquet(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """`bench run --mission FILE:ROW` (the command sweep.md gives): the run's summary is the row's."""
+    sw = sweep.make(str(SCENARIOS / "section4.toml"), ["scale=2"], 3, 9, 0.8, 0.95, duration_s=30.0)
+    out = tmp_path / "sweep"
+    sweep.prepare_out(sw, out)
+    for task in sw.tasks():
+        sweep.write_part(out, task, sweep.fly_batch(task))
+    t = sweep.write_table(sw, out)
+    row = 2
+    summary = tmp_path / "run.json"
+    code = cli.main(["run", str(SCENARIOS / "section4.toml"), "--duration-s", "30", "--in-process", "--no-rrd",
+                     "--stem", str(tmp_path / "run"), "--mission", f"{out / 'missions.parquet'}:{row}",
+                     "--json", str(summary)])  # fmt: skip
+    assert code in (0, 1)  # (scale 2 errors may fail the scenario's limits: the numbers are what count)
+    got = json.loads(summary.read_text())
+    want = t.slice(row, 1).to_pylist()[0]
+    for name in sweep.RESULTS[:-1]:
+        assert got[name] == want[name], name
+    for bad, message in (
+        (f"{out / 'missions.parquet'}:3", "the file has 3 missions"),
+        (f"{out / 'missions.parquet'}", "expected FILE.parquet:ROW"),
+        (f"{tmp_path / 'run.json'}:0", "not a readable Parquet file"),
+    ):
+        capsys.readouterr()
+        code = cli.main(["run", str(SCENARIOS / "section4.toml"), "--in-process", "--no-rrd", "--mission", bad])
+        err = capsys.readouterr().err
+        assert code == 1 and message in err and err.count("\n") == 1, err

@@ -188,6 +188,41 @@ def with_unit(base: Scenario, point: Point) -> Scenario:
     )
 
 
+def mission_from_row(base: Scenario, spec: str) -> Scenario:
+    """The scenario of one mission of a sweep, ``FILE.parquet:ROW`` (a row of ``missions.parquet`` or of a
+    part): the base (the scenario and duration the sweep flew) with the row's errors, seed and unit.
+    BenchError naming the file for a file that is not a sweep's or a row it does not have."""
+    import pyarrow.parquet as pq
+
+    path, sep, row_text = spec.rpartition(":")
+    if not sep or not row_text.isdigit():
+        raise BenchError(f"--mission {spec}: expected FILE.parquet:ROW (a row of a sweep's missions.parquet)")
+    try:
+        t = pq.read_table(path)
+    except (OSError, ValueError) as e:
+        raise BenchError(f"--mission {path}: not a readable Parquet file ({e})") from None
+    missing = [c for c in ("mission_seed", *DRAWN) if c not in t.column_names]
+    if missing:
+        raise BenchError(f"--mission {path}: not a sweep's missions (no column {missing[0]})")
+    row = int(row_text)
+    if row >= t.num_rows:
+        raise BenchError(f"--mission {spec}: the file has {t.num_rows} missions (rows 0 to {t.num_rows - 1})")
+    r = t.slice(row, 1).to_pylist()[0]
+    axes = tuple(
+        SensorErrors(
+            bias_deg_h=r[f"{a}_bias_deg_h"],
+            scale_factor=1.0 + r[f"{a}_scale_factor"],
+            asymmetry=r[f"{a}_asymmetry"],
+            nonlinearity=r[f"{a}_nonlinearity"],
+            bias_drift_deg_h_h=r[f"{a}_bias_drift_deg_h_h"],
+        )
+        for a in "xyz"
+    )
+    unit: Point = {k: str(r[k]) for k in CHOICE_KEYS if r.get(k) is not None}
+    model = SensorModel(axes=(axes[0], axes[1], axes[2]), seed=int(r["mission_seed"]) % 2**32)
+    return dataclasses.replace(with_unit(base, unit), sensors=model)
+
+
 @dataclass(frozen=True)
 class Motion:
     """What every mission of a scenario shares: its truth and the series derived from it."""
@@ -634,6 +669,7 @@ def levels(sweep: Sweep, t: Any) -> list[dict[str, Any]]:
         faults = col["max_abs_det_minus_one"][sel] > NUMERIC_FAULT_DET
         n = int(sel.sum())
         k = int(np.count_nonzero((final <= limit) & ~faults))
+        worst = int(np.flatnonzero(sel)[int(np.argmax(final))]) if n else -1
         lo, hi = wilson(k, n, sweep.confidence)
         q = round(sweep.confidence * 100)
         out.append(
@@ -654,6 +690,7 @@ def levels(sweep: Sweep, t: Any) -> list[dict[str, Any]]:
                 "std_final_heading_error_deg": float(col["final_heading_error_deg"][sel].std()),
                 "mean_abs_drift_deg_h": float(np.abs(col["drift_deg_h"][sel]).mean()),
                 "max_tilt_error_deg": float(col["max_tilt_error_deg"][sel].max()),
+                "worst_row": worst,  # its row in missions.parquet (bench run --mission)
             }
         )
     return out
@@ -692,8 +729,8 @@ def report(sweep: Sweep, out: Path, t: Any, outcome: Outcome | None = None) -> s
         + ".",
         "",
         "| " + " | ".join(keys) + f" | missions | numeric faults | meeting | share | interval | p{q} abs final, deg "
-        "| mean abs drift, deg/h | max tilt, deg | meets |",
-        "| " + " | ".join("---" for _ in keys) + " | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| mean abs drift, deg/h | max tilt, deg | meets | worst mission |",
+        "| " + " | ".join("---" for _ in keys) + " | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for x in lv:
         verdict = ("yes, shown" if x["demonstrated"] else "yes") if x["meets"] else "no"
@@ -703,7 +740,7 @@ def report(sweep: Sweep, out: Path, t: Any, outcome: Outcome | None = None) -> s
             + f" | {x['missions']} | {x['numeric_faults']} | {x['meeting']} | {x['share']:.3f}"
             f" | {x['share_low']:.3f}-{x['share_high']:.3f}"
             f" | {x[f'p{q}_abs_final_heading_error_deg']:.3f} | {x['mean_abs_drift_deg_h']:.3f}"
-            f" | {x['max_tilt_error_deg']:.3f} | {verdict} |"
+            f" | {x['max_tilt_error_deg']:.3f} | {verdict} | row {x['worst_row']} |"
         )
     lines.append("")
     if best:
@@ -718,6 +755,12 @@ def report(sweep: Sweep, out: Path, t: Any, outcome: Outcome | None = None) -> s
             )
     else:
         lines.append("**No budget of the grid meets the goal.**")
+    lines += [
+        "",
+        "To fly a mission over a bus (here the worst of the last budget's): `bench run "
+        f"{sweep.source} --duration-s {sweep.base.duration_s:g} "
+        f"--mission {out / 'missions.parquet'}:{lv[-1]['worst_row']}` (any row; `bench operate` takes it too).",
+    ]
     if outcome is not None:
         rate = outcome.computed / outcome.wall_s if outcome.wall_s > 0 else math.nan
         lines += [

@@ -47,6 +47,10 @@ def run(args: argparse.Namespace) -> int:
     scn = scenario_mod.load(text_path)
     if args.duration_s is not None:
         scn = scenario_mod.with_duration(scn, args.duration_s)
+    if args.mission:
+        from bench.apps import sweep
+
+        scn = sweep.mission_from_row(scn, args.mission)
     scn = scenario_mod.with_limits(scn, args.limit)
     plan = faults.parse_cli(args.fault, args.drop_rate) if (args.fault or args.drop_rate) else None
     if plan is not None:
@@ -159,6 +163,13 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
         )
         r.add_argument(
             "--duration-s", type=checks.POSITIVE, default=None, help="override the scenario's motion duration"
+        )
+        r.add_argument(
+            "--mission",
+            default=None,
+            metavar="FILE.parquet:ROW",
+            help="fly one mission of a sweep (bench study sweep): that row's sensor errors, seed and unit over "
+            "the scenario (give the sweep's scenario and --duration-s)",
         )
         r.add_argument(
             "--rrd",
