@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 from collections.abc import Iterator
@@ -22,6 +21,7 @@ from bench import cli
 from bench.apps import session, sweep
 from bench.paths import ROOT, SCENARIOS
 from bench.unit.direct import DirectBus
+from bench.unit.pil import free_port
 from conftest import execute
 
 PY = sys.executable
@@ -141,12 +141,6 @@ def test_another_sweeps_folder_is_refused(tmp_path: Path, capsys: pytest.Capture
 # ------------------------------------------------------------------ on real Dask clusters
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def _env() -> dict[str, str]:
     return {**os.environ, "PYTHONPATH": str(ROOT)}
 
@@ -197,7 +191,7 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> pa.Table:
 @pytest.fixture
 def cluster() -> Iterator[tuple[str, list[subprocess.Popen[bytes]]]]:
     """A real ``dask scheduler`` and two ``dask worker`` processes (no nanny: a killed worker stays dead)."""
-    port = _free_port()
+    port = free_port()
     address = f"tcp://127.0.0.1:{port}"
     dask = str(Path(PY).parent / "dask")
     devnull = subprocess.DEVNULL

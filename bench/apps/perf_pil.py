@@ -23,6 +23,7 @@ stack the measured calls reached beside them.
 
 from __future__ import annotations
 
+import functools
 import struct
 import subprocess
 from collections.abc import Callable
@@ -43,6 +44,7 @@ RET = 0x003FFF00  # a return address in mapped, never-executed memory
 STACK_TOP = 0x20400000
 
 
+@functools.cache
 def _load(elf: Path) -> tuple[list[tuple[int, bytes]], dict[str, int]]:
     """PT_LOAD segments (address, bytes) and symbols of an ELF32 little-endian image."""
     try:

@@ -164,19 +164,22 @@ def draw(point: Point, m_seed: int) -> dict[str, float]:
 def mission_scenario(base: Scenario, point: Point, m_seed: int) -> Scenario:
     """The scenario a mission flies: the base's motion and unit (the point's settings over them) with the
     drawn errors. A ``bench run`` of it gives the mission's row (tests/test_sweep.py)."""
-    e = draw(point, m_seed)
+    return dataclasses.replace(with_unit(base, point), sensors=sensor_model(draw(point, m_seed), m_seed))
+
+
+def sensor_model(errors: Mapping[str, float], m_seed: int) -> SensorModel:
+    """The sensors of a mission from its drawn errors (:data:`DRAWN`'s names: a draw, or a row)."""
     axes = tuple(
         SensorErrors(
-            bias_deg_h=e[f"{a}_bias_deg_h"],
-            scale_factor=1.0 + e[f"{a}_scale_factor"],
-            asymmetry=e[f"{a}_asymmetry"],
-            nonlinearity=e[f"{a}_nonlinearity"],
-            bias_drift_deg_h_h=e[f"{a}_bias_drift_deg_h_h"],
+            bias_deg_h=errors[f"{a}_bias_deg_h"],
+            scale_factor=1.0 + errors[f"{a}_scale_factor"],
+            asymmetry=errors[f"{a}_asymmetry"],
+            nonlinearity=errors[f"{a}_nonlinearity"],
+            bias_drift_deg_h_h=errors[f"{a}_bias_drift_deg_h_h"],
         )
         for a in "xyz"
     )
-    model = SensorModel(axes=(axes[0], axes[1], axes[2]), seed=m_seed % 2**32)
-    return dataclasses.replace(with_unit(base, point), sensors=model)
+    return SensorModel(axes=(axes[0], axes[1], axes[2]), seed=m_seed % 2**32)
 
 
 def with_unit(base: Scenario, point: Point) -> Scenario:
@@ -208,19 +211,8 @@ def mission_from_row(base: Scenario, spec: str) -> Scenario:
     if row >= t.num_rows:
         raise BenchError(f"--mission {spec}: the file has {t.num_rows} missions (rows 0 to {t.num_rows - 1})")
     r = t.slice(row, 1).to_pylist()[0]
-    axes = tuple(
-        SensorErrors(
-            bias_deg_h=r[f"{a}_bias_deg_h"],
-            scale_factor=1.0 + r[f"{a}_scale_factor"],
-            asymmetry=r[f"{a}_asymmetry"],
-            nonlinearity=r[f"{a}_nonlinearity"],
-            bias_drift_deg_h_h=r[f"{a}_bias_drift_deg_h_h"],
-        )
-        for a in "xyz"
-    )
     unit: Point = {k: str(r[k]) for k in CHOICE_KEYS if r.get(k) is not None}
-    model = SensorModel(axes=(axes[0], axes[1], axes[2]), seed=int(r["mission_seed"]) % 2**32)
-    return dataclasses.replace(with_unit(base, unit), sensors=model)
+    return dataclasses.replace(with_unit(base, unit), sensors=sensor_model(r, int(r["mission_seed"])))
 
 
 @dataclass(frozen=True)
@@ -562,7 +554,6 @@ class Outcome:
     computed: int  # missions computed by this call
     kept: int  # missions found already done
     wall_s: float
-    dashboard: str | None
 
 
 def run(
@@ -618,7 +609,7 @@ def run(
     finally:
         bar.close()
     wall = time.perf_counter() - t0
-    return Outcome(computed, kept, wall, link)
+    return Outcome(computed, kept, wall)
 
 
 def table(sweep: Sweep, out: Path) -> Any:

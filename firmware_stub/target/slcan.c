@@ -52,6 +52,16 @@ static slcan_event_t ok(char reply[SLCAN_REPLY_MAX])
     return SLCAN_REPLY;
 }
 
+/* a query of one letter: its fixed answer */
+static slcan_event_t answer(size_t n, const char *text, char reply[SLCAN_REPLY_MAX])
+{
+    if (n != 1u) {
+        return error(reply);
+    }
+    set(reply, text);
+    return SLCAN_REPLY;
+}
+
 static slcan_event_t frame_line(slcan_t *s, const char *l, size_t n, slcan_frame_t *f, char reply[SLCAN_REPLY_MAX])
 {
     const bool ext = (l[0] == 'T' || l[0] == 'R');
@@ -120,30 +130,10 @@ static slcan_event_t line(slcan_t *s, const char *l, size_t n, slcan_frame_t *f,
     case 'm': return (n == 9u && parse_hex(&l[1], 8u, &v)) ? ok(reply) : error(reply);
     case 'W':
     case 'X': return (n == 2u) ? ok(reply) : error(reply);
-    case 'V':
-        if (n != 1u) {
-            return error(reply);
-        }
-        set(reply, "V1013\r");
-        return SLCAN_REPLY;
-    case 'v':
-        if (n != 1u) {
-            return error(reply);
-        }
-        set(reply, "vHC01\r");
-        return SLCAN_REPLY;
-    case 'N':
-        if (n != 1u) {
-            return error(reply);
-        }
-        set(reply, "NHC01\r");
-        return SLCAN_REPLY;
-    case 'F':
-        if (n != 1u) {
-            return error(reply);
-        }
-        set(reply, "F00\r");
-        return SLCAN_REPLY;
+    case 'V': return answer(n, "V1013\r", reply); /* hardware 1.0, software 1.3 */
+    case 'v': return answer(n, "vHC01\r", reply);
+    case 'N': return answer(n, "NHC01\r", reply); /* serial number */
+    case 'F': return answer(n, "F00\r", reply);   /* status flags: none */
     default: return error(reply);
     }
 }
