@@ -155,7 +155,14 @@ def test_vehicle_stop_refreshes_the_bias_and_keeps_the_attitude() -> None:
         msg.frame_id,
         dbc.encode(
             msg,
-            {"MODE_REQUEST": 2, "BIAS_ESTIMATION": 1, "REPORT_REQUEST": 1, "RESET_COUNTERS": 0, "COMMAND_COUNTER": 0},
+            {
+                "MODE_REQUEST": 2,
+                "BIAS_ESTIMATION": 1,
+                "REPORT_REQUEST": 1,
+                "RESET_COUNTERS": 0,
+                "LOCKSTEP": 0,
+                "COMMAND_COUNTER": 0,
+            },
         ),
     )
     bias = next(dbc.decode(dbc.load().get_message_by_frame_id(i), d) for i, d in replies if i == 0x301)

@@ -132,8 +132,8 @@ def replay_of(tmp_path: Path, stem: Path, edit: Callable[[list[str]], list[str]]
 def test_replay_of_a_cut_trace_fails_and_says_so(tmp_path: Path) -> None:
     stem, _ = run_with_trace(tmp_path)
     s = replay_of(tmp_path, stem, lambda lines: lines[: len(lines) // 5])  # a SIGKILLed run's trace
-    assert s.verdict == "fail"
-    assert s.failures[0].startswith("the trace is incomplete: it holds ")
+    assert s.verdict == "error"  # the evidence is damaged: nothing is said about the unit
+    assert s.errors[0].startswith("the trace is incomplete: it holds ")
 
 
 def test_replay_counts_a_damaged_line_and_keeps_the_samples_aligned(tmp_path: Path) -> None:
@@ -144,7 +144,7 @@ def test_replay_counts_a_damaged_line_and_keeps_the_samples_aligned(tmp_path: Pa
         return [*lines[:k], "(garbage line) \x00\x01 not a frame\n", *lines[k:]]
 
     s = replay_of(tmp_path, stem, damage)
-    assert s.verdict == "fail" and "could not be read" in s.failures[0]
+    assert s.verdict == "error" and "could not be read" in s.errors[0]
     assert s.max_abs_heading_error_deg == pytest.approx(live["max_abs_heading_error_deg"], rel=1e-9)
     assert s.replies == live["replies"]
 

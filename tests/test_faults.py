@@ -56,7 +56,7 @@ def test_each_fault_is_counted_and_tolerated(tmp_path: Path, kind: str, counter:
 def test_delay_is_a_late_reply_not_an_error(tmp_path: Path) -> None:
     plan = faults.FaultPlan(events=(faults.FaultEvent("delay", 5.0, delay_s=0.2),))
     s = run(tmp_path, plan, pacing="realtime", duration_s=8.0)  # a direct bus simulates the wait
-    assert s.verdict == "pass", s.failures
+    assert s.verdict == "pass", (s.failures, s.inconclusive)
     assert any("delay" in e["fault"] for e in s.faults["events"])
     assert sum(s.unit_counters.values()) == s.unit_counters["samples_accepted"]
 

@@ -42,7 +42,15 @@ def run(scn: scenario.Scenario, stim: emulator.Stimulus) -> tuple[core.Core, np.
 def reported_bias_deg_h(c: core.Core) -> np.ndarray:
     msg = dbc.load().get_message_by_name("HC_COMMAND")
     frame = dbc.encode(
-        msg, {"MODE_REQUEST": 2, "BIAS_ESTIMATION": 1, "REPORT_REQUEST": 1, "RESET_COUNTERS": 0, "COMMAND_COUNTER": 1}
+        msg,
+        {
+            "MODE_REQUEST": 2,
+            "BIAS_ESTIMATION": 1,
+            "REPORT_REQUEST": 1,
+            "RESET_COUNTERS": 0,
+            "LOCKSTEP": 0,
+            "COMMAND_COUNTER": 1,
+        },
     )
     for frame_id, data in c.handle_frame(0, msg.frame_id, frame):
         reply = dbc.load().get_message_by_frame_id(frame_id)

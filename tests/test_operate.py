@@ -103,7 +103,8 @@ def test_operator_interrupt(tmp_path: Path) -> None:
     s = execute(
         load_scenario("section4", duration_s=60.0), DirectBus(), opts(tmp_path, "lockstep"), on_progress=interrupt
     )
-    assert s.verdict == "fail" and s.aborted == "interrupted by the operator"
+    assert s.verdict == "inconclusive" and s.aborted == "interrupted by the operator"
+    assert s.inconclusive == ["aborted: interrupted by the operator"] and not s.failures
     assert s.unit_left_in_idle is True and 500 < s.frames_sent <= 201 + BLOCK_SAMPLES < 6201
     frames = check_files(tmp_path / "run")
     assert sum(1 for m in frames if not m.is_rx and m.arbitration_id == INTEG_COUNTS_ID) == s.frames_sent

@@ -126,7 +126,7 @@ def test_cli_run_writes_recording_and_summary(tmp_path: Path, capsys: pytest.Cap
 def test_cli_rejects_bad_scenario_before_sending(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text('name = "x"\n[mission]\nduration_s = -1\n')
-    assert cli.main(["run", str(bad), "--in-process", "--no-rrd"]) == 1
+    assert cli.main(["run", str(bad), "--in-process", "--no-rrd"]) == 2
     err = capsys.readouterr().err
     assert f"error: {bad}: mission.duration_s: expected a positive number" in err
 

@@ -116,7 +116,7 @@ def test_bad_arguments_are_refused_before_any_work(
     out = tmp_path / "sweep"
     code = cli.main(["study", "sweep", str(SCENARIOS / "section4.toml"), "--out", str(out), *args])
     err = capsys.readouterr().err
-    assert code == 1
+    assert code == 2
     assert err.startswith("error: ") and err.count("\n") == 1 and message in err, err
     assert not out.exists()
 
@@ -131,11 +131,11 @@ def test_runs_zero_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
 def test_another_sweeps_folder_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     (tmp_path / "sweep.identity.json").write_text(json.dumps({"scenario": "other.toml", "seed": 1}))
     code = cli.main(["study", "sweep", str(SCENARIOS / "section4.toml"), "--out", str(tmp_path)])
-    assert code == 1 and "holds the sweep of other.toml seed 1" in capsys.readouterr().err
+    assert code == 2 and "holds the sweep of other.toml seed 1" in capsys.readouterr().err
     (tmp_path / "sweep.identity.json").unlink()
     (tmp_path / "notes.txt").write_text("mine")
     code = cli.main(["study", "sweep", str(SCENARIOS / "section4.toml"), "--out", str(tmp_path)])
-    assert code == 1 and "not empty and not a sweep's folder" in capsys.readouterr().err
+    assert code == 2 and "not empty and not a sweep's folder" in capsys.readouterr().err
 
 
 # ------------------------------------------------------------------ on real Dask clusters
@@ -291,4 +291,4 @@ def test_bench_run_flies_a_row_of_missions_parquet(tmp_path: Path, capsys: pytes
         capsys.readouterr()
         code = cli.main(["run", str(SCENARIOS / "section4.toml"), "--in-process", "--no-rrd", "--mission", bad])
         err = capsys.readouterr().err
-        assert code == 1 and message in err and err.count("\n") == 1, err
+        assert code == 2 and message in err and err.count("\n") == 1, err

@@ -123,16 +123,23 @@ def execute(
         window=opts.window,
     )
     facts = RunFacts(
-        pacing=opts.pacing, channel=opts.channel, interface=opts.interface, sample_period_s=scn.sample_period_s
+        pacing=opts.pacing,
+        channel=opts.channel,
+        interface=opts.interface,
+        sample_period_s=scn.sample_period_s,
+        window=opts.window if opts.pacing == "lockstep" else 0,
+        lockstep_stream=runner.lockstep_stream,
     )
     try:
         try:
             stats = runner.run()
             facts.wall_s = stats.wall_s
         except KeyboardInterrupt:
-            facts.aborted = "interrupted by the operator"
-        except (UnitError, LinkError) as exc:
-            facts.aborted = str(exc)
+            facts.aborted, facts.abort_kind = "interrupted by the operator", "operator"
+        except UnitError as exc:
+            facts.aborted, facts.abort_kind = str(exc), "unit"
+        except LinkError as exc:
+            facts.aborted, facts.abort_kind = str(exc), "link"
         if facts.aborted is not None:
             facts.unit_left_in_idle = runner.abort_to_idle()
         heap.trim()  # what the run's blocks left, before the summary's series
@@ -141,8 +148,17 @@ def execute(
         facts.path = "blocks" if runner.exchange is not None and injector is None and not extra_frames else "frames"
         facts.send_interval_s = runner.stats.send_interval_s
         facts.unit_exited = unit_alive is not None and not unit_alive()
+        facts.link_stalls = link.stalls
         if injector is not None:
-            injected = {**(injected or {}), **injector.expected, "unit_restarted": int(injector.restarted)}
+            injected = {
+                **(injected or {}),
+                **injector.expected,
+                "unit_restarted": int(injector.restarted),
+                # a planned delay holds back the samples after it too: late, by the plan, not the bench
+                "planned_late_sends": sum(
+                    math.ceil(ev.delay_s / scn.sample_period_s) + 1 for ev in plan.events if ev.kind == "delay"
+                ),
+            }
         summary = summarize(
             monitor,
             bench_rejected=dict(link.rejected),
@@ -198,10 +214,16 @@ def manifest_for(
     duration_s: float | None,
     scn: scenario.Scenario,
     faults: FaultPlan | None = None,
+    *,
+    pacing: str = "lockstep",
 ) -> dict[str, Any]:
     """What a replay needs to rebuild and judge the run: the scenario file, variant and duration, the
-    limits it was judged by, and the fault plan the bench applied (when it is not the scenario's own)."""
+    limits it was judged by, the pacing, and the fault plan the bench applied (when it is not the
+    scenario's own)."""
+    plan = faults if faults is not None else scn.faults
     return {
+        "pacing": pacing,
+        "lockstep_stream": pacing == "lockstep" and not any(ev.kind == "silence" for ev in plan.events),
         "scenario": str(Path(path).resolve()),
         "variant": variant or scn.variant or None,
         "duration_s": duration_s,
@@ -257,9 +279,9 @@ def read_trace(path: Path, bad: list[int]) -> Iterator[can.Message]:
                 bad.append(n)
 
 
-def load_manifest(path: Path) -> tuple[scenario.Scenario, FaultPlan]:
-    """The scenario a run's manifest names (with its variant and duration) and the fault plan the run
-    applied; BenchError naming the file."""
+def load_manifest(path: Path) -> tuple[scenario.Scenario, FaultPlan, RunFacts]:
+    """The scenario a run's manifest names (with its variant and duration), the fault plan the run
+    applied and how it was paced; BenchError naming the file."""
     if not path.is_file():
         raise BenchError(f"{path}: no manifest beside the trace (it names the scenario to rebuild truth)")
     try:
@@ -268,7 +290,10 @@ def load_manifest(path: Path) -> tuple[scenario.Scenario, FaultPlan]:
         if m.get("duration_s") is not None:
             scn = scenario.with_duration(scn, float(m["duration_s"]))
         if m.get("limits") is not None:
-            given = {k: math.inf if v is None else float(v) for k, v in m["limits"].items()}
+            given: dict[str, Any] = {
+                k: math.inf if v is None else float(v) for k, v in m["limits"].items() if k in scenario.LIMIT_NAMES
+            }
+            given["requirements"] = tuple(tuple(r) for r in m["limits"].get("requirements", ()))
             scn = dataclasses.replace(scn, limits=dataclasses.replace(scn.limits, **given))
         plan = scn.faults
         if m.get("faults") is not None:
@@ -278,11 +303,12 @@ def load_manifest(path: Path) -> tuple[scenario.Scenario, FaultPlan]:
                 seed=int(f["seed"]),
                 events=tuple(FaultEvent(**e) for e in f["events"]),
             )
+        facts = RunFacts(pacing=str(m.get("pacing", "lockstep")), lockstep_stream=bool(m.get("lockstep_stream")))
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise BenchError(f"{path}: not a manifest (expected JSON: {exc})") from None
     except (KeyError, TypeError, ValueError) as exc:
         raise BenchError(f"{path}: expected the keys scenario, variant, duration_s, faults ({exc!r})") from None
-    return scn, plan
+    return scn, plan, facts
 
 
 def replay(trace_path: Path, rrd_path: Path | None = None) -> RunSummary:
@@ -292,18 +318,21 @@ def replay(trace_path: Path, rrd_path: Path | None = None) -> RunSummary:
     saw them); a trace that holds fewer samples than the run, or damaged lines, fails the replay."""
     if not trace_path.is_file():
         raise BenchError(f"{trace_path}: no such trace")
-    scn, plan = load_manifest(trace_path.with_suffix(".manifest.json"))
+    scn, plan, facts = load_manifest(trace_path.with_suffix(".manifest.json"))
     bad: list[int] = []
     stim = emulator.stimulus(scn)
     link = CanLink(None)
     monitor = Monitor(stim)
     counts = dbc.load().get_message_by_name("INTEG_COUNTS")
+    command_id = dbc.load().get_message_by_name("HC_COMMAND").frame_id
     k, last_seq = -1, -1
     for msg in read_trace(trace_path, bad):
         if msg.is_rx:
             decoded = link.receive(msg)
             if decoded is not None:
                 monitor.handle(decoded)
+        elif msg.arbitration_id == command_id and not msg.is_extended_id:
+            monitor.note_command()
         elif msg.arbitration_id == counts.frame_id and not msg.is_extended_id:
             try:
                 seq = int(dbc.decode(counts, bytes(msg.data))["SEQUENCE"])
@@ -315,12 +344,12 @@ def replay(trace_path: Path, rrd_path: Path | None = None) -> RunSummary:
                 if k <= stim.n:
                     monitor.note_sent(k, float(msg.timestamp))
     injected, no_reply = expected_of(plan, stim, min(k, stim.n))
-    summary = summarize(monitor, bench_rejected=dict(link.rejected), injected=injected, no_reply=no_reply)
+    summary = summarize(monitor, bench_rejected=dict(link.rejected), injected=injected, no_reply=no_reply, facts=facts)
     if k < stim.n:
-        summary.failures.insert(0, f"the trace is incomplete: it holds {k + 1} of the run's {stim.n + 1} samples")
+        summary.errors.insert(0, f"the trace is incomplete: it holds {k + 1} of the run's {stim.n + 1} samples")
     if bad:
-        summary.failures.insert(0, f"{len(bad)} lines of {trace_path} could not be read (first: line {bad[0]})")
-    summary.verdict = "fail" if summary.failures else "pass"
+        summary.errors.insert(0, f"{len(bad)} lines of {trace_path} could not be read (first: line {bad[0]})")
+    summary.settle()
     if rrd_path is not None:
         from bench.output import viz
 

@@ -45,6 +45,7 @@ FRAME_CASES: tuple[tuple[str, dict[str, float]], ...] = (
             "BIAS_ESTIMATION": 1,
             "REPORT_REQUEST": 1,
             "RESET_COUNTERS": 0,
+            "LOCKSTEP": 0,
             "COMMAND_COUNTER": 9,
         },
     ),
@@ -189,7 +190,7 @@ def fuzz_corpus(out_dir: Path) -> list[Path]:
         rec("ALIGN_ENTRY", {"ENTRY_ITEM": i, name: v, "ENTRY_COUNTER": i})
         for i, (name, v) in enumerate((("LATITUDE", 45.0), ("PITCH", 0.0), ("ROLL", 0.0), ("HEADING", 10.0)))
     )
-    cmd = {"BIAS_ESTIMATION": 1, "REPORT_REQUEST": 1, "RESET_COUNTERS": 0, "COMMAND_COUNTER": 0}
+    cmd = {"BIAS_ESTIMATION": 1, "REPORT_REQUEST": 1, "RESET_COUNTERS": 0, "LOCKSTEP": 0, "COMMAND_COUNTER": 0}
     samples = b"".join(
         rec("INTEG_COUNTS", {"COUNT_X": 7 * k % 65536, "COUNT_Y": 65535 - k, "COUNT_Z": k, "SEQUENCE": k % 256})
         for k in range(40)

@@ -8,7 +8,10 @@
     bench study section3|section4|sweep ...                                            (cli/study.py)
     bench vectors [DIR]                                                                (cli/vectors.py)
 
-Errors print one ``error: ...`` line and exit 1 (``--debug`` shows the traceback).
+Exit codes of a run (``run``, ``operate``, ``replay``; bench.judge.verdict): 0 PASS, 1 FAIL (the unit),
+3 INCONCLUSIVE (the bench could not hold a condition; it says which), 4 ERROR (the bench, bus or link
+failed); 2 a refused command line or input: one ``error: ...`` line before anything is sent
+(``--debug`` shows the traceback); 130 interrupted.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import sys
 
 from bench.cli import perf, replay, review, run, study, vectors
 from bench.errors import BenchError
+from bench.judge.verdict import EXIT_CODES, EXIT_USAGE, Outcome
 
 
 def parser() -> argparse.ArgumentParser:
@@ -37,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.debug:
             raise
         print(f"error: {exc}", file=sys.stderr)
-        return 1
+        return EXIT_USAGE
     except KeyboardInterrupt:
         if args.debug:
             raise
@@ -47,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.debug:
             raise
         print(f"error: {exc}", file=sys.stderr)
-        return 1
+        return EXIT_CODES[Outcome.ERROR]
 
 
 if __name__ == "__main__":

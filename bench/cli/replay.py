@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 from bench.apps import session
+from bench.judge.verdict import EXIT_CODES, Outcome, exit_code
 from bench.output import report
 
 
@@ -21,10 +22,10 @@ def replay(args: argparse.Namespace) -> int:
         differ = summary.differences(json.loads(live_path.read_text()))
         print("the live run's summary: " + (f"DIFFERENT in {', '.join(differ)}" if differ else "reproduced"))
         if differ:
-            return 1
+            return EXIT_CODES[Outcome.ERROR]  # the evidence does not hold: the bench's failure
     if args.json:
         report.write_json(Path(args.json), summary.to_dict())
-    return 0 if summary.verdict == "pass" else 1
+    return exit_code(summary.verdict)
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

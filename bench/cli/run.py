@@ -18,6 +18,7 @@ from bench.cli import bus as buses
 from bench.cli import checks
 from bench.cli.progress import note, progress
 from bench.errors import BenchError
+from bench.judge.verdict import exit_code
 from bench.model import faults
 from bench.model import scenario as scenario_mod
 from bench.output import report
@@ -83,9 +84,10 @@ def run(args: argparse.Namespace) -> int:
         connect_url=args.connect,
         channel=channel,
         interface=interface,
+        window=args.window,
     )
     scenario_path = text_path.partition(".toml:")[0] + ".toml" if ".toml:" in text_path else text_path
-    manifest = session.manifest_for(scenario_path, scn.variant, args.duration_s, scn, plan)
+    manifest = session.manifest_for(scenario_path, scn.variant, args.duration_s, scn, plan, pacing=args.pacing)
     print(
         f"bench: {scn.name}{':' + scn.variant if scn.variant else ''}: {scn.n_samples + 1} samples "
         f"({scn.align_s:g} s ALIGN + {scn.duration_s:g} s motion) over {interface} {channel}, {args.pacing}",
@@ -117,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"{label + ':':<11}{path}")
     if args.json:
         report.write_json(Path(args.json), summary.to_dict())
-    return 0 if summary.verdict == "pass" else 1
+    return exit_code(summary.verdict)
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -154,6 +156,13 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
             "and talk to it with python-can's slcan interface",
         )
         r.add_argument("--pacing", choices=("lockstep", "realtime"), default="realtime" if operate else "lockstep")
+        r.add_argument(
+            "--window",
+            type=checks.whole(1, 64),
+            default=16,
+            metavar="N",
+            help="lockstep: samples in flight (1: strict, one at a time; default %(default)s)",
+        )
         r.add_argument("--reply-timeout-s", type=checks.POSITIVE, default=1.0)
         r.add_argument(
             "--silence-timeout-s",

@@ -6,6 +6,12 @@ heading error = unit - truth, wrapped to [-180, 180) deg; tilt error = the angle
 between the unit's and the true vertical (third rows of ``mat_nb``), deg;
 tilt = acos(C33). Times are seconds of scenario time, and the frames' epoch
 seconds for latency.
+
+Pairing: a reply's 8-bit SEQUENCE_ECHO names the newest sample sent with that sequence number, and
+only if it was sent less than :data:`MAX_REPLY_LAG` samples ago; the first reply to a sample is the
+one kept (a second is a duplicate, counted). So no reply is ever paired with a sample it did not
+answer: a reply to a frame the bench did not record (an aborted send) would name a sample 256 earlier,
+which has its own reply already or is too old.
 """
 
 from __future__ import annotations
@@ -13,6 +19,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import numpy.typing as npt
 
 from bench.contract.names import AttitudeFlags
 from bench.loop.exchange import NO_SAMPLE, Frames
@@ -20,6 +27,8 @@ from bench.loop.link import Decoded, DecodedRows
 from bench.loop.unit_status import STATUS_FRAMES, UnitStatus
 from bench.stimulus.emulator import Stimulus
 from bench.units import FloatArray, wrap_deg
+
+MAX_REPLY_LAG = 128  # samples: a reply later than this is not paired (the sequence is 8 bits)
 
 
 class Monitor:
@@ -55,6 +64,10 @@ class Monitor:
         if k > self.last_sent:
             self.last_sent = k
 
+    def note_command(self) -> None:
+        """The bench sent HC_COMMAND (the run's counters are counted from the answer to the first)."""
+        self.unit.note_command()
+
     def note_event(self, t_s: float, text: str) -> None:
         self.events.append((t_s, text))
 
@@ -73,22 +86,23 @@ class Monitor:
     # ------------------------------------------------------------- frames
     def _k_for(self, seq: int, modulus: int) -> int:
         k = self.last_sent - ((self.last_sent - seq) % modulus)
-        return k if k >= 0 else -1
+        return k if k >= 0 and self.last_sent - k < MAX_REPLY_LAG else -1
 
     def handle(self, d: Decoded) -> None:
         s = d.signals
         if d.name == "ATTITUDE":
             k = self._k_for(int(s["SEQUENCE_ECHO"]), 256)
+            self._last_attitude_k = k
             if k < 0:
                 self.unpaired += 1
                 return
             if not math.isnan(self.heading_deg[k]):
-                self.duplicates += 1
+                self.duplicates += 1  # the first reply to a sample is the one kept
+                return
             self.heading_deg[k] = s["HEADING"]
             self.mode[k] = int(s["MODE"])
             self.flags[k] = int(AttitudeFlags.of(s))
             self.reply_wall_s[k] = d.t_s
-            self._last_attitude_k = k
             self._last_reply = max(self._last_reply, k)
         elif d.name == "ATTITUDE_TILT":
             low = int(s["SEQUENCE_ECHO_LOW"])
@@ -98,8 +112,9 @@ class Monitor:
             if k < 0:
                 self.unpaired += 1
                 return
-            self.pitch_deg[k] = s["PITCH"]
-            self.roll_deg[k] = s["ROLL"]
+            if math.isnan(self.pitch_deg[k]):
+                self.pitch_deg[k] = s["PITCH"]
+                self.roll_deg[k] = s["ROLL"]
         elif d.name in STATUS_FRAMES:
             for text in self.unit.handle(d):
                 self.events.append((d.t_s, text))
@@ -120,23 +135,20 @@ class Monitor:
             self.last_sent = max(self.last_sent, int(ks.max()))
         att_rows = np.empty(0, dtype=np.intp)
         att_k = np.empty(0, dtype=np.int64)
+        written = np.empty(0, dtype=np.int64)
         if "ATTITUDE" in decoded:
             rows, sig = decoded["ATTITUDE"]
             ls = last_sent_row[rows]
             seq = sig["SEQUENCE_ECHO"].astype(np.int64)
             k = ls - ((ls - seq) % 256)
-            paired = (k >= 0) & (ls >= 0)
+            paired = (k >= 0) & (ls >= 0) & (ls - k < MAX_REPLY_LAG)
+            k = np.where(paired, k, -1)
             self.unpaired += int(np.count_nonzero(~paired))
-            rows, k = rows[paired], k[paired]
-            sig = {name: v[paired] for name, v in sig.items()}
-            # a duplicate: the sample had a heading before, or has another reply earlier in this block
-            _, first = np.unique(k, return_index=True)
-            repeated = np.ones(k.shape[0], dtype=bool)
-            repeated[first] = False
-            self.duplicates += int(np.count_nonzero(~np.isnan(self.heading_deg[k]) | repeated))
-            # the last of repeated replies wins, as one by one
-            self.heading_deg[k] = sig["HEADING"]
-            self.mode[k] = sig["MODE"].astype(np.int16)
+            keep = paired & _first_of_each(k) & np.isnan(self.heading_deg[np.maximum(k, 0)])
+            self.duplicates += int(np.count_nonzero(paired & ~keep))  # the first reply to a sample is kept
+            kk = k[keep]
+            self.heading_deg[kk] = sig["HEADING"][keep]
+            self.mode[kk] = sig["MODE"][keep].astype(np.int16)
             flags = (
                 sig["ATTITUDE_VALID"].astype(np.uint8)
                 | sig["BIAS_APPLIED"].astype(np.uint8) << 1
@@ -144,25 +156,27 @@ class Monitor:
                 | sig["NUMERIC_FAULT"].astype(np.uint8) << 3
                 | sig["GAP_BEFORE"].astype(np.uint8) << 4
             )
-            self.flags[k] = flags
-            self.reply_wall_s[k] = frames["t_s"][rows]
-            att_rows, att_k = rows, k
+            self.flags[kk] = flags[keep]
+            self.reply_wall_s[kk] = frames["t_s"][rows[keep]]
+            att_rows, att_k, written = rows, k, kk
         if "ATTITUDE_TILT" in decoded:
             rows, sig = decoded["ATTITUDE_TILT"]
             low = sig["SEQUENCE_ECHO_LOW"].astype(np.int64)
-            before = np.searchsorted(att_rows, rows, side="left") - 1  # the latest paired ATTITUDE before
+            before = np.searchsorted(att_rows, rows, side="left") - 1  # the latest ATTITUDE before
             k_att = np.where(before >= 0, att_k[np.maximum(before, 0)], self._last_attitude_k)
             ls = last_sent_row[rows]
             k_low = ls - ((ls - low) % 128)
-            k_low = np.where(ls >= 0, k_low, -1)
+            k_low = np.where((ls >= 0) & (k_low >= 0) & (ls - k_low < MAX_REPLY_LAG), k_low, -1)
             k = np.where((k_att >= 0) & ((k_att & 0x7F) == low), k_att, k_low)
             paired = k >= 0
             self.unpaired += int(np.count_nonzero(~paired))
-            self.pitch_deg[k[paired]] = sig["PITCH"][paired]
-            self.roll_deg[k[paired]] = sig["ROLL"][paired]
+            keep = paired & _first_of_each(k) & np.isnan(self.pitch_deg[np.maximum(k, 0)])
+            self.pitch_deg[k[keep]] = sig["PITCH"][keep]
+            self.roll_deg[k[keep]] = sig["ROLL"][keep]
         if att_k.size:
             self._last_attitude_k = int(att_k[-1])
-            self._last_reply = max(self._last_reply, int(att_k.max()))
+        if written.size:
+            self._last_reply = max(self._last_reply, int(written.max()))
         # the unit's own frames (few) one by one, in the block's order, each with the sample sent before it
         status = sorted(
             (int(r), name, i) for name, (rs, _) in decoded.items() if name in STATUS_FRAMES for i, r in enumerate(rs)
@@ -220,3 +234,10 @@ class Monitor:
 
     def angles_deg(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         return self.heading_deg, self.pitch_deg, self.roll_deg
+
+
+def _first_of_each(k: npt.NDArray[np.int64]) -> npt.NDArray[np.bool_]:
+    """True at the first occurrence of each value of ``k`` (in its order)."""
+    first = np.zeros(k.shape[0], dtype=bool)
+    first[np.unique(k, return_index=True)[1]] = True
+    return first

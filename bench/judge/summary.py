@@ -1,10 +1,14 @@
 """The verdict: one typed summary of a run, judged in one place against the scenario's limits.
 
-Errors in deg (heading error = unit - truth), drift in deg/h, latency in ms;
-counters as the unit reports them (HC_COUNTERS, lower-case names).
-:func:`summarize` measures what the monitor holds (the part a replay of the
-trace must reproduce: :data:`MEASURED`) and :func:`judge` lists every failure;
-the verdict is "pass" only when there is none.
+Errors in deg (heading error = unit - truth), drift in deg/h, latency and service time in ms;
+counters as the unit reports them (HC_COUNTERS, lower-case names), counted over the run (the
+last report less the run's baseline: :meth:`~bench.loop.unit_status.UnitStatus.run_counters`).
+:func:`summarize` measures what the monitor holds (the part a replay of the trace must
+reproduce: :data:`MEASURED`) and :func:`judge` sorts every finding into the unit's failures,
+the bench's inconclusive conditions and the bench's errors; the verdict is their outcome
+(:mod:`bench.judge.verdict`). Latency (reply - send) is judged only in real time; in lockstep the
+unit's service time is reported (reply - the later of its sample's send and the previous reply),
+and the bench's window of samples in flight is never held against the unit.
 """
 
 from __future__ import annotations
@@ -17,8 +21,16 @@ from typing import Any
 import numpy as np
 
 from bench.contract.names import FAULT_COUNTERS, AttitudeFlags
+from bench.judge import diagnose
 from bench.judge.monitor import Monitor
+from bench.judge.verdict import Measurement, Outcome, measure, outcome_of
 from bench.model.scenario import Limits
+
+#: The contract's silence bound: a pause of the stream this many sample periods longer than its
+#: sequence distance is what a unit reads as a sequence wrap (256 samples lost).
+SILENCE_BOUND_PERIODS = 128
+#: Realtime: the share of late sends (over half a period) past which the pacing was not held.
+LATE_SHARE = 0.01
 
 
 @dataclass
@@ -29,8 +41,12 @@ class RunFacts:
     channel: str = ""
     interface: str = ""
     aborted: str | None = None
+    abort_kind: str = ""  # "unit" (the unit misbehaved), "link" (the bus or link failed), "operator"
     unit_left_in_idle: bool | None = None
     unit_exited: bool = False
+    lockstep_stream: bool = False  # the commands said LOCKSTEP (lost samples by the sequence alone)
+    window: int = 0  # lockstep: samples in flight
+    link_stalls: int = 0  # sends the link refused at first and took within the bound
     wall_s: float = math.nan
     late_sends: int = 0
     send_interval_s: list[float] = field(default_factory=list)
@@ -62,7 +78,11 @@ class RunSummary:
     bias_deg_h: list[float]
     bias_rate_deg_h2: list[float]
     latency_ms: dict[str, float]
+    service_ms: dict[str, float] = field(default_factory=dict)  # lockstep: the unit's own time per sample
+    unit_counters_total: dict[str, int] = field(default_factory=dict)  # as reported: since its power-on
     pacing: str = "lockstep"
+    window: int = 0
+    lockstep_stream: bool = False
     channel: str = ""  # the bus actually opened: python-can's interface and channel
     interface: str = ""
     aborted: str | None = None
@@ -75,10 +95,20 @@ class RunSummary:
     send_jitter_ms: dict[str, float] = field(
         default_factory=lambda: {"p50": math.nan, "p99": math.nan, "max": math.nan}
     )
+    link_stalls: int = 0
+    bench_stalls: list[dict[str, float]] = field(default_factory=list)  # the bench's own pauses past the bound
     faults: dict[str, Any] = field(default_factory=dict)  # what the bench injected (empty: nothing)
     files: dict[str, str] = field(default_factory=dict)
-    failures: list[str] = field(default_factory=list)
-    verdict: str = "fail"
+    measurements: list[dict[str, Any]] = field(default_factory=list)  # verdict.Measurement, each judged
+    failures: list[str] = field(default_factory=list)  # the unit's: FAIL
+    inconclusive: list[str] = field(default_factory=list)  # conditions the bench could not hold
+    errors: list[str] = field(default_factory=list)  # the bench, the bus or the link failed: ERROR
+    diagnoses: list[str] = field(default_factory=list)  # the likely fault of a failed unit, with evidence
+    verdict: str = "fail"  # verdict.Outcome's value
+
+    def settle(self) -> None:
+        """The verdict of the findings as they now stand."""
+        self.verdict = outcome_of(self.errors, self.failures, self.inconclusive).value
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -110,6 +140,8 @@ MEASURED = (
     "bias_deg_h",
     "bias_rate_deg_h2",
     "latency_ms",
+    "service_ms",
+    "bench_stalls",
 )
 
 
@@ -150,6 +182,31 @@ def _pct(values: Any, q: float) -> float:
     return float(np.percentile(values, q)) if len(values) else math.nan
 
 
+def service_ms(monitor: Monitor, replied: Any) -> Any:
+    """Lockstep: how long the unit took over each sample, ms: its reply less the later of the sample's
+    send and the previous reply (before that the unit was still busy with the sample before)."""
+    reply = np.where(replied, monitor.reply_wall_s, np.nan)
+    k = np.flatnonzero(replied)
+    if k.size < 2:
+        return np.empty(0)
+    free_from = np.maximum(monitor.sent_wall_s[k[1:]], reply[k[:-1]])
+    return (reply[k[1:]] - free_from) * 1e3
+
+
+def stalls(monitor: Monitor, sent: Any, phases: list[tuple[str, int, int]], period_s: float) -> list[dict[str, float]]:
+    """The bench's own pauses within a phase, past the contract's silence bound: a unit on the sample
+    clock reads each as 256 lost samples. Each with the sample after it and its length, s."""
+    out: list[dict[str, float]] = []
+    for _, k0, k1 in phases:
+        k = k0 + np.flatnonzero(sent[k0 : k1 + 1])
+        if k.size < 2:
+            continue
+        t = monitor.sent_wall_s[k]
+        over = (np.diff(t) / period_s - np.diff(k)) >= SILENCE_BOUND_PERIODS
+        out += [{"before_sample": int(k[i + 1]), "pause_s": float(t[i + 1] - t[i])} for i in np.flatnonzero(over)]
+    return out
+
+
 def summarize(
     monitor: Monitor,
     *,
@@ -168,6 +225,7 @@ def summarize(
     # (a 3-hour run's series are 8.6 MB each: only those needed, made a chunk at a time)
     e = {name: monitor.column(name) for name in ("t_s", "heading_error_deg", "tilt_error_deg")}
     sent = np.isfinite(monitor.sent_wall_s)
+    bench_stalls = stalls(monitor, sent, monitor.stim.phases(), scn.sample_period_s)
     if no_reply:
         sent[list(no_reply)] = False
     replied = sent & np.isfinite(monitor.heading_deg)
@@ -176,12 +234,14 @@ def summarize(
     he, te = e["heading_error_deg"], e["tilt_error_deg"]
     timed = replied & np.isfinite(monitor.reply_wall_s)
     lat = (monitor.reply_wall_s[timed] - monitor.sent_wall_s[timed]) * 1e3
+    service = service_ms(monitor, timed)
     last = int(np.flatnonzero(replied)[-1]) if replied.any() else -1
     drift = math.nan
     if nav.sum() >= 2:  # least-squares slope, deg/h (np.polyfit's, without its n x 2 matrix)
         drift = slope(e["t_s"] / 3600.0, he, nav)
     u = monitor.unit
     dev = np.abs(np.asarray(facts.send_interval_s) - facts.sample_period_s) * 1e3
+    pcts = ("p50", "p95", "p99", "max")
     s = RunSummary(
         scenario=scn.name,
         samples=int(monitor.stim.n + 1),
@@ -192,7 +252,8 @@ def summarize(
         duplicate_replies=monitor.duplicates,
         unpaired_replies=monitor.unpaired,
         bench_rejected=dict(bench_rejected or {}),
-        unit_counters=dict(u.counters),
+        unit_counters=u.run_counters(),
+        unit_counters_total=dict(u.counters),
         counters_reports=u.counter_rounds,
         counters_t_s=u.counters_t_s,
         final_heading_error_deg=float(he[last]) if last >= 0 else math.nan,
@@ -203,8 +264,11 @@ def summarize(
         det_minus_one=u.det_minus_one,
         bias_deg_h=list(u.bias_deg_h),
         bias_rate_deg_h2=list(u.bias_rate_deg_h2),
-        latency_ms=dict(zip(("p50", "p95", "p99", "max"), _pcts(lat, (50, 95, 99, 100)), strict=True)),
+        latency_ms=dict(zip(pcts, _pcts(lat, (50, 95, 99, 100)), strict=True)),
+        service_ms=dict(zip(pcts, _pcts(service, (50, 95, 99, 100)), strict=True)),
         pacing=facts.pacing,
+        window=facts.window,
+        lockstep_stream=facts.lockstep_stream,
         channel=facts.channel,
         interface=facts.interface,
         aborted=facts.aborted,
@@ -215,62 +279,147 @@ def summarize(
         sample_path=facts.path,
         late_sends=facts.late_sends,
         send_jitter_ms={"p50": _pct(dev, 50), "p99": _pct(dev, 99), "max": _pct(dev, 100)},
+        link_stalls=facts.link_stalls,
+        bench_stalls=bench_stalls,
         faults=faults or {},
     )
     flagged = bool(np.any(monitor.flags & int(AttitudeFlags.NUMERIC_FAULT)))
-    s.failures = judge(s, scn.limits, injected or {}, numeric_fault=flagged, unit_exited=facts.unit_exited)
+    judge(s, scn.limits, injected or {}, numeric_fault=flagged, facts=facts)
     if u.saturated:
         s.failures.append(
             f"the unit's fixed-point arithmetic saturated ({s.unit_counters.get('saturations', '?')} times)"
         )
-    s.verdict = "fail" if s.failures else "pass"
+    s.settle()
+    if s.verdict == Outcome.FAIL.value:
+        s.diagnoses = diagnose.diagnose(monitor, nav, s)
     return s
 
 
+def measurements(s: RunSummary, lim: Limits) -> list[Measurement]:
+    """Every limit of the run as a typed measurement, judged."""
+    req, pacing = lim.requirement, s.pacing
+    ms = [
+        measure(
+            "max_heading_error_deg",
+            s.max_abs_heading_error_deg,
+            "deg",
+            lim.max_heading_error_deg,
+            requirement=req("max_heading_error_deg"),
+            run_pacing=pacing,
+        ),
+        measure(
+            "max_tilt_error_deg",
+            s.max_tilt_error_deg,
+            "deg",
+            lim.max_tilt_error_deg,
+            requirement=req("max_tilt_error_deg"),
+            run_pacing=pacing,
+        ),
+        measure(
+            "max_drift_deg_h",
+            abs(s.drift_deg_h),
+            "deg/h",
+            lim.max_drift_deg_h,
+            requirement=req("max_drift_deg_h"),
+            run_pacing=pacing,
+        ),
+        measure(
+            "max_latency_ms",
+            s.latency_ms["p99"],
+            "ms",
+            lim.max_latency_ms,
+            requirement=req("max_latency_ms"),
+            pacing="realtime",
+            run_pacing=pacing,
+        ),
+        measure(
+            "missing_replies",
+            float(s.missing_replies),
+            "samples",
+            0.0,
+            requirement=req("missing_replies"),
+            run_pacing=pacing,
+        ),
+    ]
+    if pacing != "realtime":
+        ms[3].note += f"; the unit's service time p99 {s.service_ms['p99']:.2f} ms"
+    return ms
+
+
 def judge(
-    s: RunSummary, lim: Limits, injected: dict[str, int], *, numeric_fault: bool = False, unit_exited: bool = False
-) -> list[str]:
-    """Every reason the run fails, in the order a reader needs them (empty: a pass)."""
-    out = []
+    s: RunSummary, lim: Limits, injected: dict[str, int], *, numeric_fault: bool = False, facts: RunFacts | None = None
+) -> None:
+    """Sort every finding of the run into ``s.failures`` (the unit's), ``s.inconclusive`` (conditions the
+    bench could not hold) and ``s.errors`` (the bench, bus or link failed), in the order a reader needs
+    them; ``s.measurements`` each limit's."""
+    facts = facts or RunFacts(pacing=s.pacing)
+    fail, unsure, err = s.failures, s.inconclusive, s.errors
     if s.aborted is not None:
-        out.append(f"aborted: {s.aborted}")
-    if unit_exited:
-        out.append("the unit process exited")
+        kind = facts.abort_kind or "unit"
+        {"link": err, "operator": unsure}.get(kind, fail).append(f"aborted: {s.aborted}")
+    if facts.unit_exited:
+        fail.append("the unit process exited")
     if s.replies == 0:
-        out.append("no replies from the unit")
-    if s.missing_replies:
-        out.append(f"{s.missing_replies} samples got no reply")
-    if not s.max_abs_heading_error_deg <= lim.max_heading_error_deg:
-        out.append(f"max |heading error| {s.max_abs_heading_error_deg:.4f} deg > {lim.max_heading_error_deg} deg")
-    if not s.max_tilt_error_deg <= lim.max_tilt_error_deg:
-        out.append(f"max tilt error {s.max_tilt_error_deg:.4f} deg > {lim.max_tilt_error_deg} deg")
-    if math.isfinite(lim.max_drift_deg_h) and not abs(s.drift_deg_h) <= lim.max_drift_deg_h:
-        out.append(f"heading drift {s.drift_deg_h:+.3f} deg/h beyond {lim.max_drift_deg_h} deg/h")
-    if s.latency_ms["p99"] > lim.max_latency_ms:
-        out.append(f"reply latency p99 {s.latency_ms['p99']:.1f} ms > {lim.max_latency_ms} ms")
+        fail.append("no replies from the unit")
+    ms = measurements(s, lim)
+    for m in ms:
+        if m.outcome == Outcome.FAIL.value:
+            if m.name == "missing_replies":
+                fail.append(f"{s.missing_replies} samples got no reply")
+            else:
+                fail.append(
+                    f"{m.name} {m.value:.4g} {m.unit} > {m.limit:g} {m.unit}"
+                    + (f" (requirement {m.requirement})" if m.requirement else "")
+                )
+    s.measurements = [m.to_dict() for m in ms]
+    late = s.late_sends - injected.get("planned_late_sends", 0)
+    if s.pacing == "realtime" and late > LATE_SHARE * max(s.frames_sent, 1):
+        unsure.append(
+            f"the bench sent {late} of {s.frames_sent} samples more than half a period late (beyond any its fault "
+            "plan made): it did not "
+            "hold the pacing the timing limits need"
+        )
     if numeric_fault:
-        out.append("the unit flagged a numeric fault")
+        fail.append("the unit flagged a numeric fault")
     if s.counters_reports == 0:
-        out.append("the unit sent no HC_COUNTERS report")
+        fail.append("the unit sent no HC_COUNTERS report")
     if injected.get("unit_restarted"):
-        return out  # its counters started again from zero
+        return  # its counters started again from zero
+    # what the bench's own link or stream may have caused is inconclusive, never the unit's
+    link_doubt = s.link_stalls > 0
+    counters = unsure if link_doubt else fail
     for name in FAULT_COUNTERS:
         got, expected = s.unit_counters.get(name, 0), injected.get(name, 0)
         if got != expected:
-            out.append(f"unit: counter {name} = {got}, but the bench caused {expected}")
+            counters.append(
+                f"unit: counter {name} = {got}, but the bench caused {expected}"
+                + (
+                    f" (the bench's link stalled {s.link_stalls} times: a frame may have gone out in part)"
+                    if link_doubt
+                    else ""
+                )
+            )
     lost, dropped = s.unit_counters.get("samples_lost", 0), injected.get("samples_lost", 0)
-    if lost > dropped:
-        out.append(
+    timed_stalls = [] if s.lockstep_stream else s.bench_stalls
+    if lost > dropped and timed_stalls:
+        worst = max(timed_stalls, key=lambda x: x["pause_s"])
+        unsure.append(
+            f"the unit counted {lost - dropped} samples lost that the bench did not drop, after {len(timed_stalls)} "
+            f"pauses of the bench's own stream past the contract's silence bound ({SILENCE_BOUND_PERIODS} periods; "
+            f"the longest {worst['pause_s']:.2f} s, before sample {worst['before_sample']}): "
+            "the bench's, not the unit's"
+        )
+    elif lost > dropped:
+        fail.append(
             f"bus: {lost - dropped} samples lost that the bench did not drop (the unit counted {lost}, "
             f"the bench dropped {dropped})"
         )
     elif lost < dropped:
-        out.append(f"unit: counted {lost} samples lost, but the bench dropped {dropped}")
+        fail.append(f"unit: counted {lost} samples lost, but the bench dropped {dropped}")
     if s.unit_counters.get("rx_overflow", 0):
-        out.append(
+        fail.append(
             f"bus: the unit's receive queue dropped {s.unit_counters['rx_overflow']} frames "
             "(the bench sent faster than the unit read)"
         )
     for reason, count in s.bench_rejected.items():
-        out.append(f"the bench rejected {count} frames from the unit ({reason})")
-    return out
+        fail.append(f"the bench rejected {count} frames from the unit ({reason})")

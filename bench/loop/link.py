@@ -21,6 +21,8 @@ from bench.errors import LinkError
 from bench.loop.clock import Clock, WallClock
 from bench.loop.exchange import CAN_EFF_FLAG, CAN_EFF_MASK, CAN_ERR_FLAG, CAN_RTR_FLAG, Frames, as_message
 
+STALL_BOUND_S = 2.0  # how long a send the link refuses is retried before the link is called failed
+
 
 class Decoded(NamedTuple):
     name: str
@@ -57,6 +59,7 @@ class CanLink:
         self.tracers: list[can.Listener] = []  # see every frame, both ways, as the trace records it
         self.annotators: list[Callable[[str, float], None]] = []  # take events for the trace
         self._last_t_s = 0.0
+        self.stalls = 0  # sends the link refused at first and took within STALL_BOUND_S
 
     def stamp(self, t_s: float) -> float:
         """The timestamp a frame is traced and judged with: to the microsecond of a candump log, never
@@ -85,18 +88,36 @@ class CanLink:
         )
 
     def send_frame(self, frame: can.Message) -> float:
-        """Send a prepared frame; returns its timestamp (the clock's time just before sending)."""
+        """Send a prepared frame; returns its timestamp (the clock's time just before it went). A link that
+        refuses it for a moment (a full interface queue, python-can's slcan write timeout) is waited out
+        for up to :data:`STALL_BOUND_S`, counted in ``stalls``; past that, LinkError: the link failed."""
         frame.timestamp = self.stamp(self.clock.wall())
         frame.is_rx = False
         try:
             self.bus.send(frame, timeout=0.2)
         except can.CanError as exc:
-            raise LinkError(f"send 0x{frame.arbitration_id:03x} on {self.bus.channel_info}: {exc}") from exc
+            self.stalls += 1
+            self._wait_out(frame, exc)
         msg = self._by_id.get(frame.arbitration_id)
         self.sent[msg.name if msg is not None and not frame.is_extended_id else "other"] += 1
         for tracer in self.tracers:
             tracer.on_message_received(frame)
         return float(frame.timestamp)
+
+    def _wait_out(self, frame: can.Message, first: can.CanError) -> None:
+        give_up = self.clock.now() + STALL_BOUND_S
+        while self.clock.now() < give_up:
+            self.clock.sleep(0.01)
+            try:
+                frame.timestamp = self.stamp(self.clock.wall())
+                self.bus.send(frame, timeout=0.2)
+                return
+            except can.CanError:
+                continue
+        raise LinkError(
+            f"send 0x{frame.arbitration_id:03x} on {self.bus.channel_info}: the link refused it for "
+            f"{STALL_BOUND_S:g} s ({first})"
+        ) from first
 
     def send(self, name: str, **signals: float) -> float:
         return self.send_frame(self.frame(name, **signals))

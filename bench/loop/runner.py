@@ -6,7 +6,11 @@ ALIGN (stationary samples) -> NAVIGATE (the motion) -> IDLE, final report.
 Pacing: ``lockstep`` keeps a window of samples in flight (``window``; 1 is strict
 lockstep: send sample k, wait for the reply to k), each waited for with a timeout,
 for CI and long runs; ``realtime`` sends on absolute deadlines t0 + k T and receives
-between them. Every wait goes through the run's :class:`Clock` (seconds), so on a
+between them. In lockstep the bench's commands say LOCKSTEP (the unit then counts lost
+samples by the sequence alone), unless a fault plan makes silences that the unit is to
+tell from its clock: the bench never makes a pause that the unit may read as lost samples.
+The run begins with IDLE and its complete counters report: the baseline the run's counters
+are counted from. Every wait goes through the run's :class:`Clock` (seconds), so on a
 simulated clock no test waits on the wall.
 
 The samples go by one of two paths with the same frames, trace and verdict: in
@@ -79,6 +83,8 @@ class Replies(Protocol):
 
     def note_event(self, t_s: float, text: str) -> None: ...
 
+    def note_command(self) -> None: ...
+
     def note_fault(self, k: int, text: str) -> None: ...
 
 
@@ -132,7 +138,12 @@ class Runner:
         self.max_replies_behind = max_replies_behind
         self.exchange = exchange  # the block path; None: frame by frame
         self.threaded_exchange = threaded_exchange  # the exchange runs in a thread of its own (a real bus)
+        if not 1 <= window <= 64:
+            raise ValueError(f"window: expected 1 to 64 samples in flight, but got {window}")
         self.window = window
+        # the stream is untimed (LOCKSTEP) unless the unit must tell a silence from its clock
+        silences = injector is not None and any(ev.kind == "silence" for ev in injector.plan.events)
+        self.lockstep_stream = pacing == "lockstep" and not silences
         self.phase = "IDLE"  # the mode the bench has commanded
         self._last_rx = clock.now()
         self.stats = RunStats(pacing)
@@ -185,12 +196,14 @@ class Runner:
     def _send_command(self, mode: int, bias_estimation: int) -> None:
         """HC_COMMAND with a report request (the unit answers with health and counters), counted."""
         self._cmd_counter = (self._cmd_counter + 1) % 256
+        self.replies.note_command()
         self.link.send(
             "HC_COMMAND",
             MODE_REQUEST=mode,
             BIAS_ESTIMATION=bias_estimation,
             REPORT_REQUEST=1,
             RESET_COUNTERS=0,
+            LOCKSTEP=int(self.lockstep_stream),
             COMMAND_COUNTER=self._cmd_counter,
         )
 
@@ -221,6 +234,10 @@ class Runner:
         if u.restarts and self.phase != "IDLE":
             raise UnitError(f"the unit restarted: it says RESTARTED and is back in IDLE (near sample {k})")
         silent = self.clock.now() - self._last_rx
+        if silent > self.timeouts.silence_s and not self.threaded_exchange:
+            while self.pump(0.0):  # what came while the bench itself was held up is no silence
+                pass
+            silent = self.clock.now() - self._last_rx
         if silent > self.timeouts.silence_s:
             raise UnitError(f"the unit has been silent for {silent:.1f} s (timeout {self.timeouts.silence_s:g} s)")
         r = rep.last_reply
@@ -501,8 +518,7 @@ class Runner:
             raise UnitError(
                 f"no HC_HEARTBEAT from the unit on {self.link.bus.channel_info} within {self.timeouts.heartbeat_s:g} s"
             )
-        if u.mode != MODE.IDLE:
-            self.command("IDLE")
+        self.command("IDLE")  # also the baseline of the run's counters (its complete report)
         self.configure()
         self.enter_alignment()
         for mode, k0, k1 in self.stim.phases():

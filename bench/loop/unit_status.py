@@ -3,6 +3,11 @@
 The procedure waits on it (a mode acknowledged, a configuration reported back)
 and the verdict reads it (counters, det(C) - 1, bias). Fed with decoded frames;
 angles in deg, as the DBC scales them.
+
+The unit's counters are cumulative since its power-on; a run is judged on its own share of them: the
+difference between the first complete HC_COUNTERS round after the bench's first command (the baseline,
+the answer to the run's opening IDLE) and the last (:meth:`UnitStatus.run_counters`). A unit that
+restarted in between counts from zero again, so its last round is the run's.
 """
 
 from __future__ import annotations
@@ -35,6 +40,18 @@ class UnitStatus:
     counters: dict[str, int] = field(default_factory=dict)
     counter_rounds: int = 0  # complete HC_COUNTERS reports (the last id seen)
     counters_t_s: float = math.nan  # when the last complete report came (frame time)
+    commands: int = 0  # HC_COMMAND frames the bench sent
+    baseline: dict[str, int] | None = None  # the counters when the run began
+    baseline_restarts: int = 0
+
+    def note_command(self) -> None:
+        self.commands += 1
+
+    def run_counters(self) -> dict[str, int]:
+        """The counters of this run: the last round less the baseline (modulo 2^32, as they wrap)."""
+        if self.baseline is None or self.restarts > self.baseline_restarts:
+            return dict(self.counters)
+        return {k: (v - self.baseline.get(k, 0)) % (1 << 32) for k, v in self.counters.items()}
 
     def handle(self, d: Decoded) -> list[str]:
         """Take one status frame; returns what it tells that is worth an event (a restart, a mode change)."""
@@ -67,6 +84,8 @@ class UnitStatus:
             if cid == COUNTER.items()[-1][0]:
                 self.counter_rounds += 1
                 self.counters_t_s = d.t_s
+                if self.baseline is None and self.commands:
+                    self.baseline, self.baseline_restarts = dict(self.counters), self.restarts
         elif d.name == "HC_CONFIG_REPORT":
             self.config = {k: v for k, v in s.items() if k != "CRC"}
             self.config_reports += 1

@@ -74,13 +74,30 @@ class Quantize:
 
 @dataclass(frozen=True)
 class Limits:
-    """Pass criteria of a run; ``abort_heading_error_deg`` stops a run as soon as it is exceeded."""
+    """Pass criteria of a run; ``abort_heading_error_deg`` stops a run as soon as it is exceeded.
+    ``requirements``: (limit name, requirement id) pairs, from ``[limits.requirements]``."""
 
     max_heading_error_deg: float = 0.1
     max_tilt_error_deg: float = 0.1
     max_latency_ms: float = 100.0
     max_drift_deg_h: float = math.inf
     abort_heading_error_deg: float = math.inf
+    requirements: tuple[tuple[str, str], ...] = ()
+
+    def requirement(self, name: str) -> str:
+        return dict(self.requirements).get(name, "")
+
+
+#: The numeric criteria of [limits] (what --limit may set).
+LIMIT_NAMES = (
+    "max_heading_error_deg",
+    "max_tilt_error_deg",
+    "max_latency_ms",
+    "max_drift_deg_h",
+    "abort_heading_error_deg",
+)
+#: What a requirement id may be given for: each measurement and check of the verdict.
+REQUIREMENT_KEYS = (*LIMIT_NAMES[:4], "missing_replies", "unit_counters")
 
 
 @dataclass(frozen=True)
@@ -435,12 +452,16 @@ def _faults(top: _Table) -> FaultPlan:
 
 def _limits(top: _Table) -> Limits:
     t = top.table("limits")
+    rt = t.table("requirements")
+    requirements = tuple((name, rt.text(name)) for name in sorted(rt.data) if name in REQUIREMENT_KEYS)
+    rt.done()
     limits = Limits(
         max_heading_error_deg=t.number("max_heading_error_deg", 0.1, positive=True),
         max_tilt_error_deg=t.number("max_tilt_error_deg", 0.1, positive=True),
         max_latency_ms=t.number("max_latency_ms", 100.0, positive=True),
         max_drift_deg_h=t.number("max_drift_deg_h", math.inf, positive=True),
         abort_heading_error_deg=t.number("abort_heading_error_deg", math.inf, positive=True),
+        requirements=requirements,
     )
     t.done()
     return limits
@@ -577,8 +598,8 @@ def variants(path: str | Path) -> list[str]:
 
 def with_limits(scn: Scenario, overrides: list[str]) -> Scenario:
     """The scenario with some pass criteria changed: ``NAME=VALUE`` items naming fields of [limits]."""
-    values = {}
-    names = [f.name for f in dataclasses.fields(Limits)]
+    values: dict[str, Any] = {}
+    names = LIMIT_NAMES
     for item in overrides:
         name, _, value = item.partition("=")
         if name not in names:

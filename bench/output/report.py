@@ -48,8 +48,14 @@ def text(s: RunSummary) -> str:
         + ", ".join(f"{k} {v}" for k, v in s.unit_counters.items() if v or k.startswith("s"))
         + (f" (reported {time.strftime('%H:%M:%S', time.localtime(s.counters_t_s))})" if s.counters_reports else ""),
         f"  reply latency   p50 {lat['p50']:.2f} ms, p95 {lat['p95']:.2f} ms, p99 {lat['p99']:.2f} ms, "
-        f"max {lat['max']:.2f} ms",
+        f"max {lat['max']:.2f} ms" + ("" if s.pacing == "realtime" else f" (lockstep, window {s.window}: not judged)"),
     ]
+    if s.pacing != "realtime" and s.service_ms:
+        svc = s.service_ms
+        lines.append(
+            f"  unit service    p50 {svc['p50']:.2f} ms, p99 {svc['p99']:.2f} ms, max {svc['max']:.2f} ms "
+            "(reply - the later of its send and the previous reply)"
+        )
     if s.pacing == "realtime":
         jit = s.send_jitter_ms
         lines.append(
@@ -61,30 +67,42 @@ def text(s: RunSummary) -> str:
         lines.append(f"  bench faults    {len(s.faults['events'])} injected; the unit should count: {injected}")
     if math.isfinite(s.throughput_samples_s):
         lines.append(f"  throughput      {s.throughput_samples_s:.0f} samples/s ({s.pacing})")
-    lines.append(f"verdict: {s.verdict.upper()}" + "".join(f"\n  - {f}" for f in s.failures))
+    if s.link_stalls or s.bench_stalls:
+        lines.append(
+            f"  bench stalls    {s.link_stalls} sends waited out; {len(s.bench_stalls)} pauses of the stream past "
+            "the silence bound" + (" (LOCKSTEP: the unit counts by sequence)" if s.lockstep_stream else "")
+        )
+    lines.append(f"verdict: {s.verdict.upper()}")
+    for label, items in (("", s.errors), ("", s.failures), ("inconclusive: ", s.inconclusive)):
+        lines += [f"  - {label}{f}" for f in items]
+    lines += [f"  diagnosis: {d}" for d in s.diagnoses]
     return "\n".join(lines)
 
 
 def markdown(s: RunSummary, lim: Limits) -> str:
-    """The report of a run: its verdict, each criterion against its limit, and the summary."""
-    rows: list[tuple[str, float, str]] = [
-        ("max abs heading error, deg", s.max_abs_heading_error_deg, f"<= {lim.max_heading_error_deg}"),
-        ("max tilt error, deg", s.max_tilt_error_deg, f"<= {lim.max_tilt_error_deg}"),
-        (
-            "heading drift, deg/h",
-            s.drift_deg_h,
-            f"<= {lim.max_drift_deg_h}" if math.isfinite(lim.max_drift_deg_h) else "(not judged)",
-        ),
-        ("reply latency p99, ms", s.latency_ms["p99"], f"<= {lim.max_latency_ms}"),
-        ("samples without reply", s.missing_replies, "0"),
-    ]
+    """The report of a run: its outcome, each measurement against its limit (with its requirement and
+    margin), what the bench could not hold, the diagnosis, and the summary."""
     lines = [f"# Run of {s.scenario}: {s.verdict.upper()}", ""]
     if s.aborted:
         lines += [f"Aborted: {s.aborted}. Unit left in IDLE: {s.unit_left_in_idle}.", ""]
-    lines += ["| criterion | measured | limit |", "| --- | --- | --- |"]
     lines += [
-        f"| {name} | {value if isinstance(value, int) else f'{value:.4g}'} | {limit} |" for name, value, limit in rows
+        "| measurement | value | limit | margin | requirement | outcome |",
+        "| --- | --- | --- | --- | --- | --- |",
     ]
+    for m in s.measurements:
+        limit = f"<= {m['limit']:g} {m['unit']}" if math.isfinite(m["limit"]) else "-"
+        margin = f"{m['margin']:.4g}" if math.isfinite(m["margin"]) else "-"
+        outcome = m["outcome"].upper() + (f" ({m['note']})" if m["note"] else "")
+        value = f"{m['value']:.4g} {m['unit']}"
+        lines.append(f"| {m['name']} | {value} | {limit} | {margin} | {m['requirement'] or '-'} | {outcome} |")
+    for title, items in (
+        ("Errors of the bench, the bus or the link", s.errors),
+        ("Failures of the unit", s.failures),
+        ("Inconclusive: conditions the bench did not hold", s.inconclusive),
+        ("Diagnosis", s.diagnoses),
+    ):
+        if items:
+            lines += ["", f"**{title}**", ""] + [f"- {x}" for x in items]
     lines += ["", "```", text(s), "```", ""]
     return "\n".join(lines)
 

@@ -139,12 +139,17 @@ size_t hc_frame_size(void);
 /* Numeric API. Each returns false, counting the reason, when refused. */
 bool hc_configure(hc_state_t *s, const hc_config_t *cfg);
 bool hc_set_entry(hc_state_t *s, uint8_t item, double value_rad);
+/* An accepted command also resets the time reference of the silence rule below: the first sample after
+ * it is counted by its sequence distance alone (the bench may pause around a command). */
 bool hc_command(hc_state_t *s, uint8_t mode, uint8_t bias_est);
+/* HC_COMMAND's LOCKSTEP: true while the bench sends each sample when it is ready rather than on the
+ * sample clock; lost samples are then counted by the sequence alone (the silence rule is off). */
+void hc_set_lockstep(hc_state_t *s, bool lockstep);
 /* One sample of the three counters. Returns false if rejected (stale, implausible). */
 bool hc_ingest_counts(hc_state_t *s, const uint16_t count[3], uint8_t seq);
-/* The same, with the time it arrived: a sequence gap of more than 128 samples (a silence of the bus)
- * is then told from that time (gap = the sequence distance plus the multiple of 256 the elapsed time
- * says), where the bare sequence number could not tell it. */
+/* The same, with the time it arrived: unless in lockstep, a sequence gap of more than 128 samples (a
+ * silence of the bus) is then told from that time (gap = the sequence distance plus the multiple of 256 the elapsed
+ * time says), where the bare sequence number could not tell it. */
 bool hc_ingest_counts_at(hc_state_t *s, hc_us_t now_us, const uint16_t count[3], uint8_t seq);
 /* Exact angle increments (rad, body axes, as sensed: earth rate included) standing for gap
  * samples, bypassing the counters (benchmarks, studies). NAVIGATE only; false otherwise. */

@@ -238,7 +238,13 @@ bool hc_command(hc_state_t *s, uint8_t mode, uint8_t bias_est)
     }
     s->mode = mode;
     s->restarted = false;
+    s->prev_us = -1; /* a pause around a command is legal: the next sample is counted by its sequence alone */
     return true;
+}
+
+void hc_set_lockstep(hc_state_t *s, bool lockstep)
+{
+    s->lockstep = lockstep;
 }
 
 /* NAVIGATE: the sensed increment less the bias correction goes to the attitude update. After a
@@ -304,11 +310,12 @@ bool hc_ingest_counts(hc_state_t *s, const uint16_t count_now[3], uint8_t seq)
 }
 
 /* Samples since the last accepted one: the sequence distance d, or d + 256 m when the caller's clock
- * says that much more time went by (m >= 1 only for silences of more than 128 samples). 0: stale. */
+ * says that much more time went by (m >= 1 only for silences of more than 128 samples, and only when the
+ * samples come on the sample clock: never in lockstep, never across a command). 0: stale. */
 static uint32_t samples_since(const hc_state_t *s, hc_us_t now_us, uint8_t seq)
 {
     const uint32_t d = hc_seq_distance(seq, s->seq_prev);
-    if (now_us >= 0 && s->prev_us >= 0 && now_us >= s->prev_us) {
+    if (!s->lockstep && now_us >= 0 && s->prev_us >= 0 && now_us >= s->prev_us) {
         const double elapsed = (double)(now_us - s->prev_us) / (double)s->cfg.sample_period_us;
         if (elapsed > 128.0) {
             const double limit = (double)(HC_MAX_GAP_SAMPLES / 256u);

@@ -173,6 +173,7 @@ static void on_command(outbox_t *o, const uint8_t *data)
     if (m.reset_counters) {
         memset(o->s->counters, 0, sizeof o->s->counters);
     }
+    hc_set_lockstep(o->s, m.lockstep != 0u);
     (void)hc_command(o->s, m.mode_request, m.bias_estimation);
     if (m.report_request) {
         emit_config_report(o);

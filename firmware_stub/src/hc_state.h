@@ -42,6 +42,7 @@ struct hc_state {
     uint8_t entry_have; /* bit i set: item i received */
 
     bool have_prev;
+    bool lockstep; /* the bench sends samples when it is ready, not on the sample clock: count by sequence alone */
     uint16_t count_prev[3];
     uint8_t seq_prev;
     hc_us_t prev_us; /* when the last sample was accepted, by the caller's clock (-1: not known) */

@@ -606,6 +606,34 @@ static void test_far_times_and_bounds(void)
           "shell-side losses counted");
 }
 
+/* The silence rule reads the unit's clock only where the samples come on the sample clock: never across a
+ * command (the bench may pause between procedure steps), never in lockstep (the bench may stall). */
+static void test_pauses_the_bench_may_make(void)
+{
+    static hc_state_t s;
+    const uint16_t c[3] = {0u, 0u, 0u};
+    navigate_fixed32(&s, 0);
+    CHECK(hc_ingest_counts_at(&s, 0, c, 0u) && hc_ingest_counts_at(&s, 3000000, c, 1u), "timed: 3 s, one step");
+    CHECK(s.counters[HC_CNT_SAMPLES_LOST] == 256u, "timed: the silence is read from the clock (%" PRIu32 ")",
+          s.counters[HC_CNT_SAMPLES_LOST]);
+    navigate_fixed32(&s, 0);
+    CHECK(hc_ingest_counts_at(&s, 0, c, 0u), "before the command");
+    CHECK(hc_command(&s, HC_MODE_STOP, HC_BIAS_EST_NONE), "STOP");
+    CHECK(hc_ingest_counts_at(&s, 3000000, c, 1u), "3 s later, just after a command");
+    CHECK(s.counters[HC_CNT_SAMPLES_LOST] == 0u, "a pause around a command loses nothing (%" PRIu32 ")",
+          s.counters[HC_CNT_SAMPLES_LOST]);
+    CHECK(hc_ingest_counts_at(&s, 6000000, c, 2u), "3 s later again, no command between");
+    CHECK(s.counters[HC_CNT_SAMPLES_LOST] == 256u, "then the rule holds again (%" PRIu32 ")",
+          s.counters[HC_CNT_SAMPLES_LOST]);
+    navigate_fixed32(&s, 0);
+    hc_set_lockstep(&s, true);
+    CHECK(hc_ingest_counts_at(&s, 0, c, 0u) && hc_ingest_counts_at(&s, 3000000, c, 1u) &&
+              hc_ingest_counts_at(&s, 3000000 + 2000, c, 3u),
+          "lockstep: a stall, then a real gap");
+    CHECK(s.counters[HC_CNT_SAMPLES_LOST] == 1u, "lockstep: by the sequence alone (%" PRIu32 ")",
+          s.counters[HC_CNT_SAMPLES_LOST]);
+}
+
 /* Fixed point saturates on a 5 deg sample (beyond its +-2^-7 rad increment): counted, and flagged. */
 static void test_saturation_is_reported(void)
 {
@@ -652,6 +680,7 @@ int main(int argc, char **argv)
     test_modes();
     test_periodic();
     test_far_times_and_bounds();
+    test_pauses_the_bench_may_make();
     test_saturation_is_reported();
     printf("%d checks, %d failed\n", g_checks, g_failures);
     return g_failures == 0 ? 0 : 1;

@@ -1,0 +1,125 @@
+"""Broken units, each with one typical bug, fail and are named by their fault (bench.judge.diagnose).
+
+A broken unit here is the real C core behind a :class:`DirectBus` whose frames are changed on the
+way in (what the unit is told) or out (what it answers): one flag per bug. The correct unit passes
+with no diagnosis.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from pathlib import Path
+
+import can
+import pytest
+
+from bench.apps import session
+from bench.contract import dbc
+from bench.judge.summary import RunSummary
+from bench.unit.direct import DirectBus
+from conftest import load_scenario
+
+DB = dbc.load()
+MSG = {m.name: m for m in DB.messages}
+
+
+def _recode(name: str, data: bytes, **changes: float) -> bytes:
+    signals = dbc.decode(MSG[name], data)
+    signals.update(changes)
+    signals.pop("CRC", None)
+    return dbc.encode(MSG[name], signals)
+
+
+class BrokenUnit(DirectBus):
+    """The core with one bug: ``bug`` names it."""
+
+    def __init__(self, bug: str) -> None:
+        super().__init__()
+        self.bug = bug
+        self._held: dict[str, bytes] = {}
+        self._sum_z = 0.0
+        self._prev_z: int | None = None
+        self._samples = 0
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        name = DB.get_message_by_frame_id(msg.arbitration_id).name if msg.arbitration_id < 0x800 else ""
+        data = bytes(msg.data)
+        if name == "ALIGN_ENTRY" and self.bug == "earth_rate_sign":
+            s = dbc.decode(MSG[name], data)
+            if int(s["ENTRY_ITEM"]) == 0:  # latitude: earth rate's vertical part added, not removed
+                data = _recode(name, data, LATITUDE=-s["LATITUDE"])
+        if name == "INTEG_COUNTS" and self.bug in ("z_scale", "z_bias") and len(data) == 8:
+            s = dbc.decode(MSG[name], data)
+            z = int(s["COUNT_Z"])
+            if self._prev_z is not None:
+                delta = (z - self._prev_z + 32768) % 65536 - 32768
+                self._sum_z += delta * (1.01 if self.bug == "z_scale" else 1.0)
+            self._prev_z = z
+            self._samples += 1
+            # z_bias: 1 count (0.06 deg) every 400 samples: 54 deg/h at 100 Hz
+            extra = self._samples / 400.0 if self.bug == "z_bias" else 0.0
+            data = _recode(name, data, COUNT_Z=round(self._sum_z + extra) % 65536)
+        super().send(can.Message(arbitration_id=msg.arbitration_id, data=data, is_extended_id=False), timeout)
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        msg = super().recv(timeout)
+        if msg is None or msg.arbitration_id not in (MSG["ATTITUDE"].frame_id, MSG["ATTITUDE_TILT"].frame_id):
+            return msg
+        name = "ATTITUDE" if msg.arbitration_id == MSG["ATTITUDE"].frame_id else "ATTITUDE_TILT"
+        data = bytes(msg.data)
+        s = dbc.decode(MSG[name], data)
+        if self.bug == "late_by_one":  # answers each sample with the attitude of the one before
+            prev = self._held.get(name)
+            self._held[name] = data
+            if prev is not None:
+                p = dbc.decode(MSG[name], prev)
+                keep = ("HEADING",) if name == "ATTITUDE" else ("PITCH", "ROLL")
+                data = _recode(name, data, **{k: p[k] for k in keep})
+        elif self.bug == "heading_negated" and name == "ATTITUDE":
+            data = _recode(name, data, HEADING=(360.0 - s["HEADING"]) % 360.0)
+        elif self.bug == "pitch_roll_swapped" and name == "ATTITUDE_TILT":
+            data = _recode(name, data, PITCH=s["ROLL"], ROLL=s["PITCH"])
+        return can.Message(arbitration_id=msg.arbitration_id, data=data, is_extended_id=False, timestamp=msg.timestamp)
+
+
+def fly(tmp_path: Path, bug: str, scenario: str = "section4", duration_s: float = 250.0) -> RunSummary:
+    """The bug through ``duration_s`` of the Section 4 motion (past its 192-s turn, so the angle turned and
+    the time do not grow together)."""
+    scn = load_scenario(scenario, duration_s=duration_s)
+    scn = dataclasses.replace(scn, limits=dataclasses.replace(scn.limits, max_drift_deg_h=1.0))
+    bus = BrokenUnit(bug)
+    try:
+        return session.execute(scn, bus, session.Options(stem=None), clock=bus.clock)
+    finally:
+        bus.shutdown()
+
+
+def test_the_correct_unit_passes_without_a_diagnosis(tmp_path: Path) -> None:
+    s = fly(tmp_path, "none", duration_s=20.0)
+    assert s.verdict == "pass", s.failures
+    assert s.diagnoses == []
+
+
+@pytest.mark.parametrize(
+    "bug,pattern,value",
+    [
+        ("late_by_one", r"the replies lag truth by 1 sample: ", None),
+        ("heading_negated", r"heading = -truth", None),
+        ("pitch_roll_swapped", r"pitch and roll swapped", None),
+        # a unit given -latitude adds the vertical earth rate instead of removing it: -2 x 10.64 deg/h
+        ("earth_rate_sign", r"drift ([-+.0-9]+) deg/h = -2 x Omega sin\(latitude\).*earth rate added instead", -21.27),
+        ("z_scale", r"a scale factor: the heading error is ([-+.0-9]+) % of the angle turned", 1.0),
+        ("z_bias", r"a bias: the heading error grows in proportion to time, ([-+.0-9]+) deg/h", 54.0),
+    ],
+)
+def test_a_broken_unit_fails_and_is_named_by_its_fault(
+    tmp_path: Path, bug: str, pattern: str, value: float | None
+) -> None:
+    s = fly(tmp_path, bug)
+    assert s.verdict == "fail", s.failures
+    assert len(s.diagnoses) == 1, s.diagnoses  # one fault, one name
+    found = re.search(pattern, s.diagnoses[0])
+    assert found, (s.diagnoses, s.failures)
+    if value is not None:  # the evidence figure is the bug's size
+        assert float(found.group(1)) == pytest.approx(value, rel=0.1), s.diagnoses[0]
