@@ -82,9 +82,9 @@ BROKEN_SCENARIOS: list[tuple[str, str | bytes, str]] = [
     ("quantized-interval", add("motion", "quantized = { interval_s = 0.5 }"), "motion.quantized.interval_s"),
     ("gimbal-and-sine", GOOD + '\n[[motion.gimbal]]\naxis = "outer"\namplitude_deg = 1\nperiod_s = 10\n', "not both"),
     (
-        "stop-overlap",
-        GOOD + "\n[[stop]]\nstart_s = 2.0\nduration_s = 3.0\n[[stop]]\nstart_s = 4.0\nduration_s = 1.0\n",
-        "overlaps",
+        "stop-twice",
+        GOOD + "\n[[stop]]\nstart_s = 4.0\nduration_s = 3.0\n[[stop]]\nstart_s = 4.0\nduration_s = 1.0\n",
+        "two stops at 4 s of motion",
     ),
     ("stop-after-end", GOOD + "\n[[stop]]\nstart_s = 5000.0\nduration_s = 3.0\n", "stop[0].start_s: expected a time"),
     ("stop-no-duration", GOOD + "\n[[stop]]\nstart_s = 20.0\n", "stop[0].duration_s: missing"),

@@ -125,7 +125,7 @@ def test_report_scenarios_have_their_cases() -> None:
 @pytest.mark.parametrize(
     "extra,match",
     [
-        ("[[stop]]\nstart_s = 2.0\nduration_s = 3.0\n[[stop]]\nstart_s = 4.0\nduration_s = 1.0\n", "overlaps"),
+        ("[[stop]]\nstart_s = 4.0\nduration_s = 3.0\n[[stop]]\nstart_s = 4.0\nduration_s = 1.0\n", "two stops at 4 s"),
         ("[motion.quantized]\ninterval_s = 0.5\nmin_step_deg = 1.0\n", r"interval_s: expected mission.sample_period"),
         ("[sensor.x]\ncross_axis = [1, 2]\n", r"sensor\.x\.cross_axis: expected three numbers"),
         ('[sensor.vibration]\naxes = "xx"\n', r"sensor\.vibration\.axes: expected one of"),

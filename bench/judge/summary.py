@@ -23,7 +23,7 @@ import numpy as np
 from bench.contract.names import FAULT_COUNTERS, AttitudeFlags
 from bench.judge import diagnose
 from bench.judge.monitor import Monitor
-from bench.judge.verdict import Measurement, Outcome, measure, outcome_of
+from bench.judge.verdict import NOT_AVAILABLE, NOT_JUDGED, Measurement, Outcome, measure, outcome_of
 from bench.model.scenario import Limits
 
 #: The contract's silence bound: a pause of the stream this many sample periods longer than its
@@ -372,6 +372,7 @@ def judge(
                     + (f" (requirement {m.requirement})" if m.requirement else "")
                 )
     s.measurements = [m.to_dict() for m in ms]
+    n_fail = len(fail)
     late = s.late_sends - injected.get("planned_late_sends", 0)
     if s.pacing == "realtime" and late > LATE_SHARE * max(s.frames_sent, 1):
         unsure.append(
@@ -381,9 +382,19 @@ def judge(
         )
     if numeric_fault:
         fail.append("the unit flagged a numeric fault")
-    if s.counters_reports == 0:
-        fail.append("the unit sent no HC_COUNTERS report")
+    for reason, count in s.bench_rejected.items():
+        fail.append(f"the bench rejected {count} frames from the unit ({reason})")
+    counted = measure(
+        "unit_counters", 0.0, "counters off", 0.0, requirement=lim.requirement("unit_counters"), run_pacing=s.pacing
+    )
+    s.measurements.append(counted.to_dict())
+    if s.counters_reports == 0:  # HC_COUNTERS is optional: not available, not failed
+        s.measurements[-1] |= {"outcome": NOT_AVAILABLE, "value": math.nan, "note": "the unit sends no HC_COUNTERS"}
+        if any(injected.get(name, 0) for name in (*FAULT_COUNTERS, "samples_lost")):
+            unsure.append("the unit reports no HC_COUNTERS: what the bench's faults made it count cannot be checked")
+        return
     if injected.get("unit_restarted"):
+        s.measurements[-1] |= {"outcome": NOT_JUDGED, "note": "the unit restarted: its counters began again"}
         return  # its counters started again from zero
     # what the bench's own link or stream may have caused is inconclusive, never the unit's
     link_doubt = s.link_stalls > 0
@@ -421,5 +432,5 @@ def judge(
             f"bus: the unit's receive queue dropped {s.unit_counters['rx_overflow']} frames "
             "(the bench sent faster than the unit read)"
         )
-    for reason, count in s.bench_rejected.items():
-        fail.append(f"the bench rejected {count} frames from the unit ({reason})")
+    off = float(sum(1 for f in fail[n_fail:] if f.startswith(("unit: ", "bus: "))))
+    s.measurements[-1] |= {"value": off, "margin": -off, "outcome": Outcome.FAIL.value if off else Outcome.PASS.value}

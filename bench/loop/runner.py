@@ -144,6 +144,7 @@ class Runner:
         # the stream is untimed (LOCKSTEP) unless the unit must tell a silence from its clock
         silences = injector is not None and any(ev.kind == "silence" for ev in injector.plan.events)
         self.lockstep_stream = pacing == "lockstep" and not silences
+        self.no_counters = False  # the unit sends no HC_COUNTERS (commands are acknowledged by mode)
         self.phase = "IDLE"  # the mode the bench has commanded
         self._last_rx = clock.now()
         self.stats = RunStats(pacing)
@@ -207,13 +208,26 @@ class Runner:
             COMMAND_COUNTER=self._cmd_counter,
         )
 
+    def _acked(self, want: int, rounds: int, updates: int) -> bool:
+        """The unit says it is in mode ``want`` and has sent its report since: a complete HC_COUNTERS round
+        (its last id), or, from a unit that sends no HC_COUNTERS at all, its mode again."""
+        u = self.replies.unit
+        if u.mode != want:
+            return False
+        return u.counter_rounds > rounds or (self.no_counters and u.mode_updates > updates)
+
     def command(self, mode: str, bias_estimation: str = "none") -> None:
-        """Send HC_COMMAND with a report request; wait for a complete report in that mode."""
+        """Send HC_COMMAND with a report request; wait for a complete report in that mode. A unit that
+        sends no HC_COUNTERS (an optional frame) is waited for once, then acknowledged by its mode."""
         want = MODE.value(mode)
         u = self.replies.unit
-        rounds = u.counter_rounds
+        rounds, updates = u.counter_rounds, u.mode_updates
         self._send_command(want, BIAS_ESTIMATION.value(bias_estimation))
-        if not self.wait_for(lambda: u.mode == want and u.counter_rounds > rounds, self.timeouts.ack_s):
+        acked = self.wait_for(lambda: self._acked(want, rounds, updates), self.timeouts.ack_s)
+        if not acked and u.counter_frames == 0 and u.mode == want and u.mode_updates > updates:
+            self.no_counters = acked = True
+            self.replies.note_event(self.clock.wall(), "the unit sends no HC_COUNTERS: its counters are not available")
+        if not acked:
             raise UnitError(
                 f"the unit did not enter {mode} within {self.timeouts.ack_s:g} s "
                 f"(mode in force: {MODE.name(u.mode) if u.mode is not None else 'unknown'})"
@@ -535,11 +549,9 @@ class Runner:
         moment for the unit to say it is there. Returns whether it did."""
         u = self.replies.unit
         with contextlib.suppress(Exception):
-            rounds = u.mode_updates
+            updates, reports = u.mode_updates, u.counter_rounds  # and its final counters, not those from before
             self._send_command(MODE.IDLE, BIAS_ESTIMATION.NONE)
-            reports = u.counter_rounds  # and its final counters, so the summary's are not from before
             return self.wait_for(
-                lambda: u.mode_updates > rounds and u.mode == MODE.IDLE and u.counter_rounds > reports,
-                self.timeouts.ack_s,
+                lambda: u.mode_updates > updates and self._acked(MODE.IDLE, reports, updates), self.timeouts.ack_s
             )
         return False

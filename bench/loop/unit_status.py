@@ -39,6 +39,7 @@ class UnitStatus:
     config_reports: int = 0
     counters: dict[str, int] = field(default_factory=dict)
     counter_rounds: int = 0  # complete HC_COUNTERS reports (the last id seen)
+    counter_frames: int = 0  # HC_COUNTERS frames of any id (none: the unit has no counters to report)
     counters_t_s: float = math.nan  # when the last complete report came (frame time)
     commands: int = 0  # HC_COMMAND frames the bench sent
     baseline: dict[str, int] | None = None  # the counters when the run began
@@ -80,6 +81,7 @@ class UnitStatus:
             self.bias_rate_deg_h2 = (s["RATE_X"], s["RATE_Y"], s["RATE_Z"])
         elif d.name == "HC_COUNTERS":
             cid = int(s["COUNTER_ID"])
+            self.counter_frames += 1
             self.counters[COUNTER.name(cid).lower()] = int(s["COUNTER_VALUE"])
             if cid == COUNTER.items()[-1][0]:
                 self.counter_rounds += 1

@@ -57,7 +57,8 @@ class SineTerm:
 
 @dataclass(frozen=True)
 class Stop:
-    """A vehicle stop: ``duration_s`` standing still from motion time ``start_s`` (the bench commands STOP)."""
+    """A vehicle stop: ``duration_s`` standing still from motion time ``start_s`` (the bench commands STOP).
+    Motion time stands still during a stop, so a later stop's ``start_s`` counts the motion only."""
 
     start_s: float
     duration_s: float
@@ -424,9 +425,11 @@ def _stops(top: _Table, source: str) -> tuple[Stop, ...]:
         stops.append(Stop(start_s=t.number("start_s", lo=0.0), duration_s=t.number("duration_s", positive=True)))
         t.done()
     stops.sort(key=lambda st: st.start_s)
-    for a, b in itertools.pairwise(stops):
-        if b.start_s < a.start_s + a.duration_s:
-            raise ScenarioError(f"{source}: stop: the stop at {b.start_s:g} s overlaps the one at {a.start_s:g} s")
+    for a, b in itertools.pairwise(stops):  # start_s is motion time: the motion stands still during a stop
+        if b.start_s == a.start_s:
+            raise ScenarioError(
+                f"{source}: stop: two stops at {a.start_s:g} s of motion (give one, with the two durations summed)"
+            )
     return tuple(stops)
 
 

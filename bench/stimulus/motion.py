@@ -53,20 +53,30 @@ def _term_integral(term: SineTerm, pattern_s: float, tm_s: FloatArray) -> FloatA
     return np.asarray(reps * per_pattern + inside, dtype=np.float64)
 
 
+def _stop_spans(scn: Scenario) -> list[tuple[float, float]]:
+    """Each stop as (start, duration) on the clock of time since ALIGN: a stop's ``start_s`` is motion
+    time, so each starts that much later for the stops before it (as the procedure commands them)."""
+    spans, stopped = [], 0.0
+    for stop in scn.stops:
+        spans.append((stop.start_s + stopped, stop.duration_s))
+        stopped += stop.duration_s
+    return spans
+
+
 def motion_time_s(scn: Scenario, t_s: FloatArray) -> FloatArray:
     """Motion clock at scenario times: starts after ALIGN, stands still during stops."""
     tm = np.asarray(t_s, dtype=np.float64) - scn.align_s
     out = tm.copy()
-    for stop in scn.stops:
-        out -= np.clip(tm - stop.start_s, 0.0, stop.duration_s)
+    for start, duration in _stop_spans(scn):
+        out -= np.clip(tm - start, 0.0, duration)
     return out
 
 
 def in_stop(scn: Scenario, t_s: FloatArray) -> npt.NDArray[np.bool_]:
     tm = np.asarray(t_s, dtype=np.float64) - scn.align_s
     stopped = np.zeros(tm.shape, dtype=bool)
-    for stop in scn.stops:
-        stopped |= (tm >= stop.start_s) & (tm < stop.start_s + stop.duration_s)
+    for start, duration in _stop_spans(scn):
+        stopped |= (tm >= start) & (tm < start + duration)
     return stopped
 
 
