@@ -14,6 +14,7 @@ from bench.cli import checks
 from bench.cli.bus import socketcan_unit
 from bench.contract.names import ALGORITHM
 from bench.errors import BenchError
+from bench.judge.verdict import EXIT_CODES, Outcome
 from bench.paths import RUNS
 
 
@@ -38,7 +39,7 @@ def study(args: argparse.Namespace) -> int:
                 else f"every case SPEC 5 gives is within {section3.TOLERANCE_DEG} deg of the report"
             )
         )
-        code = 1 if bad else 0
+        code = EXIT_CODES[Outcome.FAIL] if bad else EXIT_CODES[Outcome.PASS]  # the reproduction's verdict
     elif args.study == "section4":
         _, text = study_app.section4(out, loop, args.duration_s or 1800.0, args.workers)
         print(text)

@@ -173,8 +173,8 @@ class Recorder:
         self.log_samples(monitor, monitor.stim.n + 1)
         t_end = float(monitor.stim.truth.t_s[-1])
         self.log_unit_report(monitor, t_end)
-        level = rr.TextLogLevel.INFO if summary.verdict == "pass" else rr.TextLogLevel.ERROR
-        self.rec.log("events", rr.TextLog(text, level=level))
+        levels = {"pass": rr.TextLogLevel.INFO, "inconclusive": rr.TextLogLevel.WARN}
+        self.rec.log("events", rr.TextLog(text, level=levels.get(summary.verdict, rr.TextLogLevel.ERROR)))
         self.rec.flush()
 
 
