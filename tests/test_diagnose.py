@@ -49,6 +49,13 @@ class BrokenUnit(DirectBus):
             s = dbc.decode(MSG[name], data)
             if int(s["ENTRY_ITEM"]) == 0:  # latitude: earth rate's vertical part added, not removed
                 data = _recode(name, data, LATITUDE=-s["LATITUDE"])
+        if name == "INTEG_COUNTS" and self.bug == "no_wrap" and len(data) == 8:
+            # takes differences without the 16-bit modulo: from the first wrap on, its counts are 30000 off
+            s = dbc.decode(MSG[name], data)
+            if self._prev_z is not None and abs(int(s["COUNT_X"]) - self._prev_z) > 32768:
+                self._samples = 30000
+            self._prev_z = int(s["COUNT_X"])
+            data = _recode(name, data, COUNT_X=(int(s["COUNT_X"]) + self._samples) % 65536)
         if name == "INTEG_COUNTS" and self.bug in ("z_scale", "z_bias") and len(data) == 8:
             s = dbc.decode(MSG[name], data)
             z = int(s["COUNT_Z"])
@@ -111,6 +118,7 @@ def test_the_correct_unit_passes_without_a_diagnosis(tmp_path: Path) -> None:
         ("earth_rate_sign", r"drift ([-+.0-9]+) deg/h = -2 x Omega sin\(latitude\).*earth rate added instead", -21.27),
         ("z_scale", r"a scale factor: the heading error is ([-+.0-9]+) % of the angle turned", 1.0),
         ("z_bias", r"a bias: the heading error grows in proportion to time, ([-+.0-9]+) deg/h", 54.0),
+        ("no_wrap", r"a counter wrap: the replies stop at sample \d+, the first where COUNT_X wrapped", None),
     ],
 )
 def test_a_broken_unit_fails_and_is_named_by_its_fault(

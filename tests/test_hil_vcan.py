@@ -160,10 +160,7 @@ def test_operator_real_time_run_over_vcan_and_its_replay(tmp_path: Path) -> None
     )
     live = json.loads(stem.with_suffix(".json").read_text())
     print("operate over vcan:", live["verdict"], "jitter ms", live["send_jitter_ms"], "late", live["late_sends"])
-    # the unit passes; where the VM could not hold 100 Hz (late sends), the verdict says so and blames nobody
-    assert not live["failures"] and not live["errors"], live["failures"] + live["errors"]
-    assert live["verdict"] == "pass" or all("late" in x for x in live["inconclusive"]), live["inconclusive"]
-    assert code == {"pass": 0, "inconclusive": 3}[live["verdict"]]
+    assert code == 0 and live["verdict"] == "pass", live["failures"] + live["inconclusive"]
     assert live["frames_sent"] == live["replies"] == 3201
     assert isinstance(live["late_sends"], int) and "late sends" in stem.with_suffix(".md").read_text()
     sent = [

@@ -60,6 +60,23 @@ def test_the_benchs_window_is_not_judged_as_the_units_latency() -> None:
     assert any(f.startswith("max_latency_ms 140") for f in realtime.failures), realtime.failures
 
 
+class LateQueuedLink(QueuedLink):
+    """As QueuedLink, and the bench sends a tenth of its real-time samples late (a busy host)."""
+
+    def realtime(self, k0: int, payloads: npt.NDArray[np.uint8], t0_s: float, period_s: float) -> Block:
+        block = super().realtime(k0, payloads, t0_s, period_s)
+        return dataclasses.replace(block, late=block.sent // 10)
+
+
+def test_a_timing_limit_missed_while_the_bench_sent_late_is_inconclusive() -> None:
+    s = execute(load_scenario("section4", duration_s=5.0), LateQueuedLink(), pacing="realtime")
+    assert s.late_sends > 0.05 * s.frames_sent
+    assert s.verdict == "inconclusive" and not s.failures, s.failures
+    assert s.inconclusive[0].startswith("max_latency_ms 140") and "did not hold the pacing" in s.inconclusive[0]
+    (lat,) = (m for m in s.measurements if m["name"] == "max_latency_ms")
+    assert lat["outcome"] == "inconclusive"
+
+
 class StallingBench(DirectBus):
     """The bench stalls 2.5 s (250 sample periods) before a command of ``mode`` or before sample
     ``sample`` (its sequence number, the first time), as a busy host or a slow link makes it."""
@@ -97,6 +114,8 @@ def test_a_stall_of_a_timed_stream_is_the_benchs_not_the_units() -> None:
     assert s.bench_stalls and s.bench_stalls[0]["pause_s"] >= 2.5
     assert s.verdict == "inconclusive" and not s.failures, s.failures
     assert any("silence bound" in x and "the bench's, not the unit's" in x for x in s.inconclusive), s.inconclusive
+    (lat,) = (m for m in s.measurements if m["name"] == "max_latency_ms")
+    assert lat["outcome"] == "pass" and "the pass stands" in lat["note"]  # late sends only lengthen replies
 
 
 def test_a_second_run_on_one_unit_is_judged_on_its_own_counters() -> None:

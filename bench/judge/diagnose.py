@@ -10,7 +10,8 @@ plain pairing:
 * an earth-rate error: the heading drift is a multiple of the vertical earth rate Omega sin(lat)
   (-2: added instead of removed; -1: not removed; +1: removed twice; within 10 %);
 * a scale factor: the heading error is proportional to the angle turned;
-* a bias: the heading error grows in proportion to time.
+* a bias: the heading error grows in proportion to time;
+* a counter wrap: the replies stop, or the error jumps, where a 16-bit counter wrapped.
 
 Angles in deg, drift in deg/h, time in s. Attitude of truth from ``mat_nb`` (body -> NAV):
 heading atan2(C21, C11), pitch asin(-C31), roll atan2(C32, C33).
@@ -50,6 +51,9 @@ def _truth(monitor: Monitor, k: Any) -> tuple[Any, Any, Any]:
 
 def diagnose(monitor: Monitor, nav: Any, s: RunSummary) -> list[str]:
     """What fault the replies of ``nav`` samples point to, most telling first (empty: none is clear)."""
+    wrap = _wrap(monitor)
+    if wrap:
+        return [wrap]
     k = np.flatnonzero(nav & np.isfinite(monitor.pitch_deg))
     if k.size < 20:
         return []
@@ -64,6 +68,30 @@ def diagnose(monitor: Monitor, nav: Any, s: RunSummary) -> list[str]:
         return out
     out += _heading_growth(monitor, k, s)
     return out
+
+
+def _wrap(monitor: Monitor) -> str:
+    """The first sample the unit left unanswered, or where its heading error jumped, is one where a counter
+    wrapped (a raw difference past +-32768 that only the 16-bit modulo makes small)."""
+    r = monitor.stim.readings.astype(np.int64)
+    raw = np.abs(np.diff(r, axis=0)) > 32768
+    wrapped = np.flatnonzero(raw.any(axis=1)) + 1  # samples whose counts wrapped since the one before
+    if wrapped.size == 0:
+        return ""
+    sent = np.isfinite(monitor.sent_wall_s)
+    missing = np.flatnonzero(sent & np.isnan(monitor.heading_deg))
+    he = monitor.column("heading_error_deg")
+    jumps = np.flatnonzero(np.abs(np.diff(he)) > 1.0) + 1
+    for what, where in (("the replies stop", missing[:1]), ("the heading error jumps", jumps[:1])):
+        if where.size and where[0] in wrapped:
+            k = int(where[0])
+            axes = "".join("XYZ"[i] for i in np.flatnonzero(raw[k - 1]))
+            return (
+                f"a counter wrap: {what} at sample {k}, the first where COUNT_{axes} wrapped "
+                f"({r[k - 1][np.flatnonzero(raw[k - 1])[0]]} -> {r[k][np.flatnonzero(raw[k - 1])[0]]}): take each "
+                "counter's difference modulo 65536, as a signed 16-bit number"
+            )
+    return ""
 
 
 def _lag(monitor: Monitor, k: Any) -> str:

@@ -362,24 +362,29 @@ def judge(
     if s.replies == 0:
         fail.append("no replies from the unit")
     ms = measurements(s, lim)
+    late = s.late_sends - injected.get("planned_late_sends", 0)
+    unpaced = s.pacing == "realtime" and late > LATE_SHARE * max(s.frames_sent, 1)
     for m in ms:
-        if m.outcome == Outcome.FAIL.value:
-            if m.name == "missing_replies":
-                fail.append(f"{s.missing_replies} samples got no reply")
-            else:
-                fail.append(
-                    f"{m.name} {m.value:.4g} {m.unit} > {m.limit:g} {m.unit}"
-                    + (f" (requirement {m.requirement})" if m.requirement else "")
-                )
+        if m.outcome != Outcome.FAIL.value:
+            if unpaced and m.pacing == "realtime" and m.outcome == Outcome.PASS.value:
+                m.note = f"{late} late sends: a burst only lengthens the unit's replies, so the pass stands"
+            continue
+        text = (
+            f"{s.missing_replies} samples got no reply"
+            if m.name == "missing_replies"
+            else f"{m.name} {m.value:.4g} {m.unit} > {m.limit:g} {m.unit}"
+            + (f" (requirement {m.requirement})" if m.requirement else "")
+        )
+        if unpaced and m.pacing == "realtime":  # the bench's bursts may have made it
+            m.outcome = Outcome.INCONCLUSIVE.value
+            unsure.append(
+                f"{text}, after the bench sent {late} of {s.frames_sent} samples more than half a period late "
+                "(beyond any its fault plan made): it did not hold the pacing this limit needs"
+            )
+        else:
+            fail.append(text)
     s.measurements = [m.to_dict() for m in ms]
     n_fail = len(fail)
-    late = s.late_sends - injected.get("planned_late_sends", 0)
-    if s.pacing == "realtime" and late > LATE_SHARE * max(s.frames_sent, 1):
-        unsure.append(
-            f"the bench sent {late} of {s.frames_sent} samples more than half a period late (beyond any its fault "
-            "plan made): it did not "
-            "hold the pacing the timing limits need"
-        )
     if numeric_fault:
         fail.append("the unit flagged a numeric fault")
     for reason, count in s.bench_rejected.items():
