@@ -353,14 +353,25 @@ def judge(
     bench could not hold) and ``s.errors`` (the bench, bus or link failed), in the order a reader needs
     them; ``s.measurements`` each limit's."""
     facts = facts or RunFacts(pacing=s.pacing)
-    fail, unsure, err = s.failures, s.inconclusive, s.errors
     if s.aborted is not None:
         kind = facts.abort_kind or "unit"
-        {"link": err, "operator": unsure}.get(kind, fail).append(f"aborted: {s.aborted}")
+        {"link": s.errors, "operator": s.inconclusive}.get(kind, s.failures).append(f"aborted: {s.aborted}")
     if facts.unit_exited:
-        fail.append("the unit process exited")
+        s.failures.append("the unit process exited")
     if s.replies == 0:
-        fail.append("no replies from the unit")
+        s.failures.append("no replies from the unit")
+    ms = _judge_limits(s, lim, injected)
+    if numeric_fault:
+        s.failures.append("the unit flagged a numeric fault")
+    for reason, count in s.bench_rejected.items():
+        s.failures.append(f"the bench rejected {count} frames from the unit ({reason})")
+    ms.append(_judge_counters(s, lim, injected))
+    s.measurements = [m.to_dict() for m in ms]
+
+
+def _judge_limits(s: RunSummary, lim: Limits, injected: dict[str, int]) -> list[Measurement]:
+    """The limits' measurements; a timing limit missed while the bench sent late is inconclusive (a burst
+    lengthens replies), one met despite late sends stands."""
     ms = measurements(s, lim)
     late = s.late_sends - injected.get("planned_late_sends", 0)
     unpaced = s.pacing == "realtime" and late > LATE_SHARE * max(s.frames_sent, 1)
@@ -375,67 +386,65 @@ def judge(
             else f"{m.name} {m.value:.4g} {m.unit} > {m.limit:g} {m.unit}"
             + (f" (requirement {m.requirement})" if m.requirement else "")
         )
-        if unpaced and m.pacing == "realtime":  # the bench's bursts may have made it
+        if unpaced and m.pacing == "realtime":
             m.outcome = Outcome.INCONCLUSIVE.value
-            unsure.append(
+            s.inconclusive.append(
                 f"{text}, after the bench sent {late} of {s.frames_sent} samples more than half a period late "
                 "(beyond any its fault plan made): it did not hold the pacing this limit needs"
             )
         else:
-            fail.append(text)
-    s.measurements = [m.to_dict() for m in ms]
-    n_fail = len(fail)
-    if numeric_fault:
-        fail.append("the unit flagged a numeric fault")
-    for reason, count in s.bench_rejected.items():
-        fail.append(f"the bench rejected {count} frames from the unit ({reason})")
-    counted = measure(
+            s.failures.append(text)
+    return ms
+
+
+def _judge_counters(s: RunSummary, lim: Limits, injected: dict[str, int]) -> Measurement:
+    """The unit's counters over the run against what the bench caused. What the bench's own link or
+    stream may have caused is inconclusive, never the unit's."""
+    m = measure(
         "unit_counters", 0.0, "counters off", 0.0, requirement=lim.requirement("unit_counters"), run_pacing=s.pacing
     )
-    s.measurements.append(counted.to_dict())
     if s.counters_reports == 0:  # HC_COUNTERS is optional: not available, not failed
-        s.measurements[-1] |= {"outcome": NOT_AVAILABLE, "value": math.nan, "note": "the unit sends no HC_COUNTERS"}
+        m.value, m.outcome, m.note = math.nan, NOT_AVAILABLE, "the unit sends no HC_COUNTERS"
         if any(injected.get(name, 0) for name in (*FAULT_COUNTERS, "samples_lost")):
-            unsure.append("the unit reports no HC_COUNTERS: what the bench's faults made it count cannot be checked")
-        return
+            s.inconclusive.append(
+                "the unit reports no HC_COUNTERS: what the bench's faults made it count cannot be checked"
+            )
+        return m
     if injected.get("unit_restarted"):
-        s.measurements[-1] |= {"outcome": NOT_JUDGED, "note": "the unit restarted: its counters began again"}
-        return  # its counters started again from zero
-    # what the bench's own link or stream may have caused is inconclusive, never the unit's
-    link_doubt = s.link_stalls > 0
-    counters = unsure if link_doubt else fail
+        m.outcome, m.note = NOT_JUDGED, "the unit restarted: its counters began again"
+        return m
+    wrong: list[str] = []  # the unit's
+    doubt: list[str] = []  # maybe the bench's
+    stalled = f" (the bench's link stalled {s.link_stalls} times: a frame may have gone out in part)"
     for name in FAULT_COUNTERS:
         got, expected = s.unit_counters.get(name, 0), injected.get(name, 0)
         if got != expected:
-            counters.append(
-                f"unit: counter {name} = {got}, but the bench caused {expected}"
-                + (
-                    f" (the bench's link stalled {s.link_stalls} times: a frame may have gone out in part)"
-                    if link_doubt
-                    else ""
-                )
-            )
+            text = f"unit: counter {name} = {got}, but the bench caused {expected}"
+            (doubt if s.link_stalls else wrong).append(text + (stalled if s.link_stalls else ""))
     lost, dropped = s.unit_counters.get("samples_lost", 0), injected.get("samples_lost", 0)
     timed_stalls = [] if s.lockstep_stream else s.bench_stalls
     if lost > dropped and timed_stalls:
         worst = max(timed_stalls, key=lambda x: x["pause_s"])
-        unsure.append(
+        doubt.append(
             f"the unit counted {lost - dropped} samples lost that the bench did not drop, after {len(timed_stalls)} "
             f"pauses of the bench's own stream past the contract's silence bound ({SILENCE_BOUND_PERIODS} periods; "
             f"the longest {worst['pause_s']:.2f} s, before sample {worst['before_sample']}): "
             "the bench's, not the unit's"
         )
     elif lost > dropped:
-        fail.append(
+        wrong.append(
             f"bus: {lost - dropped} samples lost that the bench did not drop (the unit counted {lost}, "
             f"the bench dropped {dropped})"
         )
     elif lost < dropped:
-        fail.append(f"unit: counted {lost} samples lost, but the bench dropped {dropped}")
+        wrong.append(f"unit: counted {lost} samples lost, but the bench dropped {dropped}")
     if s.unit_counters.get("rx_overflow", 0):
-        fail.append(
+        wrong.append(
             f"bus: the unit's receive queue dropped {s.unit_counters['rx_overflow']} frames "
             "(the bench sent faster than the unit read)"
         )
-    off = float(sum(1 for f in fail[n_fail:] if f.startswith(("unit: ", "bus: "))))
-    s.measurements[-1] |= {"value": off, "margin": -off, "outcome": Outcome.FAIL.value if off else Outcome.PASS.value}
+    s.failures.extend(wrong)
+    s.inconclusive.extend(doubt)
+    m.value = float(len(wrong) + len(doubt))
+    m.outcome = (Outcome.FAIL if wrong else Outcome.INCONCLUSIVE if doubt else Outcome.PASS).value
+    return m
