@@ -24,11 +24,19 @@ from bench.model.scenario import Scenario, SineTerm
 from bench.units import FloatArray
 
 
-def _clock(term: SineTerm, pattern_s: float, tm_s: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """(tau, number of whole patterns before tau) for motion time ``tm_s`` >= 0."""
+def _clock(
+    term: SineTerm, pattern_s: float, tm_s: FloatArray, *, end_inclusive: bool = False
+) -> tuple[FloatArray, FloatArray]:
+    """(tau, number of whole patterns before tau) for motion time ``tm_s`` >= 0: tau in [0, P), or with
+    ``end_inclusive`` in (0, P] after the start (the instant a pattern ends still belongs to it, as the
+    report's program counts the time within its pattern; to a part in 1e9 of P, whatever the rounding of
+    the instant)."""
     if term.clock == "mission" or not math.isfinite(pattern_s):
         return tm_s, np.zeros_like(tm_s)
-    reps = np.floor(tm_s / pattern_s)
+    if end_inclusive:
+        reps = np.where(tm_s > 0.0, np.ceil(tm_s / pattern_s - 1e-9) - 1.0, 0.0)
+    else:
+        reps = np.floor(tm_s / pattern_s)
     return tm_s - reps * pattern_s, reps
 
 
@@ -84,12 +92,15 @@ def sine_angle_rad(scn: Scenario, t_s: FloatArray) -> FloatArray:
     """The axis angles as SPEC 5 defines them, sum of A sin(2 pi tau / P + phi) on each term's window, (n, 3).
 
     This is what the report's quantized motion follows (its steps are these values minus the angle
-    already applied); it jumps where a term ends away from zero, which rate-defined motion cannot.
+    already applied); it jumps where a term ends away from zero, which rate-defined motion cannot. The
+    time within the pattern runs over (0, P]: the sampling instant that ends a pattern is still its
+    last (the report's Appendix F truth of 3.4.5(b) needs this: a roll of 2.6 s does not divide 600 s,
+    and its jump comes one sample after the pattern's end).
     """
     tm = motion_time_s(scn, t_s)
     out = np.zeros((*tm.shape, 3))
     for term in scn.terms:
-        tau, _ = _clock(term, scn.pattern_s, np.maximum(tm, 0.0))
+        tau, _ = _clock(term, scn.pattern_s, np.maximum(tm, 0.0), end_inclusive=True)
         w = 2.0 * math.pi / term.period_s
         on = (tau >= term.start_s) & (tau < term.end_s) & (tm >= 0.0)
         out[..., term.axis] += np.where(on, term.amplitude * np.sin(w * tau + term.phase_rad), 0.0)
