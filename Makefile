@@ -32,7 +32,7 @@ CORE_HDR := $(FW)/include/hc_core.h $(wildcard $(FW)/src/*.h) $(FW)/src/hc_att_r
 # clang's UBSan, with what gcc's lacks (float-cast-overflow): the tests and the fuzzer run under it
 CLANG_UB := -fsanitize=undefined,float-cast-overflow,integer-divide-by-zero -fno-sanitize-recover=all
 
-.PHONY: all gen run test test-c test-py test-web test-vcan test-target test-pil pil lint bench deps vcan vectors clean fuzz fuzz-short
+.PHONY: all gen run test test-c test-py test-web test-vcan test-target test-pil pil lint bench deps vcan vectors contract-doc clean fuzz fuzz-short
 
 all: $(BUILD)/hc_unit $(BUILD)/libhc_core.so $(BUILD)/libhcx.so $(BUILD)/hcx_raw $(BUILD)/libhcs.so
 
@@ -232,6 +232,10 @@ lint: deps $(VENV)/.stamp
 
 vectors: $(VENV)/.stamp
 	$(VPY) -m bench.apps.vectors tests/vectors
+
+# the frame tables of docs/CONTRACT.md, made from the DBC (a test fails while they are stale)
+contract-doc: $(VENV)/.stamp
+	$(VPY) -m bench.contract.doc docs/CONTRACT.md
 
 # in-process benchmarks, the Monte Carlo sweep on Dask (1 worker against 2, and the two goal sweeps: about
 # 4 minutes; runs/perf-sweep.json), then the speed over vcan0 against the raw C<->C limit (bench perf vcan,

@@ -103,6 +103,7 @@ def test_config_report_and_refusal_over_frames() -> None:
         ROUNDING=1,
         ORTHONORMALIZE=0,
         UPDATE_DIVIDER=1,
+        COUNT_CORRECTION=0,
     )
     ((rid, data),) = c.handle_frame(0, fid, cfg)
     report = dbc.decode(dbc.load().get_message_by_frame_id(rid), data)
@@ -116,6 +117,7 @@ def test_config_report_and_refusal_over_frames() -> None:
         ROUNDING=0,
         ORTHONORMALIZE=0,
         UPDATE_DIVIDER=1,
+        COUNT_CORRECTION=0,
     )
     ((_, data2),) = c.handle_frame(0, fid, bad)
     report2 = dbc.decode(dbc.load().get_message_by_frame_id(rid), data2)

@@ -32,6 +32,24 @@ def test_rebalance_is_symmetric_and_keeps_the_residual() -> None:
     assert counts[:, 1].tolist() == [0, 0, -1, -1, 0]
 
 
+def test_the_threshold_sets_the_band_the_residual_keeps() -> None:
+    """At +-1 LSB (the report's) the residual stays in (-1, 1) LSB; at +-1/2 it rounds: (-1/2, 1/2). Any
+    start in the band; never an angle lost."""
+    rng = np.random.default_rng(3)
+    inc = rng.normal(0.0, 0.7, (50_000, 3)) * LSB_RAD
+    integral = np.vstack((np.zeros(3), np.cumsum(inc, axis=0))) / LSB_RAD
+    for th, r0 in ((1.0, (0.0, 0.0, 0.0)), (0.5, (0.0, 0.0, 0.0)), (1.0, (0.9, -0.4, 0.1)), (0.5, (-0.49, 0.2, 0.4))):
+        counts = integrator.pulse_counts(inc, LSB_RAD, th, r0)
+        residual = integral + np.asarray(r0) - counts
+        assert residual.max() < th and residual.min() > -th, th
+        assert residual.max() > 0.95 * th and residual.min() < -0.95 * th  # it fills its band
+    # rounding against the report's: the report's counts lag the angle (a sign that follows the rate)
+    ramp = np.full((400, 3), 0.013) * LSB_RAD
+    lag = np.cumsum(ramp, axis=0)[-1] / LSB_RAD - integrator.pulse_counts(ramp, LSB_RAD, 1.0)[-1]
+    rounded = np.cumsum(ramp, axis=0)[-1] / LSB_RAD - integrator.pulse_counts(ramp, LSB_RAD, 0.5)[-1]
+    assert np.all(lag > 0.0) and np.all(np.abs(rounded) <= 0.5)
+
+
 def test_three_hour_scenario_counts_within_one_lsb_across_wraps() -> None:
     import dataclasses
 
@@ -84,6 +102,8 @@ def test_native_readings_are_the_python_models_to_the_bit() -> None:
         tr = truth.propagate(scn)
         for scale in (0.0, 1.0, 30.0, 100.0):
             run = dataclasses.replace(scn, sensors=_random_model(rng, scale)) if scale else scn
+            if scale == 30.0:  # the integrator's design too: rounding, from a residual anywhere in its band
+                run = dataclasses.replace(run, threshold_lsb=0.5, residual0_lsb=(0.3, -0.45, 0.1))
             assert integrator._native_axes(run.sensors) is not None
             got = integrator.readings_for(run, tr)
             want = integrator.wrap16(integrator.counts_for(run, tr))

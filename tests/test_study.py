@@ -6,6 +6,7 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from bench import cli
@@ -111,3 +112,25 @@ def test_an_interrupted_study_keeps_its_finished_rows(tmp_path: Path) -> None:
     with pytest.raises(KeyboardInterrupt):
         study.parallel(_second_job_is_interrupted, [1, 2, 3], 1, "s", keep)
     assert [json.loads(line) for line in keep.read_text().splitlines()] == [{"case": 1, "value": 10}]
+
+
+@pytest.mark.parametrize("case", sorted(section3.APPENDIX_F_TRUTH))
+def test_the_reports_conditions_give_its_appendix_f_truth(case: str) -> None:
+    """The motion applied as the report applies it: the true attitude at 180 min is the report's printout."""
+    from bench.model import scenario
+    from bench.stimulus import truth
+
+    (_, path, variant), *_ = [k for k in section3.cases() if k[0] == case]
+    tr = truth.propagate(scenario.load(path, variant))
+    assert tr.t_s[-1] == pytest.approx(10800.0)
+    mat = tr.mat_nb_at(slice(-1, None))[0]
+    heading, tilt = section3.APPENDIX_F_TRUTH[case]
+    assert np.degrees(np.arctan2(mat[1, 0], mat[0, 0])) == pytest.approx(heading, abs=0.1)
+    assert np.degrees(np.arccos(mat[2, 2])) == pytest.approx(tilt, abs=0.1)
+
+
+def test_every_row_carries_the_truth_and_the_computed_attitude_at_the_end(tmp_path: Path) -> None:
+    (row,) = section3.run(tmp_path, wanted=["3.4.1(b)"], duration_s=600.0, workers=1)
+    for key in ("true_heading_deg_end", "true_tilt_deg_end", "computed_heading_deg_end", "computed_tilt_deg_end"):
+        assert np.isfinite(row[key]), key
+    assert row["raw_heading_error_deg"] == pytest.approx(row["computed_heading_deg_end"] - row["true_heading_deg_end"])

@@ -56,6 +56,8 @@ TOLERANCE_DEG = 0.1
 
 #: The cases whose Appendix F printouts are reproduced (heading, tilt and error every print interval).
 PRINTOUT_CASES = ("3.4.5(b)", "3.4.6")
+#: The report's own truth at 180 min (Appendix F, SPEC 5): true heading and tilt, deg.
+APPENDIX_F_TRUTH = {"3.4.5(b)": (172.53, 16.29), "3.4.6": (-2.32, 25.53)}
 PRINT_INTERVAL_S = 600.0
 
 
@@ -181,14 +183,28 @@ def _series_of_monitor(e: dict[str, FloatArray]) -> Series:
 
 
 def run_case(
-    case: str, path: Path, variant: str | None, loop: LoopFactory | None = None, duration_s: float | None = None
+    case: str,
+    path: Path,
+    variant: str | None,
+    loop: LoopFactory | None = None,
+    duration_s: float | None = None,
+    *,
+    threshold_lsb: float | None = None,
+    count_correction: bool | None = None,
 ) -> dict[str, Any]:
-    """One case in both conditions; the row of the table, with the series for the figures."""
+    """One case in both conditions; the row of the table, with the series for the figures. The integrator
+    column takes the integrators' threshold (``threshold_lsb``: the report's 1 LSB, or 0.5 to round) and the
+    unit's count correction as given, else the scenario's."""
+    import dataclasses
     import time
 
     scn = scenario.load(path, variant)
     if duration_s is not None:
         scn = scenario.with_duration(scn, duration_s)
+    if threshold_lsb is not None:
+        scn = dataclasses.replace(scn, threshold_lsb=threshold_lsb)
+    if count_correction is not None:
+        scn = dataclasses.replace(scn, count_correction=count_correction)
     t0 = time.perf_counter()
     stim = emulator.stimulus(scn)
     report_cond = lndnav(scn, stim.truth)
@@ -211,6 +227,12 @@ def run_case(
         "integrator_contribution_deg": integrators_deg - bench_deg,
         "difference_deg": None if report is None else bench_deg - report,
         "raw_heading_error_deg": float(report_cond.heading_error_deg[-1]),
+        "true_heading_deg_end": float(report_cond.truth_heading_deg[-1]),
+        "true_tilt_deg_end": float(report_cond.truth_tilt_deg[-1]),
+        "computed_heading_deg_end": float(report_cond.unit_heading_deg[-1]),
+        "computed_tilt_deg_end": float(report_cond.unit_tilt_deg[-1]),
+        "threshold_lsb": scn.threshold_lsb,
+        "count_correction": scn.count_correction,
         "final_excursion_deg": float(
             wrap_deg(np.array(report_cond.truth_heading_deg[-1] - report_cond.truth_heading_deg[0]))
         ),
@@ -247,9 +269,13 @@ def printout(series: Series, sf_error: float, every: int) -> list[dict[str, floa
     return out
 
 
-def _job(args: tuple[str, str, str | None, LoopFactory | None, float | None]) -> dict[str, Any]:
-    case, path, variant, loop, duration_s = args
-    return run_case(case, Path(path), variant, loop, duration_s)
+def _job(
+    args: tuple[str, str, str | None, LoopFactory | None, float | None, float | None, bool | None],
+) -> dict[str, Any]:
+    case, path, variant, loop, duration_s, threshold_lsb, count_correction = args
+    return run_case(
+        case, Path(path), variant, loop, duration_s, threshold_lsb=threshold_lsb, count_correction=count_correction
+    )
 
 
 def run(
@@ -258,8 +284,12 @@ def run(
     wanted: list[str] | None = None,
     duration_s: float | None = None,
     workers: int | None = None,
+    *,
+    threshold_lsb: float | None = None,
+    count_correction: bool | None = None,
 ) -> list[dict[str, Any]]:
-    """Every case (or the ``wanted`` ones), in parallel in-process; writes section3.json/.md/.png."""
+    """Every case (or the ``wanted`` ones), in parallel in-process; writes section3.json/.md/.png, and
+    section3_integrators.png (3.4.4(a) through the three integrator designs) when that case is run."""
     import os
 
     known = cases()
@@ -269,13 +299,19 @@ def run(
             raise ScenarioError(
                 f"section3: unknown case {', '.join(unknown)}; known: {', '.join(c for c, _, _ in known)}"
             )
-    jobs = [(c, str(p), v, loop, duration_s) for c, p, v in known if not wanted or c in wanted]
+    jobs = [
+        (c, str(p), v, loop, duration_s, threshold_lsb, count_correction)
+        for c, p, v in known
+        if not wanted or c in wanted
+    ]
     n_workers = 1 if loop else (workers or os.cpu_count() or 1)
     rows = study.parallel(_job, jobs, n_workers, "section3", out_dir / "section3.rows.jsonl")
     order = {c: i for i, (c, _, _) in enumerate(known)}
     rows.sort(key=lambda r: order[r["case"]])
     out_dir.mkdir(parents=True, exist_ok=True)
     figure(out_dir / "section3.png", rows)
+    if any(r["case"] == DESIGN_CASE for r in rows):
+        design_figure(out_dir / "section3_integrators.png", rows, duration_s)
     table = [{k: v for k, v in r.items() if k != "series"} for r in rows]
     study.write_table(out_dir, "section3", table, markdown(table))
     return table
@@ -314,15 +350,30 @@ def markdown(rows: list[dict[str, Any]]) -> str:
             f"| {r['case']} | {r['conditions']} | {rep} | {bench} | {r['integrators_deg']:+.3f} | "
             f"{r['integrator_contribution_deg']:+.3f} |"
         )
+    design = {(r.get("threshold_lsb", 1.0), r.get("count_correction", False)) for r in rows}
     lines += [
         "",
         "Notes:",
         "",
-        "* The integrator contribution is the second column less the first. Pulse-counted increments keep",
-        "  every angle (the sum of counts never differs from the integral by one LSB), but the residual below",
-        "  one LSB of a quantized step reaches the computer a sample late, after the next step's rotation:",
-        "  rotations that do not commute are applied in another order. With 1 deg steps this stays at a few",
-        "  hundredths of a degree in 3 hours; with the several-degree steps of 3.4.4-3.4.6 it reaches tenths.",
+        "* The integrator contribution is the integrators' column less the report's conditions. It is the",
+        "  report's integrator itself: with thresholds at +-1 LSB the residual stays in (-1, +1) LSB and its",
+        "  sign follows the rate, so the counts lag the angle by about 1/2 LSB in the direction of motion.",
+        "  Under in-phase pitch and roll of unequal amplitudes A and B (3.4.4: 10 and 5 deg at 2.5 s) the two",
+        "  axes' lags are not parallel to the motion, and the counted path encloses an area every cycle,",
+        "  which becomes heading: 2 LSB (A - B) cos(phase) per cycle (the closed form; 3.4.4's continuous",
+        "  motion gains +45 deg in 3 hours through 0.06 deg integrators, the quantized steps about +30).",
+        "  Per-axis counts alone never show it: each axis still loses no angle. Equal amplitudes give none,",
+        "  antiphase or swapped amplitudes flip its sign (tests/test_integrator_design.py); it is",
+        "  proportional to the LSB.",
+        "* Two designs remove it: integrators that round (thresholds at +-1/2 LSB: `bench study section3",
+        "  --threshold-lsb 0.5`, a scenario's `[integrator] threshold_lsb`), or a unit that reads each axis's",
+        "  counts 1/2 LSB ahead in the direction of its last pulse (HC_CONFIG COUNT_CORRECTION:",
+        "  `--count-correction`, `[unit] count_correction`). section3_integrators.png shows 3.4.4(a) through",
+        "  all three. This table: "
+        + ", ".join(
+            f"threshold +-{th:g} LSB{', the unit correcting its counts' if corr else ''}" for th, corr in sorted(design)
+        )
+        + ".",
         "* 3.4.2(f): the report prints -2.60, which is the reading with the X/Y scale-factor error (-0.05)",
         "  in the excursion correction; with the Z error (+0.05), as SPEC 5 defines it, the reading is the",
         "  first figure.",
@@ -342,8 +393,51 @@ def markdown(rows: list[dict[str, Any]]) -> str:
                     f"{p['printed_error_deg']:+.3f} |"
                 )
             lines.append("")
-            lines.append("The report's printout values at 180 min are not restated in SPEC; compare there.")
+            want = APPENDIX_F_TRUTH.get(r["case"])
+            if want is not None:
+                lines.append(
+                    f"True attitude at the end: heading {r['true_heading_deg_end']:+.2f} deg, tilt "
+                    f"{r['true_tilt_deg_end']:.2f} deg; the report's Appendix F at 180 min: heading {want[0]:+.2f} "
+                    f"deg, tilt {want[1]:.2f} deg."
+                )
     return "\n".join(lines) + "\n"
+
+
+#: The case section3_integrators.png shows through each integrator design.
+DESIGN_CASE = "3.4.4(a)"
+DESIGNS = (
+    ("the report's: thresholds at +-1 LSB", 1.0, False),
+    ("rounding: thresholds at +-1/2 LSB", 0.5, False),
+    ("+-1 LSB, the unit reads its counts 1/2 LSB ahead", 1.0, True),
+)
+
+
+def design_figure(path: Path, rows: list[dict[str, Any]], duration_s: float | None = None) -> None:
+    """Heading error against time for 3.4.4(a) through each integrator design, with the report's
+    conditions (no pulse quantisation) for reference."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    (case, file, variant), *_ = [k for k in cases() if k[0] == DESIGN_CASE]
+    base = next(r for r in rows if r["case"] == DESIGN_CASE)
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    t_min = np.asarray(base["series"]["t_s"]) / 60.0
+    for i, (label, th, corr) in enumerate(DESIGNS):
+        r = run_case(case, file, variant, None, duration_s, threshold_lsb=th, count_correction=corr)
+        ax.plot(t_min, r["series"]["integrators_error_deg"], color=f"C{i}", marker=".", label=f"{label}")
+    ax.plot(
+        t_min, base["series"]["bench_error_deg"], color="k", ls="--", lw=1.2, label="report's conditions (no pulses)"
+    )
+    ax.set_title(f"{DESIGN_CASE}: heading error through 0.06 deg integrators of three designs")
+    ax.set_xlabel("time, min")
+    ax.set_ylabel("heading error, deg (as the report reads it)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
 
 
 def figure(path: Path, rows: list[dict[str, Any]]) -> None:

@@ -62,6 +62,7 @@ FRAME_CASES: tuple[tuple[str, dict[str, float]], ...] = (
             "ROUNDING": 1,
             "ORTHONORMALIZE": 0,
             "UPDATE_DIVIDER": 1,
+            "COUNT_CORRECTION": 0,
         },
     ),
     (
@@ -195,7 +196,14 @@ def fuzz_corpus(out_dir: Path) -> list[Path]:
         rec("INTEG_COUNTS", {"COUNT_X": 7 * k % 65536, "COUNT_Y": 65535 - k, "COUNT_Z": k, "SEQUENCE": k % 256})
         for k in range(40)
     )
-    config = {"SAMPLE_PERIOD": 10000, "INTEG_LSB": 0.06, "ROUNDING": 0, "ORTHONORMALIZE": 1, "UPDATE_DIVIDER": 4}
+    config = {
+        "SAMPLE_PERIOD": 10000,
+        "INTEG_LSB": 0.06,
+        "ROUNDING": 0,
+        "ORTHONORMALIZE": 1,
+        "UPDATE_DIVIDER": 4,
+        "COUNT_CORRECTION": 1,
+    }
     seeds = {
         "navigate": align
         + rec("HC_COMMAND", {**cmd, "MODE_REQUEST": 1})

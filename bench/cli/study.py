@@ -28,7 +28,15 @@ def study(args: argparse.Namespace) -> int:
     if args.study != "sweep" and args.scenario:
         raise BenchError(f"study {args.study}: takes no scenario (got {args.scenario!r})")
     if args.study == "section3":
-        rows = section3.run(out, loop, args.cases, args.duration_s, args.workers)
+        rows = section3.run(
+            out,
+            loop,
+            args.cases,
+            args.duration_s,
+            args.workers,
+            threshold_lsb=args.threshold_lsb,
+            count_correction=args.count_correction or None,
+        )
         print(section3.markdown(rows))
         bad = section3.failures(rows)
         print(
@@ -102,6 +110,17 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
         help="over SocketCAN to build/hc_unit on this channel (e.g. vcan0)",
     )
     st.add_argument("--cases", nargs="+", default=None, help="section3: only these cases, e.g. 3.4.1(b)")
+    st.add_argument(
+        "--threshold-lsb",
+        type=checks.number(0.05, 1.0),
+        default=None,
+        help="section3: the integrators' pulse threshold for the integrator column (the report's 1; 0.5 rounds)",
+    )
+    st.add_argument(
+        "--count-correction",
+        action="store_true",
+        help="section3: the unit reads its counts 1/2 LSB ahead in the direction of each axis's last pulse",
+    )
     st.add_argument("--duration-s", type=checks.POSITIVE, default=None, help="shorten the mission (tests, quick looks)")
     st.add_argument("--workers", type=checks.whole(1, 256), default=None, help="processes (default: the cores)")
     st.add_argument("--algorithm", default=None, choices=ALGORITHM.names(), help="sweep: the unit's algorithm")

@@ -26,6 +26,7 @@ class UnitConfig:
     rounding: str = "nearest"
     orthonormalize: bool = False
     update_divider: int = 1
+    count_correction: bool = False  # read the counts 1/2 LSB ahead in the direction of each axis's last pulse
 
     def signals(self) -> dict[str, float]:
         """The HC_CONFIG signals (physical values, as cantools encodes them)."""
@@ -38,6 +39,7 @@ class UnitConfig:
             "ROUNDING": ROUNDING.value(self.rounding),
             "ORTHONORMALIZE": int(self.orthonormalize),
             "UPDATE_DIVIDER": self.update_divider,
+            "COUNT_CORRECTION": int(self.count_correction),
         }
 
     def mismatches(self, report: dict[str, float] | None) -> list[str]:
@@ -49,7 +51,7 @@ class UnitConfig:
             if not math.isclose(got.get(k, math.nan), v, abs_tol=1e-9)
         ]
 
-    def core_args(self) -> tuple[int, float, int, int, int, int, int]:
+    def core_args(self) -> tuple[int, float, int, int, int, int, int, int]:
         """The arguments of ``hc_configure`` (hc_config_t), in its field order; the LSB in rad as carried."""
         s = self.signals()
         step = dbc.load().get_message_by_name("HC_CONFIG").get_signal_by_name("INTEG_LSB").scale
@@ -62,4 +64,5 @@ class UnitConfig:
             int(s["ROUNDING"]),
             int(s["ORTHONORMALIZE"]),
             int(s["UPDATE_DIVIDER"]),
+            int(s["COUNT_CORRECTION"]),
         )

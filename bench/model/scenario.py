@@ -130,6 +130,9 @@ class Scenario:
     variant: str = ""
     faults: FaultPlan = field(default_factory=FaultPlan)
     limits: Limits = Limits()
+    count_correction: bool = False  # [unit]: read the counts 1/2 LSB ahead in the last pulse's direction
+    threshold_lsb: float = 1.0  # [integrator]: a pulse at +-threshold (the report's 1 LSB; 0.5 rounds)
+    residual0_lsb: tuple[float, float, float] = (0.0, 0.0, 0.0)  # where each integrator's residual starts
 
     @property
     def n_align(self) -> int:
@@ -361,6 +364,17 @@ def _align(t: _Table) -> dict[str, Any]:
     }
 
 
+def _integrator(t: _Table) -> dict[str, Any]:
+    """The pulse-rebalanced integrators (SPEC 1): the threshold a pulse is sent at, in LSB (the report's
+    1; 0.5 rounds), and where each axis's residual starts (within the threshold)."""
+    th = t.number("threshold_lsb", 1.0, lo=0.05, hi=1.0)
+    r0 = t.vector("residual_lsb", (0.0, 0.0, 0.0))
+    for i, r in enumerate(r0):
+        if not -th < r < th:
+            raise t.error("residual_lsb", f"expected each within (-{th:g}, {th:g}) LSB, but got {r:g} on {AXES[i]}")
+    return {"threshold_lsb": th, "residual0_lsb": r0}
+
+
 def _unit(t: _Table) -> dict[str, Any]:
     return {
         "algorithm": t.text("algorithm", "second_order", choices=ALGORITHMS),
@@ -369,6 +383,7 @@ def _unit(t: _Table) -> dict[str, Any]:
         "rounding": t.text("rounding", "nearest", choices=ROUNDINGS),
         "orthonormalize": t.flag("orthonormalize", False),
         "update_divider": t.integer("update_divider", 1, lo=1, hi=8),
+        "count_correction": t.flag("count_correction", False),
     }
 
 
@@ -479,7 +494,13 @@ def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = 
             "name", f"expected letters, digits, '_', '-' or '.' (it names the run's files), but got {name!r}"
         )
     fields: dict[str, Any] = {"name": name, "path": path, "description": top.text("description", "")}
-    for table, read in (("mission", _mission), ("initial", _initial), ("align", _align), ("unit", _unit)):
+    for table, read in (
+        ("mission", _mission),
+        ("initial", _initial),
+        ("align", _align),
+        ("unit", _unit),
+        ("integrator", _integrator),
+    ):
         fields |= _read(top, table, read)
     fields |= _motion(top, fields["sample_period_s"], source)
     fields["stops"] = _stops(top, source)

@@ -26,10 +26,16 @@ static double sensed(const hcs_axis_t *ax, double inc, double dt, double t_mid, 
     return (sf * r + bias) * dt;
 }
 
-void hcs_readings(size_t n, const double *increment_rad, const double *t_s, const hcs_axis_t *axes, double rad_per_deg,
-                  double lsb_rad, uint16_t *readings)
+size_t hcs_integrator_size(void)
 {
-    double residual[3] = {0.0, 0.0, 0.0};
+    return sizeof(hcs_integrator_t);
+}
+
+void hcs_readings(size_t n, const double *increment_rad, const double *t_s, const hcs_axis_t *axes, double rad_per_deg,
+                  double lsb_rad, const hcs_integrator_t *integ, uint16_t *readings)
+{
+    const double th = integ->threshold_lsb;
+    double residual[3] = {integ->residual0_lsb[0], integ->residual0_lsb[1], integ->residual0_lsb[2]};
     int64_t count[3] = {0, 0, 0};
     readings[0] = readings[1] = readings[2] = 0;
     for (size_t k = 0; k < n; k++) {
@@ -38,12 +44,15 @@ void hcs_readings(size_t n, const double *increment_rad, const double *t_s, cons
         for (size_t i = 0; i < 3; i++) {
             double inc = increment_rad[3 * k + i];
             double x = (axes ? sensed(&axes[i], inc, dt, t_mid, rad_per_deg) : inc) / lsb_rad;
-            residual[i] += x; /* integrator.pulse_counts: r += x; whole LSBs leave as pulses */
-            if (residual[i] >= 1.0 || residual[i] <= -1.0) {
-                double p = trunc(residual[i]);
-                count[i] += (int64_t)p;
-                residual[i] -= p;
+            residual[i] += x; /* integrator.pulse_counts: r += x; at +-th as many pulses as bring it back */
+            double p = 0.0;
+            if (residual[i] >= th) {
+                p = floor(residual[i] - th) + 1.0;
+            } else if (residual[i] <= -th) {
+                p = -(floor(-residual[i] - th) + 1.0);
             }
+            count[i] += (int64_t)p;
+            residual[i] -= p;
             readings[3 * (k + 1) + i] = (uint16_t)((uint64_t)count[i] & 0xFFFFu);
         }
     }

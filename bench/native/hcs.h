@@ -24,11 +24,20 @@ typedef struct {
     int32_t reserved;
 } hcs_axis_t;
 
+/* The pulse-rebalanced integrator: a pulse whenever the residual reaches +-threshold_lsb (the report's
+ * design: 1, a residual in (-1, 1) LSB whose sign follows the rate; 0.5: rounding), starting from
+ * residual0_lsb per axis (a unit switched on mid-motion finds its integrators anywhere in the band). */
+typedef struct {
+    double threshold_lsb;
+    double residual0_lsb[3];
+} hcs_integrator_t;
+
 size_t hcs_axis_size(void);
+size_t hcs_integrator_size(void);
 
 /* Readings (n+1) x 3 of free-running 16-bit counters (row 0 all 0) for true increments (n x 3) over samples
  * ending at t_s[1..n] (t_s has n+1 entries). `axes` NULL: perfect sensors (the increments as they are). */
 void hcs_readings(size_t n, const double *increment_rad, const double *t_s, const hcs_axis_t *axes, double rad_per_deg,
-                  double lsb_rad, uint16_t *readings);
+                  double lsb_rad, const hcs_integrator_t *integ, uint16_t *readings);
 
 #endif

@@ -1,10 +1,13 @@
 """Sensor errors and pulse-rebalanced integrators: sensed increments -> free-running 16-bit counts.
 
-Per axis (SPEC 1): the integrator holds angle; whenever it reaches +LSB or
--LSB a rebalance pulse removes exactly one LSB and the counter counts +1 or
--1. What is below one LSB stays in the integrator (the residual), so the
-counts times LSB never differ from the true integral by one LSB or more. The
-counter is read once per sample and wraps at 65536. Angles in rad.
+Per axis (SPEC 1): the integrator holds angle; whenever it reaches +threshold or
+-threshold (the report's: one LSB; the scenario's ``[integrator] threshold_lsb``)
+a rebalance pulse removes exactly one LSB and the counter counts +1 or -1. What is
+below the threshold stays in the integrator (the residual), so the counts times
+LSB never differ from the true integral by more than one LSB. With the report's
++-1 LSB the residual's sign follows the rate: the counts lag the angle by about
+1/2 LSB in the direction of motion (SPEC 1). The counter is read once per sample
+and wraps at 65536. Angles in rad.
 """
 
 from __future__ import annotations
@@ -27,25 +30,37 @@ from bench.units import RAD_PER_DEG, FloatArray
 COUNTER_MODULUS = 1 << 16
 
 
-def pulse_counts(increment_rad: FloatArray, lsb_rad: float) -> npt.NDArray[np.int64]:
+def pulse_counts(
+    increment_rad: FloatArray,
+    lsb_rad: float,
+    threshold_lsb: float = 1.0,
+    residual0_lsb: tuple[float, float, float] = (0.0, 0.0, 0.0),
+) -> npt.NDArray[np.int64]:
     """Cumulative pulse counts (n+1, 3), unwrapped, starting at 0, for increments (n, 3).
 
-    The residual r = integral - count * LSB stays in (-LSB, LSB); a sample whose
-    increment carries r past a threshold emits as many pulses as bring it back.
+    A pulse whenever the residual r = integral - count * LSB reaches +-``threshold_lsb`` (the report's
+    integrator: 1, so r stays in (-1, 1) LSB and its sign follows the rate; 0.5 rounds); a sample whose
+    increment carries r past a threshold emits as many pulses as bring it back inside. The residual
+    starts at ``residual0_lsb`` per axis.
     """
     n = increment_rad.shape[0]
     counts = np.zeros((n + 1, 3), dtype=np.int64)
     chunk = 1 << 16  # python lists of a chunk at a time: a long run's memory stays bounded
+    th = float(threshold_lsb)
     for axis in range(3):
-        r = 0.0
+        r = float(residual0_lsb[axis])
         c = 0
         for k0 in range(0, n, chunk):
             inc = (increment_rad[k0 : k0 + chunk, axis] / lsb_rad).tolist()  # in LSB; a python loop is fastest
             col = [0] * len(inc)
             for k, x in enumerate(inc):
                 r += x
-                if r >= 1.0 or r <= -1.0:
-                    p = math.trunc(r)
+                if r >= th:
+                    p = math.floor(r - th) + 1
+                    c += p
+                    r -= p
+                elif r <= -th:
+                    p = -(math.floor(-r - th) + 1)
                     c += p
                     r -= p
                 col[k] = c
@@ -63,7 +78,7 @@ def counts_for(scn: Scenario, tr: Truth) -> npt.NDArray[np.int64]:
     accel = motion.accel_n_g(scn, 0.5 * (tr.t_s[1:] + tr.t_s[:-1])) if scn.accel else None
     needs_attitude = any(any(ax.g_sensitivity_deg_h_g) for ax in scn.sensors.axes)
     sensed = sensors.sense(scn.sensors, tr.increment_rad, tr.t_s, tr.mat_nb if needs_attitude else None, accel)
-    return pulse_counts(sensed, scn.lsb_deg * RAD_PER_DEG)
+    return pulse_counts(sensed, scn.lsb_deg * RAD_PER_DEG, scn.threshold_lsb, scn.residual0_lsb)
 
 
 def readings_for(scn: Scenario, tr: Truth, out: npt.NDArray[np.uint16] | None = None) -> npt.NDArray[np.uint16]:
@@ -85,6 +100,7 @@ def readings_for(scn: Scenario, tr: Truth, out: npt.NDArray[np.uint16] | None = 
     t_s = np.ascontiguousarray(tr.t_s, dtype=np.float64)
     lib = _library()
     assert lib is not None
+    integ = _Integrator(scn.threshold_lsb, (ctypes.c_double * 3)(*scn.residual0_lsb))
     lib.hcs_readings(
         n,
         inc.ctypes.data,
@@ -92,6 +108,7 @@ def readings_for(scn: Scenario, tr: Truth, out: npt.NDArray[np.uint16] | None = 
         None if axes is _PERFECT else ctypes.byref(axes),
         RAD_PER_DEG,
         scn.lsb_deg * RAD_PER_DEG,
+        ctypes.byref(integ),
         buf.ctypes.data,
     )
     return buf
@@ -117,6 +134,12 @@ class _Axis(ctypes.Structure):
     ]
 
 
+class _Integrator(ctypes.Structure):
+    """``hcs_integrator_t`` (bench/native/hcs.h)."""
+
+    _fields_ = [("threshold_lsb", ctypes.c_double), ("residual0_lsb", ctypes.c_double * 3)]
+
+
 LIB_PATH = Path(os.environ.get("HCS_LIB", BUILD / "libhcs.so"))
 _lib: ctypes.CDLL | None = None
 _PERFECT = (_Axis * 3)()
@@ -128,10 +151,13 @@ def _library() -> ctypes.CDLL | None:
     if _lib is None and LIB_PATH.exists() and os.environ.get("HC_BENCH_NATIVE", "1") != "0":
         lib = ctypes.CDLL(str(LIB_PATH))
         lib.hcs_axis_size.restype = ctypes.c_size_t
+        lib.hcs_integrator_size.restype = ctypes.c_size_t
         if lib.hcs_axis_size() != ctypes.sizeof(_Axis):
             raise RuntimeError(f"{LIB_PATH}: hcs_axis_t is {lib.hcs_axis_size()} bytes, {ctypes.sizeof(_Axis)} here")
+        if lib.hcs_integrator_size() != ctypes.sizeof(_Integrator):
+            raise RuntimeError(f"{LIB_PATH}: hcs_integrator_t is not the size of {_Integrator.__name__}")
         vp = ctypes.c_void_p
-        lib.hcs_readings.argtypes = [ctypes.c_size_t, vp, vp, vp, ctypes.c_double, ctypes.c_double, vp]
+        lib.hcs_readings.argtypes = [ctypes.c_size_t, vp, vp, vp, ctypes.c_double, ctypes.c_double, vp, vp]
         lib.hcs_readings.restype = None
         _lib = lib
     return _lib

@@ -34,6 +34,7 @@ class _Config(ctypes.Structure):
         ("rounding", ctypes.c_uint8),
         ("orthonormalize", ctypes.c_uint8),
         ("update_divider", ctypes.c_uint8),
+        ("count_correction", ctypes.c_uint8),
     ]
 
 
@@ -157,9 +158,12 @@ class Core:
         rounding: int = 1,
         orthonormalize: int = 0,
         update_divider: int = 1,
+        count_correction: int = 0,
     ) -> bool:
         """``hc_configure`` with the fields of ``hc_config_t`` as they are (test vectors)."""
-        cfg = _Config(sample_period_us, lsb_rad, algorithm, arithmetic, rounding, orthonormalize, update_divider)
+        cfg = _Config(
+            sample_period_us, lsb_rad, algorithm, arithmetic, rounding, orthonormalize, update_divider, count_correction
+        )
         return bool(self._lib.hc_configure(self._state, ctypes.byref(cfg)))
 
     def set_entry(self, item: int, value_rad: float) -> bool:

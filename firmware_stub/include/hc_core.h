@@ -53,12 +53,13 @@ typedef enum {
 
 typedef struct {
     uint32_t sample_period_us;
-    double lsb_rad;         /* angle of one count */
-    uint8_t algorithm;      /* hc_algorithm_t */
-    uint8_t arithmetic;     /* hc_arithmetic_t */
-    uint8_t rounding;       /* 0 truncate, 1 nearest (fixed point) */
-    uint8_t orthonormalize; /* 1: C <- C - (C C^T - I) C / 2 after each update */
-    uint8_t update_divider; /* 1..8 */
+    double lsb_rad;           /* angle of one count */
+    uint8_t algorithm;        /* hc_algorithm_t */
+    uint8_t arithmetic;       /* hc_arithmetic_t */
+    uint8_t rounding;         /* 0 truncate, 1 nearest (fixed point) */
+    uint8_t orthonormalize;   /* 1: C <- C - (C C^T - I) C / 2 after each update */
+    uint8_t update_divider;   /* 1..8 */
+    uint8_t count_correction; /* 1: each axis's counts read 1/2 LSB ahead in the direction of its last pulse */
 } hc_config_t;
 
 #define HC_PROTOCOL_VERSION 1u

@@ -332,7 +332,8 @@ bool hc_att_supported(const hc_config_t *cfg)
 {
     return cfg->algorithm < HC_ALG_COUNT && cfg->arithmetic < HC_ARITH_COUNT && cfg->rounding <= 1u &&
            cfg->orthonormalize <= 1u && cfg->update_divider >= 1u && cfg->update_divider <= 8u &&
-           cfg->sample_period_us >= 100u && cfg->sample_period_us <= 1000000u && cfg->lsb_rad > 0.0;
+           cfg->count_correction <= 1u && cfg->sample_period_us >= 100u && cfg->sample_period_us <= 1000000u &&
+           cfg->lsb_rad > 0.0;
 }
 
 /* Each arithmetic's init, step and matrix (fixed point: one set for both word lengths). */

@@ -286,12 +286,12 @@ static void navigate(hc_state_t *s, const double sensed_rad[3], uint32_t gap)
 
 /* ALIGN and STOP: the vehicle stands still, the matrix holds, and what the
  * sensors report beyond the expected earth rate is bias. */
-static void observe(hc_state_t *s, const int32_t delta[3], double dt_s)
+static void observe(hc_state_t *s, const double sensed_rad[3], double dt_s)
 {
     double earth_b[3];
     earth_rate_body(s, earth_b);
     for (int i = 0; i < 3; i++) {
-        s->obs_angle_rad[i] += (double)delta[i] * s->cfg.lsb_rad - earth_b[i] * dt_s;
+        s->obs_angle_rad[i] += sensed_rad[i] - earth_b[i] * dt_s;
     }
     s->obs_time_s += dt_s;
     const double t = s->obs_time_s, t2 = t * t;
@@ -327,12 +327,29 @@ static uint32_t samples_since(const hc_state_t *s, hc_us_t now_us, uint8_t seq)
     return (d == 0u || d > 128u) ? 0u : d;
 }
 
+/* The angle the counts of one sample say, rad. With COUNT_CORRECTION each axis is read 1/2 LSB ahead in the
+ * direction of its last pulse (the lag of an integrator with +-1 LSB thresholds): the increment takes the
+ * change of that half LSB too, a whole LSB when the direction turns. */
+static void read_counts(hc_state_t *s, const int32_t delta[3], double sensed_rad[3])
+{
+    for (int i = 0; i < 3; i++) {
+        double lsb = (double)delta[i];
+        if (s->cfg.count_correction != 0u && delta[i] != 0) {
+            const int8_t dir = (delta[i] > 0) ? 1 : -1;
+            lsb += 0.5 * (double)(dir - s->last_pulse[i]);
+            s->last_pulse[i] = dir;
+        }
+        sensed_rad[i] = lsb * s->cfg.lsb_rad;
+    }
+}
+
 bool hc_ingest_counts_at(hc_state_t *s, hc_us_t now_us, const uint16_t count_now[3], uint8_t seq)
 {
     now_us = (now_us < 0) ? -1 : (now_us > HC_US_MAX) ? HC_US_MAX : now_us; /* -1: not known */
     s->gap_before = false;
     if (!s->have_prev) {
         s->have_prev = true;
+        memset(s->last_pulse, 0, sizeof s->last_pulse);
     } else {
         const uint32_t gap = samples_since(s, now_us, seq);
         if (gap == 0u) {
@@ -356,15 +373,12 @@ bool hc_ingest_counts_at(hc_state_t *s, hc_us_t now_us, const uint16_t count_now
             hc_count(s, HC_CNT_GAP_EVENTS);
         }
         const double dt_s = (double)gap * (double)s->cfg.sample_period_us * 1e-6;
+        double sensed[3];
+        read_counts(s, delta, sensed);
         switch ((hc_mode_t)s->mode) {
-        case HC_MODE_NAVIGATE: {
-            const double sensed[3] = {(double)delta[0] * s->cfg.lsb_rad, (double)delta[1] * s->cfg.lsb_rad,
-                                      (double)delta[2] * s->cfg.lsb_rad};
-            navigate(s, sensed, gap);
-            break;
-        }
+        case HC_MODE_NAVIGATE: navigate(s, sensed, gap); break;
         case HC_MODE_ALIGN:
-        case HC_MODE_STOP: observe(s, delta, dt_s); break;
+        case HC_MODE_STOP: observe(s, sensed, dt_s); break;
         case HC_MODE_IDLE:
         default: break;
         }

@@ -81,6 +81,7 @@ static void emit_config_report(outbox_t *o)
     r.rounding = c->rounding;
     r.orthonormalize = c->orthonormalize;
     r.update_divider = (uint8_t)(c->update_divider - 1u);
+    r.count_correction = c->count_correction;
     (void)hc_can_hc_config_report_pack(data, &r, sizeof data);
     emit(o, HC_CAN_HC_CONFIG_REPORT_FRAME_ID, data, true);
 }
@@ -209,6 +210,7 @@ static void on_config(outbox_t *o, const uint8_t *data)
         .rounding = m.rounding,
         .orthonormalize = m.orthonormalize,
         .update_divider = (uint8_t)(m.update_divider + 1u),
+        .count_correction = m.count_correction,
     };
     (void)hc_configure(o->s, &cfg);
     emit_config_report(o);

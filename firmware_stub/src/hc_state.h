@@ -42,6 +42,7 @@ struct hc_state {
     uint8_t entry_have; /* bit i set: item i received */
 
     bool have_prev;
+    int8_t last_pulse[3]; /* the direction of each axis's last count (+1, -1; 0: none since the baseline) */
     bool lockstep; /* the bench sends samples when it is ready, not on the sample clock: count by sequence alone */
     uint16_t count_prev[3];
     uint8_t seq_prev;

@@ -51,7 +51,7 @@ int32_t perf_setup(uint32_t algorithm, uint32_t arithmetic)
     hc_state_t *s = state();
     hc_init(s, 0);
     const hc_config_t cfg = {
-        10000u, 0.06 * 3.14159265358979323846 / 180.0, (uint8_t)algorithm, (uint8_t)arithmetic, 0u, 0u, 1u};
+        10000u, 0.06 * 3.14159265358979323846 / 180.0, (uint8_t)algorithm, (uint8_t)arithmetic, 0u, 0u, 1u, 0u};
     if (!hc_configure(s, &cfg)) {
         return -1;
     }

@@ -276,7 +276,7 @@ static void setup_unit(hc_state_t *s, const vector_t *v)
 {
     hc_init(s, 0);
     const uint8_t alg = (g_algorithm == 0xFFu) ? (uint8_t)v->algorithm : g_algorithm;
-    const hc_config_t cfg = {v->sample_period_us, v->lsb_rad, alg, g_arithmetic, 1u, 0u, 1u};
+    const hc_config_t cfg = {v->sample_period_us, v->lsb_rad, alg, g_arithmetic, 1u, 0u, 1u, 0u};
     CHECK(hc_configure(s, &cfg), "configure");
     CHECK(hc_set_entry(s, 0u, v->lat) && hc_set_entry(s, 1u, v->pitch) && hc_set_entry(s, 2u, v->roll) &&
               hc_set_entry(s, 3u, v->heading),
@@ -560,7 +560,7 @@ static void test_periodic(void)
 static void navigate_fixed32(hc_state_t *s, hc_us_t now_us)
 {
     hc_init(s, now_us);
-    const hc_config_t cfg = {10000u, 0.06 * k_deg, HC_ALG_SECOND_ORDER, HC_ARITH_FIXED32, 1u, 0u, 1u};
+    const hc_config_t cfg = {10000u, 0.06 * k_deg, HC_ALG_SECOND_ORDER, HC_ARITH_FIXED32, 1u, 0u, 1u, 0u};
     CHECK(hc_configure(s, &cfg), "configure fixed32");
     CHECK(hc_set_entry(s, 0u, 45.0 * k_deg) && hc_set_entry(s, 1u, 0.0) && hc_set_entry(s, 2u, 0.0) &&
               hc_set_entry(s, 3u, 0.0),
