@@ -134,3 +134,18 @@ def test_every_row_carries_the_truth_and_the_computed_attitude_at_the_end(tmp_pa
     for key in ("true_heading_deg_end", "true_tilt_deg_end", "computed_heading_deg_end", "computed_tilt_deg_end"):
         assert np.isfinite(row[key]), key
     assert row["raw_heading_error_deg"] == pytest.approx(row["computed_heading_deg_end"] - row["true_heading_deg_end"])
+
+
+def test_section4_states_give_the_quantisation_error_beside_its_floor(tmp_path: Path) -> None:
+    """The error at the end over starting integrator states: the double second-order unit adds nothing to
+    the exact update of the same counts; first-order updating does (SPEC 5: not a drift, a random walk of the states)."""
+    from bench.apps import states
+
+    r0 = states.draw(50, 1.0, seed=4)
+    assert all(-1.0 < x < 1.0 for r in r0 for x in r) and len(set(r0)) == 50
+    _, text = study.section4(tmp_path, duration_s=120.0, workers=1, rrd=False, states=3)
+    rows = {r["config"]: r for r in json.loads((tmp_path / "section4_states.json").read_text())}
+    assert rows["double, second order"]["adds_nothing"] is True
+    assert rows["double, second order"]["rms_over_floor"] == pytest.approx(1.0, abs=0.1)
+    assert rows["32-bit, first order, truncation"]["adds_nothing"] is False
+    assert "over 3 starting integrator states" in text and "not a drift" in text

@@ -212,7 +212,10 @@ def section4(
     duration_s: float = 1800.0,
     workers: int | None = None,
     rrd: bool = True,
+    states: int = 0,
 ) -> tuple[list[dict[str, Any]], str]:
+    """The Section 4 configurations through the loop; with ``states`` > 0 also the quantisation error at
+    the end as mean and rms over that many starting integrator states (bench.apps.states)."""
     jobs = [(label, unit, loop, duration_s) for label, unit in SECTION4_CONFIGS]
     rows = parallel(
         section4_config,
@@ -230,6 +233,13 @@ def section4(
         record_section4(out_dir / "section4.rrd", rows)
     table = [{k: v for k, v in r.items() if k not in ("series", "expanded")} for r in rows]
     text = section4_markdown(table, ref, duration_s)
+    if states:
+        from bench.apps import states as states_app
+
+        base = scenario.with_duration(scenario.load(SCENARIOS / "section4.toml"), duration_s)
+        q = states_app.quantisation(base, SECTION4_CONFIGS, states)
+        text += states_app.markdown(q, duration_s, base.lsb_deg)
+        write_table(out_dir, "section4_states", q, text)
     write_table(out_dir, "section4", [*table, ref], text)
     return [*table, ref], text
 

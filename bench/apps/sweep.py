@@ -720,7 +720,7 @@ def report(sweep: Sweep, out: Path, t: Any, outcome: Outcome | None = None) -> s
         + ".",
         "",
         "| " + " | ".join(keys) + f" | missions | numeric faults | meeting | share | interval | p{q} abs final, deg "
-        "| mean abs drift, deg/h | max tilt, deg | meets | worst mission |",
+        "| mean abs slope, deg/h | max tilt, deg | meets | worst mission |",
         "| " + " | ".join("---" for _ in keys) + " | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for x in lv:

@@ -49,7 +49,7 @@ def study(args: argparse.Namespace) -> int:
         )
         code = EXIT_CODES[Outcome.FAIL] if bad else EXIT_CODES[Outcome.PASS]  # the reproduction's verdict
     elif args.study == "section4":
-        _, text = study_app.section4(out, loop, args.duration_s or 1800.0, args.workers)
+        _, text = study_app.section4(out, loop, args.duration_s or 1800.0, args.workers, states=args.states)
         print(text)
     print(f"written to {out}")
     return code
@@ -115,6 +115,12 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
         type=checks.number(0.05, 1.0),
         default=None,
         help="section3: the integrators' pulse threshold for the integrator column (the report's 1; 0.5 rounds)",
+    )
+    st.add_argument(
+        "--states",
+        type=checks.whole(0, 1000),
+        default=0,
+        help="section4: also the error at the end as mean and rms over N starting integrator states",
     )
     st.add_argument(
         "--count-correction",

@@ -39,7 +39,7 @@ def text(s: RunSummary) -> str:
     lines = [
         f"scenario {s.scenario}: {s.samples} samples, {s.simulated_s:.1f} s simulated",
         f"  heading error   final {s.final_heading_error_deg:+.4f} deg, max |.| "
-        f"{s.max_abs_heading_error_deg:.4f} deg, drift {s.drift_deg_h:+.4f} deg/h",
+        f"{s.max_abs_heading_error_deg:.4f} deg, slope {s.drift_deg_h:+.4f} deg/h (this run's fit)",
         f"  tilt error      final {s.final_tilt_error_deg:.4f} deg, max {s.max_tilt_error_deg:.4f} deg",
         f"  matrix          det(C)-1 = {s.det_minus_one:.3e}",
         f"  frames          sent {s.frames_sent}, replies {s.replies}, missing {s.missing_replies}, "
