@@ -138,7 +138,8 @@ def test_every_row_carries_the_truth_and_the_computed_attitude_at_the_end(tmp_pa
 
 def test_section4_states_give_the_quantisation_error_beside_its_floor(tmp_path: Path) -> None:
     """The error at the end over starting integrator states: the double second-order unit adds nothing to
-    the exact update of the same counts; first-order updating does (SPEC 5: not a drift, a random walk of the states)."""
+    the exact update of the same counts; first-order updating does (SPEC 5: not a drift, a random walk of
+    the states)."""
     from bench.apps import states
 
     r0 = states.draw(50, 1.0, seed=4)
