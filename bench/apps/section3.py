@@ -112,8 +112,10 @@ def lndnav(scn: scenario.Scenario, tr: truth.Truth | None = None) -> Series:
     """The report's conditions: the computed matrix of the report's LNDNAV program at every sample.
 
     The scenario's motion must be quantized (``[motion.quantized]``). Between steps the computed matrix
-    holds; at a sample where any axis steps it is updated once, exactly, by what the sensors reported
-    since the previous update less the earth rate (through its own matrix) over the elapsed time.
+    holds; at a sample where any axis steps it takes, as the report's listing does, first what the sensors
+    reported between the steps (bias x elapsed time, the earth rate through the true matrix, both scaled)
+    less the earth rate through its own matrix, then the step scaled by the scale factors: two exact
+    rotations, in that order (the one rotation of their sum differs by at most 0.005 deg in 3 hours).
     """
     if scn.quantize is None:
         raise ValueError(f"{scn.name}: the report's conditions need [motion.quantized]")
@@ -133,6 +135,8 @@ def lndnav(scn: scenario.Scenario, tr: truth.Truth | None = None) -> Series:
     since = 0
     rows = sensed.tolist()
     flags = update.tolist()
+    sf = [ax.scale_factor for ax in scn.sensors.axes]
+    step_rows = steps.tolist()
     for k in range(n):
         r = rows[k]
         acc[0] += r[0]
@@ -140,10 +144,16 @@ def lndnav(scn: scenario.Scenario, tr: truth.Truth | None = None) -> Series:
         acc[2] += r[2]
         since += 1
         if flags[k]:
+            # what the sensors saw between the steps (bias, earth rate, both scaled) less the earth rate
+            # through the computer's own matrix, then the step, scaled: two exact rotations, in that order
             dt = since * period
-            d = [acc[i] - (c[0][i] * omega[0] + c[1][i] * omega[1] + c[2][i] * omega[2]) * dt for i in range(3)]
-            p = _phi(d)
-            c = [[sum(c[i][m] * p[m][j] for m in range(3)) for j in range(3)] for i in range(3)]
+            st = [sf[i] * step_rows[k][i] for i in range(3)]
+            earth = [c[0][i] * omega[0] + c[1][i] * omega[1] + c[2][i] * omega[2] for i in range(3)]
+            d = [acc[i] - st[i] - earth[i] * dt for i in range(3)]
+            for rot in (d, st):
+                if rot != [0.0, 0.0, 0.0]:
+                    p = _phi(rot)
+                    c = [[sum(c[i][m] * p[m][j] for m in range(3)) for j in range(3)] for i in range(3)]
             acc = [0.0, 0.0, 0.0]
             since = 0
         heading[k + 1] = math.atan2(c[1][0], c[0][0])
