@@ -198,3 +198,25 @@ def test_replay_of_a_run_with_faults_gives_its_summary(tmp_path: Path, kind: str
     again = session.replay(stem.with_suffix(".log"))
     assert again.verdict == "pass", again.failures  # the unit's counters show what the plan caused
     assert again.differences(json.loads(stem.with_suffix(".json").read_text())) == []
+
+
+def test_a_traced_run_writes_an_mf4_that_asammdf_decodes_with_the_dbc(tmp_path: Path) -> None:
+    """STEM.mf4 beside the BLF: the same frames (python-can and asammdf read it), the DBC attached, and
+    asammdf's bus-logging decode of it gives each INTEG_COUNTS signal for every sample sent."""
+    from asammdf import MDF
+
+    from bench.paths import DBC_PATH
+
+    stem, live = run_with_trace(tmp_path)
+    blf = list(can.BLFReader(str(stem.with_suffix(".blf"))))
+    mf4 = list(can.MF4Reader(str(stem.with_suffix(".mf4"))))
+    assert len(mf4) == len(blf) > 1000
+    assert [(m.arbitration_id, bytes(m.data)) for m in mf4] == [(m.arbitration_id, bytes(m.data)) for m in blf]
+    mdf = MDF(str(stem.with_suffix(".mf4")))
+    assert [a.file_name for a in mdf.attachments] == ["heading.dbc"]
+    decoded = mdf.extract_bus_logging({"CAN": [(str(DBC_PATH), 0)]})
+    seq = decoded.get("SEQUENCE").samples
+    counts_id = dbc.load().get_message_by_name("INTEG_COUNTS").frame_id
+    sent = [m for m in blf if m.arbitration_id == counts_id and not m.is_rx]
+    assert len(seq) == len(sent) == live["frames_sent"]
+    assert [int(s) for s in seq[:300]] == [k % 256 for k in range(300)]

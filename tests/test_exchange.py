@@ -83,6 +83,12 @@ def test_bulk_trace_writes_what_python_can_writes(tmp_path: Path, t0: float) -> 
     assert asc[0] == asc[1]
     replayed = list(can.LogReader(str(tmp_path / "bulk.log")))
     assert len(replayed) == bulk.frames
+    # MF4: the same frames either way, as python-can reads them back (the files' headers carry their dates)
+    m4 = [list(can.MF4Reader(str(tmp_path / f"{name}.mf4"))) for name in ("bulk", "single")]
+    assert len(m4[0]) == len(m4[1]) == bulk.frames
+    for a, b in zip(*m4, strict=True):
+        assert (a.arbitration_id, bytes(a.data), a.is_rx) == (b.arbitration_id, bytes(b.data), b.is_rx)
+        assert a.timestamp == pytest.approx(b.timestamp, abs=2e-6)
 
 
 def _frame_records(link: CanLink, frames: list[tuple[str, dict[str, float], int, float]]) -> np.ndarray:

@@ -161,6 +161,9 @@ def test_operator_real_time_run_over_vcan_and_its_replay(tmp_path: Path) -> None
     live = json.loads(stem.with_suffix(".json").read_text())
     print("operate over vcan:", live["verdict"], "jitter ms", live["send_jitter_ms"], "late", live["late_sends"])
     assert code == 0 and live["verdict"] == "pass", live["failures"] + live["inconclusive"]
+    print("operate over vcan: bench socket dropped", live["bench_rx_dropped"], "bus", live["bus"]["bus_load_pct"])
+    assert live["bench_rx_dropped"] == 0  # the bench's own socket lost nothing (SO_RXQ_OVFL says so)
+    assert 0.0 < live["bus"]["bus_load_pct"] < 100.0 and live["bus"]["bus_frames"]["0x100 tx"] == 3201
     assert live["frames_sent"] == live["replies"] == 3201
     assert isinstance(live["late_sends"], int) and "late sends" in stem.with_suffix(".md").read_text()
     sent = [
@@ -314,3 +317,31 @@ def test_a_flood_is_counted_frame_for_frame(tmp_path: Path) -> None:
     print("flood:", {k: counts[k] for k in ("UNKNOWN_ID", "RX_OVERFLOW")})
     assert counts["RX_OVERFLOW"] > 0, text  # the queue did overflow
     assert counts["UNKNOWN_ID"] + counts["RX_OVERFLOW"] == 20001, text
+
+
+def test_the_benchs_own_socket_counts_every_frame_it_drops(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The bench's socket (python-can's, with the bench's SO_RXQ_OVFL on and, here, a small receive buffer)
+    stalled while can-utils' cangen floods vcan0 with 20,000 frames; then one block of the native exchange
+    (no unit: one sample, given up after its timeout) reads what the queue kept. Every frame is either
+    taken or counted dropped: none is lost uncounted. One frame follows the flood (the kernel tells the
+    drops with the next frame queued)."""
+    require_vcan()
+    import subprocess
+
+    from bench.loop import exchange
+
+    monkeypatch.setattr(exchange, "RCVBUF_BYTES", 1 << 16)
+    with can.Bus(interface="socketcan", channel=CHANNEL) as bus:
+        native = exchange.NativeExchange(bus, 0x100, 0x201)  # what the runner builds on a SocketCAN bus
+        subprocess.run(
+            ["cangen", CHANNEL, "-g", "0", "-n", "20000", "-I", "6AB", "-L", "8", "-p", "10"], check=True, timeout=120
+        )
+        subprocess.run(["cansend", CHANNEL, "6AB#00"], check=True, timeout=10)
+        time.sleep(0.3)
+        block = native.lockstep(
+            0, np.zeros((1, 8), dtype=np.uint8), time.monotonic(), 0.01, window=1, reply_s=0.3, max_missing=1
+        )
+    taken = int(np.count_nonzero((block.frames["rx"] == 1) & (block.frames["can_id"] == 0x6AB)))
+    print("bench flood:", {"taken": taken, "dropped": block.rx_overflow, "rcvbuf": native.rcvbuf})
+    assert block.rx_overflow > 0  # the queue did overflow
+    assert taken + block.rx_overflow == 20001

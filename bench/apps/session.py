@@ -33,6 +33,7 @@ from bench.contract import dbc
 from bench.errors import BenchError, LinkError, UnitError
 from bench.judge.monitor import Monitor
 from bench.judge.summary import RunFacts, RunSummary, summarize
+from bench.loop.bus_stats import BusStats
 from bench.loop.clock import Clock
 from bench.loop.faults import Injector
 from bench.loop.link import CanLink
@@ -59,6 +60,7 @@ class Options:
     interface: str = ""
     blocks: bool = True  # the per-sample phase in blocks where the bus has an exchange (False: frame by frame)
     window: int = 16  # lockstep: samples in flight
+    bitrate: int | None = None  # the bus's configured bitrate (the load is given against it; None: nominal)
 
 
 def execute(
@@ -92,6 +94,8 @@ def execute(
     if opts.stem is not None and manifest is not None:
         report.write_json(opts.stem.with_suffix(".manifest.json"), manifest)
     link = CanLink(bus, clock)
+    bus_stats = BusStats(opts.bitrate)
+    link.tracers.append(bus_stats)
     if trace is not None:
         link.tracers.append(trace)
         link.annotators.append(trace.note)
@@ -149,6 +153,7 @@ def execute(
         facts.send_interval_s = runner.stats.send_interval_s
         facts.unit_exited = unit_alive is not None and not unit_alive()
         facts.link_stalls = link.stalls
+        facts.bench_dropped = runner.stats.bench_dropped
         if injector is not None:
             injected = {
                 **(injected or {}),
@@ -161,6 +166,7 @@ def execute(
             }
         summary = summarize(
             monitor,
+            bus=bus_stats.summary(bus_state(bus)),
             bench_rejected=dict(link.rejected),
             injected=injected,
             no_reply=injector.no_reply if injector is not None else None,
@@ -187,10 +193,19 @@ def execute(
             files["trace"] = str(trace.paths[0])
             files["trace_asc"] = str(trace.paths[1])
             files["trace_blf"] = str(trace.paths[2])
+            files["trace_mf4"] = str(trace.paths[3])
         summary.files = files
         report.write_json(opts.stem.with_suffix(".json"), summary.to_dict())
         opts.stem.with_suffix(".md").write_text(report.markdown(summary, scn.limits))
     return summary
+
+
+def bus_state(bus: can.BusABC) -> str:
+    """The bus state where the interface reports one (python-can's ``BusState``), else ""."""
+    try:
+        return str(bus.state.name)
+    except (NotImplementedError, AttributeError, can.CanError, OSError):
+        return ""
 
 
 def _sample_columns(monitor: Monitor) -> dict[str, Callable[[], Any]]:

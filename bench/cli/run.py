@@ -58,6 +58,7 @@ def run(args: argparse.Namespace) -> int:
         scenario_mod.check_faults(scn, plan, "--fault")
     # 3. the bus, as python-can's configuration resolves it (the unit is started on that channel)
     loop: AbstractContextManager[buses.Loop]
+    bitrate: int | None = None
     if args.in_process:
         interface, channel, loop = "in-process", "in-process", buses.in_process()
     elif args.pil:
@@ -65,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         config = buses.resolve(args, "can0" if operate else "vcan0")
         interface, channel = str(config.get("interface")), str(config.get("channel"))
+        bitrate = int(config["bitrate"]) if config.get("bitrate") else None
         loop = buses.python_can(config, args.unit)
     stamp = time.strftime("%Y%m%d-%H%M%S")
     if args.stem:
@@ -85,6 +87,7 @@ def run(args: argparse.Namespace) -> int:
         channel=channel,
         interface=interface,
         window=args.window,
+        bitrate=bitrate,
     )
     scenario_path = text_path.partition(".toml:")[0] + ".toml" if ".toml:" in text_path else text_path
     manifest = session.manifest_for(scenario_path, scn.variant, args.duration_s, scn, plan, pacing=args.pacing)

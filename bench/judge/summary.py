@@ -47,6 +47,7 @@ class RunFacts:
     lockstep_stream: bool = False  # the commands said LOCKSTEP (lost samples by the sequence alone)
     window: int = 0  # lockstep: samples in flight
     link_stalls: int = 0  # sends the link refused at first and took within the bound
+    bench_dropped: int = 0  # frames the bench's own socket dropped (SO_RXQ_OVFL)
     wall_s: float = math.nan
     late_sends: int = 0
     send_interval_s: list[float] = field(default_factory=list)
@@ -96,6 +97,8 @@ class RunSummary:
         default_factory=lambda: {"p50": math.nan, "p99": math.nan, "max": math.nan}
     )
     link_stalls: int = 0
+    bench_rx_dropped: int = 0  # frames the bench's own receive queue dropped (the kernel's SO_RXQ_OVFL count)
+    bus: dict[str, Any] = field(default_factory=dict)  # bus statistics (bench.loop.bus_stats): bus_load_pct ...
     bench_stalls: list[dict[str, float]] = field(default_factory=list)  # the bench's own pauses past the bound
     faults: dict[str, Any] = field(default_factory=dict)  # what the bench injected (empty: nothing)
     files: dict[str, str] = field(default_factory=dict)
@@ -215,6 +218,7 @@ def summarize(
     no_reply: set[int] | None = None,
     facts: RunFacts | None = None,
     faults: dict[str, Any] | None = None,
+    bus: dict[str, Any] | None = None,
 ) -> RunSummary:
     """Measure the run in ``monitor`` and judge it against its scenario's limits.
 
@@ -280,6 +284,8 @@ def summarize(
         late_sends=facts.late_sends,
         send_jitter_ms={"p50": _pct(dev, 50), "p99": _pct(dev, 99), "max": _pct(dev, 100)},
         link_stalls=facts.link_stalls,
+        bench_rx_dropped=facts.bench_dropped,
+        bus=bus or {},
         bench_stalls=bench_stalls,
         faults=faults or {},
     )
@@ -363,8 +369,9 @@ def judge(
     ms = _judge_limits(s, lim, injected)
     if numeric_fault:
         s.failures.append("the unit flagged a numeric fault")
-    for reason, count in s.bench_rejected.items():
-        s.failures.append(f"the bench rejected {count} frames from the unit ({reason})")
+    for reason, count in s.bench_rejected.items():  # unknown ids, error and remote frames: other nodes, the bus
+        if reason in ("checksum", "length"):
+            s.failures.append(f"the bench rejected {count} frames from the unit ({reason})")
     ms.append(_judge_counters(s, lim, injected))
     s.measurements = [m.to_dict() for m in ms]
 
@@ -386,7 +393,13 @@ def _judge_limits(s: RunSummary, lim: Limits, injected: dict[str, int]) -> list[
             else f"{m.name} {m.value:.4g} {m.unit} > {m.limit:g} {m.unit}"
             + (f" (requirement {m.requirement})" if m.requirement else "")
         )
-        if unpaced and m.pacing == "realtime":
+        if m.name == "missing_replies" and s.bench_rx_dropped:  # the bench may have lost them itself
+            m.outcome = Outcome.INCONCLUSIVE.value
+            s.inconclusive.append(
+                f"{text}, and the bench's own socket dropped {s.bench_rx_dropped} frames (SO_RXQ_OVFL): "
+                "the replies may be the bench's loss"
+            )
+        elif unpaced and m.pacing == "realtime":
             m.outcome = Outcome.INCONCLUSIVE.value
             s.inconclusive.append(
                 f"{text}, after the bench sent {late} of {s.frames_sent} samples more than half a period late "

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+import socket
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
@@ -45,6 +46,8 @@ FRAME_DTYPE = np.dtype(
     ]
 )
 NO_SAMPLE = 0xFFFFFFFF
+SO_RXQ_OVFL = getattr(socket, "SO_RXQ_OVFL", 40)  # Linux's values (Python names neither)
+SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)
 CAN_EFF_FLAG = 0x80000000
 CAN_RTR_FLAG = 0x40000000
 CAN_ERR_FLAG = 0x20000000
@@ -147,6 +150,26 @@ def library() -> ctypes.CDLL:
     return _lib
 
 
+#: The bench's socket's receive buffer: 2 s of a fully loaded 1 Mbit/s bus (a CAN frame takes ~1 KB of it).
+RCVBUF_BYTES = 16 << 20
+
+
+def watch_drops(fd: int) -> int:
+    """Turn on SO_RXQ_OVFL on the bench's SocketCAN socket (the kernel then says, with each frame, how many
+    it dropped) and give it a receive buffer of :data:`RCVBUF_BYTES` (SO_RCVBUFFORCE as root, else up
+    to net.core.rmem_max). Returns the buffer the kernel granted, bytes."""
+    s = socket.socket(fileno=os.dup(fd))  # the same socket: options set on it are the bus's
+    try:
+        s.setsockopt(socket.SOL_SOCKET, SO_RXQ_OVFL, 1)
+        try:
+            s.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, RCVBUF_BYTES)
+        except OSError:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
+        return int(s.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF))
+    finally:
+        os.close(s.detach())
+
+
 def record_capacity(n: int) -> int:
     """Records a block of n samples may need: each sample, its two replies, and what the unit sends on its
     own in the meantime (heartbeat, health, counter rounds) with room to spare."""
@@ -162,6 +185,7 @@ class NativeExchange:
         self._lib = library()
         self._fd = bus.fileno()
         self._sample_id, self._reply_id = sample_id, reply_id
+        self.rcvbuf = watch_drops(self._fd)
 
     def _run(self, params: _Params, k0: int, payloads: npt.NDArray[np.uint8]) -> Block:
         data = np.ascontiguousarray(payloads, dtype=np.uint8)

@@ -93,6 +93,7 @@ class RunStats:
     pacing: str
     wall_s: float = 0.0  # host time the run took (time.perf_counter, whatever the run's clock)
     late_sends: int = 0
+    bench_dropped: int = 0  # frames the bench's own socket dropped (SO_RXQ_OVFL; the native exchange)
     send_interval_s: list[float] = field(default_factory=list)
     phase_s: dict[str, tuple[int, float]] = field(default_factory=dict)  # samples, host seconds of each phase
 
@@ -404,6 +405,7 @@ class Runner:
                 self.stats.send_interval_s.extend(np.diff(sent_t).tolist())
                 self._last_send_t = float(sent_t[-1])
             self.stats.late_sends += block.late
+        self.stats.bench_dropped = max(self.stats.bench_dropped, block.rx_overflow)  # the kernel's total
 
     def samples_blocks(self, k0: int, k1: int) -> None:
         """Samples k0..k1 through the exchange, block by block; each block is taken (trace, monitor) and

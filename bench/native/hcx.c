@@ -47,8 +47,6 @@ typedef struct {
     hcx_frame_t *out;
     size_t n, max;
     hcx_result_t *r;
-    uint32_t last_ovfl;
-    int have_ovfl;
 } rec_t;
 
 static hcx_frame_t *next_record(rec_t *c)
@@ -140,13 +138,13 @@ static int receive_waiting(rec_t *c, int *echo)
                 f->t_s = (double)ts.tv_sec + (double)ts.tv_nsec * 1e-9;
                 stamped = 1;
             } else if (cm->cmsg_level == SOL_SOCKET && cm->cmsg_type == SO_RXQ_OVFL) {
+                /* the kernel's count of frames this socket dropped since it was opened, as it stood when
+                 * this frame was queued (no cmsg before the first drop) */
                 uint32_t dropped;
                 memcpy(&dropped, CMSG_DATA(cm), sizeof dropped);
-                if (c->have_ovfl) {
-                    c->r->rx_overflow += dropped - c->last_ovfl;
+                if (dropped > c->r->rx_overflow) {
+                    c->r->rx_overflow = dropped;
                 }
-                c->last_ovfl = dropped;
-                c->have_ovfl = 1;
             }
         }
         if (!stamped) {
@@ -285,7 +283,7 @@ size_t hcx_exchange(const hcx_params_t *p, uint32_t k0, uint32_t n, const uint8_
                     size_t out_max, hcx_result_t *r)
 {
     memset(r, 0, sizeof *r);
-    rec_t c = {p, out, 0u, out_max, r, 0u, 0};
+    rec_t c = {p, out, 0u, out_max, r};
     return p->window > 0u ? lockstep(&c, k0, n, payload) : realtime(&c, k0, n, payload);
 }
 

@@ -49,7 +49,7 @@ typedef struct {
     uint32_t answered;    /* samples whose reply completed */
     uint32_t missing;     /* lockstep: samples given up */
     uint32_t late;        /* realtime: sends more than half a period late */
-    uint32_t rx_overflow; /* frames the socket's queue dropped (SO_RXQ_OVFL, when enabled) */
+    uint32_t rx_overflow; /* the socket's dropped frames since it was opened, as of the block's last (SO_RXQ_OVFL) */
     int32_t error;        /* errno of the system call that failed, ENOSPC if out ran short; 0 */
     uint32_t stopped;     /* lockstep: max_missing consecutive samples unanswered */
 } hcx_result_t;

@@ -43,7 +43,8 @@ def text(s: RunSummary) -> str:
         f"  tilt error      final {s.final_tilt_error_deg:.4f} deg, max {s.max_tilt_error_deg:.4f} deg",
         f"  matrix          det(C)-1 = {s.det_minus_one:.3e}",
         f"  frames          sent {s.frames_sent}, replies {s.replies}, missing {s.missing_replies}, "
-        f"bench rejected {sum(s.bench_rejected.values())} {s.bench_rejected or ''}",
+        f"bench rejected {sum(s.bench_rejected.values())} {s.bench_rejected or ''}"
+        + (f", the bench's socket dropped {s.bench_rx_dropped}" if s.bench_rx_dropped else ""),
         "  unit counters   "
         + ", ".join(f"{k} {v}" for k, v in s.unit_counters.items() if v or k.startswith("s"))
         + (f" (reported {time.strftime('%H:%M:%S', time.localtime(s.counters_t_s))})" if s.counters_reports else ""),
@@ -61,6 +62,14 @@ def text(s: RunSummary) -> str:
         lines.append(
             f"  send jitter     p50 {jit['p50']:.3f} ms, p99 {jit['p99']:.3f} ms, max {jit['max']:.3f} ms, "
             f"late sends {s.late_sends}"
+        )
+    if s.bus:
+        b = s.bus
+        per_s = sum(v for v in b["bus_frames_per_s"].values() if math.isfinite(v))
+        lines.append(
+            f"  bus             load {b['bus_load_pct']:.1f} % of {b['bus_bitrate_bps'] / 1000:g} kbit/s"
+            f"{'' if b['bus_bitrate_source'] == 'configured' else ' (nominal)'}, {per_s:.0f} frames/s, "
+            f"error frames {b['bus_error_frames']}" + (f", state {b['bus_state']}" if b["bus_state"] else "")
         )
     if s.faults:
         injected = ", ".join(f"{k} {v}" for k, v in s.faults["injected"].items() if v) or "none counted"

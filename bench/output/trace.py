@@ -1,6 +1,8 @@
-"""The trace of a run: every frame both ways, as a candump log (``STEM.log``), Vector ASC (``STEM.asc``)
-and BLF (``STEM.blf``), all on the one channel name of the bus the run opened, so that can-utils
-(``canplayer -I STEM.log``, ``log2asc``) and python-can's tools replay them as they are.
+"""The trace of a run: every frame both ways, as a candump log (``STEM.log``), Vector ASC (``STEM.asc``),
+BLF (``STEM.blf``) and ASAM MDF4 (``STEM.mf4``: the bus-logging groups of python-can's MF4Writer on
+asammdf, with ``dbc/heading.dbc`` attached, so asammdf and CANape decode its signals), all on the one
+channel name of the bus the run opened, so that can-utils (``canplayer -I STEM.log``, ``log2asc``) and
+python-can's tools replay them as they are.
 
 Timestamps are the frames' epoch seconds, to the microsecond (what the live monitor judged with, so
 ``bench replay`` sees the same). Events the bench notes (faults it injected) go to the ASC file's
@@ -16,12 +18,14 @@ from pathlib import Path
 
 import can
 import can.io.blf as blf
+import can.io.mf4 as mf4
 import numpy as np
 from can.util import channel2int
 
 from bench.errors import LinkError
 from bench.loop.exchange import CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_RTR_FLAG, Frames, as_message
 from bench.loop.exchange import library as native_library
+from bench.paths import DBC_PATH
 
 HCX_LINE_MAX = 128  # bench/native/hcx.h
 
@@ -67,17 +71,33 @@ class ASCWriter(can.ASCWriter):
         return dt.strftime(f"%a %b %d %H:%M:%S.{dt.microsecond // 1000:03d} %Y")
 
 
+class MF4Writer(mf4.MF4Writer):
+    """python-can's MF4 writer, taking a block of data frames in one append (its own writes one by one)."""
+
+    def write_block(self, t_s: np.ndarray, can_id: np.ndarray, rx: np.ndarray, data: np.ndarray, ch: int) -> None:
+        rows = np.zeros(t_s.shape[0], dtype=mf4.STD_DTYPE)
+        rows["CAN_DataFrame.BusChannel"] = ch
+        rows["CAN_DataFrame.ID"] = can_id
+        rows["CAN_DataFrame.DLC"] = 8
+        rows["CAN_DataFrame.DataLength"] = 8
+        rows["CAN_DataFrame.DataBytes"][:, :8] = data
+        rows["CAN_DataFrame.Dir"] = np.where(rx, 0, 1)
+        self.last_timestamp = max(self.last_timestamp, float(t_s.max()))  # as python-can's, one by one
+        self._mdf.extend(0, [(t_s - self._start_time, None), (rows, None)])
+
+
 class Trace(can.Listener):
     """Writes every frame to the three trace files; closed whatever happens to the run."""
 
     def __init__(self, stem: Path, channel: str = "can0") -> None:
         stem.parent.mkdir(parents=True, exist_ok=True)
         self.channel = channel
-        self.paths = [stem.with_suffix(".log"), stem.with_suffix(".asc"), stem.with_suffix(".blf")]
+        self.paths = [stem.with_suffix(s) for s in (".log", ".asc", ".blf", ".mf4")]
         self._log = can.CanutilsLogWriter(str(self.paths[0]), channel=channel)
         self._asc = ASCWriter(str(self.paths[1]))
         # zlib level 1 (python-can's default is 6): a third of the time for a file 15 % larger
         self._blf = can.BLFWriter(str(self.paths[2]), compression_level=1)
+        self._mf4 = MF4Writer(str(self.paths[3]), database=DBC_PATH, compression_level=1)
         self.frames = 0
         self._buf = np.empty(0, dtype=np.uint8)  # the lines of a block, printed by the bench's C
 
@@ -89,6 +109,7 @@ class Trace(can.Listener):
         self._log.on_message_received(msg)
         self._asc.on_message_received(msg)
         self._blf.on_message_received(msg)
+        self._mf4.on_message_received(msg)
         if self.frames % 2000 == 0:
             self._log.file.flush()
             self._asc.file.flush()
@@ -138,6 +159,7 @@ class Trace(can.Listener):
         objs["arbitration_id"] = cid
         objs["data"] = frames["data"]
         w.stop_timestamp = float(t[-1])
+        self._mf4.write_block(t, cid, rx, frames["data"], 0 if blf_ch is None else blf_ch)
         w._buffer.append(objs.tobytes())
         w._buffer_size += objs.nbytes
         w.object_count += n
@@ -154,3 +176,4 @@ class Trace(can.Listener):
         self._log.stop()
         self._asc.stop()
         self._blf.stop()
+        self._mf4.stop()

@@ -1,0 +1,146 @@
+"""Bus statistics of a run, as a bus analyser reads them: frames per id and direction, their bits on the
+wire with bit stuffing (ISO 11898-1 classic frames: SOF to CRC stuffed, then the CRC delimiter, ACK, EOF
+and the 3-bit intermission), the load against the bitrate, error and remote frames, the bus state.
+
+A listener of the link (:class:`~bench.loop.link.CanLink`'s tracers): frame by frame, or a block of an
+exchange in bulk (the bits of a block computed with numpy, column by column over its frames). Times
+are the frames' epoch seconds; rates per second of the run's span (first to last frame).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from typing import Any
+
+import can
+import numpy as np
+import numpy.typing as npt
+
+from bench.loop.exchange import CAN_EFF_FLAG, CAN_EFF_MASK, CAN_ERR_FLAG, CAN_RTR_FLAG, Frames
+
+#: The bitrate the load is given against when the interface does not say its own (vcan, in-process).
+NOMINAL_BITRATE = 500_000
+TAIL_BITS = 13  # CRC delimiter, ACK slot and delimiter, 7 EOF bits, 3 intermission: never stuffed
+CRC15 = 0x4599
+
+
+def _bits(value: npt.NDArray[np.int64], width: int) -> npt.NDArray[np.uint8]:
+    """The ``width`` low bits of each value, most significant first, (n, width)."""
+    shifts = np.arange(width - 1, -1, -1, dtype=np.int64)
+    return ((value[:, None] >> shifts) & 1).astype(np.uint8)
+
+
+def frame_bits(
+    can_id: npt.NDArray[np.int64], data: npt.NDArray[np.uint8], dlc: int, extended: bool, remote: bool
+) -> npt.NDArray[np.int64]:
+    """Bits on the wire of classic frames of one shape (all ``dlc`` bytes, standard or extended, data or
+    remote), bit stuffing counted exactly: SOF through the CRC stuffed, then :data:`TAIL_BITS`."""
+    n = can_id.shape[0]
+    zero, one = np.zeros((n, 1), np.uint8), np.ones((n, 1), np.uint8)
+    rtr = one if remote else zero
+    if extended:
+        head = [zero, _bits(can_id >> 18, 11), one, one, _bits(can_id & 0x3FFFF, 18), rtr, zero, zero]
+    else:
+        head = [zero, _bits(can_id, 11), rtr, zero, zero]
+    payload = np.unpackbits(data[:, :dlc], axis=1, bitorder="big") if dlc and not remote else np.zeros((n, 0), np.uint8)
+    body = np.concatenate([*head, _bits(np.full(n, dlc, np.int64), 4), payload], axis=1)
+    crc = np.zeros(n, dtype=np.int64)
+    for j in range(body.shape[1]):
+        nxt = body[:, j].astype(np.int64) ^ ((crc >> 14) & 1)
+        crc = ((crc << 1) & 0x7FFF) ^ np.where(nxt == 1, CRC15, 0)
+    stuffed = np.concatenate([body, _bits(crc, 15)], axis=1)
+    run_val, run_len = stuffed[:, 0].astype(np.int8), np.ones(n, dtype=np.int64)
+    extra = np.zeros(n, dtype=np.int64)
+    for j in range(1, stuffed.shape[1]):
+        b = stuffed[:, j].astype(np.int8)
+        same = b == run_val
+        run_len = np.where(same, run_len + 1, 1)
+        run_val = b
+        five = run_len == 5  # a stuff bit of the other value follows, and starts a run of its own
+        extra += five
+        run_val = np.where(five, 1 - run_val, run_val).astype(np.int8)
+        run_len = np.where(five, 1, run_len)
+    out: npt.NDArray[np.int64] = stuffed.shape[1] + extra + TAIL_BITS
+    return out
+
+
+class BusStats(can.Listener):
+    """Counts every frame the link sees, both ways."""
+
+    def __init__(self, bitrate: int | None = None) -> None:
+        self.bitrate = bitrate
+        self.frames: Counter[tuple[int, str]] = Counter()  # (id, "tx" | "rx") -> frames
+        self.bits = 0
+        self.error_frames = 0
+        self.remote_frames = 0
+        self.first_t_s = math.inf
+        self.last_t_s = -math.inf
+        self._pending: list[can.Message] = []
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self._pending.append(msg)
+        if len(self._pending) >= 1024:
+            self._flush()
+
+    def _flush(self) -> None:
+        if not self._pending:
+            return
+        msgs, self._pending = self._pending, []
+        rec = np.zeros(
+            len(msgs), dtype=[("t_s", "<f8"), ("can_id", "<u4"), ("rx", "u1"), ("dlc", "u1"), ("data", "u1", (8,))]
+        )
+        for i, m in enumerate(msgs):
+            flags = (CAN_EFF_FLAG if m.is_extended_id else 0) | (CAN_RTR_FLAG if m.is_remote_frame else 0)
+            flags |= CAN_ERR_FLAG if m.is_error_frame else 0
+            rec["t_s"][i], rec["can_id"][i] = float(m.timestamp), (m.arbitration_id & CAN_EFF_MASK) | flags
+            rec["rx"][i], rec["dlc"][i] = int(m.is_rx), min(m.dlc, 8)
+            payload = bytes(m.data[:8])
+            rec["data"][i, : len(payload)] = np.frombuffer(payload, dtype=np.uint8)
+        self.write_block(rec)
+
+    def write_block(self, frames: Frames | Any) -> None:
+        if frames.shape[0] == 0:
+            return
+        t = frames["t_s"]
+        self.first_t_s = min(self.first_t_s, float(t.min()))
+        self.last_t_s = max(self.last_t_s, float(t.max()))
+        cid = frames["can_id"].astype(np.int64)
+        err = (cid & CAN_ERR_FLAG) != 0
+        self.error_frames += int(np.count_nonzero(err))
+        ok = ~err
+        ext = (cid & CAN_EFF_FLAG) != 0
+        rtr = (cid & CAN_RTR_FLAG) != 0
+        self.remote_frames += int(np.count_nonzero(ok & rtr))
+        ids = cid & CAN_EFF_MASK
+        direction = np.where(frames["rx"] == 1, 1, 0)
+        keys, counts = np.unique(np.stack([ids[ok], direction[ok]], axis=1), axis=0, return_counts=True)
+        for (i, d), c in zip(keys.tolist(), counts.tolist(), strict=True):
+            self.frames[(int(i), "rx" if d else "tx")] += int(c)
+        dlc = np.minimum(frames["dlc"], 8)
+        for e in (False, True):
+            for r in (False, True):
+                for length in np.unique(dlc[ok & (ext == e) & (rtr == r)]).tolist():
+                    sel = ok & (ext == e) & (rtr == r) & (dlc == length)
+                    self.bits += int(frame_bits(ids[sel], frames["data"][sel], int(length), e, r).sum())
+
+    def summary(self, state: str = "") -> dict[str, Any]:
+        """What the run's summary carries: load in % of the bitrate, bits/s, frames/s per id and direction."""
+        self._flush()
+        span = self.last_t_s - self.first_t_s
+        rate = self.bitrate or NOMINAL_BITRATE
+        per_s = (lambda n: n / span) if span > 0 else (lambda n: math.nan)
+        return {
+            "bus_load_pct": 100.0 * per_s(self.bits) / rate,
+            "bus_bitrate_bps": rate,
+            "bus_bitrate_source": "configured"
+            if self.bitrate
+            else f"nominal (none configured: {NOMINAL_BITRATE} bit/s)",
+            "bus_bits_per_s": per_s(self.bits),
+            "bus_span_s": span if span > 0 else math.nan,
+            "bus_frames_per_s": {f"0x{i:03X} {d}": per_s(n) for (i, d), n in sorted(self.frames.items())},
+            "bus_frames": dict(sorted((f"0x{i:03X} {d}", n) for (i, d), n in self.frames.items())),
+            "bus_error_frames": self.error_frames,
+            "bus_remote_frames": self.remote_frames,
+            "bus_state": state,
+        }
