@@ -31,6 +31,72 @@ def _bits(value: npt.NDArray[np.int64], width: int) -> npt.NDArray[np.uint8]:
     return ((value[:, None] >> shifts) & 1).astype(np.uint8)
 
 
+def _crc_step(crc: Any, bit: Any) -> Any:
+    nxt = bit ^ ((crc >> 14) & 1)
+    return ((crc << 1) & 0x7FFF) ^ (nxt * CRC15)
+
+
+def _tables() -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+    """CRC-15 a byte at a time; the stuffing automaton a byte at a time: its state is the value and length
+    (1 - 4) of the current run, s = 4 v + length - 1 (a run reaching 5 is stuffed at once: the stuff bit,
+    of the other value, starts a run of length 1)."""
+    crc = np.zeros(256, dtype=np.int64)
+    for i in range(256):
+        c = 0
+        for j in range(7, -1, -1):
+            c = _crc_step(c, (i >> j) & 1)
+        crc[i] = c
+    nxt = np.zeros((8, 256), dtype=np.int64)
+    stuff = np.zeros((8, 256), dtype=np.int64)
+    for s in range(8):
+        for byte in range(256):
+            v, n, k = s // 4, s % 4 + 1, 0
+            for j in range(7, -1, -1):
+                b = (byte >> j) & 1
+                v, n = (v, n + 1) if b == v else (b, 1)
+                if n == 5:
+                    k, v, n = k + 1, 1 - v, 1
+            nxt[s, byte], stuff[s, byte] = 4 * v + n - 1, k
+    return crc, nxt, stuff
+
+
+_CRC_TABLE, _STUFF_NEXT, _STUFF_COUNT = _tables()
+
+
+def _crc15(bits: npt.NDArray[np.uint8]) -> npt.NDArray[np.int64]:
+    lead = bits.shape[1] % 8
+    crc = np.zeros(bits.shape[0], dtype=np.int64)
+    for j in range(lead):
+        crc = _crc_step(crc, bits[:, j].astype(np.int64))
+    packed = np.packbits(bits[:, lead:], axis=1).astype(np.int64)
+    for b in range(packed.shape[1]):
+        crc = ((crc << 8) & 0x7FFF) ^ _CRC_TABLE[((crc >> 7) ^ packed[:, b]) & 0xFF]
+    return crc
+
+
+def _stuff_bits(bits: npt.NDArray[np.uint8]) -> npt.NDArray[np.int64]:
+    """Stuff bits of each row (SOF first): the automaton from SOF's run, the lead bits one at a time,
+    then a byte at a time."""
+    n = bits.shape[0]
+    state = 4 * bits[:, 0].astype(np.int64)  # the run SOF starts: its value, length 1
+    count = np.zeros(n, dtype=np.int64)
+    rest = bits[:, 1:]
+    lead = rest.shape[1] % 8
+    for j in range(lead):
+        b = rest[:, j].astype(np.int64)
+        v, length = state // 4, state % 4 + 1
+        length = np.where(b == v, length + 1, 1)
+        v = b
+        five = length == 5
+        count += five
+        state = np.where(five, 4 * (1 - v), 4 * v + length - 1)
+    packed = np.packbits(rest[:, lead:], axis=1).astype(np.int64)
+    for b in range(packed.shape[1]):
+        count += _STUFF_COUNT[state, packed[:, b]]
+        state = _STUFF_NEXT[state, packed[:, b]]
+    return count
+
+
 def frame_bits(
     can_id: npt.NDArray[np.int64], data: npt.NDArray[np.uint8], dlc: int, extended: bool, remote: bool
 ) -> npt.NDArray[np.int64]:
@@ -45,23 +111,8 @@ def frame_bits(
         head = [zero, _bits(can_id, 11), rtr, zero, zero]
     payload = np.unpackbits(data[:, :dlc], axis=1, bitorder="big") if dlc and not remote else np.zeros((n, 0), np.uint8)
     body = np.concatenate([*head, _bits(np.full(n, dlc, np.int64), 4), payload], axis=1)
-    crc = np.zeros(n, dtype=np.int64)
-    for j in range(body.shape[1]):
-        nxt = body[:, j].astype(np.int64) ^ ((crc >> 14) & 1)
-        crc = ((crc << 1) & 0x7FFF) ^ np.where(nxt == 1, CRC15, 0)
-    stuffed = np.concatenate([body, _bits(crc, 15)], axis=1)
-    run_val, run_len = stuffed[:, 0].astype(np.int8), np.ones(n, dtype=np.int64)
-    extra = np.zeros(n, dtype=np.int64)
-    for j in range(1, stuffed.shape[1]):
-        b = stuffed[:, j].astype(np.int8)
-        same = b == run_val
-        run_len = np.where(same, run_len + 1, 1)
-        run_val = b
-        five = run_len == 5  # a stuff bit of the other value follows, and starts a run of its own
-        extra += five
-        run_val = np.where(five, 1 - run_val, run_val).astype(np.int8)
-        run_len = np.where(five, 1, run_len)
-    out: npt.NDArray[np.int64] = stuffed.shape[1] + extra + TAIL_BITS
+    stuffed = np.concatenate([body, _bits(_crc15(body), 15)], axis=1)
+    out: npt.NDArray[np.int64] = stuffed.shape[1] + _stuff_bits(stuffed) + TAIL_BITS
     return out
 
 
