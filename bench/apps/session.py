@@ -23,7 +23,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import can
 from can.io.canutils import CanutilsLogReader
@@ -44,6 +44,9 @@ from bench.output import report
 from bench.output.trace import Trace
 from bench.stimulus import emulator
 from bench.unit.direct import exchange_for
+
+if TYPE_CHECKING:
+    from bench.output import viz
 
 
 @dataclass
@@ -80,16 +83,20 @@ def execute(
 ) -> RunSummary:
     """Run ``scn`` over ``bus`` on ``clock``: the procedure, supervision, faults, trace, recording, files.
 
-    ``stim``: the scenario's stimulus, computed before the bus was opened (else here)."""
-    from bench.output import viz
-
+    ``stim``: the scenario's stimulus, computed before the bus was opened (else here). The recorder
+    (Rerun) is imported only for a run that records (the caller imports it before opening the bus:
+    seconds of a slow host's imports with the bus open are frames piling up unread)."""
     stim = stim if stim is not None else emulator.stimulus(scn)
     rec = None
-    if (opts.rrd and opts.stem is not None) or opts.spawn or opts.connect_url is not None:
+    recorder: viz.Recorder | None = None
+    if records(opts):
+        from bench.output import viz
+
         rrd_path = opts.stem.with_suffix(".rrd") if (opts.rrd and opts.stem is not None) else None
         rec = viz.open_recording(
             opts.stem.name if opts.stem else scn.name, rrd_path, spawn=opts.spawn, connect_url=opts.connect_url
         )
+        recorder = viz.Recorder(rec, scn.sample_period_s)
     trace = Trace(opts.stem, trace_channel(opts.channel)) if (opts.trace and opts.stem is not None) else None
     if opts.stem is not None and manifest is not None:
         report.write_json(opts.stem.with_suffix(".manifest.json"), manifest)
@@ -100,7 +107,6 @@ def execute(
         link.tracers.append(trace)
         link.annotators.append(trace.note)
     monitor = Monitor(stim)
-    recorder = viz.Recorder(rec, scn.sample_period_s) if rec is not None else None
 
     def progress(k: int) -> None:
         if on_progress is not None:
@@ -206,6 +212,11 @@ def bus_state(bus: can.BusABC) -> str:
         return str(bus.state.name)
     except (NotImplementedError, AttributeError, can.CanError, OSError):
         return ""
+
+
+def records(opts: Options) -> bool:
+    """Whether a run with these options makes a Rerun recording (to a file or a viewer)."""
+    return (opts.rrd and opts.stem is not None) or opts.spawn or opts.connect_url is not None
 
 
 def _sample_columns(monitor: Monitor) -> dict[str, Callable[[], Any]]:

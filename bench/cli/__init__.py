@@ -20,7 +20,7 @@ import argparse
 import sys
 
 from bench.cli import perf, replay, review, run, study, vectors
-from bench.errors import BenchError
+from bench.errors import BenchError, LinkError
 from bench.judge.verdict import EXIT_CODES, EXIT_USAGE, Outcome
 
 
@@ -37,6 +37,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
         return int(args.func(args))
+    except LinkError as exc:  # the bus or the link failed before a run could begin
+        if args.debug:
+            raise
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_CODES[Outcome.ERROR]
     except BenchError as exc:
         if args.debug:
             raise

@@ -21,7 +21,7 @@ import can
 import can.cli
 
 from bench.cli import checks
-from bench.errors import BenchError
+from bench.errors import BenchError, LinkError
 from bench.loop.clock import WallClock
 from bench.paths import BUILD
 from bench.unit.direct import Loop, in_process
@@ -78,7 +78,11 @@ def python_can(config: dict[str, Any], unit_exe: str | None = None) -> Iterator[
         try:
             bus = can.Bus(**config, ignore_config=True)
         except (can.CanError, OSError, ValueError, ImportError, TypeError) as exc:
-            raise BenchError(f"cannot open {config.get('interface')} channel {config.get('channel')}: {exc}") from exc
+            raise LinkError(f"cannot open {config.get('interface')} channel {config.get('channel')}: {exc}") from exc
+        if config.get("interface") == "socketcan":
+            from bench.loop.exchange import watch_drops
+
+            watch_drops(bus.fileno())  # from the start: the bench's socket says what it drops, and holds more
         try:
             if proc is None:
                 yield bus, WallClock(), None, None

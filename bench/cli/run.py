@@ -100,6 +100,8 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     note(f"bench: preparing truth, sensors and integrator counts for {scn.n_samples + 1} samples")
     stim = emulator.stimulus(scn, increments=False)
+    if session.records(opts):
+        from bench.output import viz  # noqa: F401  (imported now: seconds on a slow host, not with the bus open)
     note(f"bench: prepared in {time.perf_counter() - t0:.1f} s; opening the bus")
     show: Callable[[int], None] = progress(scn.n_samples, scn.name)
     with loop as (bus, clock, restart, alive):

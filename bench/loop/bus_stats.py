@@ -91,9 +91,9 @@ def _stuff_bits(bits: npt.NDArray[np.uint8]) -> npt.NDArray[np.int64]:
         count += five
         state = np.where(five, 4 * (1 - v), 4 * v + length - 1)
     packed = np.packbits(rest[:, lead:], axis=1).astype(np.int64)
-    for b in range(packed.shape[1]):
-        count += _STUFF_COUNT[state, packed[:, b]]
-        state = _STUFF_NEXT[state, packed[:, b]]
+    for col in range(packed.shape[1]):
+        count += _STUFF_COUNT[state, packed[:, col]]
+        state = _STUFF_NEXT[state, packed[:, col]]
     return count
 
 

@@ -65,7 +65,8 @@ class Block:
     answered: int = 0  # samples whose reply completed (lockstep)
     missing: int = 0  # lockstep: samples given up after the reply timeout
     late: int = 0  # realtime: sends more than half a period late
-    rx_overflow: int = 0
+    rx_overflow: int = 0  # the socket's drops since it was opened, as of the block's last frame (SO_RXQ_OVFL)
+    rx_overflow_first: int = 0  # the same, as the block's first frame received carried it
     stopped: bool = False  # lockstep: too many consecutive samples without a reply
     error: str = ""  # what failed (a system call, the record running short); "" if nothing
 
@@ -109,7 +110,10 @@ class _Params(ctypes.Structure):
 
 class _Result(ctypes.Structure):
     _fields_ = [
-        *((name, ctypes.c_uint32) for name in ("sent", "answered", "missing", "late", "rx_overflow")),
+        *(
+            (name, ctypes.c_uint32)
+            for name in ("sent", "answered", "missing", "late", "rx_overflow", "rx_overflow_first")
+        ),
         ("error", ctypes.c_int32),
         ("stopped", ctypes.c_uint32),
     ]
@@ -199,7 +203,15 @@ class NativeExchange:
         if res.error:
             error = os.strerror(res.error) if res.error != 28 else "more frames than the block's record holds"
         return Block(
-            out[:got], res.sent, res.answered, res.missing, res.late, res.rx_overflow, bool(res.stopped), error
+            out[:got],
+            res.sent,
+            res.answered,
+            res.missing,
+            res.late,
+            res.rx_overflow,
+            res.rx_overflow_first,
+            bool(res.stopped),
+            error,
         )
 
     def lockstep(

@@ -146,6 +146,7 @@ class Runner:
         silences = injector is not None and any(ev.kind == "silence" for ev in injector.plan.events)
         self.lockstep_stream = pacing == "lockstep" and not silences
         self.no_counters = False  # the unit sends no HC_COUNTERS (commands are acknowledged by mode)
+        self._drops_base: int | None = None  # the socket's drop count the run's first block found
         self.phase = "IDLE"  # the mode the bench has commanded
         self._last_rx = clock.now()
         self.stats = RunStats(pacing)
@@ -405,7 +406,11 @@ class Runner:
                 self.stats.send_interval_s.extend(np.diff(sent_t).tolist())
                 self._last_send_t = float(sent_t[-1])
             self.stats.late_sends += block.late
-        self.stats.bench_dropped = max(self.stats.bench_dropped, block.rx_overflow)  # the kernel's total
+        # the kernel's total, counted from what the run's first block found (drops before the samples are of
+        # frames the bench sets aside anyway: a slow start, e.g. importing the recorder)
+        if self._drops_base is None:
+            self._drops_base = block.rx_overflow_first
+        self.stats.bench_dropped = max(self.stats.bench_dropped, block.rx_overflow - self._drops_base)
 
     def samples_blocks(self, k0: int, k1: int) -> None:
         """Samples k0..k1 through the exchange, block by block; each block is taken (trace, monitor) and

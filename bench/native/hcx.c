@@ -47,6 +47,7 @@ typedef struct {
     hcx_frame_t *out;
     size_t n, max;
     hcx_result_t *r;
+    int rx_seen;
 } rec_t;
 
 static hcx_frame_t *next_record(rec_t *c)
@@ -131,6 +132,7 @@ static int receive_waiting(rec_t *c, int *echo)
             return -1;
         }
         int stamped = 0;
+        uint32_t carried = 0u;
         for (struct cmsghdr *cm = CMSG_FIRSTHDR(&mh); cm != NULL; cm = CMSG_NXTHDR(&mh, cm)) {
             if (cm->cmsg_level == SOL_SOCKET && cm->cmsg_type == SO_TIMESTAMPNS) {
                 struct timespec ts;
@@ -145,7 +147,12 @@ static int receive_waiting(rec_t *c, int *echo)
                 if (dropped > c->r->rx_overflow) {
                     c->r->rx_overflow = dropped;
                 }
+                carried = dropped;
             }
+        }
+        if (!c->rx_seen) { /* what the block's first frame carried: the drops before the block */
+            c->r->rx_overflow_first = carried;
+            c->rx_seen = 1;
         }
         if (!stamped) {
             f->t_s = epoch_s();
@@ -283,7 +290,7 @@ size_t hcx_exchange(const hcx_params_t *p, uint32_t k0, uint32_t n, const uint8_
                     size_t out_max, hcx_result_t *r)
 {
     memset(r, 0, sizeof *r);
-    rec_t c = {p, out, 0u, out_max, r};
+    rec_t c = {p, out, 0u, out_max, r, 0};
     return p->window > 0u ? lockstep(&c, k0, n, payload) : realtime(&c, k0, n, payload);
 }
 

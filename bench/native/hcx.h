@@ -50,8 +50,9 @@ typedef struct {
     uint32_t missing;     /* lockstep: samples given up */
     uint32_t late;        /* realtime: sends more than half a period late */
     uint32_t rx_overflow; /* the socket's dropped frames since it was opened, as of the block's last (SO_RXQ_OVFL) */
-    int32_t error;        /* errno of the system call that failed, ENOSPC if out ran short; 0 */
-    uint32_t stopped;     /* lockstep: max_missing consecutive samples unanswered */
+    uint32_t rx_overflow_first; /* the same, as the block's first frame received carried it (0: none) */
+    int32_t error;              /* errno of the system call that failed, ENOSPC if out ran short; 0 */
+    uint32_t stopped;           /* lockstep: max_missing consecutive samples unanswered */
 } hcx_result_t;
 
 size_t hcx_frame_size(void);

@@ -3,9 +3,10 @@
  *
  * The shell of a real unit's CAN controller is here a serial port speaking SLCAN, as a USB-serial CAN
  * adapter does: each frame line from the bench goes to hc_handle_frame, each reply frame goes back as a
- * line, hc_poll runs every millisecond (heartbeat, health). A malformed line is answered with BEL and
- * counted in LINK_ERRORS; a remote frame is counted as on a CAN bus (REJECTED_REMOTE). No heap, no libc
- * beyond memcpy/memset and libm.
+ * line, hc_poll runs every millisecond (heartbeat, health). The UART is received by interrupt into a
+ * ring; with nothing to do the processor sleeps (WFI) until the UART or SysTick wakes it. A malformed
+ * line, and each byte the ring had no room for, is counted in LINK_ERRORS; a remote frame is counted as
+ * on a CAN bus (REJECTED_REMOTE). No heap, no libc beyond memcpy/memset and libm.
  */
 #include "board.h"
 #include "hc_core.h"
@@ -40,8 +41,12 @@ int main(void)
     slcan_init(&sl);
     hc_frame_t tx[HC_TX_MAX];
     hc_us_t last_poll_us = board_now_us();
+    uint32_t lost_told = 0u;
     for (;;) {
         const int c = board_uart_getc();
+        for (const uint32_t lost = board_uart_lost(); lost_told != lost; lost_told++) {
+            hc_note_link_error(hc);
+        }
         if (c >= 0) {
             slcan_frame_t f;
             char reply[SLCAN_REPLY_MAX];
@@ -66,6 +71,9 @@ int main(void)
         if (now_us - last_poll_us >= 1000) {
             last_poll_us = now_us;
             send_frames(&sl, tx, hc_poll(hc, now_us, tx, HC_TX_MAX));
+        }
+        if (c < 0) {
+            board_idle();
         }
     }
 }

@@ -12,6 +12,7 @@ extern int main(void);
 void Reset_Handler(void);
 void Default_Handler(void);
 void SysTick_Handler(void) __attribute__((weak, alias("Default_Handler")));
+void UART0RX_Handler(void) __attribute__((weak, alias("Default_Handler")));
 
 #ifdef HC_TARGET_SEMIHOSTED
 extern void _start(void);
@@ -46,7 +47,8 @@ void Default_Handler(void)
 }
 
 typedef void (*vector_t)(void);
-__attribute__((section(".vectors"), used)) static const vector_t k_vectors[16] = {
+#define EXTERNAL_IRQS 32
+__attribute__((section(".vectors"), used)) static const vector_t k_vectors[16 + EXTERNAL_IRQS] = {
     (vector_t)(uintptr_t)&_stack_top, /* initial stack pointer */
     Reset_Handler,
     Default_Handler, /* NMI */
@@ -63,4 +65,17 @@ __attribute__((section(".vectors"), used)) static const vector_t k_vectors[16] =
     0,
     Default_Handler, /* PendSV */
     SysTick_Handler,
+    UART0RX_Handler, /* IRQ 0: UART0 RX (MPS2 AN385/AN386) */
+#define D4 Default_Handler, Default_Handler, Default_Handler, Default_Handler
+    D4,
+    D4,
+    D4,
+    D4,
+    D4,
+    D4,
+    D4, /* IRQ 1 - 28 */
+    Default_Handler,
+    Default_Handler,
+    Default_Handler, /* IRQ 29 - 31 */
+#undef D4
 };
