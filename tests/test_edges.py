@@ -214,6 +214,9 @@ def test_a_traced_run_writes_an_mf4_that_asammdf_decodes_with_the_dbc(tmp_path: 
     assert [(m.arbitration_id, bytes(m.data)) for m in mf4] == [(m.arbitration_id, bytes(m.data)) for m in blf]
     mdf = MDF(str(stem.with_suffix(".mf4")))
     assert [a.file_name for a in mdf.attachments] == ["heading.dbc"]
+    assert "timestamps: received frames the simulated clock" in mdf.header.comment  # the source, in the header
+    assert "timestamps: received frames" in stem.with_suffix(".asc").read_text().splitlines()[6]
+    assert live["bus"]["timestamps"]["rx"].startswith("the simulated clock")
     decoded = mdf.extract_bus_logging({"CAN": [(str(DBC_PATH), 0)]})
     seq = decoded.get("SEQUENCE").samples
     counts_id = dbc.load().get_message_by_name("INTEG_COUNTS").frame_id

@@ -100,6 +100,9 @@ def execute(
     trace = Trace(opts.stem, trace_channel(opts.channel)) if (opts.trace and opts.stem is not None) else None
     if opts.stem is not None and manifest is not None:
         report.write_json(opts.stem.with_suffix(".manifest.json"), manifest)
+    stamps = timestamp_source(bus)
+    if trace is not None:
+        trace.describe(f"timestamps: received frames {stamps['rx']}; sent frames {stamps['tx']}")
     link = CanLink(bus, clock)
     bus_stats = BusStats(opts.bitrate)
     link.tracers.append(bus_stats)
@@ -172,7 +175,7 @@ def execute(
             }
         summary = summarize(
             monitor,
-            bus=bus_stats.summary(bus_state(bus)),
+            bus=bus_stats.summary(bus_state(bus)) | {"timestamps": stamps},
             bench_rejected=dict(link.rejected),
             injected=injected,
             no_reply=injector.no_reply if injector is not None else None,
@@ -204,6 +207,18 @@ def execute(
         report.write_json(opts.stem.with_suffix(".json"), summary.to_dict())
         opts.stem.with_suffix(".md").write_text(report.markdown(summary, scn.limits))
     return summary
+
+
+def timestamp_source(bus: can.BusABC) -> dict[str, str]:
+    """Where the frames' timestamps come from, for the trace's header and the summary."""
+    from bench.unit.direct import DirectBus
+
+    if isinstance(bus, DirectBus):
+        return {"rx": "the simulated clock (in-process)", "tx": "the simulated clock (in-process)"}
+    kind = type(bus).__name__
+    if kind == "SocketcanBus":
+        return {"rx": "the kernel's receive stamps (SO_TIMESTAMPNS)", "tx": "the bench's clock at write(2)"}
+    return {"rx": f"python-can's {kind} (the host's clock when read)", "tx": "the bench's clock at send"}
 
 
 def bus_state(bus: can.BusABC) -> str:

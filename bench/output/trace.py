@@ -99,6 +99,7 @@ class Trace(can.Listener):
         self._blf = can.BLFWriter(str(self.paths[2]), compression_level=1)
         self._mf4 = MF4Writer(str(self.paths[3]), database=DBC_PATH, compression_level=1)
         self.frames = 0
+        self._description = ""  # for the ASC file, with its first frame
         self._buf = np.empty(0, dtype=np.uint8)  # the lines of a block, printed by the bench's C
 
     def on_message_received(self, msg: can.Message) -> None:
@@ -108,6 +109,9 @@ class Trace(can.Listener):
             msg.channel = self.channel
         self._log.on_message_received(msg)
         self._asc.on_message_received(msg)
+        if self._description:
+            self._asc.log_event(self._description, float(msg.timestamp))
+            self._description = ""
         self._blf.on_message_received(msg)
         self._mf4.on_message_received(msg)
         if self.frames % 2000 == 0:
@@ -167,6 +171,12 @@ class Trace(can.Listener):
             w._flush()
         self._log.file.flush()
         self._asc.file.flush()
+
+    def describe(self, text: str) -> None:
+        """A line of the trace's header: the MF4 file's header comment, and the ASC file's first comment
+        (written with the first frame, whose time starts the ASC file)."""
+        self._mf4._mdf.header.comment = text
+        self._description = text
 
     def note(self, text: str, t_s: float) -> None:
         """An event in the trace (the ASC file's comments)."""
