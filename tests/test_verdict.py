@@ -204,3 +204,25 @@ def test_exit_codes_are_distinct_and_the_cli_returns_them(tmp_path: Path) -> Non
     args = ["run", "--in-process", "--duration-s", "3", "--no-rrd", "--stem", str(tmp_path / "r")]
     assert cli.main(args) == 0
     assert cli.main([*args, "--limit", "max_heading_error_deg=0.001"]) == EXIT_CODES[Outcome.FAIL]
+
+
+class DroppingBench(DirectBus):
+    """The bench's own socket drops two replies of a block, and the kernel says so (SO_RXQ_OVFL): 3 frames
+    dropped before the samples (a slow start), 2 more during them."""
+
+    def lockstep(self, k0: int, payloads: npt.NDArray[np.uint8], due_s: float, period_s: float, **kw: Any) -> Block:
+        block = super().lockstep(k0, payloads, due_s, period_s, **kw)
+        if k0 < 300 <= k0 + payloads.shape[0]:
+            rows = np.flatnonzero((block.frames["rx"] == 1) & (block.frames["can_id"] == 0x200))[:2]
+            keep = np.ones(block.frames.shape[0], dtype=bool)
+            keep[rows] = False
+            return dataclasses.replace(block, frames=block.frames[keep], rx_overflow=5, rx_overflow_first=3)
+        return dataclasses.replace(block, rx_overflow=3 if k0 < 300 else 5, rx_overflow_first=3 if k0 < 300 else 5)
+
+
+def test_replies_the_benchs_own_socket_dropped_are_not_the_units() -> None:
+    s = execute(load_scenario("section4", duration_s=5.0), DroppingBench())
+    assert s.bench_rx_dropped == 2  # counted from the first block: the 3 before are a slow start's
+    assert s.missing_replies == 2
+    assert s.verdict == "inconclusive" and not s.failures, s.failures
+    assert "the bench's own socket dropped 2 frames" in s.inconclusive[0]
