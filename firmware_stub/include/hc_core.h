@@ -62,7 +62,7 @@ typedef struct {
     uint8_t count_correction; /* 1: each axis's counts read 1/2 LSB ahead in the direction of its last pulse */
 } hc_config_t;
 
-#define HC_PROTOCOL_VERSION 1u
+#define HC_PROTOCOL_VERSION 2u
 #define HC_HEALTH_FRAMES    3u  /* HC_HEALTH, HC_BIAS, HC_BIAS_RATE */
 #define HC_TX_MAX           24u /* reply frames one call can produce, at most */
 
