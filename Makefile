@@ -212,8 +212,7 @@ test-c: $(BUILD)/test_hc_core $(BUILD)/test_hc_core_san $(BUILD)/test_hc_core_cl
 	$(BUILD)/test_hc_core_clang_ub tests/vectors
 
 test-py: deps $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/hc_unit $(BUILD)/libhcx.so $(BUILD)/libhcs.so
-	$(VPY) -m pytest -q -p no:cacheprovider -n auto --ignore=tests/test_hil_vcan.py --ignore=tests/test_review_web.py \
-	  --ignore=tests/test_pil.py
+	$(VPY) -m pytest -q -p no:cacheprovider -n auto -m "not hil and not browser and not target"
 
 # the review's web viewer in headless Chromium (a browser and a viewer beside the tests: a stage of its own)
 test-web: deps $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/libhcs.so

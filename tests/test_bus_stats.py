@@ -73,6 +73,7 @@ def test_a_runs_summary_carries_its_bus_statistics() -> None:
     assert s.bus["bus_frames"]["0x200 rx"] == s.bus["bus_frames"]["0x201 rx"] == 1201
     # 100 Hz samples and their two replies, 108 - 130 bits each, plus the periodic frames: 7 - 10 % of 500 kbit/s
     assert 6.0 < s.bus["bus_load_pct"] < 12.0
+    assert s.bus["bus_load_pct_at_sample_rate"] == pytest.approx(s.bus["bus_load_pct"], rel=0.15)  # simulated clock
     assert s.bus["bus_frames_per_s"]["0x100 tx"] == pytest.approx(100.0, rel=0.05)
     assert s.bus["bus_error_frames"] == 0 and "nominal" in s.bus["bus_bitrate_source"]
 

@@ -12,6 +12,8 @@ from bench.judge.summary import RunSummary
 from bench.unit.direct import DirectBus
 from conftest import load_scenario
 
+pytestmark = pytest.mark.slow
+
 DB = dbc.load()
 COMMAND = DB.get_message_by_name("HC_COMMAND")
 COUNTERS = DB.get_message_by_name("HC_COUNTERS")

@@ -97,6 +97,7 @@ def test_unexpected_losses_are_blamed_on_the_bus(tmp_path: Path) -> None:
     assert not any(f.startswith("unit: ") for f in s.failures)
 
 
+@pytest.mark.slow
 def test_one_percent_drops_over_30_minutes_lose_no_angle(tmp_path: Path) -> None:
     clean = run(tmp_path, faults.FaultPlan(), duration_s=1800.0, name="clean")
     lossy = run(tmp_path, faults.FaultPlan(drop_rate=0.01, seed=3), duration_s=1800.0, name="lossy")

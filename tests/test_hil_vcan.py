@@ -33,6 +33,8 @@ from bench.unit.direct import exchange_for
 from bench.unit.process import unit_process
 from conftest import ROOT, bad_frames, execute, load_scenario
 
+pytestmark = [pytest.mark.hil, pytest.mark.slow]
+
 CHANNEL = os.environ.get("HIL_CHANNEL", "vcan0")
 UNIT = ROOT / "build" / "hc_unit"
 LSB_RAD = math.radians(0.06)

@@ -20,6 +20,8 @@ from bench.model import scenario
 from bench.paths import SCENARIOS
 from bench.unit.direct import DirectBus
 
+pytestmark = pytest.mark.slow
+
 LSB_DEG = 0.06
 PERIOD_S = 2.5
 DURATION_S = 300.0

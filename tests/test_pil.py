@@ -20,7 +20,21 @@ from bench.paths import BUILD
 from bench.unit.pil import FIRMWARE, PilUnit
 from conftest import execute, load_scenario
 
+pytestmark = [pytest.mark.target, pytest.mark.slow]
+
 COUNTERS = dbc.load().get_message_by_name("HC_COUNTERS")
+
+
+@pytest.fixture(autouse=True)
+def built() -> None:
+    """The firmware images and the cost model's builds: `make test-pil` makes them (this file needs them)."""
+    missing = [
+        p.name for cpu in perf_pil.CPUS for p in (BUILD / f"fw_{cpu}.elf", BUILD / f"perf_{cpu}.elf") if not p.exists()
+    ]
+    if missing:
+        pytest.fail(f"{', '.join(missing)}: not built (run make test-pil, which builds them and runs this file)")
+
+
 LINK_ERRORS = dbc.choice_value("HC_COUNTERS", "COUNTER_ID", "LINK_ERRORS")
 
 

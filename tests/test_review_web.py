@@ -20,6 +20,8 @@ from bench import cli
 from bench.output.viz import TRUTH_COLOR, UNIT_COLOR
 from bench.paths import SCENARIOS
 
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
 CHROMIUM = shutil.which("chromium")
 
 

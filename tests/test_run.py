@@ -120,7 +120,7 @@ def test_cli_run_writes_recording_and_summary(tmp_path: Path, capsys: pytest.Cap
     assert len(samples["heading_error_deg"]) == 701 and len(samples["mode"]) == 701
     worst = float(np.nanmax(np.abs(samples["heading_error_deg"][201:])))
     assert worst == pytest.approx(summary["max_abs_heading_error_deg"])
-    _ = viz  # entity names are owned by bench.viz
+    _ = viz  # entity names are owned by bench.output.viz
 
 
 def test_cli_rejects_bad_scenario_before_sending(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -13,6 +13,8 @@ from bench import cli
 from bench.apps import section3, study
 from bench.model import scenario
 
+pytestmark = pytest.mark.slow
+
 SPEC5_CASES = [
     *(f"3.4.1({x})" for x in "abcdefghij"),
     *(f"3.4.2({x})" for x in "abcdefghij"),

@@ -24,6 +24,8 @@ from bench.unit.direct import DirectBus
 from bench.unit.pil import free_port
 from conftest import execute
 
+pytestmark = [pytest.mark.cluster, pytest.mark.slow]
+
 PY = sys.executable
 #: a small sweep for the cluster tests: 2 budgets x 24 missions of 20 min at 100 Hz, 2 missions a task
 #: (24 tasks of ~0.1 s: a worker killed after the first part has most of its work still to do)

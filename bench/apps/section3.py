@@ -10,7 +10,7 @@ and is run twice:
   step (the step, bias times the elapsed time, the true earth rate seen through
   the true matrix; the scale factor on all of it) less the earth rate through its
   own matrix.
-* **through the integrators and the unit** (:func:`through_unit`): the same
+* **through the integrators and the unit** (:func:`bench.apps.study.through_loop`): the same
   motion and sensors, counted by the 0.06 deg pulse-rebalanced integrators and
   read at the scenario's sampling interval, sent as INTEG_COUNTS frames to the
   C heading computer running the scenario's algorithm, judged by the monitor.

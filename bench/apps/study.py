@@ -4,7 +4,7 @@ Section 3 is :mod:`bench.apps.section3`, the Monte Carlo sweep :mod:`bench.apps.
 
 Every study case goes through the loop: INTEG_COUNTS frames encoded from the
 DBC, the C heading computer, the monitor. In-process (the default) the frames
-go straight to the C core (:class:`bench.virtual_unit.DirectBus`); with
+go straight to the C core (:class:`bench.unit.direct.DirectBus`); with
 ``--bus CHANNEL`` they cross a SocketCAN bus to the real ``build/hc_unit``
 process (the same numbers, slower). Cases run in parallel over the cores.
 

@@ -210,6 +210,14 @@ def stalls(monitor: Monitor, sent: Any, phases: list[tuple[str, int, int]], peri
     return out
 
 
+def _with_sample_rate_load(bus: dict[str, Any], simulated_s: float) -> dict[str, Any]:
+    """The load the run's frames would make at the sample rate (over the simulated time): what a real bus
+    would carry; lockstep runs faster or slower than that, and its load over the wall time says so."""
+    if not bus or not simulated_s > 0:
+        return bus
+    return bus | {"bus_load_pct_at_sample_rate": 100.0 * bus["bus_bits"] / simulated_s / bus["bus_bitrate_bps"]}
+
+
 def summarize(
     monitor: Monitor,
     *,
@@ -285,7 +293,7 @@ def summarize(
         send_jitter_ms={"p50": _pct(dev, 50), "p99": _pct(dev, 99), "max": _pct(dev, 100)},
         link_stalls=facts.link_stalls,
         bench_rx_dropped=facts.bench_dropped,
-        bus=bus or {},
+        bus=_with_sample_rate_load(bus or {}, float(monitor.stim.n * scn.sample_period_s)),
         bench_stalls=bench_stalls,
         faults=faults or {},
     )

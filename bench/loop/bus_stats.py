@@ -188,6 +188,7 @@ class BusStats(can.Listener):
             if self.bitrate
             else f"nominal (none configured: {NOMINAL_BITRATE} bit/s)",
             "bus_bits_per_s": per_s(self.bits),
+            "bus_bits": self.bits,
             "bus_span_s": span if span > 0 else math.nan,
             "bus_frames_per_s": {f"0x{i:03X} {d}": per_s(n) for (i, d), n in sorted(self.frames.items())},
             "bus_frames": dict(sorted((f"0x{i:03X} {d}", n) for (i, d), n in self.frames.items())),

@@ -66,10 +66,13 @@ def text(s: RunSummary) -> str:
     if s.bus:
         b = s.bus
         per_s = sum(v for v in b["bus_frames_per_s"].values() if math.isfinite(v))
+        at_rate = b.get("bus_load_pct_at_sample_rate", math.nan)
         lines.append(
             f"  bus             load {b['bus_load_pct']:.1f} % of {b['bus_bitrate_bps'] / 1000:g} kbit/s"
-            f"{'' if b['bus_bitrate_source'] == 'configured' else ' (nominal)'}, {per_s:.0f} frames/s, "
-            f"error frames {b['bus_error_frames']}" + (f", state {b['bus_state']}" if b["bus_state"] else "")
+            f"{'' if b['bus_bitrate_source'] == 'configured' else ' (nominal)'}, {per_s:.0f} frames/s"
+            + (f" ({at_rate:.1f} % at the sample rate)" if s.pacing != "realtime" and math.isfinite(at_rate) else "")
+            + f", error frames {b['bus_error_frames']}"
+            + (f", state {b['bus_state']}" if b["bus_state"] else "")
         )
     if s.faults:
         injected = ", ".join(f"{k} {v}" for k, v in s.faults["injected"].items() if v) or "none counted"

@@ -15,6 +15,7 @@ import copy
 import ctypes
 from datetime import datetime
 from pathlib import Path
+from typing import Any
 
 import can
 import can.io.blf as blf
@@ -72,9 +73,39 @@ class ASCWriter(can.ASCWriter):
 
 
 class MF4Writer(mf4.MF4Writer):
-    """python-can's MF4 writer, taking a block of data frames in one append (its own writes one by one)."""
+    """python-can's MF4 writer, taking data frames a block at a time (its own appends each frame alone:
+    tens of microseconds a frame). Frames one by one are gathered and appended a thousand at a time."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._pending: list[can.Message] = []
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if msg.is_remote_frame or msg.is_error_frame or msg.is_fd or msg.is_extended_id or msg.dlc != 8:
+            self._flush()  # in order: what is gathered first
+            super().on_message_received(msg)
+            return
+        self._pending.append(msg)
+        if len(self._pending) >= 1024:
+            self._flush()
+
+    def _flush(self) -> None:
+        if not self._pending:
+            return
+        msgs, self._pending = self._pending, []
+        ch = channel2int(msgs[0].channel)
+        data = np.frombuffer(b"".join(bytes(m.data) for m in msgs), dtype=np.uint8).reshape(-1, 8)
+        self.write_block(
+            np.array([m.timestamp for m in msgs], dtype=np.float64),
+            np.array([m.arbitration_id for m in msgs], dtype=np.uint32),
+            np.array([m.is_rx for m in msgs], dtype=bool),
+            data,
+            0 if ch is None else ch,
+        )
 
     def write_block(self, t_s: np.ndarray, can_id: np.ndarray, rx: np.ndarray, data: np.ndarray, ch: int) -> None:
+        if self._pending:
+            self._flush()
         rows = np.zeros(t_s.shape[0], dtype=mf4.STD_DTYPE)
         rows["CAN_DataFrame.BusChannel"] = ch
         rows["CAN_DataFrame.ID"] = can_id
@@ -84,6 +115,10 @@ class MF4Writer(mf4.MF4Writer):
         rows["CAN_DataFrame.Dir"] = np.where(rx, 0, 1)
         self.last_timestamp = max(self.last_timestamp, float(t_s.max()))  # as python-can's, one by one
         self._mdf.extend(0, [(t_s - self._start_time, None), (rows, None)])
+
+    def stop(self) -> None:
+        self._flush()
+        super().stop()
 
 
 class Trace(can.Listener):

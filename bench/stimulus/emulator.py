@@ -2,7 +2,7 @@
 
 Sample k (k = 0..n) is read at t = k T; sample 0 is the baseline (all counts
 0). Samples 1..n_align are the stationary alignment, the rest the motion.
-Counts are free-running 16-bit readings (:mod:`bench.integrator`).
+Counts are free-running 16-bit readings (:mod:`bench.stimulus.integrator`).
 """
 
 from __future__ import annotations

@@ -74,7 +74,7 @@ def wrap16(counts: npt.NDArray[np.int64]) -> npt.NDArray[np.uint16]:
 
 
 def counts_for(scn: Scenario, tr: Truth) -> npt.NDArray[np.int64]:
-    """Unwrapped cumulative counts of a scenario's sensors (bench.sensors) for its truth."""
+    """Unwrapped cumulative counts of a scenario's sensors (bench.stimulus.sensors) for its truth."""
     accel = motion.accel_n_g(scn, 0.5 * (tr.t_s[1:] + tr.t_s[:-1])) if scn.accel else None
     needs_attitude = any(any(ax.g_sensitivity_deg_h_g) for ax in scn.sensors.axes)
     sensed = sensors.sense(scn.sensors, tr.increment_rad, tr.t_s, tr.mat_nb if needs_attitude else None, accel)

@@ -10,7 +10,7 @@ Method: substeps of at most 1.25 ms; on each a fourth-order Magnus step with
 two Gauss points (phi = h/2 (w1 + w2) + sqrt(3)/12 h^2 w1 x w2); the
 substep rotations are composed by a parallel prefix product (log2 n numpy
 passes). The body-rate part of each increment is the closed-form integral of
-:mod:`bench.motion`; the earth-rate part is the trapezoid rule on the substeps.
+:mod:`bench.stimulus.motion`; the earth-rate part is the trapezoid rule on the substeps.
 """
 
 from __future__ import annotations

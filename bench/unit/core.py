@@ -1,4 +1,4 @@
-"""The C core (``firmware_stub/hc_core.c``) in-process, through ctypes.
+"""The C core (``firmware_stub/src``: ``build/libhc_core.so``) in-process, through ctypes.
 
 The same library the unit's SocketCAN shell is built from, driven by numbers
 (:meth:`Core.run_counts`, for batches and studies) or by frames
