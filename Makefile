@@ -5,7 +5,10 @@
 #   make test      C tests (plain and ASan+UBSan), Python tests and lint,
 #                  and the HIL tests on vcan0 (host, or the VM where the kernel has no CAN)
 #   make pil       processor in the loop: the default scenario through the Cortex-M3 firmware in QEMU (slcan)
-#   make bench     benchmarks (in-process, the sweep on Dask, the update on Cortex-M, and over vcan0)
+#   make bench     benchmarks (in-process, the sweep on Dask, the update on Cortex-M, the mutation score,
+#                  and over vcan0)
+#   make campaign  the acceptance campaign in-process: JUnit XML, HTML and evidence in runs/campaign-acceptance
+#   make mutation  the share of the unit core's bugs the campaign catches (runs/mutation.json)
 #   make vcan      bring up vcan0 on a host whose kernel has CAN (root or sudo)
 #   make clean
 
@@ -32,9 +35,9 @@ CORE_HDR := $(FW)/include/hc_core.h $(wildcard $(FW)/src/*.h) $(FW)/src/hc_att_r
 # clang's UBSan, with what gcc's lacks (float-cast-overflow): the tests and the fuzzer run under it
 CLANG_UB := -fsanitize=undefined,float-cast-overflow,integer-divide-by-zero -fno-sanitize-recover=all
 
-.PHONY: all gen run test test-c test-py test-web test-vcan test-target test-pil pil lint bench deps vcan vectors contract-doc clean fuzz fuzz-short
+.PHONY: all gen run campaign mutation test test-c test-py test-web test-vcan test-target test-pil pil lint bench deps vcan vectors contract-doc clean fuzz fuzz-short
 
-all: $(BUILD)/hc_unit $(BUILD)/libhc_core.so $(BUILD)/libhcx.so $(BUILD)/hcx_raw $(BUILD)/libhcs.so
+all: $(BUILD)/hc_unit $(BUILD)/libhc_core.so $(BUILD)/libhcx.so $(BUILD)/hcx_raw $(BUILD)/libhcs.so $(BUILD)/core_cflags.txt
 
 # ---------------------------------------------------------------- set-up
 $(VENV)/.stamp: pyproject.toml
@@ -94,8 +97,13 @@ $(BUILD)/libhc_core.a: $(CORE_SRC) $(CORE_HDR)
 $(BUILD)/hc_unit: $(FW)/shell/main.c $(FW)/include/hc_core.h $(BUILD)/libhc_core.a $(BUILD)/hc_can.o
 	$(CC) $(WARN) $(OPT) $(SHELL_INC) -o $@ $(FW)/shell/main.c $(BUILD)/libhc_core.a $(BUILD)/hc_can.o -lm
 
-$(BUILD)/libhc_core.so: $(CORE_SRC) $(CORE_HDR) $(BUILD)/hc_can.o
+$(BUILD)/libhc_core.so: $(CORE_SRC) $(CORE_HDR) $(BUILD)/hc_can.o $(BUILD)/core_cflags.txt
 	$(CC) $(WARN) $(OPT) $(INC) -fPIC -shared -o $@ $(CORE_SRC) $(BUILD)/hc_can.o -lm
+
+# the core's warning flags, for bench mutate (a mutant these flags refuse is one the project never builds)
+$(BUILD)/core_cflags.txt: Makefile
+	mkdir -p $(BUILD)
+	echo '$(WARN)' > $@
 
 # the bench's native per-sample exchange on SocketCAN (bench/native: the bench's, not the unit's), and the
 # raw C<->C sender `bench perf vcan` measures the bench against
@@ -203,6 +211,14 @@ run: deps $(VENV)/.stamp $(BUILD)/hc_unit $(BUILD)/libhcx.so $(BUILD)/libhcs.so
 	$(VPY) -m compileall -q bench
 	scripts/with_vcan.sh $(CURDIR)/$(VENV)/bin/bench run $(SCENARIO) --channel vcan0 --unit $(BUILD)/hc_unit
 
+# the acceptance campaign in-process (JUnit XML, HTML, evidence in runs/campaign-acceptance/), and its
+# mutation score: mutants of the unit's C core against the campaign's quick form on Dask (runs/mutation.json)
+campaign: deps $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/libhcs.so
+	$(VENV)/bin/bench campaign campaigns/acceptance.toml --out $(CURDIR)/runs/campaign-acceptance
+
+mutation: deps $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/core_cflags.txt
+	$(VENV)/bin/bench mutate campaigns/acceptance.toml --json $(CURDIR)/runs/mutation.json --min-score 0.9
+
 # ---------------------------------------------------------------- tests
 test: test-c fuzz-short test-py lint test-web test-target test-pil test-vcan
 
@@ -211,7 +227,7 @@ test-c: $(BUILD)/test_hc_core $(BUILD)/test_hc_core_san $(BUILD)/test_hc_core_cl
 	$(BUILD)/test_hc_core_san tests/vectors
 	$(BUILD)/test_hc_core_clang_ub tests/vectors
 
-test-py: deps $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/hc_unit $(BUILD)/libhcx.so $(BUILD)/libhcs.so
+test-py: deps $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/core_cflags.txt $(BUILD)/hc_unit $(BUILD)/libhcx.so $(BUILD)/libhcs.so
 	$(VPY) -m pytest -q -p no:cacheprovider -n auto -m "not hil and not browser and not target"
 
 # the review's web viewer in headless Chromium (a browser and a viewer beside the tests: a stage of its own)
@@ -239,11 +255,12 @@ contract-doc: $(VENV)/.stamp
 # in-process benchmarks, the Monte Carlo sweep on Dask (1 worker against 2, and the two goal sweeps: about
 # 4 minutes; runs/perf-sweep.json), then the speed over vcan0 against the raw C<->C limit (bench perf vcan,
 # in the VM where the kernel has no CAN; its figures also in runs/perf-vcan.json)
-bench: deps $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/hc_unit $(BUILD)/libhcx.so $(BUILD)/hcx_raw $(BUILD)/libhcs.so \
+bench: deps $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/core_cflags.txt $(BUILD)/hc_unit $(BUILD)/libhcx.so $(BUILD)/hcx_raw $(BUILD)/libhcs.so \
        $(PIL_FW) $(PIL_PERF)
 	$(VENV)/bin/bench perf all
 	$(VENV)/bin/bench perf sweep --json $(CURDIR)/runs/perf-sweep.json
 	$(VENV)/bin/bench perf pil --json $(CURDIR)/runs/perf-pil.json
+	$(VENV)/bin/bench mutate campaigns/acceptance.toml --json $(CURDIR)/runs/mutation.json --min-score 0.9
 	$(VPY) -m compileall -q bench
 	scripts/with_vcan.sh $(CURDIR)/$(VENV)/bin/bench perf vcan --json $(CURDIR)/runs/perf-vcan.json
 

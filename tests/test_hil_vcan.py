@@ -347,3 +347,18 @@ def test_the_benchs_own_socket_counts_every_frame_it_drops(monkeypatch: pytest.M
     print("bench flood:", {"taken": taken, "dropped": after.rx_overflow, "rcvbuf": native.rcvbuf})
     assert after.rx_overflow > 0  # the queue did overflow
     assert taken + after.rx_overflow == 20001
+
+
+def test_a_campaign_over_vcan_runs_its_cases_one_after_another_against_the_unit_process(tmp_path: Path) -> None:
+    """``bench campaign`` on a bus: each case against ``build/hc_unit`` started on vcan0, with its evidence."""
+    import junitparser
+
+    out = tmp_path / "campaign"
+    cases = ("fault-drop", "fault-corrupt")
+    args = ["campaign", "--quick", "--out", str(out), "-c", CHANNEL, "--unit", str(UNIT), "--no-trace"]
+    assert cli.main([*args, *(a for c in cases for a in ("--case", c))]) == 0
+    found = {c.name: c.is_passed for s in junitparser.JUnitXml.fromfile(str(out / "campaign.xml")) for c in s}
+    assert found == dict.fromkeys(cases, True)
+    ev = json.loads((out / "evidence.json").read_text())
+    assert ev["unit"]["path"] == str(UNIT) and len(ev["unit"]["sha256"]) == 64
+    assert ev["unit"]["bus"] == f"socketcan {CHANNEL}" and ev["unit"]["protocol_version"] == 2

@@ -1,6 +1,7 @@
 """The recorded review in a browser, as an engineer opens it: ``bench review FILE --web`` on 127.0.0.1,
 Debian's Chromium (headless, software rendering) driven by playwright. After loading, the heading and
-error plots are drawn: the truth's blue and the unit's orange series are on the page."""
+error plots are drawn: the truth's blue and the unit's orange series are on the page. And a campaign's
+HTML page, opened from its file: the outcome matrix and every case's error plot drawn."""
 
 from __future__ import annotations
 
@@ -82,3 +83,28 @@ def test_recorded_review_draws_its_plots_in_a_browser(tmp_path: Path) -> None:
     finally:
         os.killpg(review.pid, signal.SIGTERM)
         review.wait(timeout=10)
+
+
+def test_a_campaign_page_draws_its_matrix_and_plots_in_a_browser(tmp_path: Path) -> None:
+    if CHROMIUM is None:
+        pytest.fail("chromium is not installed: run `make deps` (as root), which installs Debian's chromium")
+    from playwright.sync_api import sync_playwright
+
+    out = tmp_path / "campaign"
+    cases = ("section4", "fault-drop", "fault-restart")
+    args = ["campaign", "--quick", "--out", str(out), "--workers", "1", *(a for c in cases for a in ("--case", c))]
+    assert cli.main(args) == 0
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox", "--headless=new"])
+        page = browser.new_page(viewport={"width": 1200, "height": 900})
+        page.goto((out / "campaign.html").as_uri())
+        rows = page.locator("#matrix tr").count()
+        outcomes = page.locator("#matrix td.o").all_inner_texts()
+        boxes = [page.locator("polyline.series").nth(i).bounding_box() for i in range(2 * len(cases))]
+        page.locator("#case-section4").scroll_into_view_if_needed()
+        shot = page.screenshot()
+        browser.close()
+    (tmp_path / "campaign.png").write_bytes(shot)
+    assert rows == len(cases) + 1 and outcomes == ["passed"] * len(cases)
+    assert all(b is not None and b["width"] > 40 and b["height"] > 1 for b in boxes), boxes  # a restart stops early
+    assert color_share(shot, (0x15, 0x65, 0xC0), tol=30) > 1e-4  # the heading error's blue, drawn

@@ -137,3 +137,13 @@ def test_more_bad_scenarios(tmp_path: Path, extra: str, match: str) -> None:
     p.write_text(GOOD + extra)
     with pytest.raises(ScenarioError, match=match):
         scenario.load(p)
+
+
+def test_the_lsb_is_rounded_once_to_what_hc_config_carries_for_the_stimulus_and_the_unit_alike() -> None:
+    """An LSB off the DBC's 1e-7 deg grid was counted with as written while the unit was told it rounded."""
+    from bench.contract.unit_config import carried_lsb_deg
+
+    scn = scenario.load(SCENARIOS / "section4.toml")
+    odd = scenario.load(SCENARIOS / "section4.toml", overrides={"unit": {"lsb_deg": 0.06000004}})
+    assert odd.lsb_deg == carried_lsb_deg(0.06) == scn.lsb_deg
+    assert odd.unit_config.signals()["INTEG_LSB"] == odd.lsb_deg

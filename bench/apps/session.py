@@ -64,6 +64,7 @@ class Options:
     blocks: bool = True  # the per-sample phase in blocks where the bus has an exchange (False: frame by frame)
     window: int = 16  # lockstep: samples in flight
     bitrate: int | None = None  # the bus's configured bitrate (the load is given against it; None: nominal)
+    samples: bool = False  # STEM.npz (the per-sample series) also without a recording
 
 
 def execute(
@@ -193,7 +194,7 @@ def execute(
         recorder.rec.disconnect()
     if opts.stem is not None:
         files = {"summary": str(opts.stem.with_suffix(".json")), "report": str(opts.stem.with_suffix(".md"))}
-        if rec is not None and opts.rrd:
+        if (rec is not None and opts.rrd) or opts.samples:
             report.write_samples(opts.stem.with_suffix(".npz"), _sample_columns(monitor))
             files["samples"] = str(opts.stem.with_suffix(".npz"))
         if rec is not None and opts.rrd:

@@ -430,9 +430,7 @@ def make(
     if runs < 1:
         raise BenchError(f"--runs {runs}: at least one mission per grid point")
     grid = parse_grid(grid_items)
-    path, _, variant = source.partition(".toml:")
-    path = path if path.endswith(".toml") else path + ".toml"
-    base = scenario_mod.load(path, variant or None)
+    base = scenario_mod.load(source)  # FILE.toml or FILE.toml:VARIANT
     if duration_s is not None:
         base = scenario_mod.with_duration(base, duration_s)
     if algorithm is not None:

@@ -27,7 +27,16 @@ from bench.paths import BUILD
 from bench.unit.direct import Loop, in_process
 from bench.unit.process import unit_process
 
-__all__ = ["Loop", "add_arguments", "in_process", "python_can", "resolve", "socketcan_unit"]
+__all__ = [
+    "Loop",
+    "add_arguments",
+    "add_unit_arguments",
+    "check_unit_arguments",
+    "in_process",
+    "python_can",
+    "resolve",
+    "socketcan_unit",
+]
 
 BUS_KEYS = ("channel", "interface", "bitrate", "fd", "data_bitrate", "timing")
 
@@ -36,6 +45,39 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     can.cli.add_bus_arguments(parser)
     what = "a python-can configuration file (its [default] section) for what the options above leave open"
     parser.add_argument("--bus-config", metavar="FILE", type=checks.existing_file, help=what)
+
+
+def add_unit_arguments(parser: argparse.ArgumentParser, each: str) -> None:
+    """Where the unit is: python-can's bus options (and ``--unit EXE`` started on that channel for ``each``),
+    ``--in-process`` (the C core on a simulated clock) or ``--pil [ELF]`` (the firmware in QEMU)."""
+    add_arguments(parser)
+    parser.add_argument(
+        "--unit",
+        default=None,
+        metavar="EXE",
+        type=checks.executable,
+        help=f"start this unit binary on the channel for {each}",
+    )
+    parser.add_argument("--in-process", action="store_true", help="no bus: the same frames to the C core in-process")
+    parser.add_argument(
+        "--pil",
+        nargs="?",
+        const="build/fw_m3.elf",
+        default=None,
+        metavar="ELF",
+        help="processor in the loop: start QEMU with this firmware (default build/fw_m3.elf, Cortex-M3) "
+        "and talk to it with python-can's slcan interface",
+    )
+
+
+def check_unit_arguments(args: argparse.Namespace) -> None:
+    """One place for the unit: refused before anything is read or sent."""
+    if args.in_process and (given(args) or args.bus_config or args.unit):
+        raise BenchError("--in-process: no bus and no unit process; drop the bus options and --unit")
+    if args.pil and (args.in_process or given(args) or args.bus_config or args.unit):
+        raise BenchError("--pil: the bus is QEMU's serial link (slcan); drop --in-process, the bus options and --unit")
+    if args.pil and not Path(args.pil).is_file():
+        raise BenchError(f"--pil {args.pil}: no such firmware image (run make {args.pil})")
 
 
 def given(args: argparse.Namespace) -> dict[str, Any]:

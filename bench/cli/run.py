@@ -29,12 +29,7 @@ from bench.stimulus import emulator
 def run(args: argparse.Namespace) -> int:
     operate = args.cmd == "operate"
     # 1. every option, before anything is read, computed or sent
-    if args.in_process and (buses.given(args) or args.bus_config or args.unit):
-        raise BenchError("--in-process: no bus and no unit process; drop the bus options and --unit")
-    if args.pil and (args.in_process or buses.given(args) or args.bus_config or args.unit):
-        raise BenchError("--pil: the bus is QEMU's serial link (slcan); drop --in-process, the bus options and --unit")
-    if args.pil and not Path(args.pil).is_file():
-        raise BenchError(f"--pil {args.pil}: no such firmware image (run make {args.pil})")
+    buses.check_unit_arguments(args)
     if args.rrd and args.no_rrd:
         raise BenchError(
             "--rrd names a recording and --no-rrd asks for none: give one of them (--stem names the files)"
@@ -89,8 +84,9 @@ def run(args: argparse.Namespace) -> int:
         window=args.window,
         bitrate=bitrate,
     )
-    scenario_path = text_path.partition(".toml:")[0] + ".toml" if ".toml:" in text_path else text_path
-    manifest = session.manifest_for(scenario_path, scn.variant, args.duration_s, scn, plan, pacing=args.pacing)
+    manifest = session.manifest_for(
+        str(scn.path or text_path), scn.variant, args.duration_s, scn, plan, pacing=args.pacing
+    )
     print(
         f"bench: {scn.name}{':' + scn.variant if scn.variant else ''}: {scn.n_samples + 1} samples "
         f"({scn.align_s:g} s ALIGN + {scn.duration_s:g} s motion) over {interface} {channel}, {args.pacing}",
@@ -142,24 +138,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
             default=None if operate else str(DEFAULT_SCENARIO),
             help="scenario TOML, or FILE.toml:VARIANT" + ("" if operate else " (default: %(default)s)"),
         )
-        buses.add_arguments(r)
-        r.add_argument(
-            "--unit",
-            default=None,
-            metavar="EXE",
-            type=checks.executable,
-            help="start this unit binary on the channel for the run",
-        )
-        r.add_argument("--in-process", action="store_true", help="no bus: the same frames to the C core in-process")
-        r.add_argument(
-            "--pil",
-            nargs="?",
-            const="build/fw_m3.elf",
-            default=None,
-            metavar="ELF",
-            help="processor in the loop: start QEMU with this firmware (default build/fw_m3.elf, Cortex-M3) "
-            "and talk to it with python-can's slcan interface",
-        )
+        buses.add_unit_arguments(r, "the run")
         r.add_argument("--pacing", choices=("lockstep", "realtime"), default="realtime" if operate else "lockstep")
         r.add_argument(
             "--window",

@@ -17,6 +17,13 @@ from bench.units import round_away
 UNIT_MAX_RATE_DEG_S = 1000.0
 
 
+def carried_lsb_deg(lsb_deg: float) -> float:
+    """The integrator LSB as HC_CONFIG carries it (in its signal's steps of 1e-7 deg): what the unit is told,
+    and so what the bench's integrators must count with (a scenario's LSB is rounded to it once, on load)."""
+    step = dbc.load().get_message_by_name("HC_CONFIG").get_signal_by_name("INTEG_LSB").scale
+    return float(round_away(lsb_deg / step) * step)
+
+
 @dataclass(frozen=True)
 class UnitConfig:
     sample_period_us: int
@@ -30,10 +37,9 @@ class UnitConfig:
 
     def signals(self) -> dict[str, float]:
         """The HC_CONFIG signals (physical values, as cantools encodes them)."""
-        step = dbc.load().get_message_by_name("HC_CONFIG").get_signal_by_name("INTEG_LSB").scale
         return {
             "SAMPLE_PERIOD": self.sample_period_us,
-            "INTEG_LSB": round_away(self.lsb_deg / step) * step,
+            "INTEG_LSB": carried_lsb_deg(self.lsb_deg),
             "ALGORITHM": ALGORITHM.value(self.algorithm),
             "ARITHMETIC": ARITHMETIC.value(self.arithmetic),
             "ROUNDING": ROUNDING.value(self.rounding),
@@ -54,8 +60,7 @@ class UnitConfig:
     def core_args(self) -> tuple[int, float, int, int, int, int, int, int]:
         """The arguments of ``hc_configure`` (hc_config_t), in its field order; the LSB in rad as carried."""
         s = self.signals()
-        step = dbc.load().get_message_by_name("HC_CONFIG").get_signal_by_name("INTEG_LSB").scale
-        lsb_rad = round_away(self.lsb_deg / step) * step / (180.0 / math.pi)  # as the unit decodes it
+        lsb_rad = carried_lsb_deg(self.lsb_deg) / (180.0 / math.pi)  # as the unit decodes it
         return (
             int(s["SAMPLE_PERIOD"]),
             lsb_rad,

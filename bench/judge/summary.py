@@ -80,7 +80,16 @@ class RunSummary:
     bias_rate_deg_h2: list[float]
     latency_ms: dict[str, float]
     service_ms: dict[str, float] = field(default_factory=dict)  # lockstep: the unit's own time per sample
+    bias_truth_deg_h: list[float] = field(default_factory=list)  # the sensors' constant biases, where ALIGN saw them
+    bias_resolution_deg_h: float = math.inf  # what ALIGN's observation resolves: 2 LSB / its duration (SPEC 1)
+    bias_rate_truth_deg_h2: list[float] = field(default_factory=list)  # the sensors' bias drifts, where ALIGN fit them
+    bias_rate_resolution_deg_h2: float = math.inf  # what it resolves of them: 16 LSB / T^2
     unit_counters_total: dict[str, int] = field(default_factory=dict)  # as reported: since its power-on
+    ortho_error: float = math.nan  # the same HC_HEALTH's largest |(C^T C - I)ij|
+    uptime_ms: list[float] = field(default_factory=list)  # the first and last heartbeat's UPTIME since a restart
+    uptime_t_s: list[float] = field(default_factory=list)  # and when they came (frame time)
+    unit_config: dict[str, float] = field(default_factory=dict)  # its last HC_CONFIG_REPORT's signals
+    protocol_version: int | None = None  # the contract's version its heartbeat names
     pacing: str = "lockstep"
     window: int = 0
     lockstep_stream: bool = False
@@ -268,14 +277,20 @@ def summarize(
         unit_counters_total=dict(u.counters),
         counters_reports=u.counter_rounds,
         counters_t_s=u.counters_t_s,
+        unit_config=dict(u.config or {}),
+        protocol_version=u.protocol_version,
         final_heading_error_deg=float(he[last]) if last >= 0 else math.nan,
         max_abs_heading_error_deg=float(np.nanmax(np.abs(he[nav]))) if nav.any() else math.nan,
         final_tilt_error_deg=float(te[last]) if last >= 0 else math.nan,
         max_tilt_error_deg=float(np.nanmax(te[nav])) if nav.any() else math.nan,
         drift_deg_h=drift,
         det_minus_one=u.det_minus_one,
+        ortho_error=u.ortho_error,
+        uptime_ms=list(u.uptime_span_ms),
+        uptime_t_s=list(u.uptime_span_t_s),
         bias_deg_h=list(u.bias_deg_h),
         bias_rate_deg_h2=list(u.bias_rate_deg_h2),
+        **_bias_truth(scn),
         latency_ms=dict(zip(pcts, _pcts(lat, (50, 95, 99, 100)), strict=True)),
         service_ms=dict(zip(pcts, _pcts(service, (50, 95, 99, 100)), strict=True)),
         pacing=facts.pacing,
@@ -309,6 +324,30 @@ def summarize(
     return s
 
 
+def _bias_truth(scn: Any) -> dict[str, Any]:
+    """What the unit's HC_BIAS (or HC_BIAS_RATE) must match, and to what, where ALIGN observes sensors
+    whose only errors are a bias (and its drift), once, for T = ``align_s`` (no stops). BIAS, a constant
+    bias: to 2 LSB / T (the integrators' residuals at both ends). BIAS_AND_RATE, the drift r: to 16 LSB / T^2
+    (r T^2 / 4 is the second difference A(T) - 2 A(T/2) + A(0) of the observed angle, whose terms are each
+    known to 1 LSB: 4 x 4 LSB / T^2)."""
+    axes = scn.sensors.axes
+    plain = all(dataclasses.replace(a, bias_deg_h=0.0, bias_drift_deg_h_h=0.0) == type(a)() for a in axes)
+    if scn.align_s <= 0 or scn.stops or not plain:
+        return {}
+    t = scn.align_s
+    if scn.bias_estimation == "bias" and all(a.bias_drift_deg_h_h == 0.0 for a in axes):
+        return {
+            "bias_truth_deg_h": [a.bias_deg_h for a in axes],
+            "bias_resolution_deg_h": 2.0 * scn.lsb_deg * 3600.0 / t,
+        }
+    if scn.bias_estimation == "bias_and_rate":
+        return {
+            "bias_rate_truth_deg_h2": [a.bias_drift_deg_h_h for a in axes],
+            "bias_rate_resolution_deg_h2": 16.0 * scn.lsb_deg * 3600.0**2 / t**2,
+        }
+    return {}
+
+
 def measurements(s: RunSummary, lim: Limits) -> list[Measurement]:
     """Every limit of the run as a typed measurement, judged."""
     req, pacing = lim.requirement, s.pacing
@@ -338,6 +377,26 @@ def measurements(s: RunSummary, lim: Limits) -> list[Measurement]:
             run_pacing=pacing,
         ),
         measure(
+            "bias_error_deg_h",
+            max(abs(u - t) for u, t in zip(s.bias_deg_h, s.bias_truth_deg_h, strict=True))
+            if s.bias_truth_deg_h
+            else math.nan,
+            "deg/h",
+            s.bias_resolution_deg_h,
+            requirement=req("bias_error_deg_h"),
+            run_pacing=pacing,
+        ),
+        measure(
+            "bias_rate_error_deg_h2",
+            max(abs(u - t) for u, t in zip(s.bias_rate_deg_h2, s.bias_rate_truth_deg_h2, strict=True))
+            if s.bias_rate_truth_deg_h2
+            else math.nan,
+            "deg/h/h",
+            s.bias_rate_resolution_deg_h2,
+            requirement=req("bias_rate_error_deg_h2"),
+            run_pacing=pacing,
+        ),
+        measure(
             "max_latency_ms",
             s.latency_ms["p99"],
             "ms",
@@ -356,7 +415,8 @@ def measurements(s: RunSummary, lim: Limits) -> list[Measurement]:
         ),
     ]
     if pacing != "realtime":
-        ms[3].note += f"; the unit's service time p99 {s.service_ms['p99']:.2f} ms"
+        latency = next(m for m in ms if m.name == "max_latency_ms")
+        latency.note += f"; the unit's service time p99 {s.service_ms['p99']:.2f} ms"
     return ms
 
 
@@ -377,11 +437,46 @@ def judge(
     ms = _judge_limits(s, lim, injected)
     if numeric_fault:
         s.failures.append("the unit flagged a numeric fault")
+    s.failures.extend(x for x in (_health_inconsistency(s), _uptime_inconsistency(s)) if x)
     for reason, count in s.bench_rejected.items():  # unknown ids, error and remote frames: other nodes, the bus
         if reason in ("checksum", "length"):
             s.failures.append(f"the bench rejected {count} frames from the unit ({reason})")
     ms.append(_judge_counters(s, lim, injected))
     s.measurements = [m.to_dict() for m in ms]
+
+
+ORTHO_STEP = 1e-6  # HC_HEALTH.ORTHO_ERROR's resolution
+ORTHO_MAX = 0.002047  # where it saturates
+
+
+def _health_inconsistency(s: RunSummary) -> str:
+    """HC_HEALTH against itself: C = R (I + E) has det C - 1 = tr E and C^T C - I = E + E^T (to first order),
+    so some diagonal |E_ii| >= |det - 1| / 3 and the orthogonality error is at least 2/3 |det - 1|. A unit
+    that reports less (half, to leave room for second order, less one step of the signal) reports a matrix
+    it does not hold."""
+    det, ortho = abs(s.det_minus_one), s.ortho_error
+    if not (math.isfinite(det) and math.isfinite(ortho)) or ortho >= ORTHO_MAX - ORTHO_STEP / 2:
+        return ""
+    if ortho < 0.5 * det - ORTHO_STEP:
+        return (
+            f"the unit's HC_HEALTH is inconsistent: ORTHO_ERROR {ortho:.3g} < 2/3 |DET_MINUS_ONE| = {2 * det / 3:.3g} "
+            "(a matrix whose determinant is off by d is off orthogonal by at least 2d/3)"
+        )
+    return ""
+
+
+UPTIME_SLACK_MS = 1000.0  # two heartbeat periods (500 ms): where in its period each heartbeat was sent
+
+
+def _uptime_inconsistency(s: RunSummary) -> str:
+    """HC_HEARTBEAT's UPTIME against the frames' times: it is the unit's time, and advances as they do."""
+    if len(s.uptime_ms) != 2 or len(s.uptime_t_s) != 2:
+        return ""
+    elapsed_ms = (s.uptime_t_s[1] - s.uptime_t_s[0]) * 1e3
+    told_ms = s.uptime_ms[1] - s.uptime_ms[0]
+    if elapsed_ms < 10 * UPTIME_SLACK_MS or abs(told_ms - elapsed_ms) <= UPTIME_SLACK_MS + 0.01 * elapsed_ms:
+        return ""
+    return f"the unit's UPTIME advanced {told_ms:.0f} ms while {elapsed_ms:.0f} ms passed between its heartbeats"
 
 
 def _judge_limits(s: RunSummary, lim: Limits, injected: dict[str, int]) -> list[Measurement]:
@@ -459,6 +554,10 @@ def _judge_counters(s: RunSummary, lim: Limits, injected: dict[str, int]) -> Mea
         )
     elif lost < dropped:
         wrong.append(f"unit: counted {lost} samples lost, but the bench dropped {dropped}")
+    back = {k: (1 << 32) - v for k, v in s.unit_counters.items() if v >= 1 << 31}
+    if back:  # a run's difference past half the range: the counter went down, it does not count up
+        name, by = next(iter(back.items()))
+        wrong.append(f"unit: counter {name} went back by {by} over the run (a counter only counts up)")
     if s.unit_counters.get("rx_overflow", 0):
         wrong.append(
             f"bus: the unit's receive queue dropped {s.unit_counters['rx_overflow']} frames "

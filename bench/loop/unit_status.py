@@ -28,6 +28,9 @@ class UnitStatus:
     restarts: int = 0  # seen during the run: RESTARTED set again, or the uptime going back
     saturated: bool = False  # a heartbeat said SATURATED (the fixed-point arithmetic clamped)
     uptime_ms: float = 0.0
+    uptime_span_ms: tuple[float, ...] = ()  # (first, last) UPTIME since the last restart
+    uptime_span_t_s: tuple[float, ...] = ()  # and when they came
+    protocol_version: int | None = None  # HC_HEARTBEAT.PROTOCOL_VERSION: the contract's version it speaks
     mode: int | None = None  # from HC_HEALTH / HC_HEARTBEAT
     mode_updates: int = 0
     det_minus_one: float = math.nan
@@ -66,6 +69,11 @@ class UnitStatus:
             self.heartbeats += 1
             self.restarted = now_restarted
             self.uptime_ms = s["UPTIME"]
+            first = () if events else self.uptime_span_ms[:1]
+            first_t = () if events else self.uptime_span_t_s[:1]
+            self.uptime_span_ms, self.uptime_span_t_s = (*first, s["UPTIME"])[-2:], (*first_t, d.t_s)[-2:]
+            if "PROTOCOL_VERSION" in s:
+                self.protocol_version = int(s["PROTOCOL_VERSION"])
             if s.get("SATURATED") and not self.saturated:
                 events.append("the unit's fixed-point arithmetic saturated")
             self.saturated = self.saturated or bool(s.get("SATURATED"))

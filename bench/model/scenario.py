@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from bench.contract.names import ALGORITHM, ARITHMETIC, BIAS_ESTIMATION, ROUNDING
-from bench.contract.unit_config import UNIT_MAX_RATE_DEG_S, UnitConfig
+from bench.contract.unit_config import UNIT_MAX_RATE_DEG_S, UnitConfig, carried_lsb_deg
 from bench.errors import ScenarioError
 from bench.model.faults import KINDS as FAULT_KINDS
 from bench.model.faults import FaultEvent, FaultPlan
@@ -98,7 +98,7 @@ LIMIT_NAMES = (
     "abort_heading_error_deg",
 )
 #: What a requirement id may be given for: each measurement and check of the verdict.
-REQUIREMENT_KEYS = (*LIMIT_NAMES[:4], "missing_replies", "unit_counters")
+REQUIREMENT_KEYS = (*LIMIT_NAMES[:4], "bias_error_deg_h", "bias_rate_error_deg_h2", "missing_replies", "unit_counters")
 
 
 @dataclass(frozen=True)
@@ -379,7 +379,8 @@ def _unit(t: _Table) -> dict[str, Any]:
     return {
         "algorithm": t.text("algorithm", "second_order", choices=ALGORITHMS),
         "arithmetic": t.text("arithmetic", "double", choices=ARITHMETICS),
-        "lsb_deg": t.number("lsb_deg", 0.06, positive=True, hi=1.6777215),
+        # rounded once to what HC_CONFIG carries: the integrators count with the LSB the unit is told
+        "lsb_deg": carried_lsb_deg(t.number("lsb_deg", 0.06, positive=True, hi=1.6777215)),
         "rounding": t.text("rounding", "nearest", choices=ROUNDINGS),
         "orthonormalize": t.flag("orthonormalize", False),
         "update_divider": t.integer("update_divider", 1, lo=1, hi=8),
@@ -603,10 +604,10 @@ def with_duration(scn: Scenario, duration_s: float) -> Scenario:
     return check(dataclasses.replace(scn, duration_s=duration_s))
 
 
-def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+def merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     out = dict(base)
     for k, v in over.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+        out[k] = merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
     return out
 
 
@@ -637,9 +638,17 @@ def with_limits(scn: Scenario, overrides: list[str]) -> Scenario:
     return dataclasses.replace(scn, limits=dataclasses.replace(scn.limits, **values)) if values else scn
 
 
-def load(path: str | Path, variant: str | None = None) -> Scenario:
+def load(
+    path: str | Path,
+    variant: str | None = None,
+    overrides: dict[str, Any] | None = None,
+    by: str = "",
+    unset: tuple[str, ...] = (),
+) -> Scenario:
     """Read and validate a scenario file, or one of its variants: ``[variant.NAME]`` tables
-    override the base document key by key (``path.toml:NAME`` names one too)."""
+    override the base document key by key (``path.toml:NAME`` names one too). ``overrides``: tables
+    over those again, as a variant's (``by`` names where they come from in the messages); ``unset``: dotted
+    keys then taken out (``motion.quantized``: the motion as it is, not stepped)."""
     text_path = str(path)
     if variant is None and ":" in Path(text_path).name:
         text_path, _, variant = text_path.rpartition(":")
@@ -661,7 +670,18 @@ def load(path: str | Path, variant: str | None = None) -> Scenario:
     if variant:
         if variant not in table:
             raise ScenarioError(f"{p}: no variant {variant!r} (it has: {', '.join(sorted(table)) or 'none'})")
-        data = _merge(data, table[variant])
+        data = merge(data, table[variant])
         source = f"{p} variant {variant}"
+    if overrides:
+        data = merge(data, overrides)
+        source = f"{source} as {by or 'overridden'}"
+    for key in unset:  # the document is this call's own (parsed above): taken out in place
+        *parents, last = key.split(".")
+        node: Any = data
+        for part in parents:
+            node = node.get(part) if isinstance(node, dict) else None
+        if not isinstance(node, dict) or last not in node:
+            raise ScenarioError(f"{source}: unset {key}: the scenario has no such key")
+        del node[last]
     scn = parse(data, source, p)
     return dataclasses.replace(scn, variant=variant or "")

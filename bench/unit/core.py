@@ -66,6 +66,12 @@ FRAME_RECORD = np.dtype(
 _lib: ctypes.CDLL | None = None
 
 
+def use(path: Path) -> None:
+    """Load the core from ``path`` from now on (``bench mutate``: a mutant's build, in a process of its own)."""
+    global LIB_PATH, _lib
+    LIB_PATH, _lib = Path(path), None
+
+
 def library() -> ctypes.CDLL:
     """Load ``build/libhc_core.so`` once (``make`` builds it); UnitError if it is missing."""
     global _lib
@@ -268,22 +274,31 @@ class Core:
         ids = np.ascontiguousarray(frame_id, dtype=np.uint32)
         d = np.ascontiguousarray(data, dtype=np.uint8)
         n = t.shape[0]
-        cap = 2 * TX_MAX + 4 * n
-        tx = np.zeros(cap, dtype=FRAME_RECORD)
-        src = np.zeros(cap, dtype=np.uint32)
-        done = ctypes.c_size_t(0)
-        m = self._lib.hc_handle_frames(
-            self._state,
-            n,
-            t.ctypes.data,
-            ids.ctypes.data,
-            d.ctypes.data,
-            tx.ctypes.data,
-            src.ctypes.data,
-            cap,
-            ctypes.byref(done),
-        )
-        return tx[:m], src[:m], int(done.value)
+        txs: list[npt.NDArray[np.void]] = []
+        srcs: list[npt.NDArray[np.uint32]] = []
+        start = 0
+        while start < n:  # a block whose replies outgrow the buffer (slow sampling: many status frames each) resumes
+            cap = 2 * TX_MAX + 4 * (n - start)
+            tx = np.zeros(cap, dtype=FRAME_RECORD)
+            src = np.zeros(cap, dtype=np.uint32)
+            done = ctypes.c_size_t(0)
+            m = self._lib.hc_handle_frames(
+                self._state,
+                n - start,
+                t[start:].ctypes.data,
+                ids[start:].ctypes.data,
+                d[start:].ctypes.data,
+                tx.ctypes.data,
+                src.ctypes.data,
+                cap,
+                ctypes.byref(done),
+            )
+            txs.append(tx[:m])
+            srcs.append(src[:m] + np.uint32(start))
+            if done.value == 0:
+                break  # the core took nothing (cannot happen with TX_MAX to spare): the caller says so
+            start += int(done.value)
+        return np.concatenate(txs), np.concatenate(srcs), start
 
     def poll(self, now_us: int) -> list[tuple[int, bytes]]:
         return self._frames(int(self._lib.hc_poll(self._state, now_us, self._tx, TX_MAX)))

@@ -1,0 +1,461 @@
+"""``bench campaign CAMPAIGN.toml``: a list of scenarios run against one unit, each judged, with evidence.
+
+Words, said once here:
+
+* a **case** is one ``[[case]]`` of the campaign file: a scenario (``FILE.toml`` or ``FILE.toml:VARIANT``,
+  relative to the campaign file); ``set``, tables over it (as a variant's); ``unset``, dotted keys of it
+  taken out; ``faults`` (``KIND@AT_S[xCOUNT]`` as ``--fault``); ``limits`` and ``requirements`` (as the
+  scenario's ``[limits]`` and ``[limits.requirements]``); and ``expect``, the verdict a correct unit earns
+  (``pass``, or ``fail`` where the case makes the unit fail on purpose: a restart, a rate beyond its
+  fixed-point words), with ``expect_failures``: what each of its failures must say (one text each, all
+  found: a unit that fails otherwise, or not on one of them, fails the case).
+  ``quick``, tables over all that in ``--quick`` (a shorter mission, say), or ``false``: not in ``--quick``.
+* a case **passes** when its run's verdict is the one expected; a verdict of FAIL where PASS was expected is
+  a **failure**, ERROR an **error**, INCONCLUSIVE **skipped** (the bench could not hold a condition: no
+  verdict about the unit), in JUnit's words (:mod:`bench.output.evidence`).
+* a campaign is the list in file order; in-process its cases run on Dask (one process per core), over a
+  bus one after another on that bus.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+import tomllib
+import warnings
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from bench.apps import session
+from bench.errors import BenchError, ScenarioError
+from bench.judge.verdict import Outcome
+from bench.model import faults as faults_mod
+from bench.model import scenario as scenario_mod
+from bench.model.scenario import LIMIT_NAMES, REQUIREMENT_KEYS, Scenario
+from bench.paths import ROOT
+from bench.stimulus import emulator
+from bench.unit.direct import Loop, in_process
+
+CASE_KEYS = (
+    "id",
+    "scenario",
+    "description",
+    "set",
+    "unset",
+    "faults",
+    "limits",
+    "requirements",
+    "expect",
+    "expect_failures",
+    "quick",
+)
+EXPECT = ("pass", "fail")
+SERIES_POINTS = 600  # each case's error plot: at most this many points (min and max of each bin kept)
+
+
+@dataclass(frozen=True)
+class Case:
+    id: str
+    scenario: str  # as written (FILE.toml or FILE.toml:VARIANT), relative to the campaign file
+    description: str
+    overrides: dict[str, Any]
+    unset: tuple[str, ...]  # dotted keys of the scenario taken out (after ``set``)
+    faults: tuple[str, ...]
+    limits: dict[str, float]
+    requirements: dict[str, str]
+    expect: str
+    expect_failures: tuple[str, ...]
+    source: str  # "CAMPAIGN.toml case ID": where the messages point
+
+
+@dataclass(frozen=True)
+class Campaign:
+    name: str
+    path: Path
+    description: str
+    cases: tuple[Case, ...]
+    quick: bool
+
+
+def _table(value: Any, where: str, what: str) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise ScenarioError(f"{where}: {what}: expected a table")
+    return value
+
+
+def _case(raw: Any, i: int, path: Path, quick: bool, seen: set[str]) -> Case | None:
+    where = f"{path} case {i + 1}"
+    t = _table(raw, where, "[[case]]")
+    unknown = sorted(set(t) - set(CASE_KEYS))
+    if unknown:
+        raise ScenarioError(f"{where}: unknown key {unknown[0]!r} (expected one of {', '.join(CASE_KEYS)})")
+    cid = t.get("id")
+    if not isinstance(cid, str) or not cid or not all(c.isalnum() or c in "-_." for c in cid):
+        raise ScenarioError(f"{where}: id: expected a name of letters, digits, '-', '_' or '.'")
+    where = f"{path} case {cid}"
+    if cid in seen:
+        raise ScenarioError(f"{where}: a second case of this id")
+    seen.add(cid)
+    scn = t.get("scenario")
+    if not isinstance(scn, str) or not scn:
+        raise ScenarioError(f"{where}: scenario: expected FILE.toml or FILE.toml:VARIANT")
+    limits = _table(t.get("limits", {}), where, "limits")
+    for k, v in limits.items():
+        if k not in LIMIT_NAMES:
+            raise ScenarioError(f"{where}: limits.{k}: expected one of {', '.join(LIMIT_NAMES)}")
+        if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0:
+            raise ScenarioError(f"{where}: limits.{k}: expected a positive number, got {v!r}")
+    reqs = _table(t.get("requirements", {}), where, "requirements")
+    for k, v in reqs.items():
+        if k not in REQUIREMENT_KEYS or not isinstance(v, str):
+            raise ScenarioError(f"{where}: requirements.{k}: expected an id string for one of {REQUIREMENT_KEYS}")
+    unset = t.get("unset", [])
+    if not isinstance(unset, list) or not all(isinstance(u, str) for u in unset):
+        raise ScenarioError(f'{where}: unset: expected a list of dotted keys, e.g. ["motion.quantized"]')
+    # the case's limits as the scenario's own [limits], its set over them, and in --quick its quick over all
+    overrides = scenario_mod.merge({"limits": {**limits, "requirements": reqs}}, _table(t.get("set", {}), where, "set"))
+    q = t.get("quick", {})
+    if quick:
+        if q is False:
+            return None
+        overrides = scenario_mod.merge(overrides, _table(q, where, "quick"))
+    fl = t.get("faults", [])
+    if not isinstance(fl, list) or not all(isinstance(f, str) for f in fl):
+        raise ScenarioError(f"{where}: faults: expected a list of KIND@AT_S[xCOUNT] strings")
+    expect = t.get("expect", "pass")
+    if expect not in EXPECT:
+        raise ScenarioError(f"{where}: expect: expected one of {', '.join(EXPECT)}, got {expect!r}")
+    ef = t.get("expect_failures", [])
+    if not isinstance(ef, list) or not all(isinstance(x, str) and x for x in ef) or (expect == "fail") != bool(ef):
+        raise ScenarioError(f'{where}: expect_failures: expected, with expect = "fail" only, a list of texts')
+    desc = t.get("description", "")
+    return Case(
+        cid,
+        scn,
+        str(desc),
+        overrides,
+        tuple(unset),
+        tuple(fl),
+        {k: float(v) for k, v in limits.items()},
+        dict(reqs),
+        expect,
+        tuple(ef),
+        where,
+    )
+
+
+def load(path: str | Path, *, quick: bool = False, only: tuple[str, ...] = ()) -> Campaign:
+    """Read a campaign file and check every case's scenario (loaded, faults parsed) before anything runs."""
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ScenarioError(f"{p}: cannot read: {exc.strerror}") from exc
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ScenarioError(f"{p}: not a valid TOML file: {exc}") from None
+    unknown = sorted(set(data) - {"name", "description", "case"})
+    if unknown:
+        raise ScenarioError(f"{p}: unknown key {unknown[0]!r} (expected name, description, [[case]])")
+    raw = data.get("case", [])
+    if not isinstance(raw, list) or not raw:
+        raise ScenarioError(f"{p}: expected at least one [[case]]")
+    seen: set[str] = set()
+    cases = [c for i, r in enumerate(raw) if (c := _case(r, i, p, quick, seen)) is not None]
+    missing = [o for o in only if o not in seen]
+    if missing:
+        raise ScenarioError(f"{p}: --case {missing[0]}: no such case (it has: {', '.join(sorted(seen))})")
+    if only:
+        cases = [c for c in cases if c.id in only]
+    camp = Campaign(str(data.get("name", p.stem)), p, str(data.get("description", "")), tuple(cases), quick)
+    for c in camp.cases:
+        scenario_of(camp, c)
+    return camp
+
+
+def scenario_of(camp: Campaign, case: Case) -> tuple[Scenario, faults_mod.FaultPlan | None]:
+    """The case's scenario with its overrides and limits, and its fault plan (None: the scenario's)."""
+    try:  # FILE.toml:VARIANT as scenario.load reads it, relative to the campaign file
+        scn = scenario_mod.load(
+            camp.path.parent / case.scenario, None, case.overrides, by=case.source, unset=case.unset
+        )
+    except ScenarioError as exc:
+        if case.source in str(exc):
+            raise
+        raise ScenarioError(f"{case.source}: {exc}") from None
+    plan = None
+    if case.faults:
+        try:
+            plan = faults_mod.parse_cli(list(case.faults), 0.0)
+        except BenchError as exc:
+            raise ScenarioError(f"{case.source}: faults: {exc}") from None
+        scenario_mod.check_faults(scn, plan, f"{case.source}: faults")
+    return scn, plan
+
+
+@dataclass
+class Result:
+    """One case's run as the campaign's reports need it (plain data: it crosses Dask's process boundary)."""
+
+    id: str
+    scenario: str
+    description: str
+    expect: str
+    verdict: str  # verdict.Outcome's value
+    outcome: str  # "passed" | "failure" | "error" | "skipped": the verdict against the expectation
+    message: str  # why, where it is not "passed"
+    wall_s: float
+    summary: dict[str, Any] = field(default_factory=dict)  # the run's summary JSON
+    series: dict[str, list[float]] = field(default_factory=dict)  # t_s, heading and tilt errors (bins' extremes)
+    files: dict[str, str] = field(default_factory=dict)  # label -> path relative to the campaign's OUT
+
+
+def judged(case: Case, verdict: str, summary: dict[str, Any]) -> tuple[str, str]:
+    """The case's JUnit outcome and message from the run's verdict and what was expected of it."""
+    expect = case.expect
+    why = "; ".join(summary.get("errors", []) + summary.get("failures", []) + summary.get("inconclusive", []))
+    if verdict == Outcome.ERROR.value:
+        return "error", why or "ERROR"
+    if verdict == Outcome.INCONCLUSIVE.value:
+        return "skipped", "INCONCLUSIVE: " + (why or "the bench could not hold a condition")
+    if verdict == expect == Outcome.FAIL.value:
+        failures = summary.get("failures", [])
+        unexplained = [f for f in failures if not any(x in f for x in case.expect_failures)]
+        unseen = [x for x in case.expect_failures if not any(x in f for f in failures)]
+        if unexplained or unseen:
+            return "failure", f"failed otherwise than expected: {'; '.join(unexplained)}" + (
+                f"; not on: {'; '.join(unseen)}" if unseen else ""
+            )
+        return "passed", ""
+    if verdict == expect:
+        return "passed", ""
+    if expect == Outcome.PASS.value:
+        return "failure", why or "FAIL"
+    return "failure", f"expected FAIL (the case injects what the unit must report), got {verdict.upper()}"
+
+
+def _series(stem: Path) -> dict[str, list[float]]:
+    """The run's heading and tilt errors for a plot: per bin of samples its min and max (no spike lost)."""
+    import numpy as np
+
+    try:
+        d = np.load(stem.with_suffix(".npz"))
+    except OSError:
+        return {}
+    t, he, te = d["t_s"], d["heading_error_deg"], d["tilt_error_deg"]
+    n = t.shape[0]
+    bins = max(1, -(-n // (SERIES_POINTS // 2)))
+    m = n - n % bins
+    if m == 0:
+        return {}
+
+    def ext(a: Any) -> list[float]:
+        b = a[:m].reshape(-1, bins)
+        with warnings.catch_warnings():  # a bin with no reply (a gap, an abort) is NaN: left out of the plot
+            warnings.simplefilter("ignore", RuntimeWarning)
+            lo, hi = np.nanmin(b, axis=1), np.nanmax(b, axis=1)
+        return [float(x) for x in np.column_stack((lo, hi)).ravel()]
+
+    tb = t[:m].reshape(-1, bins)
+    return {
+        "t_s": [float(x) for x in np.column_stack((tb[:, 0], tb[:, -1])).ravel()],
+        "heading_error_deg": ext(he),
+        "tilt_error_deg": ext(te),
+    }
+
+
+def run_case(
+    camp: Campaign,
+    case: Case,
+    out: Path | None,
+    loop: Callable[[], AbstractContextManager[Loop]] = in_process,
+    opts: dict[str, Any] | None = None,
+) -> Result:
+    """Run one case against the unit ``loop`` opens (default: the C core in-process); ``out`` None: no files
+    (a mutant's run). ``opts``: session.Options fields (interface, channel, pacing ...)."""
+    scn, plan = scenario_of(camp, case)
+    stem = out / "cases" / case.id if out is not None else None
+    if stem is not None:
+        stem.parent.mkdir(parents=True, exist_ok=True)
+    given = dict(opts or {})
+    trace = bool(given.pop("trace", True)) and stem is not None
+    o = session.Options(stem=stem, rrd=False, trace=trace, samples=stem is not None, **given)
+    if o.interface == "":
+        o.interface, o.channel = "in-process", "in-process"
+    manifest = session.manifest_for(str(camp.path), None, None, scn, plan, pacing=o.pacing)
+    t0 = time.perf_counter()
+    stim = emulator.stimulus(scn, increments=False)
+    with loop() as (bus, clock, restart, alive):
+        s = session.execute(
+            scn, bus, o, clock=clock, manifest=manifest, faults=plan, restart_unit=restart, unit_alive=alive, stim=stim
+        )
+    summary = s.to_dict()
+    outcome, message = judged(case, s.verdict, summary)
+    files = {k: str(Path(v).relative_to(out)) for k, v in s.files.items()} if out is not None else {}
+    return Result(
+        case.id,
+        case.scenario,
+        case.description,
+        case.expect,
+        s.verdict,
+        outcome,
+        message,
+        time.perf_counter() - t0,
+        summary,
+        _series(stem) if stem is not None else {},
+        files,
+    )
+
+
+def _run_in_worker(camp_path: str, quick: bool, case_id: str, out: str | None, opts: dict[str, Any]) -> Result:
+    camp = load(camp_path, quick=quick, only=(case_id,))
+    return run_case(camp, camp.cases[0], Path(out) if out is not None else None, in_process, opts)
+
+
+def run(
+    camp: Campaign,
+    out: Path | None,
+    *,
+    loop: Callable[[], AbstractContextManager[Loop]] | None = None,
+    opts: dict[str, Any] | None = None,
+    workers: int = 1,
+    stop_at_first: bool = False,
+    on_result: Callable[[Result], None] | None = None,
+) -> list[Result]:
+    """Every case, in file order of the results: on Dask's LocalCluster with ``workers`` > 1 (in-process
+    only: ``loop`` None), else one after another. ``stop_at_first``: stop at the first case not passed
+    (a mutant is killed by one)."""
+    results: list[Result] = []
+    if loop is None and workers > 1 and len(camp.cases) > 1:
+        results = list(_on_dask(camp, out, workers, opts or {}, on_result))
+    else:
+        for case in camp.cases:
+            r = run_case(camp, case, out, loop or in_process, opts)
+            results.append(r)
+            if on_result is not None:
+                on_result(r)
+            if stop_at_first and r.outcome != "passed":
+                break
+    order = {c.id: i for i, c in enumerate(camp.cases)}
+    return sorted(results, key=lambda r: order[r.id])
+
+
+def _on_dask(
+    camp: Campaign, out: Path | None, workers: int, opts: dict[str, Any], on_result: Callable[[Result], None] | None
+) -> Iterator[Result]:
+    from dask.distributed import as_completed
+
+    from bench.apps.sweep import connect
+
+    client = connect(None, workers, None)
+    try:
+        # the longest cases first: the last to finish is then a short one
+        by_length = sorted(camp.cases, key=lambda c: -scenario_of(camp, c)[0].n_samples)
+        futures = [
+            client.submit(
+                _run_in_worker,
+                str(camp.path),
+                camp.quick,
+                c.id,
+                str(out) if out else None,
+                opts,
+                key=f"case-{c.id}",
+                pure=False,
+            )
+            for c in by_length
+        ]
+        for fut in as_completed(futures):  # type: ignore[no-untyped-call]
+            r: Result = fut.result()
+            if on_result is not None:
+                on_result(r)
+            yield r
+    finally:
+        client.close()
+        client.cluster.close()
+
+
+def sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+PACKAGES = ("python-can", "cantools", "numpy", "rerun-sdk", "dask", "asammdf", "universalmutator")
+
+
+def _git(*args: str) -> str:
+    import subprocess
+
+    try:
+        return subprocess.run(
+            ["git", "-C", str(ROOT), *args], capture_output=True, text=True, check=True, timeout=30
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return ""
+
+
+def manifest(camp: Campaign, results: list[Result], out: Path, unit: dict[str, Any]) -> dict[str, Any]:
+    """The evidence: the bench's code (git commit, dirty), the unit (its kind, image and SHA-256, the
+    configuration it reported and its protocol version), package versions, the host, and the SHA-256 of
+    every file each case wrote."""
+    import importlib.metadata
+    import os
+    import platform
+
+    def version(name: str) -> str:
+        try:
+            return importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            return ""
+
+    reported = next((r.summary for r in results if r.summary.get("protocol_version") is not None), {})
+    image = unit.get("path")
+    return {
+        "campaign": camp.name,
+        "campaign_file": str(camp.path.resolve()),
+        "campaign_sha256": sha256(camp.path),
+        "quick": camp.quick,
+        "created": time.strftime("%FT%T%z"),
+        "git": {
+            "commit": _git("rev-parse", "HEAD"),
+            "dirty": bool(_git("status", "--porcelain", "--untracked-files=no")),
+        },
+        "unit": {
+            **unit,
+            "sha256": sha256(Path(image)) if image and Path(image).is_file() else "",
+            "protocol_version": reported.get("protocol_version"),
+            "config_report": reported.get("unit_config", {}),
+        },
+        "packages": {p: version(p) for p in PACKAGES},
+        "host": {
+            "name": platform.node(),
+            "platform": platform.platform(),
+            "python": platform.python_version(),
+            "cpus": os.cpu_count(),
+        },
+        "files": {
+            r.id: {label: {"path": rel, "sha256": sha256(out / rel)} for label, rel in r.files.items()} for r in results
+        },
+    }
+
+
+def write(camp: Campaign, results: list[Result], out: Path, unit: dict[str, Any]) -> dict[str, Path]:
+    """campaign.xml (JUnit), campaign.html, campaign.json (the results) and evidence.json (the manifest)."""
+    import dataclasses
+
+    from bench.output import evidence, report
+
+    ev = manifest(camp, results, out, unit)
+    plain = [dataclasses.asdict(r) for r in results]
+    paths = {k: out / f"campaign.{k}" for k in ("xml", "html", "json")} | {"evidence": out / "evidence.json"}
+    clean = report.clean(plain)
+    paths["xml"].write_text(evidence.junit(camp.name, clean, ev), encoding="utf-8")
+    paths["html"].write_text(evidence.page(camp.name, clean, ev), encoding="utf-8")
+    totals = evidence.totals(plain)
+    report.write_json(paths["json"], {"campaign": camp.name, "totals": totals, "results": plain})
+    report.write_json(paths["evidence"], ev)
+    return paths

@@ -1,0 +1,366 @@
+"""``bench mutate``: the share of the unit core's bugs a campaign catches (its mutation score).
+
+Words, said once here:
+
+* a **mutant** is the C core (``firmware_stub/src``) with one small change that universalmutator makes
+  (its C rules: an operator or constant replaced, a condition negated, a statement deleted ...); its id is
+  ``FILE:LINE:HASH`` (the hash of the changed line), stable across runs and tool versions that make it.
+* from every mutant the tool makes, ``n`` are drawn (``random.Random(seed)`` over the ids in order): the
+  score of a sample of mutants, each built as the in-process core (``HC_CORE_LIB``), the campaign then run
+  against it in a process of its own (a mutant may crash or loop) until its first case does not pass.
+* **killed**: a case did not earn its expected verdict (which case and why is kept); **survived**: every
+  case passed; **timeout**: not done within ``TIMEOUT_FACTOR`` x the reference core's time (+ 30 s);
+  **not built**: the compiler refused it; **equivalent**: argued in ``CAMPAIGN.equivalent.toml``
+  (``[[mutant]] id = "..."``, ``why = "..."``), one by one: no campaign can kill it.
+* score = killed / (mutants - equivalent - not built).
+"""
+
+from __future__ import annotations
+
+import difflib
+import hashlib
+import json
+import os
+import random
+import select
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import tomllib
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from bench.apps import campaign as campaign_mod
+from bench.errors import BenchError
+from bench.paths import BUILD, ROOT
+from bench.unit import core
+
+FW = ROOT / "firmware_stub"
+SRC = FW / "src"
+#: What is mutated: the core's logic (its other headers declare; the generated codec is cantools').
+SOURCES = tuple(
+    SRC / f for f in ("hc_core.c", "hc_frames.c", "hc_attitude.c", "hc_att_real.inc", "hc_wrap.h", "hc_state.h")
+)
+UNITS = ("hc_core.c", "hc_frames.c", "hc_attitude.c")  # the translation units
+INCLUDED_BY = {"hc_att_real.inc": ("hc_attitude.c",), "hc_wrap.h": UNITS, "hc_state.h": UNITS}
+#: Lines never mutated (universalmutator's --ignore): compile-time checks, whose mutants are either refused
+#: by the compiler or the same object code (equivalent by construction).
+IGNORE = ROOT / "campaigns" / "mutation.ignore"
+#: The project's warnings (the Makefile's WARN, written by make) with -Werror, at the project's -O2 (where
+#: GCC's array-bounds warnings work): what they refuse is never built by the project either. UBSan aborts
+#: at undefined behaviour (an index out of its array, an overflow), as in the C tests; a stack protector
+#: at a write past a local array.
+CFLAGS_FILE = BUILD / "core_cflags.txt"
+SANITIZE = ("-O2", "-fPIC", "-fsanitize=undefined", "-fno-sanitize-recover=all", "-fstack-protector-all")
+TIMEOUT_FACTOR = 5.0
+
+
+@dataclass(frozen=True)
+class Mutant:
+    id: str
+    file: str  # relative to the repository
+    line: int
+    original: str
+    mutated: str
+    operator: str  # what changed, in words: "'<' -> '<='", "statement deleted"
+
+
+def _tool() -> Path:
+    exe = Path(sys.executable).parent / "mutate"
+    if not exe.is_file():
+        raise BenchError(f"{exe}: universalmutator's mutate is not installed (make installs .venv from pyproject)")
+    return exe
+
+
+def operator(original: str, mutated: str) -> str:
+    """The change in words: the tokens replaced, or a statement commented out."""
+    a, b = original.strip(), mutated.strip()
+    if b.startswith("/*") and b.endswith("*/"):
+        return "statement deleted"
+    sm = difflib.SequenceMatcher(None, a, b)
+    for tag, i1, i2, j1, j2 in sm.get_opcodes():
+        if tag != "equal":
+            return f"{a[i1:i2].strip() or '(nothing)'!r} -> {b[j1:j2].strip() or '(nothing)'!r}"
+    return "no change"
+
+
+def generate(work: Path) -> list[Mutant]:
+    """Every mutant universalmutator makes of SOURCES, by id (duplicates of one change made once)."""
+    out: dict[str, Mutant] = {}
+    for src in SOURCES:
+        d = work / "generated" / src.name
+        shutil.rmtree(d, ignore_errors=True)
+        d.mkdir(parents=True)
+        cmd = [str(_tool()), str(src), "c", "--noCheck", "--mutantDir", str(d), "--ignore", str(IGNORE)]
+        subprocess.run(cmd, cwd=d, check=True, capture_output=True, timeout=600)
+        base = src.read_text(encoding="utf-8").splitlines()
+        for f in sorted(d.glob("*.mutant.*")):
+            lines = f.read_text(encoding="utf-8", errors="replace").splitlines()
+            if len(lines) != len(base):
+                continue  # a change across lines: not one of the line rules
+            diff = [i for i, (x, y) in enumerate(zip(base, lines, strict=True)) if x != y]
+            if len(diff) != 1:
+                continue
+            i = diff[0]
+            rel = str(src.relative_to(ROOT))
+            mid = f"{rel}:{i + 1}:{hashlib.sha1(lines[i].encode()).hexdigest()[:8]}"
+            out.setdefault(mid, Mutant(mid, rel, i + 1, base[i], lines[i], operator(base[i], lines[i])))
+    return [out[k] for k in sorted(out)]
+
+
+def draw(mutants: list[Mutant], n: int, seed: int) -> list[Mutant]:
+    if n >= len(mutants):
+        return list(mutants)
+    return sorted(random.Random(seed).sample(mutants, n), key=lambda m: m.id)
+
+
+def objects(work: Path) -> dict[str, Path]:
+    """The reference core's translation units compiled once, as each mutant's unchanged parts."""
+    d = work / "reference"
+    d.mkdir(parents=True, exist_ok=True)
+    out = {}
+    for unit in UNITS:
+        o = d / (unit + ".o")
+        _cc(["-c", "-o", str(o), str(SRC / unit)], SRC)
+        out[unit] = o
+    return out
+
+
+def _cflags() -> list[str]:
+    try:
+        return CFLAGS_FILE.read_text().split()
+    except OSError:
+        raise BenchError(f"{CFLAGS_FILE}: missing (make builds it with the core)") from None
+
+
+def _cc(args: list[str], src_dir: Path) -> None:
+    cc = os.environ.get("CC", "cc")
+    subprocess.run(
+        [cc, *_cflags(), *SANITIZE, f"-I{src_dir}", f"-I{FW / 'include'}", f"-I{SRC}", f"-I{BUILD / 'gen'}", *args],
+        check=True,
+        capture_output=True,
+        timeout=300,
+    )
+
+
+def build(m: Mutant, work: Path, ref: dict[str, Path]) -> Path | None:
+    """The mutant as a shared library (the in-process core); None: the compiler refused it."""
+    d = work / "m" / hashlib.sha1(m.id.encode()).hexdigest()[:12]
+    d.mkdir(parents=True, exist_ok=True)
+    name = Path(m.file).name
+    for f in SRC.iterdir():  # the whole source folder: a quoted #include looks beside its includer first
+        if f.is_file():
+            shutil.copy2(f, d / f.name)
+    lines = (ROOT / m.file).read_text(encoding="utf-8").splitlines()
+    lines[m.line - 1] = m.mutated
+    (d / name).write_text("\n".join(lines) + "\n", encoding="utf-8")
+    objs = dict(ref)
+    try:
+        for unit in INCLUDED_BY.get(name, (name,)):
+            o = d / (unit + ".o")
+            _cc(["-c", "-o", str(o), str(d / unit)], d)
+            objs[unit] = o
+        lib = d / "libhc_core.so"
+        _cc(["-shared", "-o", str(lib), *map(str, objs.values()), str(BUILD / "hc_can.o"), "-lm"], d)
+    except subprocess.CalledProcessError:
+        return None
+    return lib
+
+
+def check(camp: campaign_mod.Campaign, lib: Path | None, timeout_s: float) -> dict[str, Any]:
+    """The campaign against the core ``lib`` (None: the reference) in a child of this process (forked: the
+    bench's imports are not paid again), until its first case that does not pass. A child that crashes
+    (a mutant's segfault, the bench's exception) has killed the mutant; one past ``timeout_s`` is killed."""
+    t0 = time.perf_counter()
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: the verdict as one JSON document on the pipe, then out without cleanup
+        os.close(r)
+        code = 0
+        try:
+            if lib is not None:
+                core.use(lib)
+            data = json.dumps(_first_not_passed(camp))
+        except BaseException as exc:  # everything: the parent reads the child's end as the mutant's doing
+            data, code = json.dumps({"case": "(the run crashed)", "why": f"{type(exc).__name__}: {exc}"[:300]}), 0
+        os.write(w, data.encode())
+        os._exit(code)
+    os.close(w)
+    try:
+        ready, _, _ = select.select([r], [], [], timeout_s)
+        if not ready:
+            os.kill(pid, signal.SIGKILL)
+            return {"status": "timeout", "wall_s": time.perf_counter() - t0}
+        with os.fdopen(r, "rb", closefd=False) as f:
+            text = f.read().decode()
+    finally:
+        os.close(r)
+        _, status = os.waitpid(pid, 0)
+    wall = time.perf_counter() - t0
+    if not text:  # it died before it could say (a signal: the mutant's crash)
+        return {"status": "killed", "killed_by": "(the core crashed)", "why": f"wait status {status}", "wall_s": wall}
+    res = json.loads(text)
+    if res["case"] is None:
+        return {"status": "survived", "wall_s": wall}
+    return {"status": "killed", "killed_by": res["case"], "why": res["why"], "wall_s": wall}
+
+
+def _cost(camp: campaign_mod.Campaign, case: campaign_mod.Case) -> float:
+    """A case's cost in frames: its samples and the unit's status frames (about 40 per simulated second)."""
+    scn = campaign_mod.scenario_of(camp, case)[0]
+    return scn.n_samples + 40.0 * scn.n_samples * scn.sample_period_s
+
+
+def _first_not_passed(camp: campaign_mod.Campaign) -> dict[str, Any]:
+    """The cheapest cases first (most mutants die in the first few), until one does not pass."""
+    camp = replace(camp, cases=tuple(sorted(camp.cases, key=lambda c: _cost(camp, c))))
+    for r in campaign_mod.run(camp, None, stop_at_first=True):
+        if r.outcome != "passed":
+            return {"case": r.id, "why": r.message[:300]}
+    return {"case": None, "why": ""}
+
+
+def equivalents_path(camp: campaign_mod.Campaign) -> Path:
+    return camp.path.with_suffix(".equivalent.toml")
+
+
+def equivalents(path: Path) -> dict[str, str]:
+    """The mutants argued equivalent: id -> why."""
+    if not path.is_file():
+        return {}
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise BenchError(f"{path}: not a valid TOML file: {exc}") from None
+    out = {}
+    for i, m in enumerate(data.get("mutant", [])):
+        if not isinstance(m, dict) or not isinstance(m.get("id"), str) or not isinstance(m.get("why"), str):
+            raise BenchError(f'{path}: mutant {i + 1}: expected id = "FILE:LINE:HASH" and why = "..."')
+        out[m["id"]] = m["why"]
+    return out
+
+
+def _evaluate(
+    camp: campaign_mod.Campaign, m: Mutant, work: Path, ref: dict[str, Path], timeout_s: float
+) -> dict[str, Any]:
+    t0 = time.perf_counter()
+    lib = build(m, work, ref)
+    row: dict[str, Any] = asdict(m)
+    if lib is None:
+        return row | {"status": "not_built", "wall_s": time.perf_counter() - t0}
+    res = check(camp, lib, timeout_s)
+    shutil.rmtree(lib.parent, ignore_errors=True)
+    return row | res | {"wall_s": time.perf_counter() - t0}
+
+
+def run(
+    camp: campaign_mod.Campaign,
+    *,
+    n_mutants: int,
+    seed: int,
+    workers: int,
+    work: Path,
+    equivalent_file: Path,
+    on_done: Callable[[int, int, dict[str, Any]], None] | None = None,
+) -> dict[str, Any]:
+    """Draw, build and check the mutants (on Dask with ``workers`` > 1); the score and every row."""
+    t0 = time.perf_counter()
+    work.mkdir(parents=True, exist_ok=True)
+    argued = equivalents(equivalent_file)
+    every = generate(work)
+    chosen = draw(every, n_mutants, seed)
+    ref = objects(work)
+    base = check(camp, None, 3600.0)
+    if base["status"] != "survived":
+        raise BenchError(f"{camp.path}: the reference core does not pass the campaign ({base.get('why', base)})")
+    timeout_s = TIMEOUT_FACTOR * base["wall_s"] + 30.0
+    todo = [m for m in chosen if m.id not in argued]
+    rows = [asdict(m) | {"status": "equivalent", "why": argued[m.id], "wall_s": 0.0} for m in chosen if m.id in argued]
+    if workers > 1 and len(todo) > 1:
+        from dask.distributed import as_completed
+
+        from bench.apps.sweep import connect
+
+        client = connect(None, workers, None)
+        try:
+            futs = [client.submit(_evaluate, camp, m, work, ref, timeout_s, pure=False) for m in todo]
+            for fut in as_completed(futs):  # type: ignore[no-untyped-call]
+                rows.append(fut.result())
+                if on_done is not None:
+                    on_done(len(rows), len(chosen), rows[-1])
+        finally:
+            client.close()
+            client.cluster.close()
+    else:
+        for m in todo:
+            rows.append(_evaluate(camp, m, work, ref, timeout_s))
+            if on_done is not None:
+                on_done(len(rows), len(chosen), rows[-1])
+    return summary(camp, rows, len(every), seed, base["wall_s"], time.perf_counter() - t0, workers)
+
+
+def summary(
+    camp: campaign_mod.Campaign,
+    rows: list[dict[str, Any]],
+    made: int,
+    seed: int,
+    ref_s: float,
+    wall_s: float,
+    workers: int,
+) -> dict[str, Any]:
+    rows = sorted(rows, key=lambda r: str(r["id"]))
+    count = {
+        s: sum(r["status"] == s for r in rows) for s in ("killed", "survived", "timeout", "not_built", "equivalent")
+    }
+    judged = len(rows) - count["equivalent"] - count["not_built"]
+    killers: dict[str, int] = {}
+    for r in rows:
+        if r["status"] == "killed":
+            killers[r["killed_by"]] = killers.get(r["killed_by"], 0) + 1
+    return {
+        "campaign": camp.name,
+        "quick": camp.quick,
+        "tool": "universalmutator " + _version("universalmutator"),
+        "made": made,
+        "seed": seed,
+        "mutants": len(rows),
+        **count,
+        "score": count["killed"] / judged if judged else float("nan"),
+        "reference_s": ref_s,
+        "wall_s": wall_s,
+        "workers": workers,
+        "killed_by_case": dict(sorted(killers.items(), key=lambda kv: -kv[1])),
+        "survivors": [
+            {k: r[k] for k in ("id", "file", "line", "operator", "original", "mutated")}
+            for r in rows
+            if r["status"] == "survived"
+        ],
+        "rows": rows,
+    }
+
+
+def _version(name: str) -> str:
+    import importlib.metadata
+
+    try:
+        return importlib.metadata.version(name)
+    except importlib.metadata.PackageNotFoundError:
+        return "?"
+
+
+def text(result: dict[str, Any]) -> str:
+    r = result
+    lines = [
+        f"mutation score {r['score']:.3f}: {r['killed']} killed of {r['mutants']} mutants "
+        f"({r['survived']} survived, {r['timeout']} timed out, {r['not_built']} not built, "
+        f"{r['equivalent']} equivalent); drawn from {r['made']} ({r['tool']}), campaign {r['campaign']}"
+        f"{' (quick)' if r['quick'] else ''}, {r['wall_s']:.0f} s on {r['workers']} workers "
+        f"(the reference core's campaign: {r['reference_s']:.1f} s)",
+    ]
+    for s in r["survivors"]:
+        lines.append(f"  survived {s['id']}  {s['operator']}")
+    return "\n".join(lines)
