@@ -62,7 +62,7 @@ def test_a_configuration_report_left_on_the_bus_does_not_satisfy_the_check() -> 
 class MuteUnit(DirectBus):
     """A unit that has stopped: what it said before is on the bus, nothing new comes."""
 
-    def _push(self, frames: list[tuple[int, bytes]]) -> None:
+    def _push(self, frames: list[tuple[int, bytes]], t: float | None = None) -> None:
         pass
 
 

@@ -27,12 +27,17 @@ class MisreportingUnit(DirectBus):
     def __init__(self, bug: str) -> None:
         super().__init__()
         self.bug = bug
+        self.healths = 0
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         msg = super().recv(timeout)
         if msg is None or msg.arbitration_id >= 0x800:
             return msg
         name = DB.get_message_by_frame_id(msg.arbitration_id).name
+        if self.bug == "health_late" and name == "HC_HEALTH":
+            self.healths += 1
+            if self.healths % 5 == 0:  # one in five not sent: every 125 ms on average
+                return self.recv(timeout)
         changes: dict[str, float] = {}
         s = dbc.decode(MSG[name], bytes(msg.data))
         if self.bug == "ortho_zero" and name == "HC_HEALTH":
@@ -78,6 +83,7 @@ def fly(bug: str, name: str, duration_s: float, **unit: object) -> RunSummary:
         ("ortho_zero", "section4", 20.0, {"arithmetic": "fixed24"}, "HC_HEALTH is inconsistent: ORTHO_ERROR 0"),
         ("uptime_slow", "section4", 20.0, {}, "UPTIME advanced"),
         ("counter_back", "section4", 20.0, {}, "went back by"),
+        ("health_late", "section4", 20.0, {}, "HC_HEALTH every 12"),
         ("bias_x_off", "bias_estimation", 10.0, {}, None),
         ("bias_rate_y_is_z", "bias_estimation", 10.0, {}, None),
     ],

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from bench.contract import dbc
 from bench.contract.names import FAULT_COUNTERS, AttitudeFlags
 from bench.judge import diagnose
 from bench.judge.monitor import Monitor
@@ -88,6 +89,8 @@ class RunSummary:
     ortho_error: float = math.nan  # the same HC_HEALTH's largest |(C^T C - I)ij|
     uptime_ms: list[float] = field(default_factory=list)  # the first and last heartbeat's UPTIME since a restart
     uptime_t_s: list[float] = field(default_factory=list)  # and when they came (frame time)
+    cadence_ms: dict[str, float] = field(default_factory=dict)  # periodic status frames: the mean interval
+    sample_period_s: float = math.nan
     unit_config: dict[str, float] = field(default_factory=dict)  # its last HC_CONFIG_REPORT's signals
     protocol_version: int | None = None  # the contract's version its heartbeat names
     pacing: str = "lockstep"
@@ -288,6 +291,8 @@ def summarize(
         ortho_error=u.ortho_error,
         uptime_ms=list(u.uptime_span_ms),
         uptime_t_s=list(u.uptime_span_t_s),
+        sample_period_s=scn.sample_period_s,
+        cadence_ms=_cadences(u),
         bias_deg_h=list(u.bias_deg_h),
         bias_rate_deg_h2=list(u.bias_rate_deg_h2),
         **_bias_truth(scn),
@@ -437,7 +442,7 @@ def judge(
     ms = _judge_limits(s, lim, injected)
     if numeric_fault:
         s.failures.append("the unit flagged a numeric fault")
-    s.failures.extend(x for x in (_health_inconsistency(s), _uptime_inconsistency(s)) if x)
+    s.failures.extend(x for x in (_health_inconsistency(s), _uptime_inconsistency(s), *_cadence_off(s)) if x)
     for reason, count in s.bench_rejected.items():  # unknown ids, error and remote frames: other nodes, the bus
         if reason in ("checksum", "length"):
             s.failures.append(f"the bench rejected {count} frames from the unit ({reason})")
@@ -463,6 +468,38 @@ def _health_inconsistency(s: RunSummary) -> str:
             "(a matrix whose determinant is off by d is off orthogonal by at least 2d/3)"
         )
     return ""
+
+
+CADENCE_MIN_FRAMES = 20  # a mean over fewer frames says little
+REPORTED = frozenset(("HC_HEALTH", "HC_BIAS", "HC_BIAS_RATE"))  # also sent on REPORT_REQUEST
+CADENCE_TOLERANCE = 0.1  # a few REPORT_REQUEST answers among hundreds, and the clocks' difference
+
+
+def _cadences(u: Any) -> dict[str, float]:
+    """Each periodic status frame's mean interval, ms: its span over its periodic frames (a command's
+    REPORT_REQUEST brings one more HC_HEALTH, HC_BIAS and HC_BIAS_RATE each: the bench's commands counted
+    out of them, an upper bound)."""
+    out = {}
+    for name, (t0, t1, n) in u.cadence.items():
+        periodic = n - (u.commands if name in REPORTED else 0)
+        if periodic >= CADENCE_MIN_FRAMES:
+            out[name] = (t1 - t0) * 1e3 / (periodic - 1)
+    return out
+
+
+def _cadence_off(s: RunSummary) -> list[str]:
+    """Each periodic status frame's mean interval against its DBC cycle time (GenMsgCycleTime): a unit that
+    schedules a frame from when it sent the last (not from when it was due) drifts late by its own poll.
+    Judged where samples come at least twice a cycle: the in-process core is polled at the samples only."""
+    if s.bench_rx_dropped:  # frames the bench's socket lost would lengthen the mean: not the unit's
+        return []
+    db = dbc.load()
+    out = []
+    for name, mean_ms in s.cadence_ms.items():
+        cycle = db.get_message_by_name(name).cycle_time
+        if cycle and cycle >= 2e3 * s.sample_period_s and abs(mean_ms - cycle) > CADENCE_TOLERANCE * cycle:
+            out.append(f"{name} every {mean_ms:.1f} ms on average, for its cycle time of {cycle} ms")
+    return out
 
 
 UPTIME_SLACK_MS = 1000.0  # two heartbeat periods (500 ms): where in its period each heartbeat was sent

@@ -18,6 +18,9 @@ from dataclasses import dataclass, field
 from bench.contract.names import COUNTER, MODE
 from bench.loop.link import Decoded
 
+#: The periodic status frames whose cadence is judged (their DBC cycle time, 100 and 500 ms: HC_COUNTERS
+#: and HC_CONFIG_REPORT, 1 s, come as often again on REPORT_REQUEST, too often for a mean to tell).
+CADENCED = frozenset(("HC_HEARTBEAT", "HC_HEALTH", "HC_BIAS", "HC_BIAS_RATE"))
 STATUS_FRAMES = frozenset(("HC_HEARTBEAT", "HC_HEALTH", "HC_BIAS", "HC_BIAS_RATE", "HC_COUNTERS", "HC_CONFIG_REPORT"))
 
 
@@ -47,6 +50,7 @@ class UnitStatus:
     commands: int = 0  # HC_COMMAND frames the bench sent
     baseline: dict[str, int] | None = None  # the counters when the run began
     baseline_restarts: int = 0
+    cadence: dict[str, tuple[float, float, int]] = field(default_factory=dict)  # name: (first, last frame time, n)
 
     def note_command(self) -> None:
         self.commands += 1
@@ -61,6 +65,9 @@ class UnitStatus:
         """Take one status frame; returns what it tells that is worth an event (a restart, a mode change)."""
         s = d.signals
         events: list[str] = []
+        if d.name in CADENCED:
+            first, _, n = self.cadence.get(d.name, (d.t_s, d.t_s, 0))
+            self.cadence[d.name] = (first, d.t_s, n + 1)
         if d.name == "HC_HEARTBEAT":
             now_restarted = bool(s["RESTARTED"])
             if self.heartbeats and ((now_restarted and self.restarted is False) or s["UPTIME"] < self.uptime_ms):
@@ -69,9 +76,11 @@ class UnitStatus:
             self.heartbeats += 1
             self.restarted = now_restarted
             self.uptime_ms = s["UPTIME"]
-            first = () if events else self.uptime_span_ms[:1]
-            first_t = () if events else self.uptime_span_t_s[:1]
-            self.uptime_span_ms, self.uptime_span_t_s = (*first, s["UPTIME"])[-2:], (*first_t, d.t_s)[-2:]
+            if events or not self.uptime_span_ms:  # the span begins again at a restart
+                self.uptime_span_ms, self.uptime_span_t_s = (float(s["UPTIME"]),), (d.t_s,)
+            else:
+                self.uptime_span_ms = (self.uptime_span_ms[0], float(s["UPTIME"]))
+                self.uptime_span_t_s = (self.uptime_span_t_s[0], d.t_s)
             if "PROTOCOL_VERSION" in s:
                 self.protocol_version = int(s["PROTOCOL_VERSION"])
             if s.get("SATURATED") and not self.saturated:

@@ -71,6 +71,10 @@ class VirtualUnit:
         self.stop()
 
 
+#: How often the in-process unit's clock is polled while the bench waits: its shortest status period's tenth.
+POLL_STEP_US = 10_000
+
+
 class DirectBus(can.BusABC):
     """A python-can bus whose far end is the C core itself, called in this thread: every frame sent is
     handed to ``hc_handle_frame`` and its replies are what ``recv`` returns.
@@ -86,31 +90,42 @@ class DirectBus(can.BusABC):
         super().__init__(channel=channel)
         self.clock = clock if clock is not None else SimClock()
         self.core = Core(self.clock.now_us())
+        self._polled_us = self.clock.now_us()  # the unit's own clock, polled to here
         self._queue: deque[can.Message] = deque()
         self.channel_info = "C core in-process (direct)"
         db = dbc.load()
         self.sample_id = db.get_message_by_name("INTEG_COUNTS").frame_id
         self.reply_id = db.get_message_by_name("ATTITUDE_TILT").frame_id  # the last frame of a reply
 
-    def _push(self, frames: list[tuple[int, bytes]]) -> None:
-        t = self.clock.wall()
+    def _push(self, frames: list[tuple[int, bytes]], t: float | None = None) -> None:
+        t = self.clock.wall() if t is None else t
         for frame_id, data in frames:
             self._queue.append(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, timestamp=t))
+
+    def _poll(self, now_us: int) -> None:
+        """What the core schedules up to ``now_us``, polled every POLL_STEP_US on the way (a real unit keeps its
+        periodic frames coming on its own clock while the bench pauses or sleeps), then at ``now_us``."""
+        t = self._polled_us + POLL_STEP_US
+        while t < now_us:
+            self._push(self.core.poll(t), self.clock.epoch_s + t / 1e6)
+            t += POLL_STEP_US
+        self._push(self.core.poll(now_us))
+        self._polled_us = max(self._polled_us, now_us)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         key = msg.arbitration_id | (0x80000000 if msg.is_extended_id else 0)
         now_us = self.clock.now_us()
-        self._push(self.core.poll(now_us))  # what fell due before this frame
+        self._poll(now_us)  # what fell due before this frame
         self._push(self.core.handle_frame(now_us, key, bytes(msg.data)))
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         """The next reply; with none queued, ``timeout`` passes on the simulated clock (python-can's own
         ``recv`` would wait for it on the wall clock)."""
         if not self._queue:
-            self._push(self.core.poll(self.clock.now_us()))
+            self._poll(self.clock.now_us())
         if not self._queue and timeout:
             self.clock.sleep(timeout)
-            self._push(self.core.poll(self.clock.now_us()))
+            self._poll(self.clock.now_us())
         return self._queue.popleft() if self._queue else None
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
@@ -154,6 +169,7 @@ class DirectBus(can.BusABC):
         out["dlc"][pos_rx] = tx["len"]
         out["data"][pos_rx] = tx["data"]
         self.clock.catch_up(float(t_s[-1]))
+        self._polled_us = max(self._polled_us, int(now_us[-1]))
         replies = int(np.count_nonzero(tx["id"] == self.reply_id))
         return Block(out, sent=n, answered=replies, missing=n - replies)
 
@@ -163,6 +179,7 @@ class DirectBus(can.BusABC):
     def restart(self) -> None:
         """Power-cycle the unit: a new core, in IDLE, saying RESTARTED."""
         self.core = Core(self.clock.now_us())
+        self._polled_us = self.clock.now_us()
 
     def shutdown(self) -> None:
         super().shutdown()
