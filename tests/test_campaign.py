@@ -90,6 +90,8 @@ def test_the_quick_acceptance_campaign_passes_on_the_reference_core_with_its_evi
     assert doc.count('<polyline class="series"') >= 2 * (len(camp.cases) - 1)
     results = json.loads((out / "campaign.json").read_text())
     assert results["totals"] == {"tests": len(camp.cases), "failures": 0, "errors": 0, "skipped": 0}
+    files = [p for r in results["results"] for p in r["files"].values()]
+    assert len(set(files)) == len(files)  # each case its own files (ids like section3-3.4.1 have dots)
     ev = json.loads((out / "evidence.json").read_text())
     assert len(ev["git"]["commit"]) == 40 and ev["unit"]["protocol_version"] == 2
     assert ev["unit"]["config_report"]["ALGORITHM"] in range(6) and len(ev["unit"]["sha256"]) == 64

@@ -276,7 +276,8 @@ def run_case(
     """Run one case against the unit ``loop`` opens (default: the C core in-process); ``out`` None: no files
     (a mutant's run). ``opts``: session.Options fields (interface, channel, pacing ...)."""
     scn, plan = scenario_of(camp, case)
-    stem = out / "cases" / case.id if out is not None else None
+    # no dot in a stem: the run's files are STEM.json, STEM.log ... (Path.with_suffix)
+    stem = out / "cases" / case.id.replace(".", "_") if out is not None else None
     if stem is not None:
         stem.parent.mkdir(parents=True, exist_ok=True)
     given = dict(opts or {})

@@ -353,6 +353,11 @@ def _bias_truth(scn: Any) -> dict[str, Any]:
     return {}
 
 
+def _largest_difference(told: list[float], truth: list[float]) -> float:
+    """The largest axis's |told - truth|; NaN where there is no truth to hold it to."""
+    return max(abs(u - t) for u, t in zip(told, truth, strict=True)) if truth else math.nan
+
+
 def measurements(s: RunSummary, lim: Limits) -> list[Measurement]:
     """Every limit of the run as a typed measurement, judged."""
     req, pacing = lim.requirement, s.pacing
@@ -381,25 +386,18 @@ def measurements(s: RunSummary, lim: Limits) -> list[Measurement]:
             requirement=req("max_drift_deg_h"),
             run_pacing=pacing,
         ),
-        measure(
-            "bias_error_deg_h",
-            max(abs(u - t) for u, t in zip(s.bias_deg_h, s.bias_truth_deg_h, strict=True))
-            if s.bias_truth_deg_h
-            else math.nan,
-            "deg/h",
-            s.bias_resolution_deg_h,
-            requirement=req("bias_error_deg_h"),
-            run_pacing=pacing,
-        ),
-        measure(
-            "bias_rate_error_deg_h2",
-            max(abs(u - t) for u, t in zip(s.bias_rate_deg_h2, s.bias_rate_truth_deg_h2, strict=True))
-            if s.bias_rate_truth_deg_h2
-            else math.nan,
-            "deg/h/h",
-            s.bias_rate_resolution_deg_h2,
-            requirement=req("bias_rate_error_deg_h2"),
-            run_pacing=pacing,
+        *(
+            measure(name, _largest_difference(told, truth), unit, bound, requirement=req(name), run_pacing=pacing)
+            for name, told, truth, unit, bound in (
+                ("bias_error_deg_h", s.bias_deg_h, s.bias_truth_deg_h, "deg/h", s.bias_resolution_deg_h),
+                (
+                    "bias_rate_error_deg_h2",
+                    s.bias_rate_deg_h2,
+                    s.bias_rate_truth_deg_h2,
+                    "deg/h/h",
+                    s.bias_rate_resolution_deg_h2,
+                ),
+            )
         ),
         measure(
             "max_latency_ms",
