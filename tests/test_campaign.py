@@ -209,3 +209,36 @@ def test_a_scenario_sampled_slowly_runs_in_process(tmp_path: Path) -> None:
     assert rc == 0
     s = json.loads(out.with_suffix(".json").read_text())
     assert s["replies"] == s["samples"] == 1201 and s["missing_replies"] == 0
+
+
+@pytest.mark.slow
+def test_a_core_that_breaks_its_batch_call_is_a_failed_unit_not_a_crashed_bench(tmp_path: Path) -> None:
+    """Found by bench mutate: a core whose hc_handle_frames takes no frame made the bench raise."""
+    src = "firmware_stub/src/hc_frames.c"
+    lines = (ROOT / src).read_text().splitlines()
+    i = next(i for i, x in enumerate(lines) if "for (; i < n && tx_max - out >= room; ++i) {" in x)
+    m = mutate.Mutant("batch", src, i + 1, lines[i], lines[i].replace("i < n", "i > n"), "")
+    lib = mutate.build(m, tmp_path / "w", mutate.objects(tmp_path / "w"))
+    assert lib is not None
+    stem = tmp_path / "run"
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "bench.cli",
+            "run",
+            "--in-process",
+            "--no-rrd",
+            "--duration-s",
+            "5",
+            "--stem",
+            str(stem),
+        ],
+        env=os.environ | {"HC_CORE_LIB": str(lib)},
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert p.returncode == 1 and "Traceback" not in p.stderr, p.stderr
+    s = json.loads(stem.with_suffix(".json").read_text())
+    assert s["verdict"] == "fail" and "the core took 0 of" in s["failures"][0]

@@ -21,6 +21,7 @@ import numpy as np
 import numpy.typing as npt
 
 from bench.contract import dbc
+from bench.errors import UnitError
 from bench.loop.clock import Clock, SimClock
 from bench.loop.exchange import FRAME_DTYPE, NO_SAMPLE, Block, Exchange, native_for
 from bench.unit.core import Core
@@ -151,8 +152,10 @@ class DirectBus(can.BusABC):
         t_s = np.maximum.accumulate(np.maximum(due_s + np.arange(n) * period_s, self.clock.now()))
         now_us = np.round(t_s * 1e6).astype(np.int64)
         tx, src, done = self.core.handle_frames(now_us, np.full(n, self.sample_id, dtype=np.uint32), payloads)
-        if done < n:  # cannot happen with the capacity handle_frames gives; never silently
-            raise RuntimeError(f"the core took {done} of {n} frames")
+        if done < n:  # a core that keeps its batch call's contract cannot: the unit's fault, said as such
+            raise UnitError(f"the core took {done} of {n} frames in one batch call (hc_handle_frames)")
+        if src.shape[0] and (int(src.max()) >= n or bool(np.any(np.diff(src.astype(np.int64)) < 0))):
+            raise UnitError("the core's batch call (hc_handle_frames) gave replies for frames it was not given")
         out = np.zeros(n + tx.shape[0], dtype=FRAME_DTYPE)
         pos_tx = np.arange(n) + np.searchsorted(src, np.arange(n), side="left")
         pos_rx = np.arange(tx.shape[0]) + src.astype(np.int64) + 1
