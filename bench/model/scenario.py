@@ -14,7 +14,6 @@ Motion is given per body axis as a sum of sine terms of the axis angle
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import itertools
 import math
 import re
@@ -30,6 +29,7 @@ from bench.errors import ScenarioError
 from bench.model.faults import KINDS as FAULT_KINDS
 from bench.model.faults import FaultEvent, FaultPlan
 from bench.model.sensors import SensorErrors, SensorModel, Vibration
+from bench.model.toml_table import Table
 
 AXES = ("x", "y", "z")
 ALGORITHMS = tuple(ALGORITHM.names())
@@ -156,129 +156,10 @@ class Scenario:
         return UnitConfig(**{f.name: getattr(self, f.name) for f in dataclasses.fields(UnitConfig)})
 
 
-class _Table:
-    """One TOML table being read: remembers which keys were used, names the file and key in errors."""
-
-    def __init__(self, data: Any, where: str, source: str) -> None:
-        if not isinstance(data, dict):
-            raise ScenarioError(f"{source}: {where}: expected a table, but got {type(data).__name__}")
-        self.data: dict[str, Any] = data
-        self.where = where
-        self.source = source
-        self.used: set[str] = set()
-
-    def _key(self, key: str) -> str:
-        return f"{self.where}.{key}" if self.where else key
-
-    def error(self, key: str, message: str) -> ScenarioError:
-        return ScenarioError(f"{self.source}: {self._key(key)}: {message}")
-
-    def has(self, key: str) -> bool:
-        return key in self.data
-
-    def number(
-        self,
-        key: str,
-        default: float | None = None,
-        *,
-        positive: bool = False,
-        lo: float = -math.inf,
-        hi: float = math.inf,
-    ) -> float:
-        self.used.add(key)
-        if key not in self.data:
-            if default is None:
-                stem = key.rsplit("_", 1)[0]
-                other = [k for k in self.data if k.startswith(stem + "_") or k == stem]
-                other += difflib.get_close_matches(key, [k for k in self.data if k not in other], n=1)
-                hint = (
-                    f"; the table has an unknown key {other[0]!r}: the unit is part of the name, expected {key}"
-                    if other
-                    else ""
-                )
-                raise self.error(key, f"missing (expected a number){hint}")
-            return default
-        v = self.data[key]
-        if isinstance(v, bool) or not isinstance(v, int | float):
-            raise self.error(key, f"expected a number, but got {v!r}")
-        x = float(v)
-        if not math.isfinite(x):
-            raise self.error(key, f"expected a finite number, but got {v!r}")
-        if positive and x <= 0:
-            raise self.error(key, f"expected a positive number, but got {v!r}")
-        if not lo <= x <= hi:
-            raise self.error(key, f"expected a number in [{lo:g}, {hi:g}], but got {v!r}")
-        return x
-
-    def integer(self, key: str, default: int, *, lo: int = 0, hi: int = 2**31 - 1) -> int:
-        x = self.number(key, float(default), lo=lo, hi=hi)
-        if x != int(x):
-            raise self.error(key, f"expected a whole number, but got {self.data[key]!r}")
-        return int(x)
-
-    def text(self, key: str, default: str | None = None, choices: tuple[str, ...] | None = None) -> str:
-        self.used.add(key)
-        if key not in self.data:
-            if default is None:
-                raise self.error(key, "missing (expected a string)")
-            return default
-        v = self.data[key]
-        if not isinstance(v, str):
-            raise self.error(key, f"expected a string, but got {v!r}")
-        if choices is not None and v not in choices:
-            raise self.error(key, f"expected one of {', '.join(choices)}, but got {v!r}")
-        return v
-
-    def flag(self, key: str, default: bool) -> bool:
-        self.used.add(key)
-        v = self.data.get(key, default)
-        if not isinstance(v, bool):
-            raise self.error(key, f"expected true or false, but got {v!r}")
-        return v
-
-    def vector(self, key: str, default: tuple[float, float, float]) -> tuple[float, float, float]:
-        self.used.add(key)
-        v = self.data.get(key, list(default))
-        if not (
-            isinstance(v, list)
-            and len(v) == 3
-            and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
-        ):
-            raise self.error(key, f"expected three numbers [x, y, z], but got {v!r}")
-        return (float(v[0]), float(v[1]), float(v[2]))
-
-    def table(self, key: str) -> _Table:
-        self.used.add(key)
-        return _Table(self.data.get(key, {}), self._key(key), self.source)
-
-    def tables(self, key: str) -> list[_Table]:
-        self.used.add(key)
-        items = self.data.get(key, [])
-        if not isinstance(items, list):
-            raise self.error(key, f"expected an array of tables ([[{self._key(key)}]]), but got {items!r}")
-        return [_Table(item, f"{self._key(key)}[{i}]", self.source) for i, item in enumerate(items)]
-
-    def angle_rad(self, stem: str, default: float | None = None) -> float:
-        """``stem_deg`` or ``stem_rad`` (exactly one), in radians."""
-        has_deg, has_rad = self.has(f"{stem}_deg"), self.has(f"{stem}_rad")
-        if has_deg and has_rad:
-            raise self.error(f"{stem}_deg", f"give {stem}_deg or {stem}_rad, not both")
-        if has_deg:
-            return math.radians(self.number(f"{stem}_deg"))
-        if has_rad or default is None:
-            return self.number(f"{stem}_rad", default)
-        return default
-
-    def done(self) -> None:
-        unknown = sorted(set(self.data) - self.used)
-        if unknown:
-            raise self.error(unknown[0], f"unknown key (expected one of {', '.join(sorted(self.used))})")
-
-
 GIMBALS = ("inner", "middle", "outer")
 
 
-def _sine(t: _Table, axes: tuple[str, ...] = AXES, amplitude_key: str | None = None) -> SineTerm:
+def _sine(t: Table, axes: tuple[str, ...] = AXES, amplitude_key: str | None = None) -> SineTerm:
     """A sine term: an axis angle (``amplitude_deg`` or ``amplitude_rad``), or with ``amplitude_key`` another
     quantity whose unit that key names."""
     axis = t.text("axis", choices=axes)
@@ -300,7 +181,7 @@ def _sine(t: _Table, axes: tuple[str, ...] = AXES, amplitude_key: str | None = N
 NAV_AXES = ("north", "east", "down")
 
 
-def _sensor(t: _Table, base: SensorErrors) -> SensorErrors:
+def _sensor(t: Table, base: SensorErrors) -> SensorErrors:
     s = SensorErrors(
         bias_deg_h=t.number("bias_deg_h", base.bias_deg_h),
         bias_drift_deg_h_h=t.number("bias_drift_deg_h_h", base.bias_drift_deg_h_h),
@@ -317,7 +198,7 @@ def _sensor(t: _Table, base: SensorErrors) -> SensorErrors:
     return s
 
 
-def _sensor_model(t: _Table) -> SensorModel:
+def _sensor_model(t: Table) -> SensorModel:
     base = _sensor(t.table("all"), SensorErrors())
     axes = tuple(_sensor(t.table(a), base) for a in AXES)
     vt = t.table("vibration")
@@ -333,7 +214,7 @@ def _sensor_model(t: _Table) -> SensorModel:
     return SensorModel(axes=(axes[0], axes[1], axes[2]), vibration=vibration, seed=seed)
 
 
-def _read(top: _Table, name: str, read: Callable[[_Table], dict[str, Any]]) -> dict[str, Any]:
+def _read(top: Table, name: str, read: Callable[[Table], dict[str, Any]]) -> dict[str, Any]:
     """The fields ``read`` takes from table ``name``; any other key of it is an error."""
     t = top.table(name)
     out = read(t)
@@ -341,7 +222,7 @@ def _read(top: _Table, name: str, read: Callable[[_Table], dict[str, Any]]) -> d
     return out
 
 
-def _mission(t: _Table) -> dict[str, Any]:
+def _mission(t: Table) -> dict[str, Any]:
     return {
         "duration_s": t.number("duration_s", positive=True),
         "sample_period_s": t.number("sample_period_s", 0.01, lo=1e-4, hi=1.0),
@@ -349,7 +230,7 @@ def _mission(t: _Table) -> dict[str, Any]:
     }
 
 
-def _initial(t: _Table) -> dict[str, Any]:
+def _initial(t: Table) -> dict[str, Any]:
     return {
         "heading_deg": t.number("heading_deg", 0.0, lo=0.0, hi=360.0),
         "pitch_deg": t.number("pitch_deg", 0.0, lo=-90.0, hi=90.0),
@@ -357,14 +238,14 @@ def _initial(t: _Table) -> dict[str, Any]:
     }
 
 
-def _align(t: _Table) -> dict[str, Any]:
+def _align(t: Table) -> dict[str, Any]:
     return {
         "align_s": t.number("duration_s", 1.0, lo=0.0),
         "bias_estimation": t.text("bias_estimation", "none", choices=BIAS_ESTIMATIONS),
     }
 
 
-def _integrator(t: _Table) -> dict[str, Any]:
+def _integrator(t: Table) -> dict[str, Any]:
     """The pulse-rebalanced integrators (SPEC 1): the threshold a pulse is sent at, in LSB (the report's
     1; 0.5 rounds), and where each axis's residual starts (within the threshold)."""
     th = t.number("threshold_lsb", 1.0, lo=0.05, hi=1.0)
@@ -375,7 +256,7 @@ def _integrator(t: _Table) -> dict[str, Any]:
     return {"threshold_lsb": th, "residual0_lsb": r0}
 
 
-def _unit(t: _Table) -> dict[str, Any]:
+def _unit(t: Table) -> dict[str, Any]:
     return {
         "algorithm": t.text("algorithm", "second_order", choices=ALGORITHMS),
         "arithmetic": t.text("arithmetic", "double", choices=ARITHMETICS),
@@ -402,7 +283,7 @@ def _check_gimbal_edges(gimbal: tuple[SineTerm, ...], source: str) -> None:
                 )
 
 
-def _motion(top: _Table, sample_period_s: float, source: str) -> dict[str, Any]:
+def _motion(top: Table, sample_period_s: float, source: str) -> dict[str, Any]:
     t = top.table("motion")
     pattern_s = t.number("pattern_s", math.inf, positive=True)
     terms = tuple(_sine(x) for x in t.tables("sine"))
@@ -435,7 +316,7 @@ def _motion(top: _Table, sample_period_s: float, source: str) -> dict[str, Any]:
     return {"pattern_s": pattern_s, "terms": terms, "gimbal": gimbal, "accel": accel, "quantize": quantize}
 
 
-def _stops(top: _Table, source: str) -> tuple[Stop, ...]:
+def _stops(top: Table, source: str) -> tuple[Stop, ...]:
     stops = []
     for t in top.tables("stop"):
         stops.append(Stop(start_s=t.number("start_s", lo=0.0), duration_s=t.number("duration_s", positive=True)))
@@ -449,7 +330,7 @@ def _stops(top: _Table, source: str) -> tuple[Stop, ...]:
     return tuple(stops)
 
 
-def _faults(top: _Table) -> FaultPlan:
+def _faults(top: Table) -> FaultPlan:
     ft = top.table("faults")
     events = []
     for t in ft.tables("event"):
@@ -469,7 +350,7 @@ def _faults(top: _Table) -> FaultPlan:
     return plan
 
 
-def _limits(top: _Table) -> Limits:
+def _limits(top: Table) -> Limits:
     t = top.table("limits")
     rt = t.table("requirements")
     requirements = tuple((name, rt.text(name)) for name in sorted(rt.data) if name in REQUIREMENT_KEYS)
@@ -488,7 +369,7 @@ def _limits(top: _Table) -> Limits:
 
 def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = None) -> Scenario:
     """Validate a decoded TOML document, table by table; errors name ``source`` and the key."""
-    top = _Table(data, "", source)
+    top = Table(data, "", source)
     name = top.text("name")
     if not NAME_RE.fullmatch(name):
         raise top.error(
