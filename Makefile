@@ -94,8 +94,8 @@ $(BUILD)/libhc_core.a: $(CORE_SRC) $(CORE_HDR)
 	ar rcs $@ $(BUILD)/core/*.o
 
 # the shell sees only the public header: the state is opaque to it
-$(BUILD)/hc_unit: $(FW)/shell/main.c $(FW)/include/hc_core.h $(BUILD)/libhc_core.a $(BUILD)/hc_can.o
-	$(CC) $(WARN) $(OPT) $(SHELL_INC) -o $@ $(FW)/shell/main.c $(BUILD)/libhc_core.a $(BUILD)/hc_can.o -lm
+$(BUILD)/hc_unit: $(FW)/shell/main.c $(FW)/shell/can_raw.c $(FW)/shell/can_raw.h $(FW)/include/hc_core.h $(BUILD)/libhc_core.a $(BUILD)/hc_can.o
+	$(CC) $(WARN) $(OPT) $(SHELL_INC) -o $@ $(FW)/shell/main.c $(FW)/shell/can_raw.c $(BUILD)/libhc_core.a $(BUILD)/hc_can.o -lm
 
 $(BUILD)/libhc_core.so: $(CORE_SRC) $(CORE_HDR) $(BUILD)/hc_can.o $(BUILD)/core_cflags.txt
 	$(CC) $(WARN) $(OPT) $(INC) -fPIC -shared -o $@ $(CORE_SRC) $(BUILD)/hc_can.o -lm
@@ -118,9 +118,10 @@ $(BUILD)/libhcs.so: $(NATIVE)/hcs.c $(NATIVE)/hcs.h
 	mkdir -p $(BUILD)
 	$(CC) $(WARN) $(OPT) -ffp-contract=off -fPIC -shared -o $@ $(NATIVE)/hcs.c -lm
 
-$(BUILD)/hcx_raw: $(NATIVE)/hcx_raw.c $(NATIVE)/hcx.c $(NATIVE)/hcx.h
+# the raw limit of the exchange: the bench's C on both ends, its socket set up as the unit's shell does
+$(BUILD)/hcx_raw: $(NATIVE)/hcx_raw.c $(NATIVE)/hcx.c $(NATIVE)/hcx.h $(FW)/shell/can_raw.c $(FW)/shell/can_raw.h $(GEN)/hc_can.h
 	mkdir -p $(BUILD)
-	$(CC) $(WARN) $(OPT) -pthread -o $@ $(NATIVE)/hcx_raw.c $(NATIVE)/hcx.c -lm
+	$(CC) $(WARN) $(OPT) -pthread -I$(FW)/shell -I$(GEN) -o $@ $(NATIVE)/hcx_raw.c $(NATIVE)/hcx.c $(FW)/shell/can_raw.c -lm
 
 TEST_SRC := $(FW)/test/test_hc_core.c
 $(BUILD)/test_hc_core: $(TEST_SRC) $(CORE_SRC) $(CORE_HDR) $(GEN)/hc_can.c

@@ -179,23 +179,31 @@ def test_the_mutation_machinery_kills_counts_and_scores(tmp_path: Path) -> None:
     made = mutate.generate(tmp_path / "w")
     assert len(made) > 2000 and len({m.id for m in made}) == len(made)
     assert mutate.draw(made, 5, 7) == mutate.draw(made, 5, 7) != mutate.draw(made, 5, 8)
+    drawn = mutate.draw(made, 5, 7)  # a mutant's draw is its own: others gone (an edit elsewhere) change nothing
+    assert mutate.draw([m for m in made if m in drawn or int(m.id.rsplit(":", 1)[1], 16) % 3], 5, 7) == drawn
     ref = mutate.objects(tmp_path / "w")
     assert mutate.check(camp, None, 600)["status"] == "survived"
     src = "firmware_stub/src/hc_core.c"
     lines = (ROOT / src).read_text().splitlines()
     bias = next(i for i, x in enumerate(lines) if "s->bias_rad_s[i] = s->obs_angle_rad[i] / s->obs_time_s;" in x)
+    frames = "firmware_stub/src/hc_frames.c"  # HC_BIAS's raw values written one past their array
+    flines = (ROOT / frames).read_text().splitlines()
+    raw = next(i for i, x in enumerate(flines) if "raw[i] = hc_clamp_i32(" in x) - 1
     mutants = [
         mutate.Mutant("killed", src, bias + 1, lines[bias], "s->bias_rad_s[i] = 0.0;", ""),
         mutate.Mutant("not-built", src, bias + 1, lines[bias], "s->bias_rad_s[i] = = 0.0;", ""),
         mutate.Mutant("survives", src, bias + 1, lines[bias], lines[bias] + " /* the same */", ""),
+        mutate.Mutant("out-of-bounds", frames, raw + 1, flines[raw], flines[raw].replace("i < 3", "i < 4"), ""),
     ]
+    assert "for (int i = 0; i < 3; i++)" in flines[raw]
     rows = [mutate._evaluate(camp, m, tmp_path / "w", ref, 600) for m in mutants]
     rows.append({**rows[2], "id": "argued", "status": "equivalent"})
-    assert [r["status"] for r in rows] == ["killed", "not_built", "survived", "equivalent"]
+    assert [r["status"] for r in rows] == ["killed", "not_built", "survived", "killed", "equivalent"]
     assert rows[0]["killed_by"] == "bias"
+    assert rows[3]["killed_by"] == "(AddressSanitizer)" and "stack-buffer-overflow" in rows[3]["why"]
     result = mutate.summary(camp, rows, len(made), 1, 1.0, 1.0, 1)
-    assert (result["mutants"], result["killed"], result["not_built"], result["equivalent"]) == (4, 1, 1, 1)
-    assert result["score"] == 0.5 and [s["id"] for s in result["survivors"]] == ["survives"]
+    assert (result["mutants"], result["killed"], result["not_built"], result["equivalent"]) == (5, 2, 1, 1)
+    assert result["score"] == 2 / 3 and [s["id"] for s in result["survivors"]] == ["survives"]
     eq = write(tmp_path, '[[mutant]]\nid = "a:1:x"\nwhy = "the same"\n', "e.toml")
     assert mutate.equivalents(eq) == {"a:1:x": "the same"}
 

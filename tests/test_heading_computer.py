@@ -15,13 +15,13 @@ import numpy as np
 import pytest
 
 from bench.contract import dbc
+from bench.judge import measure
 from bench.model import scenario
 from bench.model.sensors import SensorErrors, SensorModel
 from bench.paths import SCENARIOS
 from bench.stimulus import emulator
 from bench.unit import core
 from bench.unit.direct import DirectBus
-from bench.units import wrap_deg
 from conftest import load_scenario
 
 BIASES_DEG_H = (3.0, -7.0, 10.0)
@@ -103,9 +103,8 @@ def test_section4_heading_with_estimated_biases_is_perfect_plus_residual() -> No
     for s in (perfect, scn):
         stim = emulator.stimulus(s)
         c, mats = run(s, stim)
-        heading = np.degrees(np.arctan2(mats[:, 1, 0], mats[:, 0, 0]))
         truth_heading = np.degrees(stim.truth.heading_rad[s.n_align + 1 :])
-        errs.append(wrap_deg(heading - truth_heading))
+        errs.append(measure.heading_error_deg(measure.heading_deg(mats), truth_heading))
     residual_deg_h = np.abs(reported_bias_deg_h(c) - BIASES_DEG_H)
     allowed = np.linalg.norm(residual_deg_h) * 0.5 + 0.06  # residual over 30 min, plus one LSB
     assert abs(errs[1][-1]) <= abs(errs[0][-1]) + allowed, (errs[1][-1], errs[0][-1], allowed)
@@ -121,7 +120,7 @@ def findings(base: tuple[scenario.Scenario, emulator.Stimulus], **unit: str) -> 
     scn, stim = base
     _, mats = run(dataclasses.replace(scn, **unit), stim)  # type: ignore[arg-type]
     tr = stim.truth.mat_nb[scn.n_align + 1 :]
-    heading_err = wrap_deg(np.degrees(np.arctan2(mats[:, 1, 0], mats[:, 0, 0]) - np.arctan2(tr[:, 1, 0], tr[:, 0, 0])))
+    heading_err = measure.heading_error_deg(measure.heading_deg(mats), measure.heading_deg(tr))
     down = mats[:, 2, :] / np.linalg.norm(mats[:, 2, :], axis=1, keepdims=True)
     tilt_err = np.degrees(np.arccos(np.clip(np.einsum("kj,kj->k", down, tr[:, 2, :]), -1.0, 1.0)))
     det = np.linalg.det(mats) - 1.0
@@ -173,7 +172,7 @@ def test_single_axis_z_bias_at_the_pole_gives_3_deg_in_3_hours() -> None:
     scn = scenario.load(str(SCENARIOS / "report_3_4_1.toml"), "d")  # SPEC 5: 3.00 deg
     stim = emulator.stimulus(scn)
     _, mats = run(scn, stim)
-    err = wrap_deg(np.degrees(np.arctan2(mats[-1, 1, 0], mats[-1, 0, 0]) - stim.truth.heading_rad[-1]))
+    err = measure.heading_error_deg(measure.heading_deg(mats[-1]), np.degrees(stim.truth.heading_rad[-1]))
     assert err == pytest.approx(3.00, abs=0.005)
 
 

@@ -11,6 +11,7 @@ import pytest
 
 from bench import cli
 from bench.apps import section3, study
+from bench.judge import measure
 from bench.model import scenario
 
 pytestmark = pytest.mark.slow
@@ -119,7 +120,6 @@ def test_an_interrupted_study_keeps_its_finished_rows(tmp_path: Path) -> None:
 @pytest.mark.parametrize("case", sorted(section3.APPENDIX_F_TRUTH))
 def test_the_reports_conditions_give_its_appendix_f_truth(case: str) -> None:
     """The motion applied as the report applies it: the true attitude at 180 min is the report's printout."""
-    from bench.model import scenario
     from bench.stimulus import truth
 
     (_, path, variant), *_ = [k for k in section3.cases() if k[0] == case]
@@ -127,8 +127,8 @@ def test_the_reports_conditions_give_its_appendix_f_truth(case: str) -> None:
     assert tr.t_s[-1] == pytest.approx(10800.0)
     mat = tr.mat_nb_at(slice(-1, None))[0]
     heading, tilt = section3.APPENDIX_F_TRUTH[case]
-    assert np.degrees(np.arctan2(mat[1, 0], mat[0, 0])) == pytest.approx(heading, abs=0.1)
-    assert np.degrees(np.arccos(mat[2, 2])) == pytest.approx(tilt, abs=0.1)
+    assert measure.heading_deg(mat) == pytest.approx(heading, abs=0.1)
+    assert measure.tilt_deg(mat) == pytest.approx(tilt, abs=0.1)
 
 
 def test_every_row_carries_the_truth_and_the_computed_attitude_at_the_end(tmp_path: Path) -> None:

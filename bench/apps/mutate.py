@@ -5,9 +5,11 @@ Words, said once here:
 * a **mutant** is the C core (``firmware_stub/src``) with one small change that universalmutator makes
   (its C rules: an operator or constant replaced, a condition negated, a statement deleted ...); its id is
   ``FILE:LINE:HASH`` (the hash of the changed line), stable across runs and tool versions that make it.
-* from every mutant the tool makes, ``n`` are drawn (``random.Random(seed)`` over the ids in order): the
-  score of a sample of mutants, each built as the in-process core (``HC_CORE_LIB``), the campaign then run
-  against it in a process of its own (a mutant may crash or loop) until its first case does not pass.
+* from every mutant the tool makes, ``n`` are drawn: those whose SHA-256 of ``SEED:ID`` is smallest, so a
+  mutant's draw depends on its own id alone (an edit elsewhere in the core, which adds or removes other
+  mutants, leaves it drawn or not as it was): the score of a sample of mutants, each built as the
+  in-process core (``HC_CORE_LIB``), the campaign then run against it in a process of its own (a
+  mutant may crash or loop) until its first case does not pass.
 * **killed**: a case did not earn its expected verdict (which case and why is kept); **survived**: every
   case passed; **timeout**: not done within ``TIMEOUT_FACTOR`` x the reference core's time (+ 30 s);
   **not built**: the compiler refused it; **equivalent**: argued in ``CAMPAIGN.equivalent.toml``
@@ -21,7 +23,6 @@ import difflib
 import hashlib
 import json
 import os
-import random
 import select
 import shutil
 import signal
@@ -56,6 +57,12 @@ IGNORE = ROOT / "campaigns" / "mutation.ignore"
 #: at a write past a local array.
 CFLAGS_FILE = BUILD / "core_cflags.txt"
 SANITIZE = ("-O2", "-fPIC", "-fsanitize=undefined", "-fno-sanitize-recover=all", "-fstack-protector-all")
+#: A survivor is built again with its mutated units under AddressSanitizer too (bench.apps.mutate.check_asan).
+ASAN = ("-fsanitize=address", "-fno-omit-frame-pointer")
+ASAN_EXIT = 86
+#: the cheapest cases the survivor runs again under ASan (every frame kind, each arithmetic and the faults:
+#: a memory error shows wherever its code runs, and ASan's process costs several times the fork's)
+ASAN_CASES = 16
 TIMEOUT_FACTOR = 5.0
 
 
@@ -113,9 +120,11 @@ def generate(work: Path) -> list[Mutant]:
 
 
 def draw(mutants: list[Mutant], n: int, seed: int) -> list[Mutant]:
+    """The ``n`` mutants of smallest SHA-256(``SEED:ID``), in id order."""
     if n >= len(mutants):
         return list(mutants)
-    return sorted(random.Random(seed).sample(mutants, n), key=lambda m: m.id)
+    ranked = sorted(mutants, key=lambda m: hashlib.sha256(f"{seed}:{m.id}".encode()).digest())
+    return sorted(ranked[:n], key=lambda m: m.id)
 
 
 def objects(work: Path) -> dict[str, Path]:
@@ -147,9 +156,10 @@ def _cc(args: list[str], src_dir: Path) -> None:
     )
 
 
-def build(m: Mutant, work: Path, ref: dict[str, Path]) -> Path | None:
-    """The mutant as a shared library (the in-process core); None: the compiler refused it."""
-    d = work / "m" / hashlib.sha1(m.id.encode()).hexdigest()[:12]
+def build(m: Mutant, work: Path, ref: dict[str, Path], extra: tuple[str, ...] = ()) -> Path | None:
+    """The mutant as a shared library (the in-process core), its mutated units with ``extra`` flags too;
+    None: the compiler refused it."""
+    d = work / "m" / (hashlib.sha1(m.id.encode()).hexdigest()[:12] + ("-asan" if extra else ""))
     d.mkdir(parents=True, exist_ok=True)
     name = Path(m.file).name
     for f in SRC.iterdir():  # the whole source folder: a quoted #include looks beside its includer first
@@ -162,10 +172,10 @@ def build(m: Mutant, work: Path, ref: dict[str, Path]) -> Path | None:
     try:
         for unit in INCLUDED_BY.get(name, (name,)):
             o = d / (unit + ".o")
-            _cc(["-c", "-o", str(o), str(d / unit)], d)
+            _cc([*extra, "-c", "-o", str(o), str(d / unit)], d)
             objs[unit] = o
         lib = d / "libhc_core.so"
-        _cc(["-shared", "-o", str(lib), *map(str, objs.values()), str(BUILD / "hc_can.o"), "-lm"], d)
+        _cc([*extra, "-shared", "-o", str(lib), *map(str, objs.values()), str(BUILD / "hc_can.o"), "-lm"], d)
     except subprocess.CalledProcessError:
         return None
     return lib
@@ -184,7 +194,7 @@ def check(camp: campaign_mod.Campaign, lib: Path | None, timeout_s: float) -> di
         try:
             if lib is not None:
                 core.use(lib)
-            data = json.dumps(_first_not_passed(camp))
+            data = json.dumps(first_not_passed(camp))
         except BaseException as exc:  # everything: the parent reads the child's end as the mutant's doing
             data, code = json.dumps({"case": "(the run crashed)", "why": f"{type(exc).__name__}: {exc}"[:300]}), 0
         os.write(w, data.encode())
@@ -209,13 +219,65 @@ def check(camp: campaign_mod.Campaign, lib: Path | None, timeout_s: float) -> di
     return {"status": "killed", "killed_by": res["case"], "why": res["why"], "wall_s": wall}
 
 
+def asan_runtime() -> str | None:
+    """The compiler's AddressSanitizer runtime (to preload), or None where it has none."""
+    cc = os.environ.get("CC", "cc")
+    try:
+        out = subprocess.run([cc, "-print-file-name=libasan.so"], capture_output=True, text=True, timeout=30).stdout
+    except (OSError, subprocess.SubprocessError):
+        return None
+    path = out.strip()
+    return path if os.path.isabs(path) and Path(path).exists() else None
+
+
+_ASAN_CHILD = (
+    "import json, sys\n"
+    "from pathlib import Path\n"
+    "from bench.apps import campaign, mutate\n"
+    "from bench.unit import core\n"
+    "core.use(Path(sys.argv[1]))\n"
+    "camp = campaign.load(sys.argv[2], quick=sys.argv[3] == '1', only=tuple(sys.argv[4].split(',')))\n"
+    "print(json.dumps(mutate.first_not_passed(camp)))\n"
+)
+
+
+def check_asan(camp: campaign_mod.Campaign, lib: Path, timeout_s: float) -> dict[str, Any]:
+    """A survivor again with its mutated units under AddressSanitizer: in a new Python process with ASan's
+    runtime preloaded (a fork of this one has none), the campaign's cheapest :data:`ASAN_CASES` cases
+    until the first not passed. An
+    out-of-bounds access that changes nothing the campaign sees is still the mutant's bug, as the fuzz
+    targets' ASan would have it."""
+    t0 = time.perf_counter()
+    runtime = asan_runtime()
+    if runtime is None:
+        return {"status": "survived", "wall_s": 0.0}
+    env = os.environ | {"LD_PRELOAD": runtime, "ASAN_OPTIONS": f"detect_leaks=0:exitcode={ASAN_EXIT}"}
+    ids = ",".join(c.id for c in sorted(camp.cases, key=lambda c: _cost(camp, c))[:ASAN_CASES])
+    args = [sys.executable, "-c", _ASAN_CHILD, str(lib), str(camp.path), "1" if camp.quick else "0", ids]
+    try:
+        r = subprocess.run(args, capture_output=True, text=True, timeout=timeout_s + 60.0, env=env, cwd=ROOT)
+    except subprocess.TimeoutExpired:
+        return {"status": "timeout", "wall_s": time.perf_counter() - t0}
+    wall = time.perf_counter() - t0
+    report = next((line for line in r.stderr.splitlines() if "ERROR: AddressSanitizer" in line), "")
+    if r.returncode == ASAN_EXIT or report:
+        return {"status": "killed", "killed_by": "(AddressSanitizer)", "why": report.strip()[:300], "wall_s": wall}
+    if r.returncode != 0 or not r.stdout.strip():
+        why = (r.stderr.strip().splitlines() or ["no output"])[-1][:300]
+        return {"status": "killed", "killed_by": "(the core crashed)", "why": why, "wall_s": wall}
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    if res["case"] is None:
+        return {"status": "survived", "wall_s": wall}
+    return {"status": "killed", "killed_by": res["case"], "why": res["why"], "wall_s": wall}
+
+
 def _cost(camp: campaign_mod.Campaign, case: campaign_mod.Case) -> float:
     """A case's cost in frames: its samples and the unit's status frames (about 40 per simulated second)."""
     scn = campaign_mod.scenario_of(camp, case)[0]
     return scn.n_samples + 40.0 * scn.n_samples * scn.sample_period_s
 
 
-def _first_not_passed(camp: campaign_mod.Campaign) -> dict[str, Any]:
+def first_not_passed(camp: campaign_mod.Campaign) -> dict[str, Any]:
     """The cheapest cases first (most mutants die in the first few), until one does not pass."""
     camp = replace(camp, cases=tuple(sorted(camp.cases, key=lambda c: _cost(camp, c))))
     for r in campaign_mod.run(camp, None, stop_at_first=True):
@@ -254,6 +316,11 @@ def _evaluate(
         return row | {"status": "not_built", "wall_s": time.perf_counter() - t0}
     res = check(camp, lib, timeout_s)
     shutil.rmtree(lib.parent, ignore_errors=True)
+    if res["status"] == "survived":  # and again with ASan: a memory error the campaign cannot see
+        lib = build(m, work, ref, ASAN)
+        if lib is not None:
+            res = check_asan(camp, lib, timeout_s)
+            shutil.rmtree(lib.parent, ignore_errors=True)
     return row | res | {"wall_s": time.perf_counter() - t0}
 
 
@@ -265,14 +332,21 @@ def run(
     workers: int,
     work: Path,
     equivalent_file: Path,
+    only: frozenset[str] = frozenset(),
     on_done: Callable[[int, int, dict[str, Any]], None] | None = None,
 ) -> dict[str, Any]:
-    """Draw, build and check the mutants (on Dask with ``workers`` > 1); the score and every row."""
+    """Draw, build and check the mutants (on Dask with ``workers`` > 1); the score and every row.
+    ``only``: of the drawn mutants, just these ids (a previous run's survivors, checked again)."""
     t0 = time.perf_counter()
     work.mkdir(parents=True, exist_ok=True)
     argued = equivalents(equivalent_file)
     every = generate(work)
     chosen = draw(every, n_mutants, seed)
+    if only:
+        unknown = sorted(only - {m.id for m in chosen})
+        if unknown:
+            raise BenchError(f"--id {unknown[0]}: not among the {len(chosen)} mutants drawn with seed {seed}")
+        chosen = [m for m in chosen if m.id in only]
     ref = objects(work)
     base = check(camp, None, 3600.0)
     if base["status"] != "survived":

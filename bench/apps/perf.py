@@ -22,6 +22,7 @@ import numpy as np
 
 from bench.contract.names import ALGORITHM, ARITHMETIC
 from bench.contract.unit_config import UnitConfig
+from bench.judge import measure
 from bench.model import scenario
 from bench.paths import SCENARIOS
 from bench.stimulus import emulator, integrator, truth
@@ -144,8 +145,7 @@ def coning_drift(
             c.run_angles(tr.increment_rad, with_matrices=False)
             best = min(best, time.perf_counter() - t0)
         ns = best / n * 1e9
-    heading = np.degrees(np.arctan2(mats[:, 1, 0], mats[:, 0, 0]))
-    err = (heading - np.degrees(tr.heading_rad[1:]) + 180.0) % 360.0 - 180.0
+    err = measure.heading_error_deg(measure.heading_deg(mats), np.degrees(tr.heading_rad[1:]))
     step = math.lcm(per_period, update_divider)
     k = np.arange(step, n + 1, step)
     drift = float(np.polyfit(tr.t_s[k] / 3600.0, err[k - 1], 1)[0])

@@ -34,6 +34,7 @@ import numpy as np
 from bench.apps import study
 from bench.apps.study import LoopFactory
 from bench.errors import ScenarioError
+from bench.judge import measure
 from bench.model import scenario
 from bench.paths import SCENARIOS
 from bench.stimulus import emulator, motion, truth
@@ -161,8 +162,8 @@ def lndnav(scn: scenario.Scenario, tr: truth.Truth | None = None) -> Series:
     mat = tr.mat_nb
     return Series(
         t_s=tr.t_s,
-        truth_heading_deg=np.arctan2(mat[:, 1, 0], mat[:, 0, 0]) * DEG_PER_RAD,
-        truth_tilt_deg=np.degrees(np.arccos(np.clip(mat[:, 2, 2], -1.0, 1.0))),
+        truth_heading_deg=measure.heading_deg(mat),
+        truth_tilt_deg=measure.tilt_deg(mat),
         unit_heading_deg=heading * DEG_PER_RAD,
         unit_tilt_deg=np.degrees(np.arccos(np.clip(c33, -1.0, 1.0))),
     )

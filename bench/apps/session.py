@@ -168,7 +168,7 @@ def execute(
             injected = {
                 **(injected or {}),
                 **injector.expected,
-                "unit_restarted": int(injector.restarted),
+                **injector.books(),
                 # a planned delay holds back the samples after it too: late, by the plan, not the bench
                 "planned_late_sends": sum(
                     math.ceil(ev.delay_s / scn.sample_period_s) + 1 for ev in plan.events if ev.kind == "delay"
@@ -291,6 +291,9 @@ class _NoBus:
     def fault(self, k: int, text: str) -> None:
         pass
 
+    def send_config(self, signals: dict[str, float]) -> None:
+        pass
+
 
 def expected_of(plan: FaultPlan, stim: emulator.Stimulus, last_sample: int) -> tuple[dict[str, int], set[int]]:
     """What the plan's faults made the unit count, and the samples they left unanswered, for a run that
@@ -301,7 +304,7 @@ def expected_of(plan: FaultPlan, stim: emulator.Stimulus, last_sample: int) -> t
     books = _NoBus()
     for k in range(last_sample + 1):
         injector.send(k, can.Message(arbitration_id=0, data=bytes(8), is_extended_id=False), books)
-    return {**injector.expected, "unit_restarted": int(injector.restarted)}, injector.no_reply
+    return {**injector.expected, **injector.books()}, injector.no_reply
 
 
 def read_trace(path: Path, bad: list[int]) -> Iterator[can.Message]:
@@ -366,7 +369,9 @@ def replay(trace_path: Path, rrd_path: Path | None = None) -> RunSummary:
     link = CanLink(None)
     monitor = Monitor(stim)
     counts = dbc.load().get_message_by_name("INTEG_COUNTS")
-    command_id = dbc.load().get_message_by_name("HC_COMMAND").frame_id
+    command = dbc.load().get_message_by_name("HC_COMMAND")
+    command_id = command.frame_id
+    config_id = dbc.load().get_message_by_name("HC_CONFIG").frame_id
     k, last_seq = -1, -1
     for msg in read_trace(trace_path, bad):
         if msg.is_rx:
@@ -374,7 +379,12 @@ def replay(trace_path: Path, rrd_path: Path | None = None) -> RunSummary:
             if decoded is not None:
                 monitor.handle(decoded)
         elif msg.arbitration_id == command_id and not msg.is_extended_id:
-            monitor.note_command()
+            try:
+                monitor.note_command(int(dbc.decode(command, bytes(msg.data))["MODE_REQUEST"]))
+            except dbc.FrameError:
+                monitor.note_command()
+        elif msg.arbitration_id == config_id and not msg.is_extended_id:
+            monitor.unit.note_config()
         elif msg.arbitration_id == counts.frame_id and not msg.is_extended_id:
             try:
                 seq = int(dbc.decode(counts, bytes(msg.data))["SEQUENCE"])

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from bench.contract.unit_config import UnitConfig
+from bench.judge import measure
 from bench.judge.monitor import Monitor
 from bench.loop.link import CanLink
 from bench.loop.runner import Runner, Timeouts
@@ -38,7 +39,6 @@ from bench.paths import SCENARIOS
 from bench.stimulus import emulator
 from bench.unit import core
 from bench.unit.direct import Loop, in_process
-from bench.units import wrap_deg
 
 # ------------------------------------------------------------------ running one scenario through the loop
 
@@ -198,7 +198,7 @@ def reference_2ms(duration_s: float) -> dict[str, Any]:
     tr = truth.propagate(scn)
     c = core.navigating(UnitConfig(2000, 0.06, "second_order"), scn.latitude_deg)
     mats = c.run_angles(tr.increment_rad)
-    err = wrap_deg(np.degrees(np.arctan2(mats[:, 1, 0], mats[:, 0, 0]) - tr.heading_rad[1:]))
+    err = measure.heading_error_deg(measure.heading_deg(mats), np.degrees(tr.heading_rad[1:]))
     return {
         "config": "reference: double, second order, 2 ms, exact increments",
         "max_abs_heading_error_deg": float(np.abs(err).max()),

@@ -89,6 +89,7 @@ def run_mutate(args: argparse.Namespace) -> int:
         workers=args.workers,
         work=Path(args.work) if args.work else BUILD / "mutants",
         equivalent_file=Path(args.equivalent) if args.equivalent else mutate.equivalents_path(camp),
+        only=frozenset(args.id),
         on_done=lambda i, n, m: note(f"  [{i}/{n}] {m['id']:<34} {m['status']:<10} {m.get('killed_by', '')}"),
     )
     print(mutate.text(result))
@@ -139,6 +140,13 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     m.add_argument("--seed", type=checks.whole(0), default=1, help="the draw's seed (default %(default)s)")
     m.add_argument("--workers", type=checks.whole(1, 256), default=os.cpu_count() or 1)
     m.add_argument("--full", action="store_true", help="each mutant against the full campaign, not its quick form")
+    m.add_argument(
+        "--id",
+        action="append",
+        default=[],
+        metavar="ID",
+        help="check only this drawn mutant (FILE:LINE:HASH, e.g. a survivor of an earlier run; repeatable)",
+    )
     m.add_argument("--work", default=None, help="where mutants are built (default build/mutants)")
     m.add_argument(
         "--equivalent",

@@ -56,6 +56,9 @@ ARITHMETIC = Choices("HC_CONFIG", "ARITHMETIC")
 ROUNDING = Choices("HC_CONFIG", "ROUNDING")
 COUNTER = Choices("HC_COUNTERS", "COUNTER_ID")
 
+#: The contract's version this bench speaks (HC_HEARTBEAT.PROTOCOL_VERSION; hc_core.h HC_PROTOCOL_VERSION).
+PROTOCOL_VERSION = 2
+
 #: Counters that only the bench's faults may move: each must equal what the bench caused.
 FAULT_COUNTERS = (
     "rejected_checksum",
@@ -65,6 +68,9 @@ FAULT_COUNTERS = (
     "rejected_implausible",
     "unknown_id",
     "rejected_remote",
+    "commands_refused",
+    "configs_refused",
+    "tx_overflow",
 )
 
 

@@ -71,3 +71,8 @@ class UnitConfig:
             int(s["UPDATE_DIVIDER"]),
             int(s["COUNT_CORRECTION"]),
         )
+
+
+#: What a unit runs from power-on until an HC_CONFIG is accepted (docs/CONTRACT.md, modes): the report's
+#: program, 10-ms samples through 0.06-deg integrators, the second-order update in double precision.
+POWER_ON = UnitConfig(sample_period_us=10000, lsb_deg=0.06)

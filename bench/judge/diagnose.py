@@ -24,13 +24,14 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from bench.units import wrap_deg
+from bench.judge import measure
+from bench.units import EARTH_RATE_RAD_S, wrap_deg
 
 if TYPE_CHECKING:
     from bench.judge.monitor import Monitor
     from bench.judge.summary import RunSummary
 
-EARTH_RATE_DEG_H = math.degrees(7.292115e-5) * 3600.0  # 15.041 deg/h
+EARTH_RATE_DEG_H = math.degrees(EARTH_RATE_RAD_S) * 3600.0  # 15.041 deg/h
 MAX_SAMPLES = 200_000  # a long run is looked at on an even subset
 LAGS = range(-4, 5)
 CLEARLY = 0.25  # a fit must leave at most this share of the plain pairing's rms error
@@ -42,11 +43,7 @@ def _rms(x: Any) -> float:
 
 
 def _truth(monitor: Monitor, k: Any) -> tuple[Any, Any, Any]:
-    mat = monitor.stim.truth.mat_nb_at(k)
-    heading = np.degrees(np.arctan2(mat[:, 1, 0], mat[:, 0, 0]))
-    pitch = np.degrees(np.arcsin(np.clip(-mat[:, 2, 0], -1.0, 1.0)))
-    roll = np.degrees(np.arctan2(mat[:, 2, 1], mat[:, 2, 2]))
-    return heading, pitch, roll
+    return measure.angles_deg(monitor.stim.truth.mat_nb_at(k))
 
 
 def diagnose(monitor: Monitor, nav: Any, s: RunSummary) -> list[str]:

@@ -22,6 +22,7 @@ import numpy as np
 import numpy.typing as npt
 
 from bench.contract.names import AttitudeFlags
+from bench.judge import measure
 from bench.loop.exchange import NO_SAMPLE, Frames
 from bench.loop.link import Decoded, DecodedRows
 from bench.loop.unit_status import STATUS_FRAMES, UnitStatus
@@ -64,9 +65,10 @@ class Monitor:
         if k > self.last_sent:
             self.last_sent = k
 
-    def note_command(self) -> None:
-        """The bench sent HC_COMMAND (the run's counters are counted from the answer to the first)."""
-        self.unit.note_command()
+    def note_command(self, mode: int | None = None) -> None:
+        """The bench sent HC_COMMAND asking for ``mode`` (the run's counters are counted from the answer
+        to the first)."""
+        self.unit.note_command(mode)
 
     def note_event(self, t_s: float, text: str) -> None:
         self.events.append((t_s, text))
@@ -193,20 +195,17 @@ class Monitor:
         """Truth, unit and error series of samples [k0, k1) (NaN where no reply), degrees."""
         sl = slice(k0, k1)
         mat = self.stim.truth.mat_nb_at(sl)
-        truth_heading = np.degrees(np.arctan2(mat[:, 1, 0], mat[:, 0, 0]))
-        truth_tilt = np.degrees(np.arccos(np.clip(mat[:, 2, 2], -1.0, 1.0)))
+        truth_heading = measure.heading_deg(mat)
         heading = self.heading_deg[sl]
-        p, r = np.radians(self.pitch_deg[sl]), np.radians(self.roll_deg[sl])
-        unit_down = np.stack((-np.sin(p), np.sin(r) * np.cos(p), np.cos(r) * np.cos(p)), axis=1)
-        cos_err = np.clip(np.einsum("kj,kj->k", unit_down, mat[:, 2, :]), -1.0, 1.0)
+        unit_down = measure.down_b(self.pitch_deg[sl], self.roll_deg[sl])
         return {
             "t_s": self.stim.truth.t_s[sl],
             "truth_heading_deg": truth_heading,
             "unit_heading_deg": wrap_deg(heading),
-            "heading_error_deg": wrap_deg(heading - truth_heading),
-            "truth_tilt_deg": truth_tilt,
-            "unit_tilt_deg": np.degrees(np.arccos(np.clip(np.cos(p) * np.cos(r), -1.0, 1.0))),
-            "tilt_error_deg": np.degrees(np.arccos(cos_err)),
+            "heading_error_deg": measure.heading_error_deg(heading, truth_heading),
+            "truth_tilt_deg": measure.tilt_deg(mat),
+            "unit_tilt_deg": np.degrees(np.arccos(np.clip(unit_down[:, 2], -1.0, 1.0))),
+            "tilt_error_deg": measure.tilt_error_deg(self.pitch_deg[sl], self.roll_deg[sl], mat[:, 2, :]),
             "latency_ms": (self.reply_wall_s[sl] - self.sent_wall_s[sl]) * 1e3,
         }
 

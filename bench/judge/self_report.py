@@ -12,7 +12,13 @@ import dataclasses
 import math
 from typing import Any
 
+import numpy as np
+import numpy.typing as npt
+
 from bench.contract import dbc
+from bench.contract.names import PROTOCOL_VERSION, AttitudeFlags
+from bench.contract.unit_config import POWER_ON
+from bench.loop.unit_status import ORTHO_SATURATED, ORTHO_STEP
 
 
 def bias_truth(scn: Any) -> dict[str, Any]:
@@ -39,17 +45,13 @@ def bias_truth(scn: Any) -> dict[str, Any]:
     return {}
 
 
-ORTHO_STEP = 1e-6  # HC_HEALTH.ORTHO_ERROR's resolution
-ORTHO_MAX = 0.002047  # where it saturates
-
-
 def health_inconsistency(det_minus_one: float, ortho_error: float) -> str:
     """HC_HEALTH against itself: C = R (I + E) has det C - 1 = tr E and C^T C - I = E + E^T (to first order),
     so some diagonal |E_ii| >= |det - 1| / 3 and the orthogonality error is at least 2/3 |det - 1|. A unit
     that reports less (half, to leave room for second order, less one step of the signal) reports a matrix
     it does not hold."""
     det, ortho = abs(det_minus_one), ortho_error
-    if not (math.isfinite(det) and math.isfinite(ortho)) or ortho >= ORTHO_MAX - ORTHO_STEP / 2:
+    if not (math.isfinite(det) and math.isfinite(ortho)) or ortho >= ORTHO_SATURATED:
         return ""
     if ortho < 0.5 * det - ORTHO_STEP:
         return (
@@ -59,35 +61,70 @@ def health_inconsistency(det_minus_one: float, ortho_error: float) -> str:
     return ""
 
 
-CADENCE_MIN_FRAMES = 20  # a mean over fewer frames says little
-REPORTED = frozenset(("HC_HEALTH", "HC_BIAS", "HC_BIAS_RATE"))  # also sent on REPORT_REQUEST
+CADENCE_MIN_CYCLES = 30  # a mean over fewer cycles says little (and one frame more or less is 1/30)
+REPORTED = frozenset(("HC_HEALTH", "HC_BIAS", "HC_BIAS_RATE", "HC_CONFIG_REPORT"))  # also sent on REPORT_REQUEST
+REQUIRED = frozenset(("HC_HEARTBEAT", "HC_HEALTH", "HC_CONFIG_REPORT"))  # the contract's required periodic frames
 CADENCE_TOLERANCE = 0.1  # a few REPORT_REQUEST answers among hundreds, and the clocks' difference
 
 
 def cadences(u: Any) -> dict[str, float]:
-    """Each periodic status frame's mean interval, ms: its span over its periodic frames (a command's
-    REPORT_REQUEST brings one more HC_HEALTH, HC_BIAS and HC_BIAS_RATE each: the bench's commands counted
-    out of them, an upper bound)."""
+    """Each periodic status frame's mean interval over the run, ms: the span of the unit's status frames
+    over its periodic frames less one (infinite with fewer than two). A command's REPORT_REQUEST brings
+    one more HC_CONFIG_REPORT, HC_HEALTH, HC_BIAS and HC_BIAS_RATE each, and every HC_CONFIG the bench sent
+    one more HC_CONFIG_REPORT: those are counted out (an upper bound on the extra frames). HC_COUNTERS
+    counts its complete rounds (one more on each REPORT_REQUEST). An optional frame the unit never sent is
+    not there; a required one is, however few came."""
+    t0, t1 = u.status_span_t_s
+    if not t1 > t0:
+        return {}
     out = {}
-    for name, (t0, t1, n) in u.cadence.items():
-        periodic = n - (u.commands if name in REPORTED else 0)
-        if periodic >= CADENCE_MIN_FRAMES:
-            out[name] = (t1 - t0) * 1e3 / (periodic - 1)
+    for name in sorted(REQUIRED | set(u.cadence)):
+        extra = u.commands if name in REPORTED else 0
+        if name == "HC_CONFIG_REPORT":
+            extra += u.configs
+        periodic = u.cadence.get(name, 0) - extra
+        out[name] = (t1 - t0) * 1e3 / (periodic - 1) if periodic >= 2 else math.inf
+    if u.counter_frames:  # HC_COUNTERS: its rounds (REPORT_REQUEST brings one more)
+        periodic = u.counter_rounds - u.commands
+        out["HC_COUNTERS"] = (t1 - t0) * 1e3 / (periodic - 1) if periodic >= 2 else math.inf
     return out
 
 
-def cadence_off(cadence_ms: dict[str, float], sample_period_s: float, bench_rx_dropped: int) -> list[str]:
+def cadence_off(
+    cadence_ms: dict[str, float], sample_period_s: float, bench_rx_dropped: int, span_s: float
+) -> list[str]:
     """Each periodic status frame's mean interval against its DBC cycle time (GenMsgCycleTime): a unit that
     schedules a frame from when it sent the last (not from when it was due) drifts late by its own poll.
-    Judged where samples come at least twice a cycle: the in-process core is polled at the samples only."""
+    Judged over runs of at least 30 cycles, where samples come at least twice a cycle: the in-process
+    core is polled at the samples only."""
     if bench_rx_dropped:  # frames the bench's socket lost would lengthen the mean: not the unit's
         return []
     db = dbc.load()
     out = []
     for name, mean_ms in cadence_ms.items():
         cycle = db.get_message_by_name(name).cycle_time
-        if cycle and cycle >= 2e3 * sample_period_s and abs(mean_ms - cycle) > CADENCE_TOLERANCE * cycle:
-            out.append(f"{name} every {mean_ms:.1f} ms on average, for its cycle time of {cycle} ms")
+        if not cycle or cycle < 2e3 * sample_period_s or span_s * 1e3 < CADENCE_MIN_CYCLES * cycle:
+            continue
+        if not abs(mean_ms - cycle) <= CADENCE_TOLERANCE * cycle:
+            out.append(f"{name} every {mean_ms:.1f} ms on average over the run, for its cycle time of {cycle} ms")
+    return out
+
+
+GAP_CYCLES = 20  # a required frame missing for 20 cycles (and 2 s, the silence timeout) has stopped
+
+
+def gaps_off(longest_gap_s: dict[str, float], sample_period_s: float, bench_rx_dropped: int) -> list[str]:
+    """A required periodic frame that stops while the unit goes on (a schedule that fell behind and never
+    caught up): its longest interval past 20 cycle times, 2 s (the silence timeout: a unit held up that
+    long is told otherwise) and three sample periods (the in-process core is polled at the samples)."""
+    if bench_rx_dropped:
+        return []
+    db = dbc.load()
+    out = []
+    for name, gap_s in sorted(longest_gap_s.items()):
+        cycle = db.get_message_by_name(name).cycle_time
+        if name in REQUIRED and cycle and gap_s > max(GAP_CYCLES * cycle * 1e-3, 2.0, 3.0 * sample_period_s):
+            out.append(f"{name} stopped for {gap_s:.1f} s within the run (its cycle time {cycle} ms)")
     return out
 
 
@@ -103,3 +140,109 @@ def uptime_inconsistency(uptime_ms: list[float], uptime_t_s: list[float]) -> str
     if elapsed_ms < 10 * UPTIME_SLACK_MS or abs(told_ms - elapsed_ms) <= UPTIME_SLACK_MS + 0.01 * elapsed_ms:
         return ""
     return f"the unit's UPTIME advanced {told_ms:.0f} ms while {elapsed_ms:.0f} ms passed between its heartbeats"
+
+
+def configuration_kept(
+    scn: Any,
+    report: dict[str, float] | None,
+    flags: npt.NDArray[np.uint8],
+    replied: npt.NDArray[np.bool_],
+    books: dict[str, int],
+) -> list[str]:
+    """The configuration over the run: the unit's last HC_CONFIG_REPORT is still the scenario's (an HC_CONFIG
+    sent outside IDLE is refused and changes nothing), and after a refused one every reply flags
+    CONFIG_ERROR (until a good one: the bench sends none). Not told of a unit that restarted."""
+    if books.get("unit_restarted") or report is None:
+        return []
+    out = []
+    changed = scn.unit_config.mismatches(report)
+    if changed:
+        out.append(
+            "the unit's configuration changed during the run: its last HC_CONFIG_REPORT says " + ", ".join(changed)
+        )
+    at = books.get("config_refused_at")
+    if at is not None:
+        after = replied.copy()
+        after[:at] = False
+        unflagged = np.flatnonzero(after & ((flags & int(AttitudeFlags.CONFIG_ERROR)) == 0))
+        if unflagged.size:
+            out.append(
+                f"the unit did not flag CONFIG_ERROR in {unflagged.size} replies after the HC_CONFIG it had to refuse "
+                f"(before sample {at}; the first unflagged: sample {int(unflagged[0])})"
+            )
+    return out
+
+
+def findings(
+    scn: Any,
+    u: Any,
+    flags: npt.NDArray[np.uint8],
+    replied: npt.NDArray[np.bool_],
+    books: dict[str, int],
+    lost: set[int],
+    bench_rx_dropped: int,
+    stalled: set[int],
+) -> list[str]:
+    """What the unit's frames say that breaks the contract, beyond the numbers (the docs/CONTRACT.md list):
+    another version of the contract, a power-on configuration not the contract's, frames that disagree on
+    the mode, rolling counters that skip, status signals outside their DBC range, a configuration that
+    changed or a refused one not flagged, ATTITUDE_VALID and GAP_BEFORE not as the samples were.
+    ``lost``: the samples the bench's faults kept from the unit; ``stalled``: those after which the bench's
+    own stream stalled past the silence bound (a unit on the sample clock may count a gap there)."""
+    out = [power_on_off(u.power_on_config)]
+    if u.protocol_version is not None and u.protocol_version != PROTOCOL_VERSION:
+        out.append(
+            f"the unit speaks version {u.protocol_version} of the contract; this bench speaks {PROTOCOL_VERSION}"
+        )
+    if u.mode_conflicts and not u.restarts:
+        out.append("the unit's frames disagree on its mode: " + "; ".join(u.mode_conflicts))
+    if u.rolling_skips and not u.restarts and not bench_rx_dropped:
+        out.append("the unit's rolling counters skipped: " + "; ".join(u.rolling_skips))
+    if not u.restarts:
+        out += reply_flags(flags, replied, lost, stalled)
+    if u.out_of_range:
+        out.append("the unit sent signals outside their DBC range: " + "; ".join(u.out_of_range))
+    out += configuration_kept(scn, u.config, flags, replied, books)
+    return [x for x in out if x]
+
+
+def reply_flags(
+    flags: npt.NDArray[np.uint8], replied: npt.NDArray[np.bool_], lost: set[int], stalled: set[int]
+) -> list[str]:
+    """Every reply from ALIGN on says ATTITUDE_VALID (the matrix is built from the entry); GAP_BEFORE is
+    set on the first reply after samples the unit did not get, and on no other (but where the bench's own
+    stream stalled, which a unit may read as a gap: the verdict tells that apart)."""
+    out = []
+    k = np.flatnonzero(replied)
+    invalid = k[(flags[k] & int(AttitudeFlags.VALID)) == 0]
+    if invalid.size:
+        out.append(
+            f"{invalid.size} replies did not say ATTITUDE_VALID though ALIGN had built the matrix "
+            f"(the first: sample {int(invalid[0])})"
+        )
+    after_gap = set()
+    for g in sorted(lost):
+        nxt = np.searchsorted(k, g, side="right")
+        if nxt < k.size:
+            after_gap.add(int(k[nxt]))
+    flagged = {int(x) for x in k[(flags[k] & int(AttitudeFlags.GAP_BEFORE)) != 0]}
+    if after_gap - flagged:
+        first = min(after_gap - flagged)
+        out.append(
+            f"{len(after_gap - flagged)} replies after lost samples did not say GAP_BEFORE (the first: sample {first})"
+        )
+    extra = flagged - after_gap - stalled
+    if extra:
+        out.append(f"{len(extra)} replies said GAP_BEFORE where no sample was lost (the first: sample {min(extra)})")
+    return out
+
+
+def power_on_off(report: dict[str, float] | None) -> str:
+    """A unit just powered (its first heartbeat said RESTARTED) reports the power-on configuration until it
+    accepts an HC_CONFIG (docs/CONTRACT.md, modes)."""
+    wrong = POWER_ON.mismatches(report) if report is not None else []
+    return (
+        ("the unit's power-on configuration is not the contract's: HC_CONFIG_REPORT says " + ", ".join(wrong))
+        if wrong
+        else ""
+    )

@@ -22,6 +22,7 @@ import numpy as np
 
 from bench.contract.names import FAULT_COUNTERS, AttitudeFlags
 from bench.judge import diagnose, self_report
+from bench.judge.measure import slope
 from bench.judge.monitor import Monitor
 from bench.judge.verdict import NOT_AVAILABLE, NOT_JUDGED, Measurement, Outcome, measure, outcome_of
 from bench.model.scenario import Limits
@@ -86,9 +87,13 @@ class RunSummary:
     bias_rate_resolution_deg_h2: float = math.inf  # what it resolves of them: 16 LSB / T^2
     unit_counters_total: dict[str, int] = field(default_factory=dict)  # as reported: since its power-on
     ortho_error: float = math.nan  # the same HC_HEALTH's largest |(C^T C - I)ij|
+    max_ortho_error: float = math.nan  # the largest ORTHO_ERROR of the run (every HC_HEALTH from the first command)
+    health_worst: list[float] = field(default_factory=list)  # its least consistent (DET_MINUS_ONE, ORTHO_ERROR)
     uptime_ms: list[float] = field(default_factory=list)  # the first and last heartbeat's UPTIME since a restart
     uptime_t_s: list[float] = field(default_factory=list)  # and when they came (frame time)
     cadence_ms: dict[str, float] = field(default_factory=dict)  # periodic status frames: the mean interval
+    status_span_s: float = 0.0  # from the unit's first status frame to its last
+    longest_gap_s: dict[str, float] = field(default_factory=dict)  # periodic status frames: the longest interval
     sample_period_s: float = math.nan
     unit_config: dict[str, float] = field(default_factory=dict)  # its last HC_CONFIG_REPORT's signals
     protocol_version: int | None = None  # the contract's version its heartbeat names
@@ -177,21 +182,6 @@ def _pcts(values: Any, qs: tuple[float, ...]) -> list[float]:
     return [float(v) for v in np.percentile(values, qs, overwrite_input=True)] if len(values) else [math.nan] * len(qs)
 
 
-def slope(x: Any, y: Any, mask: Any, chunk: int = 1 << 16) -> float:
-    """Least-squares slope of y on x over ``mask`` (np.polyfit's degree 1), a chunk at a time. Sums are
-    numpy's pairwise ones, not BLAS's (whose threads would make the last bits depend on the process): a
-    sweep's mission (bench.apps.sweep) calls this on the same arrays and gets the same bits."""
-    n = int(np.count_nonzero(mask))
-    x_mean = sum(float(x[i : i + chunk][mask[i : i + chunk]].sum()) for i in range(0, len(x), chunk)) / n
-    sxy = sxx = 0.0
-    for i in range(0, len(x), chunk):
-        m = mask[i : i + chunk]
-        dx = x[i : i + chunk][m] - x_mean
-        sxy += float((dx * y[i : i + chunk][m]).sum())
-        sxx += float((dx * dx).sum())
-    return sxy / sxx
-
-
 def _pct(values: Any, q: float) -> float:
     return float(np.percentile(values, q)) if len(values) else math.nan
 
@@ -252,7 +242,7 @@ def summarize(
     if no_reply:
         sent[list(no_reply)] = False
     replied = sent & np.isfinite(monitor.heading_deg)
-    nav = replied.copy()
+    nav = replied.copy()  # the errors are judged over every reply (ALIGN holds the entry); drift over NAVIGATE
     nav[: scn.n_align + 1] = False
     he, te = e["heading_error_deg"], e["tilt_error_deg"]
     timed = replied & np.isfinite(monitor.reply_wall_s)
@@ -282,16 +272,20 @@ def summarize(
         unit_config=dict(u.config or {}),
         protocol_version=u.protocol_version,
         final_heading_error_deg=float(he[last]) if last >= 0 else math.nan,
-        max_abs_heading_error_deg=float(np.nanmax(np.abs(he[nav]))) if nav.any() else math.nan,
+        max_abs_heading_error_deg=float(np.nanmax(np.abs(he[replied]))) if nav.any() else math.nan,
         final_tilt_error_deg=float(te[last]) if last >= 0 else math.nan,
-        max_tilt_error_deg=float(np.nanmax(te[nav])) if nav.any() else math.nan,
+        max_tilt_error_deg=float(np.nanmax(te[replied])) if nav.any() else math.nan,
         drift_deg_h=drift,
         det_minus_one=u.det_minus_one,
         ortho_error=u.ortho_error,
+        max_ortho_error=u.ortho_error_max,
+        health_worst=list(u.health_worst),
         uptime_ms=list(u.uptime_span_ms),
         uptime_t_s=list(u.uptime_span_t_s),
         sample_period_s=scn.sample_period_s,
         cadence_ms=self_report.cadences(u),
+        longest_gap_s=dict(u.longest_gap_s),
+        status_span_s=float(np.nan_to_num(u.status_span_t_s[1] - u.status_span_t_s[0])),
         bias_deg_h=list(u.bias_deg_h),
         bias_rate_deg_h2=list(u.bias_rate_deg_h2),
         **self_report.bias_truth(scn),
@@ -318,6 +312,12 @@ def summarize(
     )
     flagged = bool(np.any(monitor.flags & int(AttitudeFlags.NUMERIC_FAULT)))
     judge(s, scn.limits, injected or {}, numeric_fault=flagged, facts=facts)
+    lost = set(no_reply or ())
+    # the sample after a stall of the bench's stream, or the one before (held within its own send)
+    stalled = {int(x["before_sample"]) - d for x in s.bench_stalls for d in (0, 1)}
+    s.failures.extend(
+        self_report.findings(scn, u, monitor.flags, replied, injected or {}, lost, s.bench_rx_dropped, stalled)
+    )
     if u.saturated:
         s.failures.append(
             f"the unit's fixed-point arithmetic saturated ({s.unit_counters.get('saturations', '?')} times)"
@@ -375,6 +375,14 @@ def measurements(s: RunSummary, lim: Limits) -> list[Measurement]:
             )
         ),
         measure(
+            "max_ortho_error",
+            s.max_ortho_error,
+            "",
+            lim.max_ortho_error,
+            requirement=req("max_ortho_error"),
+            run_pacing=pacing,
+        ),
+        measure(
             "max_latency_ms",
             s.latency_ms["p99"],
             "ms",
@@ -416,9 +424,10 @@ def judge(
     if numeric_fault:
         s.failures.append("the unit flagged a numeric fault")
     told = (
-        self_report.health_inconsistency(s.det_minus_one, s.ortho_error),
+        self_report.health_inconsistency(*s.health_worst) if len(s.health_worst) == 2 else "",
         self_report.uptime_inconsistency(s.uptime_ms, s.uptime_t_s),
-        *self_report.cadence_off(s.cadence_ms, s.sample_period_s, s.bench_rx_dropped),
+        *self_report.cadence_off(s.cadence_ms, s.sample_period_s, s.bench_rx_dropped, s.status_span_s),
+        *self_report.gaps_off(s.longest_gap_s, s.sample_period_s, s.bench_rx_dropped),
     )
     s.failures.extend(x for x in told if x)
     for reason, count in s.bench_rejected.items():  # unknown ids, error and remote frames: other nodes, the bus

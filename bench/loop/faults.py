@@ -9,6 +9,7 @@ sends through a :class:`SampleOut` (the runner).
 
 from __future__ import annotations
 
+import dataclasses
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -35,6 +36,8 @@ class SampleOut(Protocol):
 
     def fault(self, k: int, text: str) -> None: ...
 
+    def send_config(self, signals: dict[str, float]) -> None: ...
+
 
 @dataclass
 class Injector:
@@ -47,6 +50,7 @@ class Injector:
     log: list[tuple[int, float, str]] = field(default_factory=list)
     no_reply: set[int] = field(default_factory=set)
     restarted: bool = False
+    config_refused_at: int | None = None  # the sample before which a config fault sent its HC_CONFIG
 
     def __post_init__(self) -> None:
         scn = self.stim.scenario
@@ -127,6 +131,11 @@ class Injector:
             self.expected["unknown_id"] += 1
         elif kind == "delay":
             out.idle(self.delays.get(k, 0.05))
+        elif kind == "config":  # valid, but sent in NAVIGATE: the unit must refuse it (contract, modes)
+            cfg = self.stim.scenario.unit_config
+            out.send_config(dataclasses.replace(cfg, lsb_deg=cfg.lsb_deg / 2).signals())
+            self.expected["configs_refused"] += 1
+            self.config_refused_at = k if self.config_refused_at is None else self.config_refused_at
         elif kind == "restart":
             if self.restart_unit is None:
                 raise ScenarioError("fault restart: this bus has no unit process the bench can restart")
@@ -138,9 +147,18 @@ class Injector:
             self.expected["rejected_duplicate"] += 1
         return True
 
+    def books(self) -> dict[str, int]:
+        """What the judge needs beside the counters: whether the unit was restarted, and the first sample
+        after a refused HC_CONFIG (from which every reply must flag CONFIG_ERROR)."""
+        out = {"unit_restarted": int(self.restarted)}
+        if self.config_refused_at is not None:
+            out["config_refused_at"] = self.config_refused_at
+        return out
+
     def summary(self) -> dict[str, Any]:
         return {
             "injected": dict(self.expected),
             "events": [{"sample": k, "t_s": t, "fault": text} for k, t, text in self.log],
             "unit_restarted": self.restarted,
+            "config_refused_at": self.config_refused_at,
         }

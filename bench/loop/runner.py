@@ -53,6 +53,9 @@ from bench.stimulus.emulator import Stimulus
 
 MAX_CONSECUTIVE_MISSING = 20
 LOCKSTEP_WINDOW = 16  # samples in flight: the unit's receive queue holds far more (vcan has no back-pressure)
+#: frames taken at once of what is already waiting: a unit that keeps more coming without a pause floods the
+#: bus (at 1 Mbit/s a waiting queue empties far sooner), and the bench would never get to send
+MAX_WAITING_FRAMES = 20000
 BLOCK_SAMPLES = 1024  # lockstep: samples per block of the exchange
 REALTIME_BLOCK_S = 0.25  # realtime: a block's length in time (supervision runs between blocks)
 
@@ -83,7 +86,7 @@ class Replies(Protocol):
 
     def note_event(self, t_s: float, text: str) -> None: ...
 
-    def note_command(self) -> None: ...
+    def note_command(self, mode: int | None = None) -> None: ...
 
     def note_fault(self, k: int, text: str) -> None: ...
 
@@ -149,6 +152,7 @@ class Runner:
         self._drops_base: int | None = None  # the socket's drop count the run's first block found
         self.phase = "IDLE"  # the mode the bench has commanded
         self._last_rx = clock.now()
+        self._same_time_rx = 0  # frames received in a row without the clock moving
         self.stats = RunStats(pacing)
         self._cmd_counter = 0
         self._phase_start = 0
@@ -166,7 +170,10 @@ class Runner:
         got = self.link.recv(max(0.0, timeout_s))
         if got is None:
             return False
-        self._last_rx = self.clock.now()
+        now = self.clock.now()
+        self._same_time_rx = self._same_time_rx + 1 if now == self._last_rx else 0
+        self._flooding(self._same_time_rx)  # a simulated clock stands still while frames keep coming
+        self._last_rx = now
         _, decoded = got
         if decoded is not None:
             self.replies.handle(decoded)
@@ -178,7 +185,22 @@ class Runner:
         n = 0
         while self.link.recv(0.0) is not None:
             n += 1
+            self._flooding(n)
+        if n:
+            self.replies.unit.note_set_aside()
         return n
+
+    def take_waiting(self) -> None:
+        """Take (into the replies) every frame already waiting."""
+        n = 0
+        while self.pump(0.0):
+            n += 1
+            self._flooding(n)
+
+    @staticmethod
+    def _flooding(n: int) -> None:
+        if n > MAX_WAITING_FRAMES:
+            raise UnitError(f"the unit floods the bus: more than {MAX_WAITING_FRAMES} frames came without a pause")
 
     def idle(self, seconds: float) -> None:
         """Let ``seconds`` pass, receiving what comes."""
@@ -199,7 +221,7 @@ class Runner:
     def _send_command(self, mode: int, bias_estimation: int) -> None:
         """HC_COMMAND with a report request (the unit answers with health and counters), counted."""
         self._cmd_counter = (self._cmd_counter + 1) % 256
-        self.replies.note_command()
+        self.replies.note_command(mode)
         self.link.send(
             "HC_COMMAND",
             MODE_REQUEST=mode,
@@ -251,8 +273,7 @@ class Runner:
             raise UnitError(f"the unit restarted: it says RESTARTED and is back in IDLE (near sample {k})")
         silent = self.clock.now() - self._last_rx
         if silent > self.timeouts.silence_s and not self.threaded_exchange:
-            while self.pump(0.0):  # what came while the bench itself was held up is no silence
-                pass
+            self.take_waiting()  # what came while the bench itself was held up is no silence
             silent = self.clock.now() - self._last_rx
         if silent > self.timeouts.silence_s:
             raise UnitError(f"the unit has been silent for {silent:.1f} s (timeout {self.timeouts.silence_s:g} s)")
@@ -267,7 +288,8 @@ class Runner:
         mode, flags = rep.reply_state(r)
         if AttitudeFlags.NUMERIC_FAULT in flags:
             raise UnitError(f"the unit flagged NUMERIC_FAULT at sample {r}")
-        if AttitudeFlags.CONFIG_ERROR in flags:
+        refused_at = None if self.injector is None else self.injector.config_refused_at
+        if AttitudeFlags.CONFIG_ERROR in flags and (refused_at is None or r < refused_at):
             raise UnitError(f"the unit flagged CONFIG_ERROR at sample {r}")
         if mode != MODE.value(self.phase) and r > self._phase_start + 1:
             self.idle(0.6)  # a heartbeat tells whether it restarted
@@ -286,7 +308,7 @@ class Runner:
         u = self.replies.unit
         self.drain()
         reports = u.config_reports
-        self.link.send("HC_CONFIG", **cfg.signals())
+        self.send_config(cfg.signals())
         # The unit answers HC_CONFIG with a report at once, but a periodic one sent before it may come
         # first: wait for a report in agreement; after the timeout the last report is the unit's word.
         self.wait_for(lambda: u.config_reports > reports and not cfg.mismatches(u.config), self.timeouts.ack_s)
@@ -328,6 +350,11 @@ class Runner:
 
     def sent(self, k: int, t_s: float) -> None:
         self.replies.note_sent(k, t_s)
+
+    def send_config(self, signals: dict[str, float]) -> None:
+        """HC_CONFIG, counted (each is answered with an HC_CONFIG_REPORT)."""
+        self.replies.unit.note_config()
+        self.link.send("HC_CONFIG", **signals)
 
     def fault(self, k: int, text: str) -> None:
         self.replies.note_fault(k, text)
@@ -418,8 +445,7 @@ class Runner:
         assert self.exchange is not None
         ex = self.exchange
         period = self.stim.scenario.sample_period_s
-        while self.pump(0.0):  # what the procedure left waiting comes first
-            pass
+        self.take_waiting()  # what the procedure left waiting comes first
         self._phase_start = k0
         self._last_send_t = None
         if self.pacing == "lockstep":

@@ -15,13 +15,40 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from bench.contract import dbc
 from bench.contract.names import COUNTER, MODE
 from bench.loop.link import Decoded
 
-#: The periodic status frames whose cadence is judged (their DBC cycle time, 100 and 500 ms: HC_COUNTERS
-#: and HC_CONFIG_REPORT, 1 s, come as often again on REPORT_REQUEST, too often for a mean to tell).
-CADENCED = frozenset(("HC_HEARTBEAT", "HC_HEALTH", "HC_BIAS", "HC_BIAS_RATE"))
+#: The periodic status frames whose cadence is judged against their DBC cycle time, frame by frame
+#: (HC_COUNTERS, a round of frames, by its rounds).
+CADENCED = frozenset(("HC_HEARTBEAT", "HC_HEALTH", "HC_BIAS", "HC_BIAS_RATE", "HC_CONFIG_REPORT"))
+_ORTHO = dbc.load().get_message_by_name("HC_HEALTH").get_signal_by_name("ORTHO_ERROR")
+ORTHO_STEP: float = _ORTHO.scale  # HC_HEALTH.ORTHO_ERROR's resolution
+#: where it saturates (its DBC maximum, less half a step): no consistency is told above it
+ORTHO_SATURATED: float = float(_ORTHO.maximum or 0.0) - ORTHO_STEP / 2
 STATUS_FRAMES = frozenset(("HC_HEARTBEAT", "HC_HEALTH", "HC_BIAS", "HC_BIAS_RATE", "HC_COUNTERS", "HC_CONFIG_REPORT"))
+
+
+def _ranges() -> dict[str, list[tuple[str, float, float]]]:
+    """Each status frame's signals with the range the DBC gives them ([min|max])."""
+    out: dict[str, list[tuple[str, float, float]]] = {}
+    for name in STATUS_FRAMES:
+        msg = dbc.load().get_message_by_name(name)
+        out[name] = [
+            (sig.name, float(sig.minimum), float(sig.maximum))
+            for sig in msg.signals
+            if sig.minimum is not None and sig.maximum is not None
+        ]
+    return out
+
+
+RANGES = _ranges()
+
+
+MAX_OUT_OF_RANGE = 5  # the first few are evidence enough
+#: The status frames' rolling counters: each frame one more than the last of its kind (modulo 2^8).
+ROLLING = {"HC_HEALTH": "HEALTH_COUNTER", "HC_COUNTERS": "COUNTERS_COUNTER", "HC_HEARTBEAT": "HEARTBEAT_COUNTER"}
+RANGE_SLACK = 1e-9  # relative: the DBC's limits as floats
 
 
 @dataclass
@@ -38,22 +65,47 @@ class UnitStatus:
     mode_updates: int = 0
     det_minus_one: float = math.nan
     ortho_error: float = math.nan
+    # HC_HEALTH from the bench's first command on: the largest ORTHO_ERROR, and the (DET_MINUS_ONE,
+    # ORTHO_ERROR) least consistent (largest |det - 1| / 2 - ortho) of those below ORTHO_ERROR's saturation
+    ortho_error_max: float = math.nan
+    health_worst: tuple[float, float] = (math.nan, math.nan)
     bias_deg_h: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     bias_rate_deg_h2: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     bias_state: int | None = None
     config: dict[str, float] | None = None
+    power_on_config: dict[str, float] | None = None  # the first report before any HC_CONFIG, of a unit just powered
+    first_restarted: bool | None = None  # the run's first heartbeat's RESTARTED
     config_reports: int = 0
     counters: dict[str, int] = field(default_factory=dict)
     counter_rounds: int = 0  # complete HC_COUNTERS reports (the last id seen)
     counter_frames: int = 0  # HC_COUNTERS frames of any id (none: the unit has no counters to report)
     counters_t_s: float = math.nan  # when the last complete report came (frame time)
     commands: int = 0  # HC_COMMAND frames the bench sent
+    configs: int = 0  # HC_CONFIG frames the bench sent (each answered with an HC_CONFIG_REPORT)
     baseline: dict[str, int] | None = None  # the counters when the run began
     baseline_restarts: int = 0
-    cadence: dict[str, tuple[float, float, int]] = field(default_factory=dict)  # name: (first, last frame time, n)
+    cadence: dict[str, int] = field(default_factory=dict)  # name: frames of it
+    longest_gap_s: dict[str, float] = field(default_factory=dict)  # name: its longest interval, frame to frame
+    _last_t_s: dict[str, float] = field(default_factory=dict)
+    status_span_t_s: tuple[float, float] = (math.nan, math.nan)  # the first and last status frame's time
+    out_of_range: list[str] = field(default_factory=list)  # the first status signals sent outside their DBC range
+    mode_conflicts: list[str] = field(default_factory=list)  # a frame saying another mode than the one taken
+    rolling_skips: list[str] = field(default_factory=list)  # a rolling counter that did not count by one
+    _rolling: dict[str, int] = field(default_factory=dict)  # the last value of each
+    _requested: int | None = None  # the mode the bench's last command asked for
+    _taken: bool = False  # and a status frame has said it since
 
-    def note_command(self) -> None:
+    def note_command(self, mode: int | None = None) -> None:
         self.commands += 1
+        self._requested, self._taken = mode, False
+
+    def note_config(self) -> None:
+        self.configs += 1
+
+    def note_set_aside(self) -> None:
+        """The bench took frames without looking (set aside before a check): the rolling counters' next
+        values are not the last ones' successors."""
+        self._rolling.clear()
 
     def run_counters(self) -> dict[str, int]:
         """The counters of this run: the last round less the baseline (modulo 2^32, as they wrap)."""
@@ -66,12 +118,23 @@ class UnitStatus:
         s = d.signals
         events: list[str] = []
         if d.name in CADENCED:
-            first, _, n = self.cadence.get(d.name, (d.t_s, d.t_s, 0))
-            self.cadence[d.name] = (first, d.t_s, n + 1)
+            self.cadence[d.name] = self.cadence.get(d.name, 0) + 1
+            last = self._last_t_s.get(d.name)
+            if last is not None:
+                self.longest_gap_s[d.name] = max(self.longest_gap_s.get(d.name, 0.0), d.t_s - last)
+            self._last_t_s[d.name] = d.t_s
+        if d.name in STATUS_FRAMES:
+            first = self.status_span_t_s[0]
+            self.status_span_t_s = (d.t_s if math.isnan(first) else first, d.t_s)
+            self._check_ranges(d)
+            self._check_rolling(d)
         if d.name == "HC_HEARTBEAT":
             now_restarted = bool(s["RESTARTED"])
+            if self.first_restarted is None:
+                self.first_restarted = now_restarted
             if self.heartbeats and ((now_restarted and self.restarted is False) or s["UPTIME"] < self.uptime_ms):
                 self.restarts += 1
+                self._rolling.clear()
                 events.append("the unit restarted")
             self.heartbeats += 1
             self.restarted = now_restarted
@@ -86,12 +149,14 @@ class UnitStatus:
             if s.get("SATURATED") and not self.saturated:
                 events.append("the unit's fixed-point arithmetic saturated")
             self.saturated = self.saturated or bool(s.get("SATURATED"))
-            events += self._set_mode(int(s["MODE"]))
+            events += self._set_mode(int(s["MODE"]), d.name)
         elif d.name == "HC_HEALTH":
             self.det_minus_one = s["DET_MINUS_ONE"]
             self.ortho_error = s["ORTHO_ERROR"]
+            if self.commands:
+                self._health(float(s["DET_MINUS_ONE"]), float(s["ORTHO_ERROR"]))
             self.bias_state = int(s["BIAS_STATE"])
-            events += self._set_mode(int(s["MODE"]))
+            events += self._set_mode(int(s["MODE"]), d.name)
         elif d.name == "HC_BIAS":
             self.bias_deg_h = (s["BIAS_X"], s["BIAS_Y"], s["BIAS_Z"])
         elif d.name == "HC_BIAS_RATE":
@@ -107,10 +172,45 @@ class UnitStatus:
                     self.baseline, self.baseline_restarts = dict(self.counters), self.restarts
         elif d.name == "HC_CONFIG_REPORT":
             self.config = {k: v for k, v in s.items() if k != "CRC"}
+            if self.first_restarted and not self.configs and self.power_on_config is None:
+                self.power_on_config = self.config
             self.config_reports += 1
         return events
 
-    def _set_mode(self, mode: int) -> list[str]:
+    def _check_rolling(self, d: Decoded) -> None:
+        name = ROLLING.get(d.name)
+        if name is None or name not in d.signals:
+            return
+        v, last = int(d.signals[name]), self._rolling.get(d.name)
+        self._rolling[d.name] = v
+        if last is not None and (v - last) % 256 != 1 and len(self.rolling_skips) < MAX_OUT_OF_RANGE:
+            self.rolling_skips.append(f"{d.name}.{name} went from {last} to {v}")
+
+    def _check_ranges(self, d: Decoded) -> None:
+        if len(self.out_of_range) >= MAX_OUT_OF_RANGE:
+            return
+        for name, lo, hi in RANGES[d.name]:
+            v = d.signals.get(name)
+            if isinstance(v, (int, float)) and not (lo - RANGE_SLACK * abs(lo) <= v <= hi + RANGE_SLACK * abs(hi)):
+                self.out_of_range.append(f"{d.name}.{name} = {v:g}, outside its range [{lo:g}, {hi:g}]")
+
+    def _health(self, det: float, ortho: float) -> None:
+        if not (math.isfinite(det) and math.isfinite(ortho)):
+            return
+        self.ortho_error_max = ortho if not ortho <= self.ortho_error_max else self.ortho_error_max
+        worst_det, worst_ortho = self.health_worst
+        if ortho < ORTHO_SATURATED and not abs(det) / 2 - ortho <= abs(worst_det) / 2 - worst_ortho:
+            self.health_worst = (det, ortho)
+
+    def _set_mode(self, mode: int, frame: str) -> list[str]:
+        """A status frame's MODE. Between two commands a unit is in one mode: once a frame has said the
+        one asked for, every frame must (a restart aside, which the run reports as such)."""
+        if mode == self._requested:
+            self._taken = True
+        elif self._taken and self._requested is not None and len(self.mode_conflicts) < MAX_OUT_OF_RANGE:
+            self.mode_conflicts.append(
+                f"{frame} said {MODE.name(mode)} after the unit had taken {MODE.name(self._requested)}"
+            )
         changed = mode != self.mode
         self.mode = mode
         self.mode_updates += 1

@@ -15,6 +15,8 @@ Declared in a scenario (``[faults]``: ``drop_rate``, ``seed``, ``[[faults.event]
     truncate           only 5 bytes sent                unit: REJECTED_LENGTH, SAMPLES_LOST
     unknown_id         a frame of an unknown id first   unit: UNKNOWN_ID
     restart            the unit is restarted            unit: back in IDLE, saying RESTARTED
+    config             an HC_CONFIG first (the run's,   unit: CONFIGS_REFUSED, CONFIG_ERROR in every reply
+                       half the LSB), not in IDLE             from then on, its configuration unchanged
 
 The injector keeps what the unit's counters should then show (``expected``) and a log of every
 fault with its sample and time, which goes to the trace (ASC events), the recording and the summary.
@@ -38,12 +40,14 @@ KINDS = (
     "truncate",
     "unknown_id",
     "restart",
+    "config",
 )
 UNKNOWN_ID = 0x6AB
 
 
-#: Kinds that act once, whatever the count: the sample is reordered, delayed, or the unit restarted.
-ONCE = ("reorder", "delay", "restart")
+#: Kinds that act once, whatever the count: the sample is reordered, delayed, the unit restarted or told
+#: to change its configuration.
+ONCE = ("reorder", "delay", "restart", "config")
 
 
 @dataclass(frozen=True)

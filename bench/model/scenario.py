@@ -24,12 +24,13 @@ from pathlib import Path
 from typing import Any
 
 from bench.contract.names import ALGORITHM, ARITHMETIC, BIAS_ESTIMATION, ROUNDING
-from bench.contract.unit_config import UNIT_MAX_RATE_DEG_S, UnitConfig, carried_lsb_deg
+from bench.contract.unit_config import POWER_ON, UNIT_MAX_RATE_DEG_S, UnitConfig, carried_lsb_deg
 from bench.errors import ScenarioError
 from bench.model.faults import KINDS as FAULT_KINDS
 from bench.model.faults import FaultEvent, FaultPlan
 from bench.model.sensors import SensorErrors, SensorModel, Vibration
 from bench.model.toml_table import Table
+from bench.units import EARTH_RATE_RAD_S
 
 AXES = ("x", "y", "z")
 ALGORITHMS = tuple(ALGORITHM.names())
@@ -82,6 +83,7 @@ class Limits:
     max_tilt_error_deg: float = 0.1
     max_latency_ms: float = 100.0
     max_drift_deg_h: float = math.inf
+    max_ortho_error: float = math.inf  # HC_HEALTH.ORTHO_ERROR, over the run (the matrix held a rotation)
     abort_heading_error_deg: float = math.inf
     requirements: tuple[tuple[str, str], ...] = ()
 
@@ -95,10 +97,11 @@ LIMIT_NAMES = (
     "max_tilt_error_deg",
     "max_latency_ms",
     "max_drift_deg_h",
+    "max_ortho_error",
     "abort_heading_error_deg",
 )
 #: What a requirement id may be given for: each measurement and check of the verdict.
-REQUIREMENT_KEYS = (*LIMIT_NAMES[:4], "bias_error_deg_h", "bias_rate_error_deg_h2", "missing_replies", "unit_counters")
+REQUIREMENT_KEYS = (*LIMIT_NAMES[:5], "bias_error_deg_h", "bias_rate_error_deg_h2", "missing_replies", "unit_counters")
 
 
 @dataclass(frozen=True)
@@ -261,7 +264,7 @@ def _unit(t: Table) -> dict[str, Any]:
         "algorithm": t.text("algorithm", "second_order", choices=ALGORITHMS),
         "arithmetic": t.text("arithmetic", "double", choices=ARITHMETICS),
         # rounded once to what HC_CONFIG carries: the integrators count with the LSB the unit is told
-        "lsb_deg": carried_lsb_deg(t.number("lsb_deg", 0.06, positive=True, hi=1.6777215)),
+        "lsb_deg": carried_lsb_deg(t.number("lsb_deg", POWER_ON.lsb_deg, positive=True, hi=1.6777215)),
         "rounding": t.text("rounding", "nearest", choices=ROUNDINGS),
         "orthonormalize": t.flag("orthonormalize", False),
         "update_divider": t.integer("update_divider", 1, lo=1, hi=8),
@@ -360,6 +363,7 @@ def _limits(top: Table) -> Limits:
         max_tilt_error_deg=t.number("max_tilt_error_deg", 0.1, positive=True),
         max_latency_ms=t.number("max_latency_ms", 100.0, positive=True),
         max_drift_deg_h=t.number("max_drift_deg_h", math.inf, positive=True),
+        max_ortho_error=t.number("max_ortho_error", math.inf, positive=True),
         abort_heading_error_deg=t.number("abort_heading_error_deg", math.inf, positive=True),
         requirements=requirements,
     )
@@ -419,7 +423,7 @@ def rate_bound_deg_s(scn: Scenario) -> tuple[float, float, float]:
             out[term.axis] = max(out[term.axis], 2.0 * math.degrees(abs(term.amplitude)) / scn.sample_period_s)
     bias = [abs(a.bias_deg_h) / 3600.0 + abs(a.bias_drift_deg_h_h) * 24.0 / 3600.0 for a in scn.sensors.axes]
     sf = [a.scale_factor * (1.0 + abs(a.asymmetry) + abs(a.nonlinearity)) for a in scn.sensors.axes]
-    earth = 7.292115e-5 * 180.0 / math.pi
+    earth = math.degrees(EARTH_RATE_RAD_S)
     return (out[0] * sf[0] + bias[0] + earth, out[1] * sf[1] + bias[1] + earth, out[2] * sf[2] + bias[2] + earth)
 
 

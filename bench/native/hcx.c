@@ -19,10 +19,6 @@
 #include <linux/can.h>
 #include <stdio.h>
 
-#ifndef SO_RXQ_OVFL
-#define SO_RXQ_OVFL 40
-#endif
-
 size_t hcx_frame_size(void)
 {
     return sizeof(hcx_frame_t);

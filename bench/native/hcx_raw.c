@@ -5,24 +5,24 @@
  *
  * Sends the INTEG_COUNTS payloads of PAYLOADS (8 bytes a sample, samples K0 on) to the unit on
  * CHANNEL with WINDOW samples in flight (the same exchange as the bench's, hcx.c), or with WINDOW 0
- * in real time at 100 Hz, and prints one JSON line: samples, seconds, samples_per_s, answered,
- * missing, and for real time the send jitter |interval - 10 ms| p50, p99, max (ms) and late sends.
+ * in real time at INTEG_COUNTS' cycle time (the DBC's 10 ms), and prints one JSON line: samples,
+ * seconds, samples_per_s, answered, missing, and for real time the send jitter |interval - cycle|
+ * p50, p99, max (ms) and late sends. Ids and cycle time come from the header cantools generates from
+ * the DBC; the socket is set up as the unit's shell sets up its own (firmware_stub/shell/can_raw.c).
  * The unit must be in ALIGN or NAVIGATE already.
  */
 #define _GNU_SOURCE
 #include <errno.h>
 #include <math.h>
-#include <net/if.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/ioctl.h>
 #include <sys/socket.h>
 #include <time.h>
 #include <unistd.h>
 
-#include <linux/can.h>
-
+#include "can_raw.h"
+#include "hc_can.h"
 #include "hcx.h"
 
 enum { BLOCK = 4096 };
@@ -33,33 +33,16 @@ static int cmp_double(const void *a, const void *b)
     return (x > y) - (x < y);
 }
 
-static int open_can(const char *channel)
+/* A whole decimal number within 0..max, or -1. */
+static long long parse_count(const char *text, unsigned long long max)
 {
-    const int fd = socket(PF_CAN, SOCK_RAW, CAN_RAW);
-    if (fd < 0) {
-        perror("hcx_raw: socket(PF_CAN)");
+    char *end = NULL;
+    errno = 0;
+    const unsigned long long v = strtoull(text, &end, 10);
+    if (errno != 0 || end == text || *end != '\0' || text[0] == '-' || v > max) {
         return -1;
     }
-    struct ifreq ifr;
-    memset(&ifr, 0, sizeof ifr);
-    strncpy(ifr.ifr_name, channel, sizeof ifr.ifr_name - 1u);
-    if (ioctl(fd, SIOCGIFINDEX, &ifr) < 0) {
-        fprintf(stderr, "hcx_raw: %s: %s\n", channel, strerror(errno));
-        close(fd);
-        return -1;
-    }
-    struct sockaddr_can addr;
-    memset(&addr, 0, sizeof addr);
-    addr.can_family = AF_CAN;
-    addr.can_ifindex = ifr.ifr_ifindex;
-    const int on = 1;
-    if (bind(fd, (struct sockaddr *)&addr, sizeof addr) < 0 ||
-        setsockopt(fd, SOL_SOCKET, SO_TIMESTAMPNS, &on, sizeof on) < 0) {
-        perror("hcx_raw: bind");
-        close(fd);
-        return -1;
-    }
-    return fd;
+    return (long long)v;
 }
 
 int main(int argc, char **argv)
@@ -68,15 +51,27 @@ int main(int argc, char **argv)
         fprintf(stderr, "usage: hcx_raw CHANNEL PAYLOADS K0 WINDOW\n");
         return 2;
     }
+    const long long k0_arg = parse_count(argv[3], UINT32_MAX), window_arg = parse_count(argv[4], 1u << 20);
+    if (k0_arg < 0 || window_arg < 0) {
+        fprintf(stderr, "hcx_raw: K0 and WINDOW are whole numbers (K0 < 2^32, WINDOW <= 2^20), not %s, %s\n", argv[3],
+                argv[4]);
+        return 2;
+    }
     FILE *f = fopen(argv[2], "rb");
     if (f == NULL) {
         fprintf(stderr, "hcx_raw: %s: %s\n", argv[2], strerror(errno));
         return 1;
     }
-    (void)fseek(f, 0, SEEK_END);
-    const long bytes = ftell(f);
-    rewind(f);
-    if (bytes <= 0 || bytes % 8 != 0) {
+    long bytes = -1;
+    if (fseek(f, 0, SEEK_END) == 0) {
+        bytes = ftell(f);
+    }
+    if (bytes < 0 || fseek(f, 0, SEEK_SET) != 0) {
+        fprintf(stderr, "hcx_raw: %s: %s\n", argv[2], strerror(errno));
+        fclose(f);
+        return 1;
+    }
+    if (bytes == 0 || bytes % 8 != 0) {
         fprintf(stderr, "hcx_raw: %s: not a whole number of 8-byte payloads\n", argv[2]);
         fclose(f);
         return 1;
@@ -90,21 +85,22 @@ int main(int argc, char **argv)
         return 1;
     }
     fclose(f);
-    const int fd = open_can(argv[1]);
-    if (fd < 0) {
+    const int on = 1;
+    const int fd = can_raw_open("hcx_raw", argv[1]);
+    if (fd < 0 || can_raw_option(fd, "hcx_raw", "SO_TIMESTAMPNS", SOL_SOCKET, SO_TIMESTAMPNS, &on, sizeof on) < 0) {
         return 1;
     }
     const hcx_params_t p = {
         .fd = fd,
-        .sample_id = 0x100u,
-        .reply_id = 0x201u,
-        .window = (uint32_t)strtoul(argv[4], NULL, 10),
+        .sample_id = HC_CAN_INTEG_COUNTS_FRAME_ID,
+        .reply_id = HC_CAN_ATTITUDE_TILT_FRAME_ID, /* the second reply to a sample: the exchange's pairing */
+        .window = (uint32_t)window_arg,
         .max_missing = 20u,
         .reply_timeout_ns = 1000000000,
     };
-    const uint32_t k0 = (uint32_t)strtoul(argv[3], NULL, 10);
+    const uint32_t k0 = (uint32_t)k0_arg;
     uint64_t answered = 0, missing = 0, late = 0;
-    const int64_t period_ns = 10000000;
+    const int64_t period_ns = (int64_t)HC_CAN_INTEG_COUNTS_CYCLE_TIME_MS * 1000000; /* the DBC's cycle time */
     double *send_t = malloc(sizeof(double) * n);
     size_t n_sent = 0u;
     if (send_t == NULL) {
@@ -117,7 +113,7 @@ int main(int argc, char **argv)
     for (size_t i = 0u; i < n; i += BLOCK) {
         const uint32_t m = (uint32_t)(n - i < BLOCK ? n - i : BLOCK);
         hcx_result_t r;
-        q.t0_ns = ((int64_t)a.tv_sec * 1000000000 + a.tv_nsec) + 10000000 + (int64_t)i * period_ns;
+        q.t0_ns = ((int64_t)a.tv_sec * 1000000000 + a.tv_nsec) + period_ns + (int64_t)i * period_ns;
         const size_t got = hcx_exchange(&q, k0 + (uint32_t)i, m, payload + 8u * i, out, 4u * BLOCK + 1024u, &r);
         for (size_t j = 0u; j < got; j++) {
             if (out[j].rx == 0u && out[j].k != HCX_NO_SAMPLE) {
@@ -139,7 +135,7 @@ int main(int argc, char **argv)
            (double)n / s, (unsigned long long)answered, (unsigned long long)missing);
     if (p.window == 0u && n_sent > 2u) {
         for (size_t j = 0u; j + 1u < n_sent; j++) {
-            send_t[j] = fabs(send_t[j + 1u] - send_t[j] - 0.01) * 1e3;
+            send_t[j] = fabs(send_t[j + 1u] - send_t[j] - (double)period_ns * 1e-9) * 1e3;
         }
         qsort(send_t, n_sent - 1u, sizeof(double), cmp_double);
         printf(", \"send_jitter_p50_ms\": %.4f, \"send_jitter_p99_ms\": %.4f, \"send_jitter_max_ms\": %.4f, "

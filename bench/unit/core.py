@@ -12,6 +12,7 @@ import math
 import os
 from pathlib import Path
 
+import can
 import numpy as np
 import numpy.typing as npt
 
@@ -23,6 +24,12 @@ from bench.paths import BUILD
 
 LIB_PATH = Path(os.environ.get("HC_CORE_LIB", BUILD / "libhc_core.so"))
 TX_MAX = 24  # HC_TX_MAX
+ID_EXTENDED = 0x80000000  # HC_ID_EXTENDED: a frame's id as the core takes it, bit 31 set for a 29-bit id
+
+
+def frame_key(msg: can.Message) -> int:
+    """The id of a python-can frame as the core's frame API takes it."""
+    return int(msg.arbitration_id) | (ID_EXTENDED if msg.is_extended_id else 0)
 
 
 class _Config(ctypes.Structure):

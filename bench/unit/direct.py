@@ -24,6 +24,7 @@ from bench.contract import dbc
 from bench.errors import UnitError
 from bench.loop.clock import Clock, SimClock
 from bench.loop.exchange import FRAME_DTYPE, NO_SAMPLE, Block, Exchange, native_for
+from bench.unit import core
 from bench.unit.core import Core
 
 
@@ -54,8 +55,7 @@ class VirtualUnit:
             while not self._stop.is_set():
                 msg = self.bus.recv(0.01)
                 if msg is not None and not msg.is_error_frame and not msg.is_remote_frame:
-                    key = msg.arbitration_id | (0x80000000 if msg.is_extended_id else 0)
-                    self._send(self.core.handle_frame(_now_us(), key, bytes(msg.data)))
+                    self._send(self.core.handle_frame(_now_us(), core.frame_key(msg), bytes(msg.data)))
                 self._send(self.core.poll(_now_us()))
         except Exception as exc:
             self.errors.append(repr(exc))
@@ -114,10 +114,9 @@ class DirectBus(can.BusABC):
         self._polled_us = max(self._polled_us, now_us)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        key = msg.arbitration_id | (0x80000000 if msg.is_extended_id else 0)
         now_us = self.clock.now_us()
         self._poll(now_us)  # what fell due before this frame
-        self._push(self.core.handle_frame(now_us, key, bytes(msg.data)))
+        self._push(self.core.handle_frame(now_us, core.frame_key(msg), bytes(msg.data)))
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         """The next reply; with none queued, ``timeout`` passes on the simulated clock (python-can's own

@@ -73,6 +73,7 @@ typedef struct {
 #define HC_MAX_GAP_SAMPLES        (1u << 24)         /* a silence counts as at most this many samples (46 h at 10 ms) */
 #define HC_MAX_UPDATES_PER_SAMPLE 256u               /* a gap is spread over at most this many matrix updates */
 #define HC_HEARTBEAT_PERIOD_US    500000
+#define HC_EARTH_RATE_RAD_S       7.292115e-5 /* SPEC 2: the earth's rotation */
 #define HC_CONFIG_PERIOD_US       1000000
 
 /* Values of the DBC's enumerations (VAL_ tables of dbc/heading.dbc). */
@@ -176,9 +177,11 @@ void hc_note_link_error(hc_state_t *s);
 size_t hc_run_counts(hc_state_t *s, size_t n, const uint16_t *counts, const uint8_t *seq, uint32_t *heading_bam,
                      double *mat_nb);
 
-/* Frame API. data holds len bytes (len <= 64). Writes at most tx_max reply
+/* Frame API. id is the frame's id, with HC_ID_EXTENDED set for a 29-bit one (the core answers 11-bit ids
+ * only: an extended frame is an unknown id). data holds len bytes (len <= 64). Writes at most tx_max reply
  * frames into tx and returns how many; frames beyond tx_max are counted in
  * HC_CNT_TX_OVERFLOW and dropped. */
+#define HC_ID_EXTENDED 0x80000000u
 size_t hc_handle_frame(hc_state_t *s, hc_us_t now_us, uint32_t id, const uint8_t *data, size_t len, hc_frame_t *tx,
                        size_t tx_max);
 size_t hc_poll(hc_state_t *s, hc_us_t now_us, hc_frame_t *tx, size_t tx_max);

@@ -10,13 +10,11 @@
  */
 #define _GNU_SOURCE
 #include <errno.h>
-#include <net/if.h>
 #include <poll.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/ioctl.h>
 #include <sys/prctl.h>
 #include <sys/socket.h>
 #include <sys/uio.h>
@@ -26,6 +24,7 @@
 #include <linux/can.h>
 #include <linux/can/raw.h>
 
+#include "can_raw.h"
 #include "hc_core.h"
 
 static volatile sig_atomic_t g_running = 1;
@@ -48,31 +47,8 @@ static hc_us_t monotonic_us(void)
 
 static int open_can(const char *channel)
 {
-    const int fd = socket(PF_CAN, SOCK_RAW, CAN_RAW);
+    const int fd = can_raw_open("hc_unit", channel);
     if (fd < 0) {
-        perror("socket(PF_CAN)");
-        return -1;
-    }
-    struct ifreq ifr;
-    memset(&ifr, 0, sizeof ifr);
-    if (strlen(channel) >= sizeof ifr.ifr_name) {
-        fprintf(stderr, "hc_unit: channel name too long: %s\n", channel);
-        close(fd);
-        return -1;
-    }
-    strncpy(ifr.ifr_name, channel, sizeof ifr.ifr_name - 1u);
-    if (ioctl(fd, SIOCGIFINDEX, &ifr) < 0) {
-        fprintf(stderr, "hc_unit: SIOCGIFINDEX %s: %s\n", channel, strerror(errno));
-        close(fd);
-        return -1;
-    }
-    struct sockaddr_can addr;
-    memset(&addr, 0, sizeof addr);
-    addr.can_family = AF_CAN;
-    addr.can_ifindex = ifr.ifr_ifindex;
-    if (bind(fd, (struct sockaddr *)&addr, sizeof addr) < 0) {
-        perror("bind");
-        close(fd);
         return -1;
     }
     /* Not the frames of our own transmit ids (0x2xx, 0x3xx: another unit's, or a replay of ours), which
@@ -82,16 +58,11 @@ static int open_can(const char *channel)
         {.can_id = 0x300u | CAN_INV_FILTER, .can_mask = 0x700u | CAN_EFF_FLAG | CAN_RTR_FLAG},
     };
     const int join = 1;
-    if (setsockopt(fd, SOL_CAN_RAW, CAN_RAW_FILTER, mine, sizeof mine) < 0 ||
-        setsockopt(fd, SOL_CAN_RAW, CAN_RAW_JOIN_FILTERS, &join, sizeof join) < 0) {
-        perror("setsockopt(CAN_RAW_FILTER)");
-        close(fd);
-        return -1;
-    }
     const int on = 1; /* the kernel tells, with each frame, how many the socket's queue has dropped */
-    if (setsockopt(fd, SOL_SOCKET, SO_RXQ_OVFL, &on, sizeof on) < 0) {
-        perror("setsockopt(SO_RXQ_OVFL)");
-        close(fd);
+    if (can_raw_option(fd, "hc_unit", "CAN_RAW_FILTER", SOL_CAN_RAW, CAN_RAW_FILTER, mine, sizeof mine) < 0 ||
+        can_raw_option(fd, "hc_unit", "CAN_RAW_JOIN_FILTERS", SOL_CAN_RAW, CAN_RAW_JOIN_FILTERS, &join, sizeof join) <
+            0 ||
+        can_raw_option(fd, "hc_unit", "SO_RXQ_OVFL", SOL_SOCKET, SO_RXQ_OVFL, &on, sizeof on) < 0) {
         return -1;
     }
     return fd;
@@ -195,7 +166,7 @@ int main(int argc, char **argv)
                 hc_note_remote_frame(hc);
             } else if (r == (ssize_t)sizeof f) {
                 const uint32_t id = f.can_id & ((f.can_id & CAN_EFF_FLAG) ? CAN_EFF_MASK : CAN_SFF_MASK);
-                const uint32_t key = (f.can_id & CAN_EFF_FLAG) ? (id | 0x80000000u) : id;
+                const uint32_t key = (f.can_id & CAN_EFF_FLAG) ? (id | HC_ID_EXTENDED) : id;
                 const size_t n = hc_handle_frame(hc, monotonic_us(), key, f.data, f.len, tx, HC_TX_MAX);
                 send_frames(fd, tx, n);
             }

@@ -6,7 +6,7 @@
 #include <math.h>
 #include <string.h>
 
-static const double k_earth_rate_rad_s = 7.292115e-5;
+static const double k_earth_rate_rad_s = HC_EARTH_RATE_RAD_S;
 
 /* ---------------------------------------------------------------- double and float */
 

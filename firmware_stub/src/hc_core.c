@@ -10,7 +10,7 @@
 #include "hc_state.h"
 #include "hc_wrap.h"
 
-static const double k_earth_rate_rad_s = 7.292115e-5; /* SPEC 2 */
+static const double k_earth_rate_rad_s = HC_EARTH_RATE_RAD_S;
 
 /* ---------------------------------------------------------------- helpers */
 

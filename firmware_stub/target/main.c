@@ -63,7 +63,7 @@ int main(void)
             } else if (ev == SLCAN_FRAME && f.remote) {
                 hc_note_remote_frame(hc);
             } else if (ev == SLCAN_FRAME) {
-                const uint32_t key = f.extended ? (f.id | 0x80000000u) : f.id;
+                const uint32_t key = f.extended ? (f.id | HC_ID_EXTENDED) : f.id;
                 send_frames(&sl, tx, hc_handle_frame(hc, board_now_us(), key, f.data, f.len, tx, HC_TX_MAX));
             }
         }

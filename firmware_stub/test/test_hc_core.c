@@ -521,7 +521,7 @@ static void test_modes(void)
     const uint16_t zero[3] = {0u, 0u, 0u};
     CHECK(hc_ingest_counts(&s, zero, 0u), "baseline");
     const double lsb = s.cfg.lsb_rad;
-    const double earth_z = -7.292115e-5 * sin(45.0 * k_deg); /* body Z is down */
+    const double earth_z = -HC_EARTH_RATE_RAD_S * sin(45.0 * k_deg); /* body Z is down */
     for (uint32_t k = 1; k <= 1000u; k++) {
         const double t = (double)k * 0.01;
         const double angle = (1e-3 * t + earth_z * t) / lsb; /* bias 1e-3 rad/s */
