@@ -228,7 +228,7 @@ test-c: $(BUILD)/test_hc_core $(BUILD)/test_hc_core_san $(BUILD)/test_hc_core_cl
 	$(BUILD)/test_hc_core_san tests/vectors
 	$(BUILD)/test_hc_core_clang_ub tests/vectors
 
-test-py: deps $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/core_cflags.txt $(BUILD)/hc_unit $(BUILD)/libhcx.so $(BUILD)/libhcs.so
+test-py: deps $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/core_cflags.txt $(BUILD)/hc_unit $(BUILD)/hcx_raw $(BUILD)/libhcx.so $(BUILD)/libhcs.so
 	$(VPY) -m pytest -q -p no:cacheprovider -n auto -m "not hil and not browser and not target"
 
 # the review's web viewer in headless Chromium (a browser and a viewer beside the tests: a stage of its own)
