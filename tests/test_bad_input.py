@@ -187,7 +187,7 @@ BAD_OPTIONS: list[tuple[str, list[str], str]] = [
         "--confidence",
     ),
     ("sweep-runs", ["study", "sweep", str(SCENARIOS / "report_3_4_4.toml"), "--runs", "0"], "--runs"),
-    ("sweep-no-scenario", ["study", "sweep"], "give a scenario"),
+    ("sweep-no-scenario", ["study", "sweep"], "scenario"),
     ("sweep-bad-scenario", ["study", "sweep", "nowhere.toml"], "nowhere.toml"),
     (
         "sweep-algorithm",
@@ -195,7 +195,12 @@ BAD_OPTIONS: list[tuple[str, list[str], str]] = [
         "--algorithm",
     ),
     ("section3-case", ["study", "section3", "--cases", "3.4.9(z)"], "unknown case 3.4.9(z)"),
-    ("section3-scenario", ["study", "section3", "x.toml"], "takes no scenario"),
+    ("section3-scenario", ["study", "section3", "x.toml"], "x.toml"),
+    (
+        "sweep-scheduler-and-dashboard",
+        ["study", "sweep", "x.toml", "--scheduler", "tcp://h:1", "--dashboard", ":1"],
+        "--dashboard",
+    ),
     ("review-missing", ["review", "/nonexistent.rrd"], "no such recording"),
     ("replay-missing", ["replay", "/nonexistent.log"], "no such trace"),
     ("perf-what", ["perf", "everything"], "argument what"),

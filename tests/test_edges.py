@@ -14,6 +14,7 @@ from typing import Any
 import can
 import pytest
 
+from bench.apps import replay as replay_mod
 from bench.apps import session
 from bench.contract import dbc
 from bench.errors import UnitError
@@ -78,7 +79,7 @@ def test_a_heartbeat_left_on_the_bus_does_not_satisfy_the_check() -> None:
 def run_with_trace(tmp_path: Path, duration_s: float = 5.0) -> tuple[Path, dict[str, Any]]:
     scn = load_scenario("section4", duration_s=duration_s)
     stem = tmp_path / "run"
-    manifest = session.manifest_for(str(SCENARIOS / "section4.toml"), None, duration_s, scn)
+    manifest = replay_mod.manifest_for(str(SCENARIOS / "section4.toml"), None, duration_s, scn)
     opts = session.Options(stem=stem, channel="in-process", rrd=True)
     live = execute(scn, DirectBus(), opts, manifest=manifest)
     assert live.verdict == "pass", live.failures
@@ -126,7 +127,7 @@ def replay_of(tmp_path: Path, stem: Path, edit: Callable[[list[str]], list[str]]
     trace = out / "run.log"
     trace.write_text("".join(edit(lines)))
     trace.with_suffix(".manifest.json").write_text(stem.with_suffix(".manifest.json").read_text())
-    return session.replay(trace)
+    return replay_mod.replay(trace)
 
 
 def test_replay_of_a_cut_trace_fails_and_says_so(tmp_path: Path) -> None:
@@ -190,12 +191,12 @@ def test_replay_of_a_run_with_faults_gives_its_summary(tmp_path: Path, kind: str
     scn = load_scenario("section4", duration_s=5.0)
     plan = FaultPlan(events=(FaultEvent(kind, 4.0, 3),))
     stem = tmp_path / "run"
-    manifest = session.manifest_for(str(SCENARIOS / "section4.toml"), None, 5.0, scn, plan)
+    manifest = replay_mod.manifest_for(str(SCENARIOS / "section4.toml"), None, 5.0, scn, plan)
     live = execute(
         scn, DirectBus(), session.Options(stem=stem, rrd=False, channel="test"), manifest=manifest, faults=plan
     )
     assert live.verdict == "pass", live.failures
-    again = session.replay(stem.with_suffix(".log"))
+    again = replay_mod.replay(stem.with_suffix(".log"))
     assert again.verdict == "pass", again.failures  # the unit's counters show what the plan caused
     assert again.differences(json.loads(stem.with_suffix(".json").read_text())) == []
 

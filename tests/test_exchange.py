@@ -1,11 +1,11 @@
-"""The per-sample exchange in blocks (bench.loop.exchange) against the frame-by-frame path it stands for:
-the same trace, byte for byte, the same pairing of replies, the same verdict."""
+"""The exchanges of the one sample path (bench.loop.exchange): the in-process core's blocks and python-can
+frame by frame give the same trace, byte for byte, the same pairing of replies, the same verdict; a
+block of one frame is taken as a frame in a large block is."""
 
 from __future__ import annotations
 
 import itertools
 from pathlib import Path
-from typing import Any
 
 import can
 import numpy as np
@@ -14,9 +14,10 @@ import pytest
 from bench.apps import session
 from bench.errors import UnitError
 from bench.judge.monitor import Monitor
-from bench.loop.exchange import FRAME_DTYPE, NO_SAMPLE, Block, as_message
+from bench.loop.exchange import FRAME_DTYPE, NO_SAMPLE, Block, Flow, as_message
 from bench.loop.link import CanLink
-from bench.loop.runner import BLOCK_SAMPLES, Runner
+from bench.loop.pacing import BLOCK_SAMPLES
+from bench.loop.runner import Runner
 from bench.output.trace import Trace
 from bench.stimulus import emulator
 from bench.unit import direct
@@ -40,7 +41,7 @@ def test_blocks_give_the_frame_by_frame_run_byte_for_byte(
     if threaded:
         monkeypatch.setattr(session, "exchange_for", lambda bus: (bus, True))
     blocks = _run(tmp_path, "blocks", blocks=True)
-    assert (frames["sample_path"], blocks["sample_path"]) == ("frames", "blocks")
+    assert (frames["sample_path"], blocks["sample_path"]) == ("FrameExchange", "DirectBus")
     assert frames["verdict"] == "pass" and frames["replies"] == 3201
     skip = {"files", "wall_s", "throughput_samples_s", "phase_samples_s", "sample_path"}
     assert {k: v for k, v in blocks.items() if k not in skip} == {k: v for k, v in frames.items() if k not in skip}
@@ -102,7 +103,7 @@ def _frame_records(link: CanLink, frames: list[tuple[str, dict[str, float], int,
     return rec
 
 
-def test_monitor_pairs_a_block_as_it_pairs_frames_one_by_one() -> None:
+def test_monitor_pairs_a_block_as_it_pairs_blocks_of_one() -> None:
     """Replies late, lost, duplicated, out of step and across block boundaries; status frames between."""
     stim = emulator.stimulus(load_scenario("section4", duration_s=5.0))
     rng = np.random.default_rng(9)
@@ -136,13 +137,9 @@ def test_monitor_pairs_a_block_as_it_pairs_frames_one_by_one() -> None:
     rec = _frame_records(link, frames)
     one, bulk = Monitor(stim), Monitor(stim)
     link_one, link_bulk = CanLink(None), CanLink(None)
-    for row in rec:
-        if row["rx"] == 0:
-            one.note_sent(int(row["k"]), link_one.stamp(float(row["t_s"])))
-        else:
-            decoded = link_one.receive(as_message(row))
-            assert decoded is not None
-            one.handle(decoded)
+    for i in range(len(rec)):
+        row = rec[i : i + 1].copy()  # a block of one, as the procedure's frames go
+        one.handle_block(row, link_one.take(row))
     cuts = sorted(rng.choice(len(rec), 20, replace=False))
     for a, b in itertools.pairwise([0, *cuts, len(rec)]):
         block = rec[a:b].copy()
@@ -164,10 +161,10 @@ class _Stopping:
     def __init__(self, bus: direct.DirectBus) -> None:
         self.bus, self.blocks = bus, 0
 
-    def lockstep(self, k0: int, payloads: np.ndarray, due_s: float, period_s: float, **kw: Any) -> Block:
+    def lockstep(self, k0: int, payloads: np.ndarray, due_s: float, period_s: float, flow: Flow) -> Block:
         self.blocks += 1
         if self.blocks <= 2:  # ALIGN, and NAVIGATE's first block
-            return self.bus.lockstep(k0, payloads, due_s, period_s, **kw)
+            return self.bus.lockstep(k0, payloads, due_s, period_s, flow)
         return Block(np.zeros(0, dtype=FRAME_DTYPE), sent=20, missing=20, stopped=True)
 
     def realtime(self, k0: int, payloads: np.ndarray, t0_s: float, period_s: float) -> Block:

@@ -178,7 +178,7 @@ def test_single_axis_z_bias_at_the_pole_gives_3_deg_in_3_hours() -> None:
 
 def test_vehicle_stop_in_a_scenario_refreshes_the_bias(direct: DirectBus) -> None:
     from bench.judge.monitor import Monitor
-    from bench.judge.summary import summarize
+    from bench.judge.summarize import summarize
     from bench.loop.link import CanLink
     from bench.loop.runner import Runner
     from bench.model.scenario import Stop

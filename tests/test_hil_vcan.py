@@ -23,7 +23,7 @@ import pytest
 
 from bench import cli
 from bench.judge.monitor import Monitor
-from bench.judge.summary import summarize
+from bench.judge.summarize import summarize
 from bench.loop.clock import WallClock
 from bench.loop.link import CanLink
 from bench.loop.runner import Runner
@@ -339,10 +339,10 @@ def test_the_benchs_own_socket_counts_every_frame_it_drops(monkeypatch: pytest.M
             ["cangen", CHANNEL, "-g", "0", "-n", "20000", "-I", "6AB", "-L", "8", "-p", "10"], check=True, timeout=120
         )
         one = np.zeros((1, 8), dtype=np.uint8)
-        kept = native.lockstep(0, one, 0.0, 0.01, window=1, reply_s=0.3, max_missing=1)  # what the queue kept
+        kept = native.lockstep(0, one, 0.0, 0.01, exchange.Flow(1, 0.3, 1))  # what the queue kept
         subprocess.run(["cansend", CHANNEL, "6AB#00"], check=True, timeout=10)  # carries the drop count
         time.sleep(0.3)
-        after = native.lockstep(1, one, 0.0, 0.01, window=1, reply_s=0.3, max_missing=1)
+        after = native.lockstep(1, one, 0.0, 0.01, exchange.Flow(1, 0.3, 1))
     taken = sum(int(np.count_nonzero((b.frames["rx"] == 1) & (b.frames["can_id"] == 0x6AB))) for b in (kept, after))
     print("bench flood:", {"taken": taken, "dropped": after.rx_overflow, "rcvbuf": native.rcvbuf})
     assert after.rx_overflow > 0  # the queue did overflow

@@ -11,6 +11,7 @@ import can
 import pytest
 from rerun.chunk import RrdReader
 
+from bench.apps import replay as replay_mod
 from bench.apps import session
 from bench.contract import dbc
 from bench.judge.summary import RunSummary
@@ -94,7 +95,7 @@ def test_unit_that_stops_replying_mid_run(tmp_path: Path) -> None:
 def test_operator_interrupt(tmp_path: Path) -> None:
     """Ctrl-C between blocks of the exchange: the run stops there (the block path reports progress once a
     block), the unit is left in IDLE, and the trace holds every sample sent."""
-    from bench.loop.runner import BLOCK_SAMPLES
+    from bench.loop.pacing import BLOCK_SAMPLES
 
     def interrupt(k: int) -> None:
         if k >= 500:
@@ -113,7 +114,7 @@ def test_operator_interrupt(tmp_path: Path) -> None:
 def test_abort_limit(tmp_path: Path) -> None:
     import dataclasses
 
-    from bench.model.scenario import Limits
+    from bench.model.limits import Limits
     from bench.model.sensors import SensorErrors, SensorModel
 
     scn = load_scenario("section4", duration_s=20.0)
@@ -128,10 +129,10 @@ def test_abort_limit(tmp_path: Path) -> None:
 
 def test_replay_reproduces_the_live_summary(tmp_path: Path) -> None:
     scn = load_scenario("section4", duration_s=5.0)
-    manifest = session.manifest_for(str(SCENARIOS / "section4.toml"), None, 5.0, scn)
+    manifest = replay_mod.manifest_for(str(SCENARIOS / "section4.toml"), None, 5.0, scn)
     live = execute(scn, DirectBus(), opts(tmp_path, "lockstep"), manifest=manifest)
     assert live.verdict == "pass", live.failures
-    again = session.replay(tmp_path / "run.log", tmp_path / "replay.rrd")
+    again = replay_mod.replay(tmp_path / "run.log", tmp_path / "replay.rrd")
     saved = json.loads((tmp_path / "run.json").read_text())
     assert again.differences(saved) == []
     assert list(RrdReader(str(tmp_path / "replay.rrd")).stream())
@@ -142,7 +143,7 @@ def test_replay_needs_its_manifest(tmp_path: Path) -> None:
 
     (tmp_path / "x.log").write_text("")
     with pytest.raises(BenchError, match="no manifest beside the trace"):
-        session.replay(tmp_path / "x.log")
+        replay_mod.replay(tmp_path / "x.log")
 
 
 def test_a_unit_process_that_exited_fails_the_run(tmp_path: Path) -> None:
@@ -156,7 +157,7 @@ def test_replay_judges_by_the_limits_the_run_was_judged_by(tmp_path: Path) -> No
     from bench.model import scenario
 
     scn = scenario.with_limits(load_scenario("section4", duration_s=5.0), ["max_heading_error_deg=0.0001"])
-    manifest = session.manifest_for(str(SCENARIOS / "section4.toml"), None, 5.0, scn)
+    manifest = replay_mod.manifest_for(str(SCENARIOS / "section4.toml"), None, 5.0, scn)
     live = execute(scn, DirectBus(), opts(tmp_path, "lockstep"), manifest=manifest)
-    again = session.replay(tmp_path / "run.log")
+    again = replay_mod.replay(tmp_path / "run.log")
     assert live.verdict == again.verdict == "fail" and live.failures == again.failures

@@ -15,7 +15,7 @@ from bench import cli
 from bench.contract.names import MODE
 from bench.errors import UnitError
 from bench.judge.monitor import Monitor
-from bench.judge.summary import summarize
+from bench.judge.summarize import summarize
 from bench.loop.clock import Clock, SimClock, WallClock
 from bench.loop.link import CanLink
 from bench.loop.runner import Runner

@@ -113,7 +113,7 @@ def _second_job_is_interrupted(job: int) -> dict[str, int]:
 def test_an_interrupted_study_keeps_its_finished_rows(tmp_path: Path) -> None:
     keep = tmp_path / "s.rows.jsonl"
     with pytest.raises(KeyboardInterrupt):
-        study.parallel(_second_job_is_interrupted, [1, 2, 3], 1, "s", keep)
+        study.parallel(_second_job_is_interrupted, [1, 2, 3], 1, keep)
     assert [json.loads(line) for line in keep.read_text().splitlines()] == [{"case": 1, "value": 10}]
 
 

@@ -20,9 +20,9 @@ from bench.apps import session
 from bench.contract import dbc
 from bench.judge.summary import RunSummary
 from bench.judge.verdict import EXIT_CODES, Outcome
-from bench.loop.exchange import Block
+from bench.loop.exchange import Block, Flow
 from bench.model import faults, scenario
-from bench.unit.direct import DirectBus
+from bench.unit.direct import ANY_FLOW, DirectBus
 from conftest import SCENARIOS, load_scenario
 
 DB = dbc.load()
@@ -39,8 +39,10 @@ class QueuedLink(DirectBus):
     """Every reply comes 140 ms after its sample went: a link at 115 samples/s with 16 in flight (the frames
     of a block in the order of their times, as a bus would carry them)."""
 
-    def lockstep(self, k0: int, payloads: npt.NDArray[np.uint8], due_s: float, period_s: float, **kw: Any) -> Block:
-        block = super().lockstep(k0, payloads, due_s, period_s, **kw)
+    def lockstep(
+        self, k0: int, payloads: npt.NDArray[np.uint8], due_s: float, period_s: float, flow: Flow = ANY_FLOW
+    ) -> Block:
+        block = super().lockstep(k0, payloads, due_s, period_s, flow)
         rx = block.frames["rx"] == 1
         block.frames["t_s"][rx] += 0.14
         block.frames[:] = block.frames[np.argsort(block.frames["t_s"], kind="stable")]
@@ -210,8 +212,10 @@ class DroppingBench(DirectBus):
     """The bench's own socket drops two replies of a block, and the kernel says so (SO_RXQ_OVFL): 3 frames
     dropped before the samples (a slow start), 2 more during them."""
 
-    def lockstep(self, k0: int, payloads: npt.NDArray[np.uint8], due_s: float, period_s: float, **kw: Any) -> Block:
-        block = super().lockstep(k0, payloads, due_s, period_s, **kw)
+    def lockstep(
+        self, k0: int, payloads: npt.NDArray[np.uint8], due_s: float, period_s: float, flow: Flow = ANY_FLOW
+    ) -> Block:
+        block = super().lockstep(k0, payloads, due_s, period_s, flow)
         if k0 < 300 <= k0 + payloads.shape[0]:
             rows = np.flatnonzero((block.frames["rx"] == 1) & (block.frames["can_id"] == 0x200))[:2]
             keep = np.ones(block.frames.shape[0], dtype=bool)

@@ -29,12 +29,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from bench.apps import replay as replay_mod
 from bench.apps import session
 from bench.errors import BenchError, ScenarioError
 from bench.judge.verdict import Outcome
 from bench.model import faults as faults_mod
 from bench.model import scenario as scenario_mod
-from bench.model.scenario import LIMIT_NAMES, REQUIREMENT_KEYS, Scenario
+from bench.model.limits import LIMIT_NAMES, REQUIREMENT_KEYS
+from bench.model.scenario import Scenario
 from bench.paths import ROOT
 from bench.stimulus import emulator
 from bench.unit.direct import Loop, in_process
@@ -285,7 +287,7 @@ def run_case(
     o = session.Options(stem=stem, rrd=False, trace=trace, samples=stem is not None, **given)
     if o.interface == "":
         o.interface, o.channel = "in-process", "in-process"
-    manifest = session.manifest_for(str(camp.path), None, None, scn, plan, pacing=o.pacing)
+    manifest = replay_mod.manifest_for(str(camp.path), None, None, scn, plan, pacing=o.pacing)
     t0 = time.perf_counter()
     stim = emulator.stimulus(scn, increments=False)
     with loop() as (bus, clock, restart, alive):

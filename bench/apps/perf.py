@@ -54,7 +54,7 @@ def _frame_loop() -> dict[str, Any]:
     import can
 
     from bench.judge.monitor import Monitor
-    from bench.judge.summary import summarize
+    from bench.judge.summarize import summarize
     from bench.loop.clock import WallClock
     from bench.loop.link import CanLink
     from bench.loop.runner import Runner

@@ -31,7 +31,7 @@ def _timed(sw: sweep.Sweep, workers: int, warm: bool, repeats: int = 1) -> dict[
         for _ in range(repeats):
             with tempfile.TemporaryDirectory() as tmp:
                 out = Path(tmp) / "sweep"
-                outcome = sweep.run(sw, out, client, progress=False)
+                outcome = sweep.run(sw, out, client)
                 t = sweep.write_table(sw, out)
                 sweep.report(sw, out, t, outcome)
                 rows = t.num_rows

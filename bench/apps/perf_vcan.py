@@ -61,7 +61,7 @@ def _raw(channel: str, unit: Path, stim: emulator.Stimulus, window: int, work: P
         payloads = work / "payloads.bin"
 
         def send(k0: int, k1: int) -> dict[str, Any]:
-            payloads.write_bytes(runner.payloads(k0, k1).tobytes())
+            payloads.write_bytes(runner.packer.payloads(k0, k1).tobytes())
             out = subprocess.run(
                 [str(RAW), channel, str(payloads), str(k0), str(window)], capture_output=True, text=True, check=False
             )

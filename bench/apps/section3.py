@@ -25,6 +25,7 @@ Times in s (printouts in min), angles in deg, frames as in SPEC 2.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -193,6 +194,26 @@ def _series_of_monitor(e: dict[str, FloatArray]) -> Series:
     )
 
 
+def _case_scenario(
+    path: Path,
+    variant: str | None,
+    duration_s: float | None,
+    threshold_lsb: float | None,
+    count_correction: bool | None,
+) -> scenario.Scenario:
+    """The case's scenario with what the study changes in it (None: as the file says)."""
+    import dataclasses
+
+    scn = scenario.load(path, variant)
+    if duration_s is not None:
+        scn = scenario.with_duration(scn, duration_s)
+    if threshold_lsb is not None:
+        scn = dataclasses.replace(scn, threshold_lsb=threshold_lsb)
+    if count_correction is not None:
+        scn = dataclasses.replace(scn, count_correction=count_correction)
+    return scn
+
+
 def run_case(
     case: str,
     path: Path,
@@ -206,16 +227,9 @@ def run_case(
     """One case in both conditions; the row of the table, with the series for the figures. The integrator
     column takes the integrators' threshold (``threshold_lsb``: the report's 1 LSB, or 0.5 to round) and the
     unit's count correction as given, else the scenario's."""
-    import dataclasses
     import time
 
-    scn = scenario.load(path, variant)
-    if duration_s is not None:
-        scn = scenario.with_duration(scn, duration_s)
-    if threshold_lsb is not None:
-        scn = dataclasses.replace(scn, threshold_lsb=threshold_lsb)
-    if count_correction is not None:
-        scn = dataclasses.replace(scn, count_correction=count_correction)
+    scn = _case_scenario(path, variant, duration_s, threshold_lsb, count_correction)
     t0 = time.perf_counter()
     stim = emulator.stimulus(scn)
     report_cond = lndnav(scn, stim.truth)
@@ -298,6 +312,7 @@ def run(
     *,
     threshold_lsb: float | None = None,
     count_correction: bool | None = None,
+    on_done: Callable[[int, int], None] | None = None,
 ) -> list[dict[str, Any]]:
     """Every case (or the ``wanted`` ones), in parallel in-process; writes section3.json/.md/.png, and
     section3_integrators.png (3.4.4(a) through the three integrator designs) when that case is run."""
@@ -316,7 +331,7 @@ def run(
         if not wanted or c in wanted
     ]
     n_workers = 1 if loop else (workers or os.cpu_count() or 1)
-    rows = study.parallel(_job, jobs, n_workers, "section3", out_dir / "section3.rows.jsonl")
+    rows = study.parallel(_job, jobs, n_workers, out_dir / "section3.rows.jsonl", on_done)
     order = {c: i for i, (c, _, _) in enumerate(known)}
     rows.sort(key=lambda r: order[r["case"]])
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -337,32 +352,10 @@ def failures(rows: list[dict[str, Any]]) -> list[str]:
     ]
 
 
-def markdown(rows: list[dict[str, Any]]) -> str:
-    lines = [
-        "# Report Section 3 through the bench",
-        "",
-        "Heading error after the run, deg, read as the report does: computed minus true heading, less the",
-        "final heading excursion times the Z scale-factor error. *Report's conditions*: the report's LNDNAV",
-        "program reproduced (no pulse quantisation; exact update at each quantized step of what the sensors",
-        "reported since the previous one, earth rate through the computer's own matrix). *Integrators*: the",
-        "same motion and sensors through 0.06 deg pulse-rebalanced integrators read at the sampling interval,",
-        "INTEG_COUNTS frames to the C heading computer (the scenario's algorithm), through the monitor.",
-        "Report values are SPEC 5's; blank where SPEC 5 does not give them.",
-        "",
-        "| case | conditions | report | report's conditions | integrators | integrator contribution |",
-        "| --- | --- | --- | --- | --- | --- |",
-    ]
-    for r in rows:
-        rep = "" if r["report_deg"] is None else f"{r['report_deg']:+.2f}"
-        bench = f"{r['bench_deg']:+.3f}"
-        if "bench_xy_correction_deg" in r:
-            bench += f" ({r['bench_xy_correction_deg']:+.3f} with the X/Y error)"
-        lines.append(
-            f"| {r['case']} | {r['conditions']} | {rep} | {bench} | {r['integrators_deg']:+.3f} | "
-            f"{r['integrator_contribution_deg']:+.3f} |"
-        )
+def _notes(rows: list[dict[str, Any]]) -> list[str]:
+    """What the table's integrator column means, and the designs that remove its contribution."""
     design = {(r.get("threshold_lsb", 1.0), r.get("count_correction", False)) for r in rows}
-    lines += [
+    return [
         "",
         "Notes:",
         "",
@@ -389,6 +382,11 @@ def markdown(rows: list[dict[str, Any]]) -> str:
         "  in the excursion correction; with the Z error (+0.05), as SPEC 5 defines it, the reading is the",
         "  first figure.",
     ]
+
+
+def _printouts(rows: list[dict[str, Any]]) -> list[str]:
+    """The Appendix F printouts of the cases that have one, beside the report's true attitude."""
+    lines: list[str] = []
     for r in rows:
         if r.get("printout"):
             lines += ["", f"## Appendix F printout of {r['case']} (report's conditions)", ""]
@@ -411,6 +409,35 @@ def markdown(rows: list[dict[str, Any]]) -> str:
                     f"{r['true_tilt_deg_end']:.2f} deg; the report's Appendix F at 180 min: heading {want[0]:+.2f} "
                     f"deg, tilt {want[1]:.2f} deg."
                 )
+    return lines
+
+
+def markdown(rows: list[dict[str, Any]]) -> str:
+    lines = [
+        "# Report Section 3 through the bench",
+        "",
+        "Heading error after the run, deg, read as the report does: computed minus true heading, less the",
+        "final heading excursion times the Z scale-factor error. *Report's conditions*: the report's LNDNAV",
+        "program reproduced (no pulse quantisation; exact update at each quantized step of what the sensors",
+        "reported since the previous one, earth rate through the computer's own matrix). *Integrators*: the",
+        "same motion and sensors through 0.06 deg pulse-rebalanced integrators read at the sampling interval,",
+        "INTEG_COUNTS frames to the C heading computer (the scenario's algorithm), through the monitor.",
+        "Report values are SPEC 5's; blank where SPEC 5 does not give them.",
+        "",
+        "| case | conditions | report | report's conditions | integrators | integrator contribution |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in rows:
+        rep = "" if r["report_deg"] is None else f"{r['report_deg']:+.2f}"
+        bench = f"{r['bench_deg']:+.3f}"
+        if "bench_xy_correction_deg" in r:
+            bench += f" ({r['bench_xy_correction_deg']:+.3f} with the X/Y error)"
+        lines.append(
+            f"| {r['case']} | {r['conditions']} | {rep} | {bench} | {r['integrators_deg']:+.3f} | "
+            f"{r['integrator_contribution_deg']:+.3f} |"
+        )
+    lines += _notes(rows)
+    lines += _printouts(rows)
     return "\n".join(lines) + "\n"
 
 

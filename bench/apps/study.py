@@ -19,7 +19,6 @@ import dataclasses
 import json
 import math
 import os
-import sys
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -76,40 +75,35 @@ def describe_errors(model: sensors.SensorModel) -> str:
 
 
 def parallel(
-    fn: Callable[[Any], dict[str, Any]], jobs: list[Any], workers: int, label: str, keep: Path | None = None
+    fn: Callable[[Any], dict[str, Any]],
+    jobs: list[Any],
+    workers: int,
+    keep: Path | None = None,
+    on_done: Callable[[int, int], None] | None = None,
 ) -> list[dict[str, Any]]:
-    """Run ``fn`` over ``jobs`` on ``workers`` processes, with a progress line on stderr. With ``keep``,
-    each finished row is appended to that JSON-lines file at once, so an interrupted study keeps them."""
+    """Run ``fn`` over ``jobs`` on ``workers`` processes, ``on_done(jobs done, of all)`` as each finishes. With
+    ``keep``, each finished row is appended to that JSON-lines file at once, so an interrupted study keeps
+    them."""
     out: list[dict[str, Any]] = []
-    t0 = time.perf_counter()
     if keep is not None:
         keep.parent.mkdir(parents=True, exist_ok=True)
         keep.write_text("")
 
-    tty = sys.stderr.isatty()
-
-    def progress(row: dict[str, Any]) -> None:
+    def done(row: dict[str, Any]) -> None:
         out.append(row)
         if keep is not None:
             with keep.open("a") as f:
                 f.write(json.dumps(clean_row(row)) + "\n")
-        name = row.get("case") or row.get("config") or ""
-        line = f"{label}: {len(out)}/{len(jobs)} done ({time.perf_counter() - t0:.0f} s) {name}"
-        if tty:
-            sys.stderr.write(f"\r{line:<70}")
-        else:  # a line per job in CI logs
-            sys.stderr.write(line + "\n")
-        sys.stderr.flush()
+        if on_done is not None:
+            on_done(len(out), len(jobs))
 
     if workers <= 1:
         for job in jobs:
-            progress(fn(job))
+            done(fn(job))
     else:
         with ProcessPoolExecutor(max_workers=workers) as pool:
             for row in pool.map(fn, jobs):
-                progress(row)
-    if tty:
-        sys.stderr.write("\n")
+                done(row)
     return out
 
 
@@ -213,17 +207,13 @@ def section4(
     workers: int | None = None,
     rrd: bool = True,
     states: int = 0,
+    on_done: Callable[[int, int], None] | None = None,
 ) -> tuple[list[dict[str, Any]], str]:
     """The Section 4 configurations through the loop; with ``states`` > 0 also the quantisation error at
     the end as mean and rms over that many starting integrator states (bench.apps.states)."""
     jobs = [(label, unit, loop, duration_s) for label, unit in SECTION4_CONFIGS]
-    rows = parallel(
-        section4_config,
-        jobs,
-        1 if loop else (workers or os.cpu_count() or 1),
-        "section4",
-        out_dir / "section4.rows.jsonl",
-    )
+    n_workers = 1 if loop else (workers or os.cpu_count() or 1)
+    rows = parallel(section4_config, jobs, n_workers, out_dir / "section4.rows.jsonl", on_done)
     order = [label for label, _ in SECTION4_CONFIGS]
     rows.sort(key=lambda r: order.index(r["config"]))
     ref = reference_2ms(duration_s)

@@ -162,74 +162,60 @@ def load_scenario_vector(path: Path) -> tuple[dict[str, str], np.ndarray]:
     return header, rows
 
 
+class _Records:
+    """The fuzz harness's records (selector, length, ms, payload) of DBC frames."""
+
+    def __init__(self) -> None:
+        self.db = dbc.load()
+        self.order = [m.name for m in sorted(self.db.messages, key=lambda m: m.frame_id)]
+
+    def rec(self, name: str, values: dict[str, float], dt_ms: int = 10) -> bytes:
+        data = dbc.encode(self.db.get_message_by_name(name), values)
+        i = self.order.index(name)
+        return bytes([i if i % 2 else i + len(self.order), len(data), dt_ms]) + data
+
+    def any_frame(self, name: str) -> bytes:
+        """The message with every signal at its minimum (one multiplexed item of ALIGN_ENTRY)."""
+        msg = self.db.get_message_by_name(name)
+        values = {s.name: float(s.minimum if s.minimum is not None else 0.0) for s in msg.signals if s.name != "CRC"}
+        if msg.is_multiplexed():
+            values = {k: v for k, v in values.items() if k in ("ENTRY_ITEM", "LATITUDE", "ENTRY_COUNTER")}
+        return self.rec(name, values)
+
+
+def _seeds(r: _Records) -> dict[str, bytes]:
+    align = b"".join(
+        r.rec("ALIGN_ENTRY", {"ENTRY_ITEM": i, name: v, "ENTRY_COUNTER": i})
+        for i, (name, v) in enumerate((("LATITUDE", 45.0), ("PITCH", 0.0), ("ROLL", 0.0), ("HEADING", 10.0)))
+    )
+    cmd = {"BIAS_ESTIMATION": 1, "REPORT_REQUEST": 1, "RESET_COUNTERS": 0, "LOCKSTEP": 0, "COMMAND_COUNTER": 0}
+    align_nav = r.rec("HC_COMMAND", {**cmd, "MODE_REQUEST": 1}), r.rec("HC_COMMAND", {**cmd, "MODE_REQUEST": 2})
+    samples = b"".join(
+        r.rec("INTEG_COUNTS", {"COUNT_X": 7 * k % 65536, "COUNT_Y": 65535 - k, "COUNT_Z": k, "SEQUENCE": k % 256})
+        for k in range(40)
+    )
+    config = {"SAMPLE_PERIOD": 10000, "INTEG_LSB": 0.06, "ROUNDING": 0, "ORTHONORMALIZE": 1}
+    config |= {"UPDATE_DIVIDER": 4, "COUNT_CORRECTION": 1}
+    seeds = {
+        "navigate": align + align_nav[0] + samples[:120] + align_nav[1] + samples[120:],
+        "every_frame": b"".join(r.any_frame(name) for name in r.order),
+        # a silence of 2^40 us (12.7 days) in NAVIGATE: an empty raw frame whose time step is the far jump
+        "far_time": align + b"".join(align_nav) + samples[:24] + bytes([0xC0, 0, 255]) + samples[24:],
+    }
+    for alg in range(6):
+        for arith in range(4):
+            cfg = r.rec("HC_CONFIG", {**config, "ALGORITHM": alg, "ARITHMETIC": arith})
+            seeds[f"config_{alg}_{arith}"] = cfg + align + b"".join(align_nav) + samples
+    return seeds
+
+
 def fuzz_corpus(out_dir: Path) -> list[Path]:
     """Seed inputs for build/fuzz_hc_frame: records (selector, length, ms, payload) of real frame sequences,
     and one frame of every message the DBC defines (selector i, or i + 12, odd: the harness's frame i with
     its CRC kept)."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    db = dbc.load()
-    order = [m.name for m in sorted(db.messages, key=lambda m: m.frame_id)]
-
-    def rec(name: str, values: dict[str, float], dt_ms: int = 10) -> bytes:
-        data = dbc.encode(db.get_message_by_name(name), values)
-        i = order.index(name)
-        return bytes([i if i % 2 else i + len(order), len(data), dt_ms]) + data
-
-    def any_frame(name: str) -> bytes:
-        msg = db.get_message_by_name(name)
-        values: dict[str, float] = {}
-        for sig in msg.signals:
-            if sig.name == "CRC":
-                continue
-            lo = sig.minimum if sig.minimum is not None else 0.0
-            values[sig.name] = float(lo)
-        if msg.is_multiplexed():
-            values = {k: v for k, v in values.items() if k in ("ENTRY_ITEM", "LATITUDE", "ENTRY_COUNTER")}
-        return rec(name, values)
-
-    align = b"".join(
-        rec("ALIGN_ENTRY", {"ENTRY_ITEM": i, name: v, "ENTRY_COUNTER": i})
-        for i, (name, v) in enumerate((("LATITUDE", 45.0), ("PITCH", 0.0), ("ROLL", 0.0), ("HEADING", 10.0)))
-    )
-    cmd = {"BIAS_ESTIMATION": 1, "REPORT_REQUEST": 1, "RESET_COUNTERS": 0, "LOCKSTEP": 0, "COMMAND_COUNTER": 0}
-    samples = b"".join(
-        rec("INTEG_COUNTS", {"COUNT_X": 7 * k % 65536, "COUNT_Y": 65535 - k, "COUNT_Z": k, "SEQUENCE": k % 256})
-        for k in range(40)
-    )
-    config = {
-        "SAMPLE_PERIOD": 10000,
-        "INTEG_LSB": 0.06,
-        "ROUNDING": 0,
-        "ORTHONORMALIZE": 1,
-        "UPDATE_DIVIDER": 4,
-        "COUNT_CORRECTION": 1,
-    }
-    seeds = {
-        "navigate": align
-        + rec("HC_COMMAND", {**cmd, "MODE_REQUEST": 1})
-        + samples[:120]
-        + rec("HC_COMMAND", {**cmd, "MODE_REQUEST": 2})
-        + samples[120:],
-        "every_frame": b"".join(any_frame(name) for name in order),
-        # a silence of 2^40 us (12.7 days) in NAVIGATE: an empty raw frame whose time step is the far jump
-        "far_time": align
-        + rec("HC_COMMAND", {**cmd, "MODE_REQUEST": 1})
-        + rec("HC_COMMAND", {**cmd, "MODE_REQUEST": 2})
-        + samples[:24]
-        + bytes([0xC0, 0, 255])
-        + samples[24:],
-    }
-    for alg in range(6):
-        for arith in range(4):
-            seeds[f"config_{alg}_{arith}"] = (
-                rec("HC_CONFIG", {**config, "ALGORITHM": alg, "ARITHMETIC": arith})
-                + align
-                + rec("HC_COMMAND", {**cmd, "MODE_REQUEST": 1})
-                + rec("HC_COMMAND", {**cmd, "MODE_REQUEST": 2})
-                + samples
-            )
     paths = []
-    for name, blob in seeds.items():
+    for name, blob in _seeds(_Records()).items():
         path = out_dir / f"seed_{name}"
         path.write_bytes(blob)
         paths.append(path)

@@ -51,15 +51,16 @@ def add_unit_arguments(parser: argparse.ArgumentParser, each: str) -> None:
     """Where the unit is: python-can's bus options (and ``--unit EXE`` started on that channel for ``each``),
     ``--in-process`` (the C core on a simulated clock) or ``--pil [ELF]`` (the firmware in QEMU)."""
     add_arguments(parser)
-    parser.add_argument(
+    where = parser.add_argument_group("the unit").add_mutually_exclusive_group()
+    where.add_argument(
         "--unit",
         default=None,
         metavar="EXE",
         type=checks.executable,
         help=f"start this unit binary on the channel for {each}",
     )
-    parser.add_argument("--in-process", action="store_true", help="no bus: the same frames to the C core in-process")
-    parser.add_argument(
+    where.add_argument("--in-process", action="store_true", help="no bus: the same frames to the C core in-process")
+    where.add_argument(
         "--pil",
         nargs="?",
         const="build/fw_m3.elf",
@@ -72,10 +73,10 @@ def add_unit_arguments(parser: argparse.ArgumentParser, each: str) -> None:
 
 def check_unit_arguments(args: argparse.Namespace) -> None:
     """One place for the unit: refused before anything is read or sent."""
-    if args.in_process and (given(args) or args.bus_config or args.unit):
-        raise BenchError("--in-process: no bus and no unit process; drop the bus options and --unit")
-    if args.pil and (args.in_process or given(args) or args.bus_config or args.unit):
-        raise BenchError("--pil: the bus is QEMU's serial link (slcan); drop --in-process, the bus options and --unit")
+    if args.in_process and (given(args) or args.bus_config):
+        raise BenchError("--in-process: no bus and no unit process; drop the bus options")
+    if args.pil and (given(args) or args.bus_config):
+        raise BenchError("--pil: the bus is QEMU's serial link (slcan); drop the bus options")
     if args.pil and not Path(args.pil).is_file():
         raise BenchError(f"--pil {args.pil}: no such firmware image (run make {args.pil})")
 

@@ -1,32 +1,51 @@
-"""Progress of long jobs on stderr: a line that updates in place on a terminal, and a line every few
-seconds otherwise (CI logs)."""
+"""Progress of long jobs on stderr, the one way the bench shows it: a tqdm bar, in place on a terminal and
+a line every :data:`EVERY_S` otherwise (CI logs). The apps report progress through a callback (how many
+done so far) and never write to stderr themselves."""
 
 from __future__ import annotations
 
 import sys
-import time
-from collections.abc import Callable
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Protocol
+
+from tqdm import tqdm
 
 EVERY_S = 5.0  # off a terminal: at most one line this often
+tqdm.monitor_interval = 0  # no monitor thread: the bars are updated from the job's own thread
 
 
-def progress(total: int, label: str) -> Callable[[int], None]:
+class Show(Protocol):
+    def __call__(self, done: int, of: int | None = None) -> None: ...
+
+
+@contextmanager
+def progress(total: int, label: str, unit: str = "sample", *, quiet: bool = False) -> Iterator[Show]:
+    """A bar of ``total`` ``unit``s; yields what to call with the number done so far (and the total, where
+    the job learns it only once begun)."""
     tty = sys.stderr.isatty()
-    t0 = time.perf_counter()
-    last = [t0]
+    bar = tqdm(
+        total=total,
+        desc=label,
+        unit=unit,
+        file=sys.stderr,
+        disable=quiet,
+        mininterval=0.5 if tty else EVERY_S,
+        dynamic_ncols=tty,
+        ncols=None if tty else 100,
+        ascii=not tty,
+    )
 
-    def show(k: int) -> None:
-        now = time.perf_counter()
-        rate = k / max(now - t0, 1e-9)
-        line = f"{label}: sample {k}/{total} ({100 * k / max(total, 1):.0f} %, {rate:.0f}/s)"
-        if tty:
-            sys.stderr.write(f"\r{line}   ")
-            sys.stderr.flush()
-        elif now - last[0] >= EVERY_S:
-            last[0] = now
-            print(line, file=sys.stderr, flush=True)
+    def show(done: int, of: int | None = None) -> None:
+        if of is not None and of != bar.total:
+            bar.total = of
+        if done > bar.n:
+            bar.update(done - bar.n)
 
-    return show
+    try:
+        yield show
+    finally:
+        bar.close()
 
 
 def note(text: str) -> None:

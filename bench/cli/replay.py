@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from bench.apps import session
+from bench.apps import replay as replay_mod
 from bench.judge.verdict import EXIT_CODES, Outcome, exit_code
 from bench.output import report
 
@@ -14,7 +14,7 @@ from bench.output import report
 def replay(args: argparse.Namespace) -> int:
     trace = Path(args.trace)
     rrd = Path(args.rrd) if args.rrd else trace.with_suffix(".replay.rrd")
-    summary = session.replay(trace, rrd)
+    summary = replay_mod.replay(trace, rrd)
     print(report.text(summary))
     print(f"recording: {rrd}")
     live_path = trace.with_suffix(".json")

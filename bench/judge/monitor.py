@@ -1,6 +1,6 @@
 """The monitor: pairs the unit's replies with the samples sent, by sequence number, and gives the errors.
 
-Fed with decoded frames, live by the runner (it is the runner's
+Fed with blocks of frames, live by the runner (it is the runner's
 :class:`~bench.loop.runner.Replies`) or from a trace by the replay. Errors:
 heading error = unit - truth, wrapped to [-180, 180) deg; tilt error = the angle
 between the unit's and the true vertical (third rows of ``mat_nb``), deg;
@@ -17,6 +17,7 @@ which has its own reply already or is too old.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -86,99 +87,32 @@ class Monitor:
         return float(self.errors(k, k + 1)["heading_error_deg"][0])
 
     # ------------------------------------------------------------- frames
-    def _k_for(self, seq: int, modulus: int) -> int:
-        k = self.last_sent - ((self.last_sent - seq) % modulus)
-        return k if k >= 0 and self.last_sent - k < MAX_REPLY_LAG else -1
-
-    def handle(self, d: Decoded) -> None:
-        s = d.signals
-        if d.name == "ATTITUDE":
-            k = self._k_for(int(s["SEQUENCE_ECHO"]), 256)
-            self._last_attitude_k = k
-            if k < 0:
-                self.unpaired += 1
-                return
-            if not math.isnan(self.heading_deg[k]):
-                self.duplicates += 1  # the first reply to a sample is the one kept
-                return
-            self.heading_deg[k] = s["HEADING"]
-            self.mode[k] = int(s["MODE"])
-            self.flags[k] = int(AttitudeFlags.of(s))
-            self.reply_wall_s[k] = d.t_s
-            self._last_reply = max(self._last_reply, k)
-        elif d.name == "ATTITUDE_TILT":
-            low = int(s["SEQUENCE_ECHO_LOW"])
-            k = self._last_attitude_k
-            if k < 0 or (k & 0x7F) != low:
-                k = self._k_for(low, 128)
-            if k < 0:
-                self.unpaired += 1
-                return
-            if math.isnan(self.pitch_deg[k]):
-                self.pitch_deg[k] = s["PITCH"]
-                self.roll_deg[k] = s["ROLL"]
-        elif d.name in STATUS_FRAMES:
-            for text in self.unit.handle(d):
-                self.events.append((d.t_s, text))
-            if d.name == "HC_HEALTH":
-                self.det_series.append((self.last_sent, s["DET_MINUS_ONE"]))
+    def _status(self, d: Decoded) -> None:
+        """One of the unit's own frames (few: one by one)."""
+        for text in self.unit.handle(d):
+            self.events.append((d.t_s, text))
+        if d.name == "HC_HEALTH":
+            self.det_series.append((self.last_sent, d.signals["DET_MINUS_ONE"]))
 
     def handle_block(self, frames: Frames, decoded: dict[str, DecodedRows]) -> None:
-        """A block of an exchange (bench.loop.exchange), as :meth:`note_sent` and :meth:`handle` frame by
-        frame in the block's order would take it, in bulk."""
+        """A block of records (bench.loop.exchange; one frame of the procedure is a block of one) and its
+        frames received that decode, by message name (:meth:`bench.loop.link.CanLink.take`)."""
         k_row = frames["k"].astype(np.int64)
         k_row[frames["k"] == NO_SAMPLE] = -1
         tx = (frames["rx"] == 0) & (k_row >= 0)
         ks = k_row[tx]
         self.sent_wall_s[ks] = frames["t_s"][tx]
-        # the newest sample sent when each row came (what _k_for pairs with)
+        # the newest sample sent when each row came (what a reply's sequence echo is paired with)
         last_sent_row = np.maximum.accumulate(np.maximum(k_row, self.last_sent))
         if ks.size:
             self.last_sent = max(self.last_sent, int(ks.max()))
-        att_rows = np.empty(0, dtype=np.intp)
-        att_k = np.empty(0, dtype=np.int64)
-        written = np.empty(0, dtype=np.int64)
+        att_rows, att_k = np.empty(0, dtype=np.intp), np.empty(0, dtype=np.int64)
         if "ATTITUDE" in decoded:
-            rows, sig = decoded["ATTITUDE"]
-            ls = last_sent_row[rows]
-            seq = sig["SEQUENCE_ECHO"].astype(np.int64)
-            k = ls - ((ls - seq) % 256)
-            paired = (k >= 0) & (ls >= 0) & (ls - k < MAX_REPLY_LAG)
-            k = np.where(paired, k, -1)
-            self.unpaired += int(np.count_nonzero(~paired))
-            keep = paired & _first_of_each(k) & np.isnan(self.heading_deg[np.maximum(k, 0)])
-            self.duplicates += int(np.count_nonzero(paired & ~keep))  # the first reply to a sample is kept
-            kk = k[keep]
-            self.heading_deg[kk] = sig["HEADING"][keep]
-            self.mode[kk] = sig["MODE"][keep].astype(np.int16)
-            flags = (
-                sig["ATTITUDE_VALID"].astype(np.uint8)
-                | sig["BIAS_APPLIED"].astype(np.uint8) << 1
-                | sig["CONFIG_ERROR"].astype(np.uint8) << 2
-                | sig["NUMERIC_FAULT"].astype(np.uint8) << 3
-                | sig["GAP_BEFORE"].astype(np.uint8) << 4
-            )
-            self.flags[kk] = flags[keep]
-            self.reply_wall_s[kk] = frames["t_s"][rows[keep]]
-            att_rows, att_k, written = rows, k, kk
+            att_rows, att_k = self._attitude(frames, decoded["ATTITUDE"], last_sent_row)
         if "ATTITUDE_TILT" in decoded:
-            rows, sig = decoded["ATTITUDE_TILT"]
-            low = sig["SEQUENCE_ECHO_LOW"].astype(np.int64)
-            before = np.searchsorted(att_rows, rows, side="left") - 1  # the latest ATTITUDE before
-            k_att = np.where(before >= 0, att_k[np.maximum(before, 0)], self._last_attitude_k)
-            ls = last_sent_row[rows]
-            k_low = ls - ((ls - low) % 128)
-            k_low = np.where((ls >= 0) & (k_low >= 0) & (ls - k_low < MAX_REPLY_LAG), k_low, -1)
-            k = np.where((k_att >= 0) & ((k_att & 0x7F) == low), k_att, k_low)
-            paired = k >= 0
-            self.unpaired += int(np.count_nonzero(~paired))
-            keep = paired & _first_of_each(k) & np.isnan(self.pitch_deg[np.maximum(k, 0)])
-            self.pitch_deg[k[keep]] = sig["PITCH"][keep]
-            self.roll_deg[k[keep]] = sig["ROLL"][keep]
+            self._tilt(decoded["ATTITUDE_TILT"], last_sent_row, att_rows, att_k)
         if att_k.size:
             self._last_attitude_k = int(att_k[-1])
-        if written.size:
-            self._last_reply = max(self._last_reply, int(written.max()))
         # the unit's own frames (few) one by one, in the block's order, each with the sample sent before it
         status = sorted(
             (int(r), name, i) for name, (rs, _) in decoded.items() if name in STATUS_FRAMES for i, r in enumerate(rs)
@@ -187,8 +121,54 @@ class Monitor:
         for r, name, i in status:
             self.last_sent = int(last_sent_row[r])
             signals = {n: float(v[i]) for n, v in decoded[name].signals.items()}
-            self.handle(Decoded(name, signals, float(frames["t_s"][r])))
+            self._status(Decoded(name, signals, float(frames["t_s"][r])))
         self.last_sent = keep
+
+    def _paired(self, echo: npt.NDArray[np.int64], last_sent: npt.NDArray[np.int64], modulus: int) -> Any:
+        """The samples the echoes name: the newest sent with that sequence, if less than MAX_REPLY_LAG ago
+        (-1: none)."""
+        k = last_sent - ((last_sent - echo) % modulus)
+        return np.where((k >= 0) & (last_sent >= 0) & (last_sent - k < MAX_REPLY_LAG), k, -1)
+
+    def _attitude(self, frames: Frames, att: DecodedRows, last_sent_row: Any) -> tuple[Any, Any]:
+        """The block's ATTITUDE frames: the first reply to each sample kept. Returns their rows and samples."""
+        rows, sig = att
+        k = self._paired(sig["SEQUENCE_ECHO"].astype(np.int64), last_sent_row[rows], 256)
+        paired = k >= 0
+        self.unpaired += int(np.count_nonzero(~paired))
+        keep = paired & _first_of_each(k) & np.isnan(self.heading_deg[np.maximum(k, 0)])
+        self.duplicates += int(np.count_nonzero(paired & ~keep))  # the first reply to a sample is kept
+        kk = k[keep]
+        self.heading_deg[kk] = sig["HEADING"][keep]
+        self.mode[kk] = sig["MODE"][keep].astype(np.int16)
+        flags = (
+            sig["ATTITUDE_VALID"].astype(np.uint8)
+            | sig["BIAS_APPLIED"].astype(np.uint8) << 1
+            | sig["CONFIG_ERROR"].astype(np.uint8) << 2
+            | sig["NUMERIC_FAULT"].astype(np.uint8) << 3
+            | sig["GAP_BEFORE"].astype(np.uint8) << 4
+        )
+        self.flags[kk] = flags[keep]
+        self.reply_wall_s[kk] = frames["t_s"][rows[keep]]
+        if kk.size:
+            self._last_reply = max(self._last_reply, int(kk.max()))
+        return rows, k
+
+    def _tilt(self, tilt: DecodedRows, last_sent_row: Any, att_rows: Any, att_k: Any) -> None:
+        """The block's ATTITUDE_TILT frames: each with the ATTITUDE before it where their echoes agree, else
+        by its own 7-bit echo."""
+        rows, sig = tilt
+        low = sig["SEQUENCE_ECHO_LOW"].astype(np.int64)
+        before = np.searchsorted(att_rows, rows, side="left") - 1  # the latest ATTITUDE before
+        latest = att_k[np.maximum(before, 0)] if att_k.size else np.zeros(rows.shape[0], dtype=np.int64)
+        k_att = np.where(before >= 0, latest, self._last_attitude_k)
+        k_low = self._paired(low, last_sent_row[rows], 128)
+        k = np.where((k_att >= 0) & ((k_att & 0x7F) == low), k_att, k_low)
+        paired = k >= 0
+        self.unpaired += int(np.count_nonzero(~paired))
+        keep = paired & _first_of_each(k) & np.isnan(self.pitch_deg[np.maximum(k, 0)])
+        self.pitch_deg[k[keep]] = sig["PITCH"][keep]
+        self.roll_deg[k[keep]] = sig["ROLL"][keep]
 
     # ------------------------------------------------------------- errors
     def errors(self, k0: int = 0, k1: int | None = None) -> dict[str, FloatArray]:

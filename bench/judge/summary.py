@@ -3,8 +3,8 @@
 Errors in deg (heading error = unit - truth), drift in deg/h, latency and service time in ms;
 counters as the unit reports them (HC_COUNTERS, lower-case names), counted over the run (the
 last report less the run's baseline: :meth:`~bench.loop.unit_status.UnitStatus.run_counters`).
-:func:`summarize` measures what the monitor holds (the part a replay of the trace must
-reproduce: :data:`MEASURED`) and :func:`judge` sorts every finding into the unit's failures,
+:func:`bench.judge.summarize.summarize` measures what the monitor holds (the part a replay of the
+trace must reproduce: :data:`MEASURED`) and :func:`judge` sorts every finding into the unit's failures,
 the bench's inconclusive conditions and the bench's errors; the verdict is their outcome
 (:mod:`bench.judge.verdict`). Latency (reply - send) is judged only in real time; in lockstep the
 unit's service time is reported (reply - the later of its sample's send and the previous reply),
@@ -18,14 +18,10 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
-from bench.contract.names import FAULT_COUNTERS, AttitudeFlags
-from bench.judge import diagnose, self_report
-from bench.judge.measure import slope
-from bench.judge.monitor import Monitor
+from bench.contract.names import FAULT_COUNTERS
+from bench.judge import self_report
 from bench.judge.verdict import NOT_AVAILABLE, NOT_JUDGED, Measurement, Outcome, measure, outcome_of
-from bench.model.scenario import Limits
+from bench.model.limits import Limits
 
 #: The contract's silence bound: a pause of the stream this many sample periods longer than its
 #: sequence distance is what a unit reads as a sequence wrap (256 samples lost).
@@ -54,7 +50,7 @@ class RunFacts:
     send_interval_s: list[float] = field(default_factory=list)
     sample_period_s: float = math.nan
     phase_s: dict[str, tuple[int, float]] = field(default_factory=dict)  # samples, host seconds, per phase
-    path: str = ""  # how the samples went: "blocks" (the exchange) or "frames" (one by one)
+    path: str = ""  # the exchange the samples went through: NativeExchange, DirectBus or FrameExchange
 
 
 @dataclass
@@ -107,7 +103,7 @@ class RunSummary:
     wall_s: float = math.nan
     throughput_samples_s: float = math.nan
     phase_samples_s: dict[str, float] = field(default_factory=dict)  # samples per host second, per phase
-    sample_path: str = ""  # "blocks": the per-sample exchange in bulk; "frames": frame by frame
+    sample_path: str = ""  # the exchange: NativeExchange (SocketCAN), DirectBus (in-process), FrameExchange
     late_sends: int = 0
     send_jitter_ms: dict[str, float] = field(
         default_factory=lambda: {"p50": math.nan, "p99": math.nan, "max": math.nan}
@@ -176,158 +172,6 @@ def _close(a: Any, b: Any, rel: float) -> bool:
     return bool(a == b)
 
 
-def _pcts(values: Any, qs: tuple[float, ...]) -> list[float]:
-    """Several percentiles at once, one partial sort in place (``values`` is reordered; a long run has
-    8.6 MB of them)."""
-    return [float(v) for v in np.percentile(values, qs, overwrite_input=True)] if len(values) else [math.nan] * len(qs)
-
-
-def _pct(values: Any, q: float) -> float:
-    return float(np.percentile(values, q)) if len(values) else math.nan
-
-
-def service_ms(monitor: Monitor, replied: Any) -> Any:
-    """Lockstep: how long the unit took over each sample, ms: its reply less the later of the sample's
-    send and the previous reply (before that the unit was still busy with the sample before)."""
-    reply = np.where(replied, monitor.reply_wall_s, np.nan)
-    k = np.flatnonzero(replied)
-    if k.size < 2:
-        return np.empty(0)
-    free_from = np.maximum(monitor.sent_wall_s[k[1:]], reply[k[:-1]])
-    return (reply[k[1:]] - free_from) * 1e3
-
-
-def stalls(monitor: Monitor, sent: Any, phases: list[tuple[str, int, int]], period_s: float) -> list[dict[str, float]]:
-    """The bench's own pauses within a phase, past the contract's silence bound: a unit on the sample
-    clock reads each as 256 lost samples. Each with the sample after it and its length, s."""
-    out: list[dict[str, float]] = []
-    for _, k0, k1 in phases:
-        k = k0 + np.flatnonzero(sent[k0 : k1 + 1])
-        if k.size < 2:
-            continue
-        t = monitor.sent_wall_s[k]
-        over = (np.diff(t) / period_s - np.diff(k)) >= SILENCE_BOUND_PERIODS
-        out += [{"before_sample": int(k[i + 1]), "pause_s": float(t[i + 1] - t[i])} for i in np.flatnonzero(over)]
-    return out
-
-
-def _with_sample_rate_load(bus: dict[str, Any], simulated_s: float) -> dict[str, Any]:
-    """The load the run's frames would make at the sample rate (over the simulated time): what a real bus
-    would carry; lockstep runs faster or slower than that, and its load over the wall time says so."""
-    if not bus or not simulated_s > 0:
-        return bus
-    return bus | {"bus_load_pct_at_sample_rate": 100.0 * bus["bus_bits"] / simulated_s / bus["bus_bitrate_bps"]}
-
-
-def summarize(
-    monitor: Monitor,
-    *,
-    bench_rejected: dict[str, int] | None = None,
-    injected: dict[str, int] | None = None,
-    no_reply: set[int] | None = None,
-    facts: RunFacts | None = None,
-    faults: dict[str, Any] | None = None,
-    bus: dict[str, Any] | None = None,
-) -> RunSummary:
-    """Measure the run in ``monitor`` and judge it against its scenario's limits.
-
-    ``injected``: what the bench's faults should show in the unit's counters; ``no_reply``: the samples
-    those faults leave without a reply (not held against the unit)."""
-    scn = monitor.stim.scenario
-    facts = facts or RunFacts()
-    # (a 3-hour run's series are 8.6 MB each: only those needed, made a chunk at a time)
-    e = {name: monitor.column(name) for name in ("t_s", "heading_error_deg", "tilt_error_deg")}
-    sent = np.isfinite(monitor.sent_wall_s)
-    bench_stalls = stalls(monitor, sent, monitor.stim.phases(), scn.sample_period_s)
-    if no_reply:
-        sent[list(no_reply)] = False
-    replied = sent & np.isfinite(monitor.heading_deg)
-    nav = replied.copy()  # the errors are judged over every reply (ALIGN holds the entry); drift over NAVIGATE
-    nav[: scn.n_align + 1] = False
-    he, te = e["heading_error_deg"], e["tilt_error_deg"]
-    timed = replied & np.isfinite(monitor.reply_wall_s)
-    lat = (monitor.reply_wall_s[timed] - monitor.sent_wall_s[timed]) * 1e3
-    service = service_ms(monitor, timed)
-    last = int(np.flatnonzero(replied)[-1]) if replied.any() else -1
-    drift = math.nan
-    if nav.sum() >= 2:  # least-squares slope, deg/h (np.polyfit's, without its n x 2 matrix)
-        drift = slope(e["t_s"] / 3600.0, he, nav)
-    u = monitor.unit
-    dev = np.abs(np.asarray(facts.send_interval_s) - facts.sample_period_s) * 1e3
-    pcts = ("p50", "p95", "p99", "max")
-    s = RunSummary(
-        scenario=scn.name,
-        samples=int(monitor.stim.n + 1),
-        simulated_s=float(monitor.stim.n * scn.sample_period_s),
-        frames_sent=int(sent.sum()),
-        replies=int(replied.sum()),
-        missing_replies=int((sent & ~replied).sum()),
-        duplicate_replies=monitor.duplicates,
-        unpaired_replies=monitor.unpaired,
-        bench_rejected=dict(bench_rejected or {}),
-        unit_counters=u.run_counters(),
-        unit_counters_total=dict(u.counters),
-        counters_reports=u.counter_rounds,
-        counters_t_s=u.counters_t_s,
-        unit_config=dict(u.config or {}),
-        protocol_version=u.protocol_version,
-        final_heading_error_deg=float(he[last]) if last >= 0 else math.nan,
-        max_abs_heading_error_deg=float(np.nanmax(np.abs(he[replied]))) if nav.any() else math.nan,
-        final_tilt_error_deg=float(te[last]) if last >= 0 else math.nan,
-        max_tilt_error_deg=float(np.nanmax(te[replied])) if nav.any() else math.nan,
-        drift_deg_h=drift,
-        det_minus_one=u.det_minus_one,
-        ortho_error=u.ortho_error,
-        max_ortho_error=u.ortho_error_max,
-        health_worst=list(u.health_worst),
-        uptime_ms=list(u.uptime_span_ms),
-        uptime_t_s=list(u.uptime_span_t_s),
-        sample_period_s=scn.sample_period_s,
-        cadence_ms=self_report.cadences(u),
-        longest_gap_s=dict(u.longest_gap_s),
-        status_span_s=float(np.nan_to_num(u.status_span_t_s[1] - u.status_span_t_s[0])),
-        bias_deg_h=list(u.bias_deg_h),
-        bias_rate_deg_h2=list(u.bias_rate_deg_h2),
-        **self_report.bias_truth(scn),
-        latency_ms=dict(zip(pcts, _pcts(lat, (50, 95, 99, 100)), strict=True)),
-        service_ms=dict(zip(pcts, _pcts(service, (50, 95, 99, 100)), strict=True)),
-        pacing=facts.pacing,
-        window=facts.window,
-        lockstep_stream=facts.lockstep_stream,
-        channel=facts.channel,
-        interface=facts.interface,
-        aborted=facts.aborted,
-        unit_left_in_idle=facts.unit_left_in_idle,
-        wall_s=facts.wall_s,
-        throughput_samples_s=(monitor.stim.n + 1) / facts.wall_s if facts.wall_s > 0 else math.nan,
-        phase_samples_s={mode: n / secs for mode, (n, secs) in facts.phase_s.items() if secs > 0},
-        sample_path=facts.path,
-        late_sends=facts.late_sends,
-        send_jitter_ms={"p50": _pct(dev, 50), "p99": _pct(dev, 99), "max": _pct(dev, 100)},
-        link_stalls=facts.link_stalls,
-        bench_rx_dropped=facts.bench_dropped,
-        bus=_with_sample_rate_load(bus or {}, float(monitor.stim.n * scn.sample_period_s)),
-        bench_stalls=bench_stalls,
-        faults=faults or {},
-    )
-    flagged = bool(np.any(monitor.flags & int(AttitudeFlags.NUMERIC_FAULT)))
-    judge(s, scn.limits, injected or {}, numeric_fault=flagged, facts=facts)
-    lost = set(no_reply or ())
-    # the sample after a stall of the bench's stream, or the one before (held within its own send)
-    stalled = {int(x["before_sample"]) - d for x in s.bench_stalls for d in (0, 1)}
-    s.failures.extend(
-        self_report.findings(scn, u, monitor.flags, replied, injected or {}, lost, s.bench_rx_dropped, stalled)
-    )
-    if u.saturated:
-        s.failures.append(
-            f"the unit's fixed-point arithmetic saturated ({s.unit_counters.get('saturations', '?')} times)"
-        )
-    s.settle()
-    if s.verdict == Outcome.FAIL.value:
-        s.diagnoses = diagnose.diagnose(monitor, nav, s)
-    return s
-
-
 def _largest_difference(told: list[float], truth: list[float]) -> float:
     """The largest axis's |told - truth|; NaN where there is no truth to hold it to."""
     return max(abs(u - t) for u, t in zip(told, truth, strict=True)) if truth else math.nan
@@ -336,69 +180,21 @@ def _largest_difference(told: list[float], truth: list[float]) -> float:
 def measurements(s: RunSummary, lim: Limits) -> list[Measurement]:
     """Every limit of the run as a typed measurement, judged."""
     req, pacing = lim.requirement, s.pacing
+    bias = (s.bias_deg_h, s.bias_truth_deg_h, "deg/h", s.bias_resolution_deg_h)
+    bias_rate = (s.bias_rate_deg_h2, s.bias_rate_truth_deg_h2, "deg/h/h", s.bias_rate_resolution_deg_h2)
+    rows: list[tuple[str, float, str, float, str]] = [  # name, value, unit, limit, the pacing it is judged in
+        ("max_heading_error_deg", s.max_abs_heading_error_deg, "deg", lim.max_heading_error_deg, ""),
+        ("max_tilt_error_deg", s.max_tilt_error_deg, "deg", lim.max_tilt_error_deg, ""),
+        ("max_drift_deg_h", abs(s.drift_deg_h), "deg/h", lim.max_drift_deg_h, ""),
+        ("bias_error_deg_h", _largest_difference(bias[0], bias[1]), bias[2], bias[3], ""),
+        ("bias_rate_error_deg_h2", _largest_difference(bias_rate[0], bias_rate[1]), bias_rate[2], bias_rate[3], ""),
+        ("max_ortho_error", s.max_ortho_error, "", lim.max_ortho_error, ""),
+        ("max_latency_ms", s.latency_ms["p99"], "ms", lim.max_latency_ms, "realtime"),
+        ("missing_replies", float(s.missing_replies), "samples", 0.0, ""),
+    ]
     ms = [
-        measure(
-            "max_heading_error_deg",
-            s.max_abs_heading_error_deg,
-            "deg",
-            lim.max_heading_error_deg,
-            requirement=req("max_heading_error_deg"),
-            run_pacing=pacing,
-        ),
-        measure(
-            "max_tilt_error_deg",
-            s.max_tilt_error_deg,
-            "deg",
-            lim.max_tilt_error_deg,
-            requirement=req("max_tilt_error_deg"),
-            run_pacing=pacing,
-        ),
-        measure(
-            "max_drift_deg_h",
-            abs(s.drift_deg_h),
-            "deg/h",
-            lim.max_drift_deg_h,
-            requirement=req("max_drift_deg_h"),
-            run_pacing=pacing,
-        ),
-        *(
-            measure(name, _largest_difference(told, truth), unit, bound, requirement=req(name), run_pacing=pacing)
-            for name, told, truth, unit, bound in (
-                ("bias_error_deg_h", s.bias_deg_h, s.bias_truth_deg_h, "deg/h", s.bias_resolution_deg_h),
-                (
-                    "bias_rate_error_deg_h2",
-                    s.bias_rate_deg_h2,
-                    s.bias_rate_truth_deg_h2,
-                    "deg/h/h",
-                    s.bias_rate_resolution_deg_h2,
-                ),
-            )
-        ),
-        measure(
-            "max_ortho_error",
-            s.max_ortho_error,
-            "",
-            lim.max_ortho_error,
-            requirement=req("max_ortho_error"),
-            run_pacing=pacing,
-        ),
-        measure(
-            "max_latency_ms",
-            s.latency_ms["p99"],
-            "ms",
-            lim.max_latency_ms,
-            requirement=req("max_latency_ms"),
-            pacing="realtime",
-            run_pacing=pacing,
-        ),
-        measure(
-            "missing_replies",
-            float(s.missing_replies),
-            "samples",
-            0.0,
-            requirement=req("missing_replies"),
-            run_pacing=pacing,
-        ),
+        measure(name, value, unit, limit, requirement=req(name), pacing=only or "any", run_pacing=pacing)
+        for name, value, unit, limit, only in rows
     ]
     if pacing != "realtime":
         latency = next(m for m in ms if m.name == "max_latency_ms")

@@ -17,10 +17,11 @@ import can
 import numpy as np
 import numpy.typing as npt
 
-from bench.loop.exchange import CAN_EFF_FLAG, CAN_EFF_MASK, CAN_ERR_FLAG, CAN_RTR_FLAG, Frames
+from bench.loop.exchange import CAN_EFF_FLAG, CAN_EFF_MASK, CAN_ERR_FLAG, CAN_RTR_FLAG, Frames, message_record, records
 
 #: The bitrate the load is given against when the interface does not say its own (vcan, in-process).
 NOMINAL_BITRATE = 500_000
+PENDING_ROWS = 1024  # blocks smaller than this wait to be counted together (numpy's cost is per call)
 TAIL_BITS = 13  # CRC delimiter, ACK slot and delimiter, 7 EOF bits, 3 intermission: never stuffed
 CRC15 = 0x4599
 
@@ -127,30 +128,28 @@ class BusStats(can.Listener):
         self.remote_frames = 0
         self.first_t_s = math.inf
         self.last_t_s = -math.inf
-        self._pending: list[can.Message] = []
+        self._pending: list[Frames] = []  # small blocks (the procedure's frames), counted a thousand at a time
+        self._pending_n = 0
 
     def on_message_received(self, msg: can.Message) -> None:
-        self._pending.append(msg)
-        if len(self._pending) >= 1024:
-            self._flush()
+        self.write_block(records([message_record(msg, float(msg.timestamp), bool(msg.is_rx))]))
 
     def _flush(self) -> None:
-        if not self._pending:
-            return
-        msgs, self._pending = self._pending, []
-        rec = np.zeros(
-            len(msgs), dtype=[("t_s", "<f8"), ("can_id", "<u4"), ("rx", "u1"), ("dlc", "u1"), ("data", "u1", (8,))]
-        )
-        for i, m in enumerate(msgs):
-            flags = (CAN_EFF_FLAG if m.is_extended_id else 0) | (CAN_RTR_FLAG if m.is_remote_frame else 0)
-            flags |= CAN_ERR_FLAG if m.is_error_frame else 0
-            rec["t_s"][i], rec["can_id"][i] = float(m.timestamp), (m.arbitration_id & CAN_EFF_MASK) | flags
-            rec["rx"][i], rec["dlc"][i] = int(m.is_rx), min(m.dlc, 8)
-            payload = bytes(m.data[:8])
-            rec["data"][i, : len(payload)] = np.frombuffer(payload, dtype=np.uint8)
-        self.write_block(rec)
+        if self._pending:
+            frames = np.concatenate(self._pending)
+            self._pending, self._pending_n = [], 0
+            self._count(frames)
 
     def write_block(self, frames: Frames | Any) -> None:
+        if frames.shape[0] >= PENDING_ROWS:
+            self._count(frames)
+            return
+        self._pending.append(frames.copy())
+        self._pending_n += frames.shape[0]
+        if self._pending_n >= PENDING_ROWS:
+            self._flush()
+
+    def _count(self, frames: Frames | Any) -> None:
         if frames.shape[0] == 0:
             return
         t = frames["t_s"]

@@ -1,18 +1,19 @@
-"""The per-sample exchange in blocks: the fast path of a lockstep or real-time run.
+"""The per-sample exchange in blocks: the one seam of a run's sample phase.
 
 A block is samples k0..k1: their INTEG_COUNTS payloads go to the unit and every frame
 both ways comes back as one record (:data:`FRAME_DTYPE`, in the order the bench saw
-them), which the link, the trace and the monitor then take in bulk. Two kinds:
+them), which the link, the trace and the monitor then take in bulk. Three kinds:
 
 * :class:`NativeExchange`: python-can's own SocketCAN socket driven by the bench's C loop
   (``bench/native/hcx.c``, ``build/libhcx.so``): a window of samples in flight, replies
   matched by sequence number, or absolute 100 Hz deadlines; python-can opens, configures
   and owns the socket, and remains the path of every frame outside the per-sample phase.
-* the in-process unit's own (:meth:`bench.unit.direct.DirectBus.exchange`), on its
-  simulated clock.
+* the in-process unit's own (:meth:`bench.unit.direct.DirectBus.lockstep`), on its
+  simulated clock;
+* :class:`~bench.loop.frame_exchange.FrameExchange`: frame by frame through python-can, for
+  every other interface and for runs with faults injected.
 
-Every other python-can interface runs the per-frame path of the runner, with the same
-frames, trace and verdict. Record fields: ``t_s`` epoch seconds (as python-can stamps),
+Record fields: ``t_s`` epoch seconds (as python-can stamps),
 ``can_id`` the Linux can_id (``CAN_EFF_FLAG`` / ``CAN_RTR_FLAG`` / ``CAN_ERR_FLAG`` kept),
 ``k`` the sample a sent INTEG_COUNTS frame carries (:data:`NO_SAMPLE` otherwise), ``rx``
 1 for a frame received, ``dlc``, ``data``.
@@ -23,9 +24,10 @@ from __future__ import annotations
 import ctypes
 import os
 import socket
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import can
 import numpy as np
@@ -54,6 +56,18 @@ CAN_ERR_FLAG = 0x20000000
 CAN_EFF_MASK = 0x1FFFFFFF
 
 Frames = npt.NDArray[np.void]
+#: frames taken at once of what is already waiting: a unit that keeps more coming without a pause floods the
+#: bus (at 1 Mbit/s a waiting queue empties far sooner), and the bench would never get to send
+MAX_WAITING_FRAMES = 20000
+
+
+class Event(NamedTuple):
+    """Something the bench did to the samples (a fault), before record ``row`` of its block."""
+
+    row: int
+    k: int
+    t_s: float  # epoch seconds
+    text: str
 
 
 @dataclass
@@ -69,28 +83,35 @@ class Block:
     rx_overflow_first: int = 0  # the same, as the block's first frame received carried it
     stopped: bool = False  # lockstep: too many consecutive samples without a reply
     error: str = ""  # what failed (a system call, the record running short); "" if nothing
+    events: list[Event] = field(default_factory=list)  # faults injected (the frame exchange)
+    configs: int = 0  # HC_CONFIG frames among the records (a config fault)
+    attempts_s: list[float] | None = None  # realtime, frame by frame: when each sample was due out (run's now())
+    exception: BaseException | None = None  # what stopped the block (the runner raises it after taking the block)
+
+
+Payloads = npt.NDArray[np.uint8]  # (n, 8): the INTEG_COUNTS payloads of a block's samples
+
+
+@dataclass(frozen=True)
+class Flow:
+    """Lockstep's flow control: at most ``window`` samples without a reply in flight, each reply waited for
+    ``reply_s``, the block stopped after ``max_missing`` samples in a row without one."""
+
+    window: int = 16
+    reply_s: float = 1.0
+    max_missing: int = 20
 
 
 class Exchange(Protocol):
     """Sends a block of samples and records the frames both ways."""
 
-    def lockstep(
-        self,
-        k0: int,
-        payloads: npt.NDArray[np.uint8],
-        due_s: float,
-        period_s: float,
-        *,
-        window: int,
-        reply_s: float,
-        max_missing: int,
-    ) -> Block:
-        """Samples k0.. (payloads (n, 8)), at most ``window`` without a reply in flight; sample k0 + j is
-        due at ``due_s`` + j ``period_s`` on the run's clock (a simulated clock moves on to it; a wall
-        clock's lockstep goes as fast as the unit answers)."""
+    def lockstep(self, k0: int, payloads: Payloads, due_s: float, period_s: float, flow: Flow) -> Block:
+        """Samples k0.. as ``flow`` lets them go; sample k0 + j is due at ``due_s`` + j ``period_s`` on the
+        run's clock (a simulated clock moves on to it; a wall clock's lockstep goes as fast as the unit
+        answers)."""
         ...
 
-    def realtime(self, k0: int, payloads: npt.NDArray[np.uint8], t0_s: float, period_s: float) -> Block:
+    def realtime(self, k0: int, payloads: Payloads, t0_s: float, period_s: float) -> Block:
         """Samples k0.. at the absolute deadlines t0_s + (k - k0) period_s on the run's clock."""
         ...
 
@@ -98,13 +119,8 @@ class Exchange(Protocol):
 class _Params(ctypes.Structure):
     _fields_ = [
         ("fd", ctypes.c_int),
-        ("sample_id", ctypes.c_uint32),
-        ("reply_id", ctypes.c_uint32),
-        ("window", ctypes.c_uint32),
-        ("max_missing", ctypes.c_uint32),
-        ("reply_timeout_ns", ctypes.c_int64),
-        ("period_ns", ctypes.c_int64),
-        ("t0_ns", ctypes.c_int64),
+        *((name, ctypes.c_uint32) for name in ("sample_id", "reply_id", "window", "max_missing")),
+        *((name, ctypes.c_int64) for name in ("reply_timeout_ns", "period_ns", "t0_ns")),
     ]
 
 
@@ -126,32 +142,24 @@ _lib: ctypes.CDLL | None = None
 def library() -> ctypes.CDLL:
     """``build/libhcx.so`` (``make`` builds it), its record layout checked against :data:`FRAME_DTYPE`."""
     global _lib
-    if _lib is None:
-        if not LIB_PATH.exists():
-            raise LinkError(f"{LIB_PATH}: the bench's native exchange is not built (run make)")
-        lib = ctypes.CDLL(str(LIB_PATH))
-        lib.hcx_frame_size.restype = ctypes.c_size_t
-        if lib.hcx_frame_size() != FRAME_DTYPE.itemsize:
-            raise LinkError(
-                f"{LIB_PATH}: hcx_frame_t is {lib.hcx_frame_size()} bytes, FRAME_DTYPE {FRAME_DTYPE.itemsize}"
-            )
-        lib.hcx_exchange.argtypes = [
-            ctypes.POINTER(_Params),
-            ctypes.c_uint32,
-            ctypes.c_uint32,
-            ctypes.c_void_p,
-            ctypes.c_void_p,
-            ctypes.c_size_t,
-            ctypes.POINTER(_Result),
-        ]
-        lib.hcx_exchange.restype = ctypes.c_size_t
-        size_t, ptr = ctypes.c_size_t, ctypes.c_void_p  # the trace's lines (bench.output.trace)
-        lib.hcx_format_log.argtypes = [ptr, size_t, ctypes.c_char_p, ptr, size_t]
-        lib.hcx_format_log.restype = size_t
-        lib.hcx_format_asc.argtypes = [ptr, size_t, ctypes.c_double, ctypes.c_uint, ptr, size_t]
-        lib.hcx_format_asc.restype = size_t
-        _lib = lib
-    return _lib
+    if _lib is not None:
+        return _lib
+    if not LIB_PATH.exists():
+        raise LinkError(f"{LIB_PATH}: the bench's native exchange is not built (run make)")
+    lib = ctypes.CDLL(str(LIB_PATH))
+    lib.hcx_frame_size.restype = ctypes.c_size_t
+    if lib.hcx_frame_size() != FRAME_DTYPE.itemsize:
+        raise LinkError(f"{LIB_PATH}: hcx_frame_t is {lib.hcx_frame_size()} bytes, FRAME_DTYPE {FRAME_DTYPE.itemsize}")
+    size_t, ptr, u32 = ctypes.c_size_t, ctypes.c_void_p, ctypes.c_uint32
+    lib.hcx_exchange.argtypes = [ctypes.POINTER(_Params), u32, u32, ptr, ptr, size_t, ctypes.POINTER(_Result)]
+    lib.hcx_exchange.restype = size_t
+    # the trace's lines (bench.output.trace)
+    lib.hcx_format_log.argtypes = [ptr, size_t, ctypes.c_char_p, ptr, size_t]
+    lib.hcx_format_log.restype = size_t
+    lib.hcx_format_asc.argtypes = [ptr, size_t, ctypes.c_double, ctypes.c_uint, ptr, size_t]
+    lib.hcx_format_asc.restype = size_t
+    _lib = lib
+    return lib
 
 
 #: The bench's socket's receive buffer: 2 s of a fully loaded 1 Mbit/s bus (a CAN frame takes ~1 KB of it).
@@ -191,7 +199,7 @@ class NativeExchange:
         self._sample_id, self._reply_id = sample_id, reply_id
         self.rcvbuf = watch_drops(self._fd)
 
-    def _run(self, params: _Params, k0: int, payloads: npt.NDArray[np.uint8]) -> Block:
+    def _run(self, params: _Params, k0: int, payloads: Payloads) -> Block:
         data = np.ascontiguousarray(payloads, dtype=np.uint8)
         n = data.shape[0]
         out = np.zeros(record_capacity(n), dtype=FRAME_DTYPE)
@@ -214,21 +222,14 @@ class NativeExchange:
             error,
         )
 
-    def lockstep(
-        self,
-        k0: int,
-        payloads: npt.NDArray[np.uint8],
-        due_s: float,
-        period_s: float,
-        *,
-        window: int,
-        reply_s: float,
-        max_missing: int,
-    ) -> Block:
-        p = _Params(self._fd, self._sample_id, self._reply_id, max(1, window), max_missing, round(reply_s * 1e9), 0, 0)
+    def lockstep(self, k0: int, payloads: Payloads, due_s: float, period_s: float, flow: Flow) -> Block:
+        window = max(1, flow.window)
+        p = _Params(
+            self._fd, self._sample_id, self._reply_id, window, flow.max_missing, round(flow.reply_s * 1e9), 0, 0
+        )
         return self._run(p, k0, payloads)
 
-    def realtime(self, k0: int, payloads: npt.NDArray[np.uint8], t0_s: float, period_s: float) -> Block:
+    def realtime(self, k0: int, payloads: Payloads, t0_s: float, period_s: float) -> Block:
         # the run's clock is time.perf_counter, which is CLOCK_MONOTONIC on Linux
         p = _Params(self._fd, self._sample_id, self._reply_id, 0, 0, 0, round(period_s * 1e9), round(t0_s * 1e9))
         return self._run(p, k0, payloads)
@@ -246,6 +247,36 @@ def native_for(bus: can.BusABC, sample_id: int, reply_id: int) -> NativeExchange
     if not isinstance(bus, SocketcanBus) or not LIB_PATH.exists():
         return None
     return NativeExchange(bus, sample_id, reply_id)
+
+
+Record = tuple[float, int, int, int, int, bytes]  # t_s, can_id, k, rx, dlc, data
+
+
+def linux_can_id(frame: can.Message) -> int:
+    """The Linux can_id of a python-can message (its flags in the top bits)."""
+    cid = int(frame.arbitration_id)
+    if frame.is_extended_id:
+        cid |= CAN_EFF_FLAG
+    if frame.is_remote_frame:
+        cid |= CAN_RTR_FLAG
+    if frame.is_error_frame:
+        cid |= CAN_ERR_FLAG
+    return cid
+
+
+def records(rows: Sequence[Record]) -> npt.NDArray[np.void]:
+    """Rows as :data:`~bench.loop.exchange.FRAME_DTYPE` records."""
+    out = np.zeros(len(rows), dtype=FRAME_DTYPE)
+    if rows:
+        t, cid, k, rx, dlc, data = zip(*rows, strict=True)
+        out["t_s"], out["can_id"], out["k"], out["rx"], out["dlc"] = t, cid, k, rx, dlc
+        out["data"] = np.frombuffer(b"".join(d.ljust(8, b"\0")[:8] for d in data), dtype=np.uint8).reshape(-1, 8)
+    return out
+
+
+def message_record(frame: can.Message, t_s: float, rx: bool, k: int = NO_SAMPLE) -> Record:
+    data = bytes(frame.data)
+    return (t_s, linux_can_id(frame), k, int(rx), min(len(data), 8), data)
 
 
 def as_message(row: np.void, channel: str | None = None) -> can.Message:

@@ -107,24 +107,10 @@ class Injector:
             self._held, self._held_k = frame, k
             self._lost(k, "rejected_stale")
             return False
-        if kind == "corrupt":
-            data = bytearray(frame.data)
-            data[0] ^= 0x55
-            out.send_frame(can.Message(arbitration_id=frame.arbitration_id, data=bytes(data), is_extended_id=False))
-            self._lost(k, "rejected_checksum")
-            return False
-        if kind == "corrupt_valid_crc":
-            data = bytearray(frame.data)
-            data[1] ^= 0x40  # 16384 counts on X
-            data[7] = dbc.crc8(bytes(data[:7]))
-            out.send_frame(can.Message(arbitration_id=frame.arbitration_id, data=bytes(data), is_extended_id=False))
-            self._lost(k, "rejected_implausible")
-            return False
-        if kind == "truncate":
-            out.send_frame(
-                can.Message(arbitration_id=frame.arbitration_id, data=bytes(frame.data[:5]), is_extended_id=False)
-            )
-            self._lost(k, "rejected_length")
+        damaged = _damaged(kind, frame)
+        if damaged is not None:  # sent, but not as a sample the unit may take
+            out.send_frame(damaged[0])
+            self._lost(k, damaged[1])
             return False
         if kind == "unknown_id":
             out.send_frame(can.Message(arbitration_id=UNKNOWN_ID, data=bytes(8), is_extended_id=False))
@@ -162,3 +148,21 @@ class Injector:
             "unit_restarted": self.restarted,
             "config_refused_at": self.config_refused_at,
         }
+
+
+def _damaged(kind: str, frame: can.Message) -> tuple[can.Message, str] | None:
+    """The frame a damaging fault sends instead of the sample, and the counter the unit must count it in."""
+    data = bytearray(frame.data)
+    if kind == "corrupt":
+        data[0] ^= 0x55
+        reason = "rejected_checksum"
+    elif kind == "corrupt_valid_crc":
+        data[1] ^= 0x40  # 16384 counts on X
+        data[7] = dbc.crc8(bytes(data[:7]))
+        reason = "rejected_implausible"
+    elif kind == "truncate":
+        data = data[:5]
+        reason = "rejected_length"
+    else:
+        return None
+    return can.Message(arbitration_id=frame.arbitration_id, data=bytes(data), is_extended_id=False), reason

@@ -1,8 +1,9 @@
 """CanLink: DBC-named frames over any python-can bus. Owns no configuration.
 
 python-can is the backend layer (socketcan, virtual, PCAN, Kvaser, slcan ...);
-this module only speaks in the names of ``dbc/heading.dbc``. A frame that
-cannot be decoded is counted by reason and returned as ``None``, never raised.
+this module only speaks in the names of ``dbc/heading.dbc``. Frames go through it
+in blocks of records (:mod:`bench.loop.exchange`), a single frame as a block of one. A
+frame that cannot be decoded is counted by reason and left out, never raised.
 Timestamps are epoch seconds from the link's clock (python-can's convention).
 """
 
@@ -19,8 +20,18 @@ import numpy.typing as npt
 from bench.contract import dbc
 from bench.errors import LinkError
 from bench.loop.clock import Clock, WallClock
-from bench.loop.exchange import CAN_EFF_FLAG, CAN_EFF_MASK, CAN_ERR_FLAG, CAN_RTR_FLAG, Frames, as_message
+from bench.loop.exchange import (
+    CAN_EFF_FLAG,
+    CAN_EFF_MASK,
+    CAN_ERR_FLAG,
+    CAN_RTR_FLAG,
+    Frames,
+    as_message,
+    message_record,
+    records,
+)
 
+RECV_BATCH = 256  # frames already waiting taken as one block (numpy's cost is per call)
 STALL_BOUND_S = 2.0  # how long a send the link refuses is retried before the link is called failed
 
 
@@ -87,31 +98,27 @@ class CanLink:
             arbitration_id=msg.frame_id, data=dbc.encode(msg, signals), is_extended_id=msg.is_extended_frame
         )
 
-    def send_frame(self, frame: can.Message) -> float:
-        """Send a prepared frame; returns its timestamp (the clock's time just before it went). A link that
-        refuses it for a moment (a full interface queue, python-can's slcan write timeout) is waited out
-        for up to :data:`STALL_BOUND_S`, counted in ``stalls``; past that, LinkError: the link failed."""
-        frame.timestamp = self.stamp(self.clock.wall())
-        frame.is_rx = False
+    def transmit(self, frame: can.Message) -> float:
+        """Put a prepared frame on the bus (not traced nor counted: the caller's block records it); returns
+        the clock's wall time just before it went. A link that refuses it for a moment (a full interface
+        queue, python-can's slcan write timeout) is waited out for up to :data:`STALL_BOUND_S`, counted in
+        ``stalls``; past that, LinkError: the link failed."""
+        t_s = self.clock.wall()
         try:
             self.bus.send(frame, timeout=0.2)
         except can.CanError as exc:
             self.stalls += 1
-            self._wait_out(frame, exc)
-        msg = self._by_id.get(frame.arbitration_id)
-        self.sent[msg.name if msg is not None and not frame.is_extended_id else "other"] += 1
-        for tracer in self.tracers:
-            tracer.on_message_received(frame)
-        return float(frame.timestamp)
+            t_s = self._wait_out(frame, exc)
+        return t_s
 
-    def _wait_out(self, frame: can.Message, first: can.CanError) -> None:
+    def _wait_out(self, frame: can.Message, first: can.CanError) -> float:
         give_up = self.clock.now() + STALL_BOUND_S
         while self.clock.now() < give_up:
             self.clock.sleep(0.01)
             try:
-                frame.timestamp = self.stamp(self.clock.wall())
+                t_s = self.clock.wall()
                 self.bus.send(frame, timeout=0.2)
-                return
+                return t_s
             except can.CanError:
                 continue
         raise LinkError(
@@ -119,53 +126,38 @@ class CanLink:
             f"{STALL_BOUND_S:g} s ({first})"
         ) from first
 
+    def send_frame(self, frame: can.Message) -> float:
+        """Send a prepared frame, traced and counted as a block of one; returns its timestamp."""
+        rows = records([message_record(frame, self.transmit(frame), rx=False)])
+        self.take(rows)
+        frame.timestamp = float(rows["t_s"][0])
+        return frame.timestamp
+
     def send(self, name: str, **signals: float) -> float:
         return self.send_frame(self.frame(name, **signals))
 
-    def note(self, text: str) -> None:
-        """An event for the trace (e.g. a fault the bench injected), stamped now."""
-        t = self.clock.wall()
+    def note(self, text: str, t_s: float | None = None) -> None:
+        """An event for the trace (e.g. a fault the bench injected), stamped ``t_s`` (epoch s; now)."""
+        t = self.clock.wall() if t_s is None else t_s
         for annotate in self.annotators:
             annotate(text, t)
 
-    def receive(self, frame: can.Message) -> Decoded | None:
-        """A frame from the bus: stamped, traced, decoded (or counted and None)."""
-        frame.timestamp = self.stamp(float(frame.timestamp))
-        frame.is_rx = True
-        for tracer in self.tracers:
-            tracer.on_message_received(frame)
-        return self.decode(frame)
-
-    def decode(self, frame: can.Message) -> Decoded | None:
-        """Decode a received frame, or count why it cannot be and return None."""
-        if frame.is_error_frame or frame.is_remote_frame:
-            self.rejected["error_or_remote"] += 1
-            return None
-        msg = self._by_id.get(frame.arbitration_id)
-        if msg is None or frame.is_extended_id != msg.is_extended_frame:
-            self.rejected["unknown_id"] += 1
-            return None
-        fast = self._fast[frame.arbitration_id]
-        try:
-            signals = fast.decode(bytes(frame.data)) if fast is not None else dbc.decode(msg, bytes(frame.data))
-        except dbc.FrameError as exc:
-            self.rejected[exc.reason] += 1
-            return None
-        self.received[msg.name] += 1
-        return Decoded(msg.name, signals, float(frame.timestamp))
-
-    def recv(self, timeout: float) -> tuple[can.Message, Decoded | None] | None:
-        """The next frame (raw, decoded-or-None), or None if none came within ``timeout`` s."""
+    def recv(self, timeout: float) -> tuple[Frames, dict[str, DecodedRows]] | None:
+        """The next frame, and up to :data:`RECV_BATCH` more that are already waiting, as one block, taken
+        (:meth:`take`: stamped, traced, counted, decoded); None if none came within ``timeout`` s."""
         frame = self.bus.recv(timeout)
         if frame is None:
             return None
-        return frame, self.receive(frame)
+        rows = [message_record(frame, float(frame.timestamp), rx=True)]
+        while len(rows) < RECV_BATCH and (more := self.bus.recv(0.0)) is not None:
+            rows.append(message_record(more, float(more.timestamp), rx=True))
+        frames = records(rows)
+        return frames, self.take(frames)
 
     # ------------------------------------------------------------- blocks (bench.loop.exchange)
     def take(self, frames: Frames) -> dict[str, DecodedRows]:
-        """A block of records from an exchange, in the order the bench saw them: stamped (in place),
-        traced, counted and decoded, as :meth:`send_frame` and :meth:`receive` would one by one.
-        Returns the received frames that decode, by message name."""
+        """A block of records, in the order the bench saw them: stamped (in place), traced, counted and
+        decoded. Returns the received frames that decode, by message name."""
         if frames.shape[0] == 0:
             return {}
         t = np.maximum.accumulate(np.maximum(frames["t_s"], self._last_t_s))
@@ -175,7 +167,7 @@ class CanLink:
             write_block = getattr(tracer, "write_block", None)
             if write_block is not None:
                 write_block(frames)
-            else:
+            else:  # a python-can listener of the caller's
                 for row in frames:
                     tracer.on_message_received(as_message(row))
         cid = frames["can_id"]
@@ -196,33 +188,30 @@ class CanLink:
                 continue
             rows = np.flatnonzero(rx_plain & (ids == frame_id))
             known[rows] = True
-            fast = self._fast[int(frame_id)]
-            right_length = frames["dlc"][rows] == msg.length
-            _add(self.rejected, "length", np.count_nonzero(~right_length))
-            rows = rows[right_length]
-            if fast is not None:
-                signals, ok = fast.decode_many(frames["data"][rows])
-                _add(self.rejected, "checksum", np.count_nonzero(~ok))
-                out[msg.name] = DecodedRows(rows[ok], {k: v[ok] for k, v in signals.items()})
-            else:
-                good, columns = [], []
-                for r in rows:
-                    try:
-                        columns.append(dbc.decode(msg, bytes(frames["data"][r][: msg.length])))
-                        good.append(r)
-                    except dbc.FrameError as exc:
-                        self.rejected[exc.reason] += 1
-                names = [s.name for s in msg.signals]
-                out[msg.name] = DecodedRows(
-                    np.asarray(good, dtype=np.intp),
-                    {n: np.asarray([c[n] for c in columns], dtype=np.float64) for n in names},
-                )
+            out[msg.name] = self._decode(msg, frames, rows)
             _add(self.received, msg.name, len(out[msg.name].rows))
-        ext_rx = rx & plain & ~known
-        _add(
-            self.rejected,
-            "unknown_id",
-            np.count_nonzero(ext_rx)
-            + np.count_nonzero(rx & ((cid & CAN_EFF_FLAG) != 0) & ((cid & (CAN_RTR_FLAG | CAN_ERR_FLAG)) == 0)),
-        )
+        extended = rx & ((cid & CAN_EFF_FLAG) != 0) & ((cid & (CAN_RTR_FLAG | CAN_ERR_FLAG)) == 0)
+        _add(self.rejected, "unknown_id", np.count_nonzero(rx_plain & ~known) + np.count_nonzero(extended))
         return out
+
+    def _decode(self, msg: Any, frames: Frames, rows: npt.NDArray[np.intp]) -> DecodedRows:
+        """The rows of one message: those of its length whose CRC holds, decoded (the others counted)."""
+        right_length = frames["dlc"][rows] == msg.length
+        _add(self.rejected, "length", np.count_nonzero(~right_length))
+        rows = rows[right_length]
+        fast = self._fast[msg.frame_id]
+        if fast is not None:
+            signals, ok = fast.decode_many(frames["data"][rows])
+            _add(self.rejected, "checksum", np.count_nonzero(~ok))
+            return DecodedRows(rows[ok], {k: v[ok] for k, v in signals.items()})
+        good, columns = [], []
+        for r in rows:
+            try:
+                columns.append(dbc.decode(msg, bytes(frames["data"][r][: msg.length])))
+                good.append(r)
+            except dbc.FrameError as exc:
+                self.rejected[exc.reason] += 1
+        names = [s.name for s in msg.signals]
+        return DecodedRows(
+            np.asarray(good, dtype=np.intp), {n: np.asarray([c[n] for c in columns], dtype=np.float64) for n in names}
+        )

@@ -13,26 +13,21 @@ The run begins with IDLE and its complete counters report: the baseline the run'
 are counted from. Every wait goes through the run's :class:`Clock` (seconds), so on a
 simulated clock no test waits on the wall.
 
-The samples go by one of two paths with the same frames, trace and verdict: in
-blocks through an :class:`~bench.loop.exchange.Exchange` (python-can's SocketCAN
-socket driven by the bench's C loop, or the in-process core), the link, trace and
-monitor taking each block in bulk while the next is on the bus; or frame by frame
-through python-can (every other interface, and runs with faults injected).
+The samples go one way: in blocks through an :class:`~bench.loop.exchange.Exchange` (python-can's
+SocketCAN socket driven by the bench's C loop, the in-process core, or frame by frame through
+python-can for every other interface and for runs with faults injected), the link, trace and monitor
+taking each block in bulk, while with a threaded exchange the next is on the bus (:mod:`bench.loop.pacing`).
 
 The runner meets the rest of the bench through small interfaces: a
 :class:`~bench.loop.link.CanLink` to send and receive, a :class:`Replies` sink
 that pairs replies with samples (the judge's monitor), and an optional
-:class:`~bench.loop.faults.Injector` that sends samples through :class:`Runner`'s
-``send_frame`` / ``sent`` / ``idle`` / ``fault``.
+:class:`~bench.loop.faults.Injector` that the frame exchange sends samples through.
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
-import queue
-import sys
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -41,36 +36,32 @@ from typing import Any, Protocol
 import can
 import numpy as np
 
-from bench.contract import dbc
 from bench.contract.names import BIAS_ESTIMATION, BIAS_STATE, MODE, AttitudeFlags
 from bench.errors import LinkError, UnitError
 from bench.loop.clock import Clock
-from bench.loop.exchange import Block, Exchange
+from bench.loop.exchange import MAX_WAITING_FRAMES, NO_SAMPLE, Block, Exchange, Flow
 from bench.loop.faults import Injector
-from bench.loop.link import CanLink, Decoded
+from bench.loop.frame_exchange import FrameExchange
+from bench.loop.link import CanLink
+from bench.loop.pacing import BLOCK_SAMPLES, REALTIME_BLOCK_S, Packer, ahead, spans
 from bench.loop.unit_status import UnitStatus
 from bench.stimulus.emulator import Stimulus
 
 MAX_CONSECUTIVE_MISSING = 20
 LOCKSTEP_WINDOW = 16  # samples in flight: the unit's receive queue holds far more (vcan has no back-pressure)
-#: frames taken at once of what is already waiting: a unit that keeps more coming without a pause floods the
-#: bus (at 1 Mbit/s a waiting queue empties far sooner), and the bench would never get to send
-MAX_WAITING_FRAMES = 20000
-BLOCK_SAMPLES = 1024  # lockstep: samples per block of the exchange
-REALTIME_BLOCK_S = 0.25  # realtime: a block's length in time (supervision runs between blocks)
+FRAME_BLOCK_SAMPLES = 10  # lockstep frame by frame: supervised every 10 samples, as often as it costs nothing
 
 
 class Replies(Protocol):
     """Where the runner puts what it sends and receives; the judge's monitor is one."""
 
     unit: UnitStatus
+    last_sent: int  # the newest sample sent
 
     @property
     def last_reply(self) -> int: ...
 
     def note_sent(self, k: int, t_s: float) -> None: ...
-
-    def handle(self, d: Decoded) -> None: ...
 
     def has_reply(self, k: int) -> bool: ...
 
@@ -81,7 +72,8 @@ class Replies(Protocol):
     def heading_error_deg(self, k: int) -> float: ...
 
     def handle_block(self, frames: Any, decoded: Any) -> None:
-        """A block of the exchange: its records and, by message name, the frames received that decode."""
+        """A block of records (of an exchange, or one frame of the procedure) and, by message name, the
+        frames received that decode."""
         ...
 
     def note_event(self, t_s: float, text: str) -> None: ...
@@ -136,12 +128,17 @@ class Runner:
         self.pacing = pacing
         self.timeouts = timeouts
         self.on_progress = on_progress
-        self.extra_frames = extra_frames or {}  # sent just before sample k (fault injection, tests)
         self.supervised = supervised  # studies let a bad unit run on to be measured
         self.injector = injector
         self.max_replies_behind = max_replies_behind
-        self.exchange = exchange  # the block path; None: frame by frame
-        self.threaded_exchange = threaded_exchange  # the exchange runs in a thread of its own (a real bus)
+        # the fast exchange where there is one, unless the samples are to be touched on their way
+        touched = injector is not None or bool(extra_frames)
+        self.exchange: Exchange = (
+            exchange
+            if exchange is not None and not touched
+            else FrameExchange(link, clock, injector=injector, extra_frames=extra_frames)
+        )
+        self.threaded_exchange = threaded_exchange and self.exchange is exchange  # a thread of its own (a real bus)
         if not 1 <= window <= 64:
             raise ValueError(f"window: expected 1 to 64 samples in flight, but got {window}")
         self.window = window
@@ -158,33 +155,29 @@ class Runner:
         self._phase_start = 0
         self._t_sample0: float | None = None  # lockstep: when sample 0 went
         self._last_send_t: float | None = None
-        msg = link.message("INTEG_COUNTS")
-        self._counts_id = msg.frame_id
-        self._layout = dbc.layout(msg)
-        assert self._layout is not None, "INTEG_COUNTS must stay a plain integer frame"
-        self._chunk: tuple[int, np.ndarray] = (-1, np.empty((0, 8), dtype=np.uint8))
+        self.packer = Packer(stim, link.message("INTEG_COUNTS"))
 
     # ------------------------------------------------------------- receiving
-    def pump(self, timeout_s: float) -> bool:
-        """Receive one frame (waiting up to ``timeout_s``) into the replies; False if none came."""
+    def pump(self, timeout_s: float) -> int:
+        """Receive what comes (waiting up to ``timeout_s`` for the first frame) into the replies; returns
+        how many frames came."""
         got = self.link.recv(max(0.0, timeout_s))
         if got is None:
-            return False
+            return 0
+        n = int(got[0].shape[0])
         now = self.clock.now()
-        self._same_time_rx = self._same_time_rx + 1 if now == self._last_rx else 0
+        self._same_time_rx = self._same_time_rx + n if now == self._last_rx else 0
         self._flooding(self._same_time_rx)  # a simulated clock stands still while frames keep coming
         self._last_rx = now
-        _, decoded = got
-        if decoded is not None:
-            self.replies.handle(decoded)
-        return True
+        self.replies.handle_block(*got)
+        return n
 
     def drain(self) -> int:
         """Take every frame already waiting (into the trace, not the replies): nothing that was on the bus
         before a check may satisfy it. Returns how many there were."""
         n = 0
-        while self.link.recv(0.0) is not None:
-            n += 1
+        while (got := self.link.recv(0.0)) is not None:
+            n += got[0].shape[0]
             self._flooding(n)
         if n:
             self.replies.unit.note_set_aside()
@@ -193,8 +186,8 @@ class Runner:
     def take_waiting(self) -> None:
         """Take (into the replies) every frame already waiting."""
         n = 0
-        while self.pump(0.0):
-            n += 1
+        while got := self.pump(0.0):
+            n += got
             self._flooding(n)
 
     @staticmethod
@@ -264,23 +257,26 @@ class Runner:
             )
 
     # ------------------------------------------------------------- supervision
+    def _restarted(self, k: int) -> None:
+        if self.supervised and self.replies.unit.restarts and self.phase != "IDLE":
+            raise UnitError(f"the unit restarted: it says RESTARTED and is back in IDLE (near sample {k})")
+
     def supervise(self, k: int) -> None:
         """Stop the run (UnitError with the reason) when the unit misbehaves; called as samples go."""
         if not self.supervised:
             return
         rep, u = self.replies, self.replies.unit
-        if u.restarts and self.phase != "IDLE":
-            raise UnitError(f"the unit restarted: it says RESTARTED and is back in IDLE (near sample {k})")
+        self._restarted(k)
         silent = self.clock.now() - self._last_rx
         if silent > self.timeouts.silence_s and not self.threaded_exchange:
             self.take_waiting()  # what came while the bench itself was held up is no silence
             silent = self.clock.now() - self._last_rx
         if silent > self.timeouts.silence_s:
             raise UnitError(f"the unit has been silent for {silent:.1f} s (timeout {self.timeouts.silence_s:g} s)")
-        r = rep.last_reply
-        if k - r > self.max_replies_behind and k >= self.max_replies_behind:
+        r, sent = rep.last_reply, rep.last_sent  # samples a fault kept back are not waited for
+        if sent - r > self.max_replies_behind and sent >= self.max_replies_behind:
             raise UnitError(
-                f"reply sequence out of step: sample {k} sent, newest reply to sample {r} "
+                f"reply sequence out of step: sample {sent} sent, newest reply to sample {r} "
                 f"(more than {self.max_replies_behind} behind)"
             )
         if r < 0:
@@ -325,214 +321,86 @@ class Runner:
             name = ("LATITUDE", "PITCH", "ROLL", "HEADING")[i]
             self.link.send("ALIGN_ENTRY", ENTRY_ITEM=i, ENTRY_COUNTER=i, **{name: value})
 
-    # ------------------------------------------------------------- samples
-    def payloads(self, a: int, b: int) -> np.ndarray:
-        """The INTEG_COUNTS payloads of samples a..b (b - a + 1, 8), packed by the DBC layout from the
-        readings (as they are sent: a 3-hour run's are not all held at once)."""
-        r = self.stim.readings[a : b + 1]
-        cols: dict[str, np.ndarray] = {"COUNT_X": r[:, 0], "COUNT_Y": r[:, 1], "COUNT_Z": r[:, 2]}
-        cols["SEQUENCE"] = np.arange(a, b + 1)
-        assert self._layout is not None
-        return self._layout.encode_many(cols)
-
-    def payload(self, k: int) -> bytes:
-        """Sample k's payload (frame by frame: packed a thousand at a time)."""
-        start, rows = self._chunk
-        if not start <= k < start + rows.shape[0]:
-            start = k
-            rows = self.payloads(k, min(k + 1023, self.stim.n))
-            self._chunk = (start, rows)
-        return bytes(rows[k - start].tobytes())
-
-    # The injector's view of the runner (bench.loop.faults.SampleOut)
-    def send_frame(self, frame: can.Message) -> float:
-        return self.link.send_frame(frame)
-
-    def sent(self, k: int, t_s: float) -> None:
-        self.replies.note_sent(k, t_s)
-
     def send_config(self, signals: dict[str, float]) -> None:
         """HC_CONFIG, counted (each is answered with an HC_CONFIG_REPORT)."""
         self.replies.unit.note_config()
         self.link.send("HC_CONFIG", **signals)
 
-    def fault(self, k: int, text: str) -> None:
-        self.replies.note_fault(k, text)
-        self.link.note(f"bench fault: {text}")
+    # ------------------------------------------------------------- samples
+    def _take_part(self, frames: Any) -> None:
+        self.replies.handle_block(frames, self.link.take(frames))
 
-    def send_sample(self, k: int) -> bool:
-        """Send sample k (through the fault injector, if any); True if a reply to it is due."""
-        for extra in self.extra_frames.get(k, ()):
-            self.link.send_frame(extra)
-        frame = can.Message(arbitration_id=self._counts_id, data=self.payload(k), is_extended_id=False)
-        if self.injector is not None:
-            return self.injector.send(k, frame, self)
-        self.sent(k, self.link.send_frame(frame))
-        return True
-
-    def samples_lockstep(self, k0: int, k1: int) -> None:
-        missing = 0
-        self._phase_start = k0
-        period = self.stim.scenario.sample_period_s
-        if self._t_sample0 is None:
-            self._t_sample0 = self.clock.now() - k0 * period
-        for k in range(k0, k1 + 1):
-            self.clock.catch_up(self._t_sample0 + k * period)  # sample k is due k periods after sample 0
-            if not self.send_sample(k):
-                continue
-            if self.wait_for(lambda k=k: self.replies.has_reply(k), self.timeouts.reply_s):  # type: ignore[misc]
-                missing = 0
-            else:
-                missing += 1
-                if missing >= MAX_CONSECUTIVE_MISSING:
-                    raise UnitError(f"the unit stopped replying: no reply to samples {k - missing + 1}..{k}")
-            if k % 10 == 0:
-                self.supervise(k)
-            if self.on_progress is not None and k % 100 == 0:
-                self.on_progress(k)
-
-    def samples_realtime(self, k0: int, k1: int) -> None:
-        period = self.stim.scenario.sample_period_s
-        clock = self.clock
-        t0 = clock.now() + 0.01
-        last_send = math.nan
-        intervals = self.stats.send_interval_s
-        self._phase_start = k0
-        for k in range(k0, k1 + 1):
-            deadline = t0 + (k - k0) * period
-            # receive until 1 ms before the deadline, then sleep to it (spinning starves the unit on a
-            # machine of few cores); 1 us of slack, or float rounding would pump ever shorter timeouts
-            while (left := deadline - 0.001 - clock.now()) > 1e-6:
-                self.pump(left)
-            clock.sleep(deadline - clock.now())
-            now = clock.now()
-            if now - deadline > period / 2:
-                self.stats.late_sends += 1
-            self.send_sample(k)
-            if not math.isnan(last_send):
-                intervals.append(now - last_send)
-            last_send = now
-            if k % 10 == 0:
-                self.supervise(k)
-            if self.on_progress is not None and k % 100 == 0:
-                self.on_progress(k)
-        self.wait_for(lambda: self.replies.has_reply(k1), self.timeouts.reply_s)
-
-    # ------------------------------------------------------------- samples in blocks
     def _take(self, block: Block) -> None:
-        decoded = self.link.take(block.frames)
-        self.replies.handle_block(block.frames, decoded)
-        rx = block.frames["rx"] == 1
+        """A block into the link (trace, counts) and the replies; the faults it holds where they happened."""
+        frames, start = block.frames, 0
+        for ev in block.events:
+            self._take_part(frames[start : ev.row])
+            start = ev.row
+            self.replies.note_fault(ev.k, ev.text)
+            self.link.note(f"bench fault: {ev.text}", ev.t_s)
+        self._take_part(frames[start:])
+        for _ in range(block.configs):
+            self.replies.unit.note_config()
+        rx = frames["rx"] == 1
         if rx.any():
             self._last_rx = self.clock.now()
         if self.pacing == "realtime":
-            sent_t = block.frames["t_s"][~rx & (block.frames["k"] != 0xFFFFFFFF)]
-            if sent_t.size:
-                if self._last_send_t is not None:
-                    self.stats.send_interval_s.append(float(sent_t[0]) - self._last_send_t)
-                self.stats.send_interval_s.extend(np.diff(sent_t).tolist())
-                self._last_send_t = float(sent_t[-1])
-            self.stats.late_sends += block.late
+            self._note_sends(block, frames["t_s"][~rx & (frames["k"] != NO_SAMPLE)])
         # the kernel's total, counted from what the run's first block found (drops before the samples are of
         # frames the bench sets aside anyway: a slow start, e.g. importing the recorder)
         if self._drops_base is None:
             self._drops_base = block.rx_overflow_first
         self.stats.bench_dropped = max(self.stats.bench_dropped, block.rx_overflow - self._drops_base)
 
-    def samples_blocks(self, k0: int, k1: int) -> None:
+    def _note_sends(self, block: Block, sent_t: Any) -> None:
+        """Real time: the intervals between the samples' sends (when each was due out, frame by frame: a
+        sample a fault dropped is no gap of the bench's)."""
+        times = block.attempts_s if block.attempts_s is not None else sent_t.tolist()
+        if times:
+            if self._last_send_t is not None:
+                self.stats.send_interval_s.append(float(times[0]) - self._last_send_t)
+            self.stats.send_interval_s.extend(np.diff(times).tolist())
+            self._last_send_t = float(times[-1])
+        self.stats.late_sends += block.late
+
+    def _producer(self, k0: int) -> tuple[Callable[[int, int], Block], int]:
+        """How a block of samples a..b is made, and how many a block holds."""
+        ex, period = self.exchange, self.stim.scenario.sample_period_s
+        payloads = self.packer.payloads
+        if self.pacing == "realtime":
+            t0 = self.clock.now() + 0.01
+            return (lambda a, b: ex.realtime(a, payloads(a, b), t0 + (a - k0) * period, period)), max(
+                1, round(REALTIME_BLOCK_S / period)
+            )
+        if self._t_sample0 is None:
+            self._t_sample0 = self.clock.now() - k0 * period
+        t_sample0 = self._t_sample0
+        step = FRAME_BLOCK_SAMPLES if isinstance(ex, FrameExchange) else BLOCK_SAMPLES
+
+        flow = Flow(self.window, self.timeouts.reply_s, MAX_CONSECUTIVE_MISSING)
+
+        def lockstep(a: int, b: int) -> Block:
+            return ex.lockstep(a, payloads(a, b), t_sample0 + a * period, period, flow)
+
+        return lockstep, step
+
+    def samples(self, k0: int, k1: int) -> None:
         """Samples k0..k1 through the exchange, block by block; each block is taken (trace, monitor) and
         the unit supervised while, with a threaded exchange, the next is already on the bus."""
-        assert self.exchange is not None
-        ex = self.exchange
-        period = self.stim.scenario.sample_period_s
         self.take_waiting()  # what the procedure left waiting comes first
         self._phase_start = k0
         self._last_send_t = None
-        if self.pacing == "lockstep":
-            if self._t_sample0 is None:
-                self._t_sample0 = self.clock.now() - k0 * period
-            t_sample0 = self._t_sample0
-            step = BLOCK_SAMPLES
-
-            def produce(a: int, b: int) -> Block:
-                return ex.lockstep(
-                    a,
-                    self.payloads(a, b),
-                    t_sample0 + a * period,
-                    period,
-                    window=self.window,
-                    reply_s=self.timeouts.reply_s,
-                    max_missing=MAX_CONSECUTIVE_MISSING,
-                )
-        else:
-            t0 = self.clock.now() + 0.01
-            step = max(1, round(REALTIME_BLOCK_S / period))
-
-            def produce(a: int, b: int) -> Block:
-                return ex.realtime(a, self.payloads(a, b), t0 + (a - k0) * period, period)
-
-        ranges = [(a, min(a + step - 1, k1)) for a in range(k0, k1 + 1, step)]
-        blocks: queue.Queue[tuple[int, int, Block] | BaseException | None] = queue.Queue(maxsize=2)
-        stop = threading.Event()
-
-        def worker() -> None:
-            try:
-                for a, b in ranges:
-                    if stop.is_set():
-                        break
-                    block = produce(a, b)
-                    blocks.put((a, b, block))
-                    if block.stopped or block.error:  # the runner will stop on it: send no more
-                        break
-            except BaseException as exc:  # handed to the runner's thread
-                blocks.put(exc)
-            blocks.put(None)
-
-        thread = None
-        switch_s = sys.getswitchinterval()
-        if self.threaded_exchange:
-            # the exchange thread takes the GIL back within 1 ms when its C call returns (a block's end)
-            sys.setswitchinterval(min(switch_s, 0.001))
-            thread = threading.Thread(target=worker, name="exchange", daemon=True)
-            thread.start()
-        pending = iter(ranges)
-        done = thread is None
-        try:
-            while True:
-                if thread is not None:
-                    item = blocks.get()
-                    if item is None:
-                        done = True
-                        break
-                    if isinstance(item, BaseException):
-                        done = True  # the worker puts None after it
-                        blocks.get()
-                        raise item
-                    a, b, block = item
-                else:
-                    nxt = next(pending, None)
-                    if nxt is None:
-                        break
-                    a, b = nxt
-                    block = produce(a, b)
+        produce, step = self._producer(k0)
+        with ahead(produce, spans(k0, k1, step), self.threaded_exchange, self._take) as blocks:
+            for a, b, block in blocks:
                 self._take(block)
+                if block.exception is not None:
+                    raise block.exception
+                self._restarted(b)  # the reason, whatever else the block says (no replies from an IDLE unit)
                 self._check_block(a, b, block)
                 self.supervise(b)
                 if self.on_progress is not None:
                     self.on_progress(b)
-        finally:
-            if thread is not None:
-                stop.set()
-                # the blocks already on the bus go to the trace and the monitor too
-                while not done:
-                    item = blocks.get()
-                    if item is None:
-                        break
-                    if not isinstance(item, BaseException):
-                        with contextlib.suppress(Exception):
-                            self._take(item[2])
-                thread.join()
-                sys.setswitchinterval(switch_s)
         if self.pacing == "realtime":
             self.wait_for(lambda: self.replies.has_reply(k1), self.timeouts.reply_s)
 
@@ -544,14 +412,6 @@ class Runner:
             raise UnitError(
                 f"the unit stopped replying: no reply to samples {last - MAX_CONSECUTIVE_MISSING + 1}..{last}"
             )
-
-    def samples(self, k0: int, k1: int) -> None:
-        if self.exchange is not None and self.injector is None and not self.extra_frames:
-            self.samples_blocks(k0, k1)
-        elif self.pacing == "lockstep":
-            self.samples_lockstep(k0, k1)
-        else:
-            self.samples_realtime(k0, k1)
 
     # ------------------------------------------------------------- procedure
     def run(self) -> RunStats:

@@ -129,27 +129,7 @@ class UnitStatus:
             self._check_ranges(d)
             self._check_rolling(d)
         if d.name == "HC_HEARTBEAT":
-            now_restarted = bool(s["RESTARTED"])
-            if self.first_restarted is None:
-                self.first_restarted = now_restarted
-            if self.heartbeats and ((now_restarted and self.restarted is False) or s["UPTIME"] < self.uptime_ms):
-                self.restarts += 1
-                self._rolling.clear()
-                events.append("the unit restarted")
-            self.heartbeats += 1
-            self.restarted = now_restarted
-            self.uptime_ms = s["UPTIME"]
-            if events or not self.uptime_span_ms:  # the span begins again at a restart
-                self.uptime_span_ms, self.uptime_span_t_s = (float(s["UPTIME"]),), (d.t_s,)
-            else:
-                self.uptime_span_ms = (self.uptime_span_ms[0], float(s["UPTIME"]))
-                self.uptime_span_t_s = (self.uptime_span_t_s[0], d.t_s)
-            if "PROTOCOL_VERSION" in s:
-                self.protocol_version = int(s["PROTOCOL_VERSION"])
-            if s.get("SATURATED") and not self.saturated:
-                events.append("the unit's fixed-point arithmetic saturated")
-            self.saturated = self.saturated or bool(s.get("SATURATED"))
-            events += self._set_mode(int(s["MODE"]), d.name)
+            events += self._heartbeat(s, d.t_s)
         elif d.name == "HC_HEALTH":
             self.det_minus_one = s["DET_MINUS_ONE"]
             self.ortho_error = s["ORTHO_ERROR"]
@@ -176,6 +156,32 @@ class UnitStatus:
                 self.power_on_config = self.config
             self.config_reports += 1
         return events
+
+    def _heartbeat(self, s: dict[str, float], t_s: float) -> list[str]:
+        """HC_HEARTBEAT: a restart (RESTARTED newly set, or the uptime going back), the uptime's span, the
+        contract's version, saturation, the mode."""
+        events: list[str] = []
+        now_restarted = bool(s["RESTARTED"])
+        if self.first_restarted is None:
+            self.first_restarted = now_restarted
+        if self.heartbeats and ((now_restarted and self.restarted is False) or s["UPTIME"] < self.uptime_ms):
+            self.restarts += 1
+            self._rolling.clear()
+            events.append("the unit restarted")
+        self.heartbeats += 1
+        self.restarted = now_restarted
+        self.uptime_ms = s["UPTIME"]
+        if events or not self.uptime_span_ms:  # the span begins again at a restart
+            self.uptime_span_ms, self.uptime_span_t_s = (float(s["UPTIME"]),), (t_s,)
+        else:
+            self.uptime_span_ms = (self.uptime_span_ms[0], float(s["UPTIME"]))
+            self.uptime_span_t_s = (self.uptime_span_t_s[0], t_s)
+        if "PROTOCOL_VERSION" in s:
+            self.protocol_version = int(s["PROTOCOL_VERSION"])
+        if s.get("SATURATED") and not self.saturated:
+            events.append("the unit's fixed-point arithmetic saturated")
+        self.saturated = self.saturated or bool(s.get("SATURATED"))
+        return events + self._set_mode(int(s["MODE"]), "HC_HEARTBEAT")
 
     def _check_rolling(self, d: Decoded) -> None:
         name = ROLLING.get(d.name)

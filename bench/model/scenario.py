@@ -26,8 +26,8 @@ from typing import Any
 from bench.contract.names import ALGORITHM, ARITHMETIC, BIAS_ESTIMATION, ROUNDING
 from bench.contract.unit_config import POWER_ON, UNIT_MAX_RATE_DEG_S, UnitConfig, carried_lsb_deg
 from bench.errors import ScenarioError
-from bench.model.faults import KINDS as FAULT_KINDS
-from bench.model.faults import FaultEvent, FaultPlan
+from bench.model.faults import FaultPlan, read_plan
+from bench.model.limits import Limits, overridden, read_limits
 from bench.model.sensors import SensorErrors, SensorModel, Vibration
 from bench.model.toml_table import Table
 from bench.units import EARTH_RATE_RAD_S
@@ -75,36 +75,6 @@ class Quantize:
 
 
 @dataclass(frozen=True)
-class Limits:
-    """Pass criteria of a run; ``abort_heading_error_deg`` stops a run as soon as it is exceeded.
-    ``requirements``: (limit name, requirement id) pairs, from ``[limits.requirements]``."""
-
-    max_heading_error_deg: float = 0.1
-    max_tilt_error_deg: float = 0.1
-    max_latency_ms: float = 100.0
-    max_drift_deg_h: float = math.inf
-    max_ortho_error: float = math.inf  # HC_HEALTH.ORTHO_ERROR, over the run (the matrix held a rotation)
-    abort_heading_error_deg: float = math.inf
-    requirements: tuple[tuple[str, str], ...] = ()
-
-    def requirement(self, name: str) -> str:
-        return dict(self.requirements).get(name, "")
-
-
-#: The numeric criteria of [limits] (what --limit may set).
-LIMIT_NAMES = (
-    "max_heading_error_deg",
-    "max_tilt_error_deg",
-    "max_latency_ms",
-    "max_drift_deg_h",
-    "max_ortho_error",
-    "abort_heading_error_deg",
-)
-#: What a requirement id may be given for: each measurement and check of the verdict.
-REQUIREMENT_KEYS = (*LIMIT_NAMES[:5], "bias_error_deg_h", "bias_rate_error_deg_h2", "missing_replies", "unit_counters")
-
-
-@dataclass(frozen=True)
 class Scenario:
     name: str
     path: Path | None
@@ -132,7 +102,7 @@ class Scenario:
     quantize: Quantize | None = None
     variant: str = ""
     faults: FaultPlan = field(default_factory=FaultPlan)
-    limits: Limits = Limits()
+    limits: Limits = field(default_factory=Limits)
     count_correction: bool = False  # [unit]: read the counts 1/2 LSB ahead in the last pulse's direction
     threshold_lsb: float = 1.0  # [integrator]: a pulse at +-threshold (the report's 1 LSB; 0.5 rounds)
     residual0_lsb: tuple[float, float, float] = (0.0, 0.0, 0.0)  # where each integrator's residual starts
@@ -333,44 +303,6 @@ def _stops(top: Table, source: str) -> tuple[Stop, ...]:
     return tuple(stops)
 
 
-def _faults(top: Table) -> FaultPlan:
-    ft = top.table("faults")
-    events = []
-    for t in ft.tables("event"):
-        events.append(
-            FaultEvent(
-                kind=t.text("kind", choices=FAULT_KINDS),
-                at_s=t.number("at_s", lo=0.0),
-                count=t.integer("count", 1, lo=1),
-                delay_s=t.number("delay_s", 0.05, lo=0.0),
-            )
-        )
-        t.done()
-    plan = FaultPlan(
-        drop_rate=ft.number("drop_rate", 0.0, lo=0.0, hi=0.5), seed=ft.integer("seed", 0), events=tuple(events)
-    )
-    ft.done()
-    return plan
-
-
-def _limits(top: Table) -> Limits:
-    t = top.table("limits")
-    rt = t.table("requirements")
-    requirements = tuple((name, rt.text(name)) for name in sorted(rt.data) if name in REQUIREMENT_KEYS)
-    rt.done()
-    limits = Limits(
-        max_heading_error_deg=t.number("max_heading_error_deg", 0.1, positive=True),
-        max_tilt_error_deg=t.number("max_tilt_error_deg", 0.1, positive=True),
-        max_latency_ms=t.number("max_latency_ms", 100.0, positive=True),
-        max_drift_deg_h=t.number("max_drift_deg_h", math.inf, positive=True),
-        max_ortho_error=t.number("max_ortho_error", math.inf, positive=True),
-        abort_heading_error_deg=t.number("abort_heading_error_deg", math.inf, positive=True),
-        requirements=requirements,
-    )
-    t.done()
-    return limits
-
-
 def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = None) -> Scenario:
     """Validate a decoded TOML document, table by table; errors name ``source`` and the key."""
     top = Table(data, "", source)
@@ -391,8 +323,8 @@ def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = 
     fields |= _motion(top, fields["sample_period_s"], source)
     fields["stops"] = _stops(top, source)
     fields["sensors"] = _sensor_model(top.table("sensor"))
-    fields["faults"] = _faults(top)
-    fields["limits"] = _limits(top)
+    fields["faults"] = read_plan(top)
+    fields["limits"] = read_limits(top)
     top.done()
 
     period = fields["sample_period_s"]
@@ -508,19 +440,7 @@ def variants(path: str | Path) -> list[str]:
 
 def with_limits(scn: Scenario, overrides: list[str]) -> Scenario:
     """The scenario with some pass criteria changed: ``NAME=VALUE`` items naming fields of [limits]."""
-    values: dict[str, Any] = {}
-    names = LIMIT_NAMES
-    for item in overrides:
-        name, _, value = item.partition("=")
-        if name not in names:
-            raise ScenarioError(f"--limit {item}: expected NAME=VALUE with NAME one of {', '.join(names)}")
-        try:
-            values[name] = float(value)
-        except ValueError:
-            raise ScenarioError(f"--limit {item}: expected a number after '=', but got {value!r}") from None
-        if not (values[name] > 0 and math.isfinite(values[name])):
-            raise ScenarioError(f"--limit {item}: expected a positive finite number, but got {value!r}")
-    return dataclasses.replace(scn, limits=dataclasses.replace(scn.limits, **values)) if values else scn
+    return dataclasses.replace(scn, limits=overridden(scn.limits, overrides)) if overrides else scn
 
 
 def load(

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from bench.judge.summary import RunSummary
-from bench.model.scenario import Limits
+from bench.model.limits import Limits
 
 
 def clean(o: Any) -> Any:

@@ -11,6 +11,7 @@ import ctypes
 import math
 import os
 from pathlib import Path
+from typing import Any
 
 import can
 import numpy as np
@@ -79,6 +80,32 @@ def use(path: Path) -> None:
     LIB_PATH, _lib = Path(path), None
 
 
+def _signatures() -> dict[str, tuple[list[Any], Any]]:
+    """The core's API (firmware_stub/include/hc_core.h) as ctypes: name -> (argument types, result type)."""
+    vp, sz, i64 = ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int64
+    u8, u32, b = ctypes.c_uint8, ctypes.c_uint32, ctypes.c_bool
+    u8p, u16p, u32p, dp = (
+        ctypes.POINTER(t) for t in (ctypes.c_uint8, ctypes.c_uint16, ctypes.c_uint32, ctypes.c_double)
+    )
+    frame_p = ctypes.POINTER(_Frame)
+    return {
+        "hc_state_size": ([], sz),
+        "hc_counter_name": ([u8], ctypes.c_char_p),
+        "hc_init": ([vp, i64], None),
+        "hc_configure": ([vp, ctypes.POINTER(_Config)], b),
+        "hc_set_entry": ([vp, u8, ctypes.c_double], b),
+        "hc_command": ([vp, u8, u8], b),
+        "hc_attitude": ([vp, ctypes.POINTER(_Attitude)], None),
+        "hc_run_counts": ([vp, sz, u16p, u8p, u32p, dp], sz),
+        "hc_handle_frame": ([vp, i64, u32, u8p, sz, frame_p, sz], sz),
+        "hc_poll": ([vp, i64, frame_p, sz], sz),
+        "hc_handle_frames": ([vp, sz, vp, vp, vp, vp, vp, sz, ctypes.POINTER(sz)], sz),
+        "hc_ingest_angles": ([vp, dp, u32], b),
+        "hc_run_angles": ([vp, sz, dp, dp], sz),
+        "hc_counter": ([vp, u8], u32),
+    }
+
+
 def library() -> ctypes.CDLL:
     """Load ``build/libhc_core.so`` once (``make`` builds it); UnitError if it is missing."""
     global _lib
@@ -86,9 +113,6 @@ def library() -> ctypes.CDLL:
         if not LIB_PATH.exists():
             raise UnitError(f"{LIB_PATH}: the C core is not built (run make)")
         lib = ctypes.CDLL(str(LIB_PATH))
-        u8p, u16p, u32p, dp = (
-            ctypes.POINTER(t) for t in (ctypes.c_uint8, ctypes.c_uint16, ctypes.c_uint32, ctypes.c_double)
-        )
         for name, struct in (("hc_config_size", _Config), ("hc_attitude_size", _Attitude), ("hc_frame_size", _Frame)):
             fn = getattr(lib, name)
             fn.restype = ctypes.c_size_t
@@ -97,49 +121,11 @@ def library() -> ctypes.CDLL:
                     f"{LIB_PATH}: {name[:-5]}_t is {fn()} bytes in C but {ctypes.sizeof(struct)} here: "
                     "bench/unit/core.py no longer matches firmware_stub/include/hc_core.h"
                 )
-        lib.hc_state_size.restype = ctypes.c_size_t
-        lib.hc_counter_name.argtypes = [ctypes.c_uint8]
-        lib.hc_counter_name.restype = ctypes.c_char_p
-        lib.hc_init.argtypes = [ctypes.c_void_p, ctypes.c_int64]
-        lib.hc_configure.argtypes = [ctypes.c_void_p, ctypes.POINTER(_Config)]
-        lib.hc_configure.restype = ctypes.c_bool
-        lib.hc_set_entry.argtypes = [ctypes.c_void_p, ctypes.c_uint8, ctypes.c_double]
-        lib.hc_set_entry.restype = ctypes.c_bool
-        lib.hc_command.argtypes = [ctypes.c_void_p, ctypes.c_uint8, ctypes.c_uint8]
-        lib.hc_command.restype = ctypes.c_bool
-        lib.hc_attitude.argtypes = [ctypes.c_void_p, ctypes.POINTER(_Attitude)]
-        lib.hc_run_counts.argtypes = [ctypes.c_void_p, ctypes.c_size_t, u16p, u8p, u32p, dp]
-        lib.hc_run_counts.restype = ctypes.c_size_t
-        lib.hc_handle_frame.argtypes = [
-            ctypes.c_void_p,
-            ctypes.c_int64,
-            ctypes.c_uint32,
-            u8p,
-            ctypes.c_size_t,
-            ctypes.POINTER(_Frame),
-            ctypes.c_size_t,
-        ]
-        lib.hc_handle_frame.restype = ctypes.c_size_t
-        lib.hc_poll.argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.POINTER(_Frame), ctypes.c_size_t]
-        lib.hc_poll.restype = ctypes.c_size_t
-        lib.hc_handle_frames.argtypes = [
-            ctypes.c_void_p,
-            ctypes.c_size_t,
-            ctypes.c_void_p,
-            ctypes.c_void_p,
-            ctypes.c_void_p,
-            ctypes.c_void_p,
-            ctypes.c_void_p,
-            ctypes.c_size_t,
-            ctypes.POINTER(ctypes.c_size_t),
-        ]
-        lib.hc_handle_frames.restype = ctypes.c_size_t
-        lib.hc_ingest_angles.argtypes = [ctypes.c_void_p, dp, ctypes.c_uint32]
-        lib.hc_ingest_angles.restype = ctypes.c_bool
-        lib.hc_run_angles.argtypes = [ctypes.c_void_p, ctypes.c_size_t, dp, dp]
-        lib.hc_run_angles.restype = ctypes.c_size_t
-        lib.hc_counter.argtypes = [ctypes.c_void_p, ctypes.c_uint8]
-        lib.hc_counter.restype = ctypes.c_uint32
+        for name, (args, result) in _signatures().items():
+            fn = getattr(lib, name)
+            fn.argtypes = args
+            if result is not None:
+                fn.restype = result
         _lib = lib
     return _lib
 

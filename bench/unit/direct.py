@@ -18,12 +18,11 @@ from contextlib import contextmanager
 
 import can
 import numpy as np
-import numpy.typing as npt
 
 from bench.contract import dbc
 from bench.errors import UnitError
 from bench.loop.clock import Clock, SimClock
-from bench.loop.exchange import FRAME_DTYPE, NO_SAMPLE, Block, Exchange, native_for
+from bench.loop.exchange import FRAME_DTYPE, NO_SAMPLE, Block, Exchange, Flow, Payloads, native_for
 from bench.unit import core
 from bench.unit.core import Core
 
@@ -74,6 +73,9 @@ class VirtualUnit:
 
 #: How often the in-process unit's clock is polled while the bench waits: its shortest status period's tenth.
 POLL_STEP_US = 10_000
+
+
+ANY_FLOW = Flow()  # the core answers every sample at once: no flow to control
 
 
 class DirectBus(can.BusABC):
@@ -132,17 +134,7 @@ class DirectBus(can.BusABC):
         return self.recv(timeout), False
 
     # -- the runner's exchange in blocks (bench.loop.exchange.Exchange)
-    def lockstep(
-        self,
-        k0: int,
-        payloads: npt.NDArray[np.uint8],
-        due_s: float,
-        period_s: float,
-        *,
-        window: int,
-        reply_s: float,
-        max_missing: int,
-    ) -> Block:
+    def lockstep(self, k0: int, payloads: Payloads, due_s: float, period_s: float, flow: Flow = ANY_FLOW) -> Block:
         """Samples k0.. each at its due time (``due_s`` + j period, never before now): the frames a lockstep
         run of :meth:`send` and :meth:`recv` gives, in one call to the core."""
         if self._queue:  # frames of the procedure not yet taken come first
@@ -175,8 +167,8 @@ class DirectBus(can.BusABC):
         replies = int(np.count_nonzero(tx["id"] == self.reply_id))
         return Block(out, sent=n, answered=replies, missing=n - replies)
 
-    def realtime(self, k0: int, payloads: npt.NDArray[np.uint8], t0_s: float, period_s: float) -> Block:
-        return self.lockstep(k0, payloads, t0_s, period_s, window=1, reply_s=0.0, max_missing=0)
+    def realtime(self, k0: int, payloads: Payloads, t0_s: float, period_s: float) -> Block:
+        return self.lockstep(k0, payloads, t0_s, period_s)
 
     def restart(self) -> None:
         """Power-cycle the unit: a new core, in IDLE, saying RESTARTED."""

@@ -6,9 +6,8 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -86,11 +85,12 @@ def run(
     sweep: Sweep,
     out: Path,
     client: Any,
-    progress: bool = True,
+    on_progress: Callable[[int, int], None] | None = None,
+    note: Callable[[str], None] | None = None,
 ) -> Outcome:
-    """Compute the missing parts on ``client``'s cluster as tasks finish; then the whole table and report."""
+    """Compute the missing parts on ``client``'s cluster as tasks finish; then the whole table and report.
+    ``on_progress(missions done, of total)`` as tasks finish; ``note`` takes what the sweep says it does."""
     from dask.distributed import as_completed
-    from tqdm import tqdm
 
     done = prepare_out(sweep, out)
     tasks = sweep.tasks()
@@ -99,43 +99,30 @@ def run(
     total = sum(t.i1 - t.i0 for t in tasks)
     t0 = time.perf_counter()
     link = getattr(client, "dashboard_link", None)
-    log = sys.stderr
-    print(
+    say = note or (lambda _: None)
+    say(
         f"sweep: {len(sweep.points)} grid points x {sweep.runs} missions of {sweep.source} "
         f"({sweep.mission_h:.2f} h, {sweep.base.n_samples + 1} samples each) in {len(tasks)} tasks; "
-        + (f"resuming: {kept} of {total} done in {out}" if kept else f"into {out}"),
-        file=log,
+        + (f"resuming: {kept} of {total} done in {out}" if kept else f"into {out}")
     )
-    print(f"sweep: Dask dashboard {link}" if link else "sweep: no Dask dashboard", file=log)
-    tty = log.isatty()
-    bar = tqdm(
-        total=total,
-        initial=kept,
-        unit="mission",
-        file=log,
-        disable=not progress,
-        mininterval=0.5 if tty else 10.0,
-        dynamic_ncols=True,
-        desc="sweep",
-    )
+    say(f"sweep: Dask dashboard {link}" if link else "sweep: no Dask dashboard")
     computed = 0
-    try:
-        futures = [client.submit(fly_batch, t, key=f"sweep-{out.name}-{t.name}", pure=False) for t in todo]
-        by_key = {f.key: t for f, t in zip(futures, todo, strict=True)}
-        for fut in as_completed(futures):  # type: ignore[no-untyped-call]
-            task = by_key[fut.key]
-            try:
-                cols = fut.result()
-            except Exception as e:
-                raise BenchError(f"sweep: task {task.name} ({task.key}) failed: {type(e).__name__}: {e}") from None
-            write_part(out, task, cols)
-            fut.release()
-            computed += task.i1 - task.i0
-            bar.update(task.i1 - task.i0)
-    finally:
-        bar.close()
-    wall = time.perf_counter() - t0
-    return Outcome(computed, kept, wall)
+    if on_progress is not None:
+        on_progress(kept, total)
+    futures = [client.submit(fly_batch, t, key=f"sweep-{out.name}-{t.name}", pure=False) for t in todo]
+    by_key = {f.key: t for f, t in zip(futures, todo, strict=True)}
+    for fut in as_completed(futures):  # type: ignore[no-untyped-call]
+        task = by_key[fut.key]
+        try:
+            cols = fut.result()
+        except Exception as e:
+            raise BenchError(f"sweep: task {task.name} ({task.key}) failed: {type(e).__name__}: {e}") from None
+        write_part(out, task, cols)
+        fut.release()
+        computed += task.i1 - task.i0
+        if on_progress is not None:
+            on_progress(kept + computed, total)
+    return Outcome(computed, kept, time.perf_counter() - t0)
 
 
 def table(sweep: Sweep, out: Path) -> Any:

@@ -83,25 +83,11 @@ def loosest(sweep: Sweep, lv: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return [b for b in ok if not any(looser(a, b) for a in ok)]
 
 
-def report(sweep: Sweep, out: Path, t: Any, outcome: Outcome | None = None) -> str:
-    lv = levels(sweep, t)
-    best = loosest(sweep, lv)
+def _table(sweep: Sweep, lv: list[dict[str, Any]]) -> list[str]:
+    """The Markdown table: a row per grid point."""
     q = round(sweep.confidence * 100)
-    limit = sweep.goal_deg_h * sweep.mission_h
     keys = list(sweep.grid)
     lines = [
-        f"# Monte Carlo sweep: {sweep.source}, {sweep.base.algorithm}/{sweep.base.arithmetic}, "
-        f"{sweep.mission_h:.2f} h missions, goal {sweep.goal_deg_h:g} deg/h at {sweep.confidence:.0%}",
-        "",
-        f"{len(lv)} grid points x {sweep.runs} missions, seed {sweep.seed}. A mission meets the goal if its "
-        f"|final heading error| <= {limit:.2f} deg ({sweep.goal_deg_h:g} deg/h x {sweep.mission_h:.2f} h); "
-        f"a budget meets it if at least {sweep.confidence:.0%} of its missions do (share with its Wilson "
-        f"{sweep.confidence:.0%} interval; 'shown' where the interval's low end clears it too).",
-        "",
-        "Nominal one-sigma errors per axis (scale 1): "
-        + ", ".join(f"{k} {v:g}" for k, v in NOMINAL_SIGMA.items())
-        + ".",
-        "",
         "| " + " | ".join(keys) + f" | missions | numeric faults | meeting | share | interval | p{q} abs final, deg "
         "| mean abs slope, deg/h | max tilt, deg | meets | worst mission |",
         "| " + " | ".join("---" for _ in keys) + " | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
@@ -116,37 +102,25 @@ def report(sweep: Sweep, out: Path, t: Any, outcome: Outcome | None = None) -> s
             f" | {x[f'p{q}_abs_final_heading_error_deg']:.3f} | {x['mean_abs_drift_deg_h']:.3f}"
             f" | {x['max_tilt_error_deg']:.3f} | {verdict} | row {x['worst_row']} |"
         )
-    lines.append("")
-    if best:
-        for b in best:
-            lines.append(
-                f"**Loosest budget meeting the goal**: {b['point']}: one-sigma per axis "
-                + ", ".join(f"{k} {v:.3g}" for k, v in b["sigma"].items())
-                + f" ({b['meeting']} of {b['missions']} missions, share {b['share']:.3f}, interval "
-                f"{b['share_low']:.3f}-{b['share_high']:.3f}"
-                + ("" if b["demonstrated"] else f"; more missions needed to show it at {sweep.confidence:.0%}")
-                + ")."
-            )
-    else:
-        lines.append("**No budget of the grid meets the goal.**")
-    lines += [
-        "",
-        "To fly a mission over a bus (here the worst of the last budget's): `bench run "
-        f"{sweep.source} --duration-s {sweep.base.duration_s:g} "
-        f"--mission {out / 'missions.parquet'}:{lv[-1]['worst_row']}` (any row; `bench operate` takes it too).",
+    return lines
+
+
+def _loosest_lines(sweep: Sweep, best: list[dict[str, Any]]) -> list[str]:
+    if not best:
+        return ["**No budget of the grid meets the goal.**"]
+    return [
+        f"**Loosest budget meeting the goal**: {b['point']}: one-sigma per axis "
+        + ", ".join(f"{k} {v:.3g}" for k, v in b["sigma"].items())
+        + f" ({b['meeting']} of {b['missions']} missions, share {b['share']:.3f}, interval "
+        f"{b['share_low']:.3f}-{b['share_high']:.3f}"
+        + ("" if b["demonstrated"] else f"; more missions needed to show it at {sweep.confidence:.0%}")
+        + ")."
+        for b in best
     ]
-    if outcome is not None:
-        rate = outcome.computed / outcome.wall_s if outcome.wall_s > 0 else math.nan
-        lines += [
-            "",
-            f"Computed {outcome.computed} missions in {outcome.wall_s:.1f} s ({rate:.1f} missions/s)"
-            + (f", {outcome.kept} kept from before" if outcome.kept else "")
-            + ".",
-        ]
-    lines += ["", "Figures: ecdf.png" + "".join(f", share_{k}.png" for k in numeric_keys(sweep)), ""]
-    text = "\n".join(lines)
-    (out / "sweep.md").write_text(text)
-    summary = {
+
+
+def _json(sweep: Sweep, lv: list[dict[str, Any]], best: list[dict[str, Any]]) -> dict[str, Any]:
+    return {
         "scenario": sweep.source,
         "algorithm": sweep.base.algorithm,
         "arithmetic": sweep.base.arithmetic,
@@ -160,7 +134,42 @@ def report(sweep: Sweep, out: Path, t: Any, outcome: Outcome | None = None) -> s
         "levels": lv,
         "loosest_meeting": [b["point"] for b in best],
     }
-    (out / "sweep.json").write_text(json.dumps(summary, indent=2) + "\n")
+
+
+def report(sweep: Sweep, out: Path, t: Any, outcome: Outcome | None = None) -> str:
+    """sweep.md, sweep.json and the figures in ``out``; returns the Markdown."""
+    lv = levels(sweep, t)
+    best = loosest(sweep, lv)
+    limit = sweep.goal_deg_h * sweep.mission_h
+    lines = [
+        f"# Monte Carlo sweep: {sweep.source}, {sweep.base.algorithm}/{sweep.base.arithmetic}, "
+        f"{sweep.mission_h:.2f} h missions, goal {sweep.goal_deg_h:g} deg/h at {sweep.confidence:.0%}",
+        "",
+        f"{len(lv)} grid points x {sweep.runs} missions, seed {sweep.seed}. A mission meets the goal if its "
+        f"|final heading error| <= {limit:.2f} deg ({sweep.goal_deg_h:g} deg/h x {sweep.mission_h:.2f} h); "
+        f"a budget meets it if at least {sweep.confidence:.0%} of its missions do (share with its Wilson "
+        f"{sweep.confidence:.0%} interval; 'shown' where the interval's low end clears it too).",
+        "",
+        "Nominal one-sigma errors per axis (scale 1): "
+        + ", ".join(f"{k} {v:g}" for k, v in NOMINAL_SIGMA.items())
+        + ".",
+        "",
+        *_table(sweep, lv),
+        "",
+        *_loosest_lines(sweep, best),
+        "",
+        "To fly a mission over a bus (here the worst of the last budget's): `bench run "
+        f"{sweep.source} --duration-s {sweep.base.duration_s:g} "
+        f"--mission {out / 'missions.parquet'}:{lv[-1]['worst_row']}` (any row; `bench operate` takes it too).",
+    ]
+    if outcome is not None:
+        rate = outcome.computed / outcome.wall_s if outcome.wall_s > 0 else math.nan
+        kept = f", {outcome.kept} kept from before" if outcome.kept else ""
+        lines += ["", f"Computed {outcome.computed} missions in {outcome.wall_s:.1f} s ({rate:.1f} missions/s){kept}."]
+    lines += ["", "Figures: ecdf.png" + "".join(f", share_{k}.png" for k in numeric_keys(sweep)), ""]
+    text = "\n".join(lines)
+    (out / "sweep.md").write_text(text)
+    (out / "sweep.json").write_text(json.dumps(_json(sweep, lv, best), indent=2) + "\n")
     plots(sweep, out, t, lv)
     return text
 

@@ -1,0 +1,197 @@
+"""A run measured: what the monitor holds, made into one :class:`~bench.judge.summary.RunSummary` and judged.
+
+The part a replay of the trace must reproduce is :data:`~bench.judge.summary.MEASURED`. Errors in deg
+(heading error = unit - truth), drift in deg/h, latency and service time in ms, times in epoch seconds
+as the frames carry them.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from bench.contract.names import AttitudeFlags
+from bench.judge import diagnose, self_report
+from bench.judge.measure import slope
+from bench.judge.monitor import Monitor
+from bench.judge.summary import SILENCE_BOUND_PERIODS, RunFacts, RunSummary, judge
+from bench.judge.verdict import Outcome
+from bench.loop.unit_status import UnitStatus
+
+PCTS = ("p50", "p95", "p99", "max")
+Mask = npt.NDArray[np.bool_]
+
+
+def _pcts(values: Any, qs: tuple[float, ...]) -> list[float]:
+    """Several percentiles at once, one partial sort in place (``values`` is reordered; a long run has
+    8.6 MB of them)."""
+    return [float(v) for v in np.percentile(values, qs, overwrite_input=True)] if len(values) else [math.nan] * len(qs)
+
+
+def _pct(values: Any, q: float) -> float:
+    return float(np.percentile(values, q)) if len(values) else math.nan
+
+
+def service_ms(monitor: Monitor, replied: Any) -> Any:
+    """Lockstep: how long the unit took over each sample, ms: its reply less the later of the sample's
+    send and the previous reply (before that the unit was still busy with the sample before)."""
+    reply = np.where(replied, monitor.reply_wall_s, np.nan)
+    k = np.flatnonzero(replied)
+    if k.size < 2:
+        return np.empty(0)
+    free_from = np.maximum(monitor.sent_wall_s[k[1:]], reply[k[:-1]])
+    return (reply[k[1:]] - free_from) * 1e3
+
+
+def stalls(monitor: Monitor, sent: Any, phases: list[tuple[str, int, int]], period_s: float) -> list[dict[str, float]]:
+    """The bench's own pauses within a phase, past the contract's silence bound: a unit on the sample
+    clock reads each as 256 lost samples. Each with the sample after it and its length, s."""
+    out: list[dict[str, float]] = []
+    for _, k0, k1 in phases:
+        k = k0 + np.flatnonzero(sent[k0 : k1 + 1])
+        if k.size < 2:
+            continue
+        t = monitor.sent_wall_s[k]
+        over = (np.diff(t) / period_s - np.diff(k)) >= SILENCE_BOUND_PERIODS
+        out += [{"before_sample": int(k[i + 1]), "pause_s": float(t[i + 1] - t[i])} for i in np.flatnonzero(over)]
+    return out
+
+
+def _with_sample_rate_load(bus: dict[str, Any], simulated_s: float) -> dict[str, Any]:
+    """The load the run's frames would make at the sample rate (over the simulated time): what a real bus
+    would carry; lockstep runs faster or slower than that, and its load over the wall time says so."""
+    if not bus or not simulated_s > 0:
+        return bus
+    return bus | {"bus_load_pct_at_sample_rate": 100.0 * bus["bus_bits"] / simulated_s / bus["bus_bitrate_bps"]}
+
+
+def _errors(monitor: Monitor, replied: Mask, nav: Mask) -> dict[str, Any]:
+    """The attitude errors: over every reply (ALIGN holds the entry), drift over NAVIGATE's."""
+    # (a 3-hour run's series are 8.6 MB each: only those needed, made a chunk at a time)
+    e = {name: monitor.column(name) for name in ("t_s", "heading_error_deg", "tilt_error_deg")}
+    he, te = e["heading_error_deg"], e["tilt_error_deg"]
+    last = int(np.flatnonzero(replied)[-1]) if replied.any() else -1
+    drift = math.nan
+    if nav.sum() >= 2:  # least-squares slope, deg/h (np.polyfit's, without its n x 2 matrix)
+        drift = slope(e["t_s"] / 3600.0, he, nav)
+    return {
+        "final_heading_error_deg": float(he[last]) if last >= 0 else math.nan,
+        "max_abs_heading_error_deg": float(np.nanmax(np.abs(he[replied]))) if nav.any() else math.nan,
+        "final_tilt_error_deg": float(te[last]) if last >= 0 else math.nan,
+        "max_tilt_error_deg": float(np.nanmax(te[replied])) if nav.any() else math.nan,
+        "drift_deg_h": drift,
+    }
+
+
+def _unit(u: UnitStatus) -> dict[str, Any]:
+    """What the unit said of itself: counters, configuration, health, heartbeat, cadence, bias."""
+    return {
+        "unit_counters": u.run_counters(),
+        "unit_counters_total": dict(u.counters),
+        "counters_reports": u.counter_rounds,
+        "counters_t_s": u.counters_t_s,
+        "unit_config": dict(u.config or {}),
+        "protocol_version": u.protocol_version,
+        "det_minus_one": u.det_minus_one,
+        "ortho_error": u.ortho_error,
+        "max_ortho_error": u.ortho_error_max,
+        "health_worst": list(u.health_worst),
+        "uptime_ms": list(u.uptime_span_ms),
+        "uptime_t_s": list(u.uptime_span_t_s),
+        "cadence_ms": self_report.cadences(u),
+        "longest_gap_s": dict(u.longest_gap_s),
+        "status_span_s": float(np.nan_to_num(u.status_span_t_s[1] - u.status_span_t_s[0])),
+        "bias_deg_h": list(u.bias_deg_h),
+        "bias_rate_deg_h2": list(u.bias_rate_deg_h2),
+    }
+
+
+def _timing(monitor: Monitor, replied: Mask, facts: RunFacts) -> dict[str, Any]:
+    """Latency and service time of the replies, and how the run itself went (pacing, speed, the bench)."""
+    timed = replied & np.isfinite(monitor.reply_wall_s)
+    lat = (monitor.reply_wall_s[timed] - monitor.sent_wall_s[timed]) * 1e3
+    dev = np.abs(np.asarray(facts.send_interval_s) - facts.sample_period_s) * 1e3
+    n = monitor.stim.n + 1
+    return {
+        "latency_ms": dict(zip(PCTS, _pcts(lat, (50, 95, 99, 100)), strict=True)),
+        "service_ms": dict(zip(PCTS, _pcts(service_ms(monitor, timed), (50, 95, 99, 100)), strict=True)),
+        "pacing": facts.pacing,
+        "window": facts.window,
+        "lockstep_stream": facts.lockstep_stream,
+        "channel": facts.channel,
+        "interface": facts.interface,
+        "aborted": facts.aborted,
+        "unit_left_in_idle": facts.unit_left_in_idle,
+        "wall_s": facts.wall_s,
+        "throughput_samples_s": n / facts.wall_s if facts.wall_s > 0 else math.nan,
+        "phase_samples_s": {mode: k / secs for mode, (k, secs) in facts.phase_s.items() if secs > 0},
+        "sample_path": facts.path,
+        "late_sends": facts.late_sends,
+        "send_jitter_ms": {"p50": _pct(dev, 50), "p99": _pct(dev, 99), "max": _pct(dev, 100)},
+        "link_stalls": facts.link_stalls,
+        "bench_rx_dropped": facts.bench_dropped,
+    }
+
+
+def summarize(
+    monitor: Monitor,
+    *,
+    bench_rejected: dict[str, int] | None = None,
+    injected: dict[str, int] | None = None,
+    no_reply: set[int] | None = None,
+    facts: RunFacts | None = None,
+    faults: dict[str, Any] | None = None,
+    bus: dict[str, Any] | None = None,
+) -> RunSummary:
+    """Measure the run in ``monitor`` and judge it against its scenario's limits.
+
+    ``injected``: what the bench's faults should show in the unit's counters; ``no_reply``: the samples
+    those faults leave without a reply (not held against the unit)."""
+    scn = monitor.stim.scenario
+    facts = facts or RunFacts()
+    injected = injected or {}
+    sent = np.isfinite(monitor.sent_wall_s)
+    bench_stalls = stalls(monitor, sent, monitor.stim.phases(), scn.sample_period_s)
+    if no_reply:
+        sent[list(no_reply)] = False
+    replied = sent & np.isfinite(monitor.heading_deg)
+    nav = replied.copy()
+    nav[: scn.n_align + 1] = False
+    simulated_s = float(monitor.stim.n * scn.sample_period_s)
+    s = RunSummary(
+        scenario=scn.name,
+        samples=int(monitor.stim.n + 1),
+        simulated_s=simulated_s,
+        frames_sent=int(sent.sum()),
+        replies=int(replied.sum()),
+        missing_replies=int((sent & ~replied).sum()),
+        duplicate_replies=monitor.duplicates,
+        unpaired_replies=monitor.unpaired,
+        bench_rejected=dict(bench_rejected or {}),
+        sample_period_s=scn.sample_period_s,
+        bus=_with_sample_rate_load(bus or {}, simulated_s),
+        bench_stalls=bench_stalls,
+        faults=faults or {},
+        **_errors(monitor, replied, nav),
+        **_unit(monitor.unit),
+        **self_report.bias_truth(scn),
+        **_timing(monitor, replied, facts),
+    )
+    flagged = bool(np.any(monitor.flags & int(AttitudeFlags.NUMERIC_FAULT)))
+    judge(s, scn.limits, injected, numeric_fault=flagged, facts=facts)
+    u = monitor.unit
+    # the sample after a stall of the bench's stream, or the one before (held within its own send)
+    stalled = {int(x["before_sample"]) - d for x in s.bench_stalls for d in (0, 1)}
+    lost = set(no_reply or ())
+    s.failures.extend(self_report.findings(scn, u, monitor.flags, replied, injected, lost, s.bench_rx_dropped, stalled))
+    if u.saturated:
+        s.failures.append(
+            f"the unit's fixed-point arithmetic saturated ({s.unit_counters.get('saturations', '?')} times)"
+        )
+    s.settle()
+    if s.verdict == Outcome.FAIL.value:
+        s.diagnoses = diagnose.diagnose(monitor, nav, s)
+    return s

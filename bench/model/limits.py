@@ -1,0 +1,79 @@
+"""A run's pass criteria (``[limits]`` of a scenario file), each traceable to a requirement id.
+
+Units are in the names: deg, ms, deg/h; ORTHO_ERROR has none.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from bench.errors import ScenarioError
+from bench.model.toml_table import Table
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Pass criteria of a run; ``abort_heading_error_deg`` stops a run as soon as it is exceeded.
+    ``requirements``: (limit name, requirement id) pairs, from ``[limits.requirements]``."""
+
+    max_heading_error_deg: float = 0.1
+    max_tilt_error_deg: float = 0.1
+    max_latency_ms: float = 100.0
+    max_drift_deg_h: float = math.inf
+    max_ortho_error: float = math.inf  # HC_HEALTH.ORTHO_ERROR, over the run (the matrix held a rotation)
+    abort_heading_error_deg: float = math.inf
+    requirements: tuple[tuple[str, str], ...] = ()
+
+    def requirement(self, name: str) -> str:
+        return dict(self.requirements).get(name, "")
+
+
+#: The numeric criteria of [limits] (what --limit may set).
+LIMIT_NAMES = (
+    "max_heading_error_deg",
+    "max_tilt_error_deg",
+    "max_latency_ms",
+    "max_drift_deg_h",
+    "max_ortho_error",
+    "abort_heading_error_deg",
+)
+#: What a requirement id may be given for: each measurement and check of the verdict.
+REQUIREMENT_KEYS = (*LIMIT_NAMES[:5], "bias_error_deg_h", "bias_rate_error_deg_h2", "missing_replies", "unit_counters")
+
+
+def read_limits(top: Table) -> Limits:
+    """``[limits]`` and its ``[limits.requirements]``, every key checked."""
+    t = top.table("limits")
+    rt = t.table("requirements")
+    requirements = tuple((name, rt.text(name)) for name in sorted(rt.data) if name in REQUIREMENT_KEYS)
+    rt.done()
+    limits = Limits(
+        max_heading_error_deg=t.number("max_heading_error_deg", 0.1, positive=True),
+        max_tilt_error_deg=t.number("max_tilt_error_deg", 0.1, positive=True),
+        max_latency_ms=t.number("max_latency_ms", 100.0, positive=True),
+        max_drift_deg_h=t.number("max_drift_deg_h", math.inf, positive=True),
+        max_ortho_error=t.number("max_ortho_error", math.inf, positive=True),
+        abort_heading_error_deg=t.number("abort_heading_error_deg", math.inf, positive=True),
+        requirements=requirements,
+    )
+    t.done()
+    return limits
+
+
+def overridden(limits: Limits, overrides: list[str]) -> Limits:
+    """``limits`` with some criteria changed: ``NAME=VALUE`` items (``--limit``), NAME one of LIMIT_NAMES."""
+    values: dict[str, Any] = {}
+    for item in overrides:
+        name, _, value = item.partition("=")
+        if name not in LIMIT_NAMES:
+            raise ScenarioError(f"--limit {item}: expected NAME=VALUE with NAME one of {', '.join(LIMIT_NAMES)}")
+        try:
+            values[name] = float(value)
+        except ValueError:
+            raise ScenarioError(f"--limit {item}: expected a number after '=', but got {value!r}") from None
+        if not (values[name] > 0 and math.isfinite(values[name])):
+            raise ScenarioError(f"--limit {item}: expected a positive finite number, but got {value!r}")
+    return dataclasses.replace(limits, **values)
