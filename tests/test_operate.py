@@ -93,7 +93,7 @@ def test_unit_that_stops_replying_mid_run(tmp_path: Path) -> None:
 
 
 def test_operator_interrupt(tmp_path: Path) -> None:
-    """Ctrl-C between blocks of the exchange: the run stops there (the block path reports progress once a
+    """Ctrl-C between blocks of the exchange: the run stops there (progress is reported once a
     block), the unit is left in IDLE, and the trace holds every sample sent."""
     from bench.loop.pacing import BLOCK_SAMPLES
 

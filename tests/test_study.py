@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from bench import cli
-from bench.apps import section3, study
+from bench.apps import lndnav, section3, study
 from bench.judge import measure
 from bench.model import scenario
 
@@ -35,7 +35,7 @@ def test_section3_has_the_report_cases_under_its_letters() -> None:
 def test_report_conditions_reproduce_spec5(case: str) -> None:
     path, variant = next((p, v) for c, p, v in section3.cases() if c == case)
     scn = scenario.load(path, variant)
-    got = section3.reading_deg(section3.lndnav(scn), scn.sensors.axes[2].scale_factor - 1.0)
+    got = lndnav.reading_deg(lndnav.lndnav(scn), scn.sensors.axes[2].scale_factor - 1.0)
     assert got == pytest.approx(section3.REPORT_SECTION3[case], abs=0.02)  # the bar is 0.1; measured <= 0.009
 
 

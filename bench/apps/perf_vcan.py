@@ -5,8 +5,8 @@ In one run, on the same frames (the Section 4 scenario's NAVIGATE samples) and t
 * raw: ``build/hcx_raw`` (C, the bench's own exchange loop without Python) replays the precomputed
   INTEG_COUNTS payloads to ``hc_unit`` with the bench's window, and with one sample in flight;
 * lockstep: ``bench run``'s lockstep path (trace and recording on) over the NAVIGATE phase;
-* candidates side by side: the bench frame by frame through python-can (strict lockstep, the path of
-  every other interface), and the block path with one sample in flight;
+* candidates side by side: the bench frame by frame through python-can (the frame exchange of every
+  other interface, one sample in flight), and the native exchange with one sample in flight;
 * realtime: 100 Hz for ``realtime_s`` with the live recording on: send jitter (|interval - period|)
   and reply latency percentiles; and the C sender on the same deadlines, the host's own floor.
 

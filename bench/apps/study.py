@@ -37,7 +37,7 @@ from bench.model import scenario, sensors
 from bench.paths import SCENARIOS
 from bench.stimulus import emulator
 from bench.unit import core
-from bench.unit.direct import Loop, in_process
+from bench.unit.direct import Loop, exchange_for, in_process
 
 # ------------------------------------------------------------------ running one scenario through the loop
 
@@ -52,7 +52,11 @@ def through_loop(stim: emulator.Stimulus, loop: LoopFactory | None = None) -> Mo
     with (loop or in_process)() as (bus, clock, _, _alive):
         link = CanLink(bus, clock)
         mon = Monitor(stim)
-        Runner(stim, link, mon, clock, timeouts=Timeouts(reply_s=2.0), supervised=False).run()
+        exchange, threaded = exchange_for(bus)
+        timeouts = Timeouts(reply_s=2.0)
+        Runner(
+            stim, link, mon, clock, timeouts=timeouts, supervised=False, exchange=exchange, threaded_exchange=threaded
+        ).run()
     return mon
 
 

@@ -1,7 +1,7 @@
 """The monitor: pairs the unit's replies with the samples sent, by sequence number, and gives the errors.
 
 Fed with blocks of frames, live by the runner (it is the runner's
-:class:`~bench.loop.runner.Replies`) or from a trace by the replay. Errors:
+:class:`~bench.loop.intake.Replies`) or from a trace by the replay. Errors:
 heading error = unit - truth, wrapped to [-180, 180) deg; tilt error = the angle
 between the unit's and the true vertical (third rows of ``mat_nb``), deg;
 tilt = acos(C33). Times are seconds of scenario time, and the frames' epoch

@@ -237,7 +237,7 @@ class NativeExchange:
 
 def native_for(bus: can.BusABC, sample_id: int, reply_id: int) -> NativeExchange | None:
     """The native exchange for a python-can SocketCAN bus (None for any other interface, or without
-    ``build/libhcx.so``, or with ``HC_BENCH_NATIVE=0`` to force the per-frame path)."""
+    ``build/libhcx.so``, or with ``HC_BENCH_NATIVE=0`` to force the frame exchange)."""
     if os.environ.get("HC_BENCH_NATIVE", "1") == "0":
         return None
     try:

@@ -123,7 +123,8 @@ class FrameExchange:
 
     # ------------------------------------------------------------- the exchange (bench.loop.exchange.Exchange)
     def lockstep(self, k0: int, payloads: Payloads, due_s: float, period_s: float, flow: Flow) -> Block:
-        """One sample in flight whatever ``flow.window`` says: each is waited for before the next goes."""
+        """One sample in flight whatever ``flow.window`` says: each is waited for before the next goes. The
+        block ends early at a sample whose reply does not come (``sent`` says how far it went)."""
         sent = answered = missing = 0
         try:
             for j in range(payloads.shape[0]):
@@ -136,8 +137,9 @@ class FrameExchange:
                     answered, self._run_missing = answered + 1, 0
                     continue
                 missing, self._run_missing = missing + 1, self._run_missing + 1
-                if self._run_missing >= flow.max_missing:
-                    return self._block(sent=sent, answered=answered, missing=missing, stopped=True)
+                # cut at a missing reply: the runner supervises (a restart, a silence) before the next sample
+                stopped = self._run_missing >= flow.max_missing
+                return self._block(sent=sent, answered=answered, missing=missing, stopped=stopped)
         except BaseException as exc:  # what was on the bus goes to the trace before the run stops on it
             return self._block(sent=sent, answered=answered, missing=missing, exception=exc)
         return self._block(sent=sent, answered=answered, missing=missing)

@@ -49,6 +49,17 @@ def spans(k0: int, k1: int, step: int) -> list[Span]:
     return [(a, min(a + step - 1, k1)) for a in range(k0, k1 + 1, step)]
 
 
+def _in_turn(produce: Callable[[int, int], Block], todo: list[Span]) -> Iterator[tuple[int, int, Block]]:
+    """Each span's blocks in the caller's thread. A block that ends early (the frame exchange cuts one at
+    a missing reply, so that supervision looks at once) is followed by one with the rest of its span."""
+    for a, b in todo:
+        while a <= b:
+            block = produce(a, b)
+            sent = block.sent if 0 < block.sent <= b - a + 1 else b - a + 1
+            yield a, a + sent - 1, block
+            a += sent
+
+
 @contextlib.contextmanager
 def ahead(
     produce: Callable[[int, int], Block], todo: list[Span], threaded: bool, leftover: Callable[[Block], None]
@@ -57,7 +68,7 @@ def ahead(
     of their own, a block ahead. On leaving, the thread is stopped and the blocks it had already put on
     the bus go to ``leftover`` (the trace and the monitor take them too)."""
     if not threaded:
-        yield ((a, b, produce(a, b)) for a, b in todo)
+        yield _in_turn(produce, todo)
         return
     made: queue.Queue[tuple[int, int, Block] | BaseException | None] = queue.Queue(maxsize=2)
     stop = threading.Event()

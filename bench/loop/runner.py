@@ -19,7 +19,7 @@ python-can for every other interface and for runs with faults injected), the lin
 taking each block in bulk, while with a threaded exchange the next is on the bus (:mod:`bench.loop.pacing`).
 
 The runner meets the rest of the bench through small interfaces: a
-:class:`~bench.loop.link.CanLink` to send and receive, a :class:`Replies` sink
+:class:`~bench.loop.link.CanLink` to send and receive, a :class:`~bench.loop.intake.Replies` sink
 that pairs replies with samples (the judge's monitor), and an optional
 :class:`~bench.loop.faults.Injector` that the frame exchange sends samples through.
 """
@@ -30,67 +30,23 @@ import contextlib
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Any, Protocol
+from dataclasses import dataclass
 
 import can
-import numpy as np
 
 from bench.contract.names import BIAS_ESTIMATION, BIAS_STATE, MODE, AttitudeFlags
 from bench.errors import LinkError, UnitError
 from bench.loop.clock import Clock
-from bench.loop.exchange import MAX_WAITING_FRAMES, NO_SAMPLE, Block, Exchange, Flow
+from bench.loop.exchange import MAX_WAITING_FRAMES, Block, Exchange, Flow
 from bench.loop.faults import Injector
 from bench.loop.frame_exchange import FrameExchange
+from bench.loop.intake import Intake, Replies, RunStats
 from bench.loop.link import CanLink
 from bench.loop.pacing import BLOCK_SAMPLES, REALTIME_BLOCK_S, Packer, ahead, spans
-from bench.loop.unit_status import UnitStatus
 from bench.stimulus.emulator import Stimulus
 
 MAX_CONSECUTIVE_MISSING = 20
 LOCKSTEP_WINDOW = 16  # samples in flight: the unit's receive queue holds far more (vcan has no back-pressure)
-FRAME_BLOCK_SAMPLES = 10  # lockstep frame by frame: supervised every 10 samples, as often as it costs nothing
-
-
-class Replies(Protocol):
-    """Where the runner puts what it sends and receives; the judge's monitor is one."""
-
-    unit: UnitStatus
-    last_sent: int  # the newest sample sent
-
-    @property
-    def last_reply(self) -> int: ...
-
-    def note_sent(self, k: int, t_s: float) -> None: ...
-
-    def has_reply(self, k: int) -> bool: ...
-
-    def reply_state(self, k: int) -> tuple[int, AttitudeFlags]:
-        """(mode, flags) the unit reported with its reply to sample k."""
-        ...
-
-    def heading_error_deg(self, k: int) -> float: ...
-
-    def handle_block(self, frames: Any, decoded: Any) -> None:
-        """A block of records (of an exchange, or one frame of the procedure) and, by message name, the
-        frames received that decode."""
-        ...
-
-    def note_event(self, t_s: float, text: str) -> None: ...
-
-    def note_command(self, mode: int | None = None) -> None: ...
-
-    def note_fault(self, k: int, text: str) -> None: ...
-
-
-@dataclass
-class RunStats:
-    pacing: str
-    wall_s: float = 0.0  # host time the run took (time.perf_counter, whatever the run's clock)
-    late_sends: int = 0
-    bench_dropped: int = 0  # frames the bench's own socket dropped (SO_RXQ_OVFL; the native exchange)
-    send_interval_s: list[float] = field(default_factory=list)
-    phase_s: dict[str, tuple[int, float]] = field(default_factory=dict)  # samples, host seconds of each phase
 
 
 @dataclass(frozen=True)
@@ -146,7 +102,6 @@ class Runner:
         silences = injector is not None and any(ev.kind == "silence" for ev in injector.plan.events)
         self.lockstep_stream = pacing == "lockstep" and not silences
         self.no_counters = False  # the unit sends no HC_COUNTERS (commands are acknowledged by mode)
-        self._drops_base: int | None = None  # the socket's drop count the run's first block found
         self.phase = "IDLE"  # the mode the bench has commanded
         self._last_rx = clock.now()
         self._same_time_rx = 0  # frames received in a row without the clock moving
@@ -154,8 +109,8 @@ class Runner:
         self._cmd_counter = 0
         self._phase_start = 0
         self._t_sample0: float | None = None  # lockstep: when sample 0 went
-        self._last_send_t: float | None = None
         self.packer = Packer(stim, link.message("INTEG_COUNTS"))
+        self.intake = Intake(link, replies, self.stats, realtime=pacing == "realtime")
 
     # ------------------------------------------------------------- receiving
     def pump(self, timeout_s: float) -> int:
@@ -327,41 +282,9 @@ class Runner:
         self.link.send("HC_CONFIG", **signals)
 
     # ------------------------------------------------------------- samples
-    def _take_part(self, frames: Any) -> None:
-        self.replies.handle_block(frames, self.link.take(frames))
-
     def _take(self, block: Block) -> None:
-        """A block into the link (trace, counts) and the replies; the faults it holds where they happened."""
-        frames, start = block.frames, 0
-        for ev in block.events:
-            self._take_part(frames[start : ev.row])
-            start = ev.row
-            self.replies.note_fault(ev.k, ev.text)
-            self.link.note(f"bench fault: {ev.text}", ev.t_s)
-        self._take_part(frames[start:])
-        for _ in range(block.configs):
-            self.replies.unit.note_config()
-        rx = frames["rx"] == 1
-        if rx.any():
+        if self.intake.take(block):
             self._last_rx = self.clock.now()
-        if self.pacing == "realtime":
-            self._note_sends(block, frames["t_s"][~rx & (frames["k"] != NO_SAMPLE)])
-        # the kernel's total, counted from what the run's first block found (drops before the samples are of
-        # frames the bench sets aside anyway: a slow start, e.g. importing the recorder)
-        if self._drops_base is None:
-            self._drops_base = block.rx_overflow_first
-        self.stats.bench_dropped = max(self.stats.bench_dropped, block.rx_overflow - self._drops_base)
-
-    def _note_sends(self, block: Block, sent_t: Any) -> None:
-        """Real time: the intervals between the samples' sends (when each was due out, frame by frame: a
-        sample a fault dropped is no gap of the bench's)."""
-        times = block.attempts_s if block.attempts_s is not None else sent_t.tolist()
-        if times:
-            if self._last_send_t is not None:
-                self.stats.send_interval_s.append(float(times[0]) - self._last_send_t)
-            self.stats.send_interval_s.extend(np.diff(times).tolist())
-            self._last_send_t = float(times[-1])
-        self.stats.late_sends += block.late
 
     def _producer(self, k0: int) -> tuple[Callable[[int, int], Block], int]:
         """How a block of samples a..b is made, and how many a block holds."""
@@ -375,7 +298,7 @@ class Runner:
         if self._t_sample0 is None:
             self._t_sample0 = self.clock.now() - k0 * period
         t_sample0 = self._t_sample0
-        step = FRAME_BLOCK_SAMPLES if isinstance(ex, FrameExchange) else BLOCK_SAMPLES
+        step = BLOCK_SAMPLES
 
         flow = Flow(self.window, self.timeouts.reply_s, MAX_CONSECUTIVE_MISSING)
 
@@ -389,7 +312,7 @@ class Runner:
         the unit supervised while, with a threaded exchange, the next is already on the bus."""
         self.take_waiting()  # what the procedure left waiting comes first
         self._phase_start = k0
-        self._last_send_t = None
+        self.intake.phase_begins()
         produce, step = self._producer(k0)
         with ahead(produce, spans(k0, k1, step), self.threaded_exchange, self._take) as blocks:
             for a, b, block in blocks:

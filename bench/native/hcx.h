@@ -61,7 +61,7 @@ size_t hcx_frame_size(void);
 size_t hcx_exchange(const hcx_params_t *p, uint32_t k0, uint32_t n, const uint8_t *payload, hcx_frame_t *out,
                     size_t out_max, hcx_result_t *r);
 
-/* The trace lines of records f[0..n) (standard 8-byte data frames only) as python-can's writers print
+/* hcx_trace.c: the trace lines of records f[0..n) (standard 8-byte data frames only) as python-can's writers print
  * them: candump log "(S.ffffff) CHANNEL III#HHHHHHHHHHHHHHHH R|T" (log), or Vector ASC
  * " S.ffffff CH  III<15> Rx|Tx   d 8 HH HH HH HH HH HH HH HH" with times less started_s (asc).
  * Times print as the microsecond llrint(t 1e6) says (the records are on the microsecond grid).

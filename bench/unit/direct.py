@@ -195,9 +195,9 @@ def in_process() -> Iterator[Loop]:
 
 
 def exchange_for(bus: can.BusABC) -> tuple[Exchange | None, bool]:
-    """The block path for ``bus`` and whether it runs in a thread of its own: the in-process core's own
+    """The fast exchange for ``bus`` and whether it runs in a thread of its own: the in-process core's own
     (on its simulated clock, in the bench's thread), the native loop on python-can's SocketCAN socket,
-    or (None) frame by frame for every other interface."""
+    or None for every other interface (the runner then goes frame by frame: bench.loop.frame_exchange)."""
     if isinstance(bus, DirectBus):
         # a DirectBus whose send or recv is changed (a test's lossy bus) goes frame by frame through them
         plain = type(bus).send is DirectBus.send and type(bus).recv is DirectBus.recv
