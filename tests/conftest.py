@@ -12,6 +12,7 @@ from typing import Any
 import can
 import pytest
 
+from bench.contract.unit_config import UnitConfig
 from bench.judge.summary import RunSummary
 from bench.loop.clock import SimClock, WallClock
 from bench.model import scenario
@@ -20,13 +21,17 @@ from bench.unit.direct import DirectBus, VirtualUnit
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios"
 VECTORS = ROOT / "tests" / "vectors"
+UNIT_FIELDS = {f.name for f in dataclasses.fields(UnitConfig)}
 
 
 def load_scenario(name: str, duration_s: float | None = None, **changes: Any) -> scenario.Scenario:
     scn = scenario.load(SCENARIOS / f"{name}.toml")
     if duration_s is not None:
         scn = scenario.with_duration(scn, duration_s)
-    return dataclasses.replace(scn, **changes) if changes else scn
+    unit = {k: v for k, v in changes.items() if k in UNIT_FIELDS}  # [unit]'s keys change scn.unit
+    scn = scn.with_unit(**unit) if unit else scn
+    rest = {k: v for k, v in changes.items() if k not in UNIT_FIELDS}
+    return dataclasses.replace(scn, **rest) if rest else scn
 
 
 def bad_frames(seq: int) -> tuple[can.Message, can.Message, can.Message]:

@@ -3,7 +3,6 @@ replays of damaged or cut traces, the recording's event times."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import re
 from collections.abc import Callable
@@ -33,7 +32,7 @@ CONFIG_ID = dbc.load().get_message_by_name("HC_CONFIG").frame_id
 
 def old_frames(scn_algorithm: str) -> list[can.Message]:
     """What a unit set up for ``scn_algorithm`` said on the bus a while ago: a heartbeat and config reports."""
-    scn = dataclasses.replace(load_scenario("section4", duration_s=1.0), algorithm=scn_algorithm)
+    scn = load_scenario("section4", duration_s=1.0).with_unit(algorithm=scn_algorithm)
     core = Core(0)
     assert core.configure(scn.unit_config)
     frames = core.poll(0) + core.poll(1_000_000)
@@ -50,7 +49,7 @@ class ForgetfulUnit(DirectBus):
 
 def test_a_configuration_report_left_on_the_bus_does_not_satisfy_the_check() -> None:
     bus = ForgetfulUnit()
-    scn = dataclasses.replace(load_scenario("section4", duration_s=1.0), algorithm="exact")
+    scn = load_scenario("section4", duration_s=1.0).with_unit(algorithm="exact")
     bus._queue.extend(old_frames("exact"))  # the unit answered an earlier HC_CONFIG for this scenario
     stim = emulator.stimulus(scn)
     mon = Monitor(stim)

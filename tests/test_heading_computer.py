@@ -118,7 +118,7 @@ def section4_30_min() -> tuple[scenario.Scenario, emulator.Stimulus]:
 
 def findings(base: tuple[scenario.Scenario, emulator.Stimulus], **unit: str) -> dict[str, float]:
     scn, stim = base
-    _, mats = run(dataclasses.replace(scn, **unit), stim)  # type: ignore[arg-type]
+    _, mats = run(scn.with_unit(**unit), stim)
     tr = stim.truth.mat_nb[scn.n_align + 1 :]
     heading_err = measure.heading_error_deg(measure.heading_deg(mats), measure.heading_deg(tr))
     down = mats[:, 2, :] / np.linalg.norm(mats[:, 2, :], axis=1, keepdims=True)

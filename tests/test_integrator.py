@@ -59,8 +59,7 @@ def test_three_hour_scenario_counts_within_one_lsb_across_wraps() -> None:
 
     base = scenario.load(SCENARIOS / "report_3_4_4.toml")
     scn = dataclasses.replace(
-        base,
-        lsb_deg=0.06,
+        base.with_unit(lsb_deg=0.06),
         sensors=SensorModel(axes=(SensorErrors(bias_deg_h=-1500.0), SensorErrors(), SensorErrors(bias_deg_h=2000.0))),
     )
     stim = emulator.stimulus(scn)

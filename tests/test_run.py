@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 
@@ -150,7 +149,7 @@ def _signals(data: bytes) -> dict[str, float]:
 
 def test_unit_not_set_up_for_the_scenario_is_refused() -> None:
     bus = StubbornUnit()
-    scn = dataclasses.replace(load_scenario("section4", duration_s=1.0), algorithm="exact")
+    scn = load_scenario("section4", duration_s=1.0).with_unit(algorithm="exact")
     stim = emulator.stimulus(scn)
     link = CanLink(bus, bus.clock)
     with pytest.raises(UnitError, match=r"not set up for this scenario: ALGORITHM 1\.0 \(want 2\)"):

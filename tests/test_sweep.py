@@ -55,7 +55,7 @@ def test_a_sweep_row_is_the_bench_run_of_its_mission() -> None:
         cols = sweep.fly_batch(task)
         for j in range(task.i1 - task.i0):
             run = sweep.mission_scenario(sw.base, task.point, cols["mission_seed"][j])
-            assert run.algorithm == task.point["algorithm"]
+            assert run.unit.algorithm == task.point["algorithm"]
             assert run.sensors.axes[0].bias_deg_h == cols["x_bias_deg_h"][j] != 0.0
             s = execute(run, DirectBus(), session.Options(stem=None, channel="in-process", rrd=False))
             assert s.replies == s.frames_sent == sw.base.n_samples + 1  # (no numeric fault stopped it)

@@ -98,7 +98,7 @@ def _case_scenario(
     if threshold_lsb is not None:
         scn = dataclasses.replace(scn, threshold_lsb=threshold_lsb)
     if count_correction is not None:
-        scn = dataclasses.replace(scn, count_correction=count_correction)
+        scn = scn.with_unit(count_correction=count_correction)
     return scn
 
 
@@ -145,7 +145,7 @@ def run_case(
         "computed_heading_deg_end": float(report_cond.unit_heading_deg[-1]),
         "computed_tilt_deg_end": float(report_cond.unit_tilt_deg[-1]),
         "threshold_lsb": scn.threshold_lsb,
-        "count_correction": scn.count_correction,
+        "count_correction": scn.unit.count_correction,
         "final_excursion_deg": float(
             wrap_deg(np.array(report_cond.truth_heading_deg[-1] - report_cond.truth_heading_deg[0]))
         ),

@@ -44,7 +44,7 @@ def _final_errors(base: Scenario, unit: dict[str, Any], states: list[tuple[float
     motion = sweep.motion_of(base)  # the truth once: only the counts change with the state
     out = []
     for r0 in states:
-        run = dataclasses.replace(base, **unit, residual0_lsb=r0)
+        run = dataclasses.replace(base.with_unit(**unit), residual0_lsb=r0)
         out.append(sweep.fly(run, motion)["final_heading_error_deg"])
     return out
 

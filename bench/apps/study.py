@@ -159,7 +159,7 @@ FIGURE_SERIES = tuple(name for name in Monitor.COLUMNS if name != "latency_ms")
 
 def section4_config(args: tuple[str, dict[str, Any], LoopFactory | None, float]) -> dict[str, Any]:
     label, unit, loop, duration_s = args
-    scn = dataclasses.replace(scenario.with_duration(scenario.load(SCENARIOS / "section4.toml"), duration_s), **unit)
+    scn = scenario.with_duration(scenario.load(SCENARIOS / "section4.toml"), duration_s).with_unit(**unit)
     t0 = time.perf_counter()
     stim = emulator.stimulus(scn)
     mon = through_loop(stim, loop)

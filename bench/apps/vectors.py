@@ -118,7 +118,7 @@ def scenario_vector(scn: scenario.Scenario) -> tuple[dict[str, Any], np.ndarray]
         "scenario": scn.name,
         "sample_period_us": scn.sample_period_us,
         "lsb_rad": repr(lsb_rad),
-        "algorithm": dbc.choice_value("HC_CONFIG", "ALGORITHM", scn.algorithm),
+        "algorithm": dbc.choice_value("HC_CONFIG", "ALGORITHM", scn.unit.algorithm),
         "latitude_rad": repr(scn.latitude_deg * RAD_PER_DEG),
         "pitch_rad": repr(scn.pitch_deg * RAD_PER_DEG),
         "roll_rad": repr(scn.roll_deg * RAD_PER_DEG),

@@ -19,6 +19,19 @@ class Show(Protocol):
     def __call__(self, done: int, of: int | None = None) -> None: ...
 
 
+class _Lines:
+    """stderr for a bar off a terminal: each refresh a line of its own (a log has no carriage return)."""
+
+    def write(self, text: str) -> int:
+        line = text.replace("\r", "").strip("\n")
+        if line.strip():
+            sys.stderr.write(line + "\n")
+        return len(text)
+
+    def flush(self) -> None:
+        sys.stderr.flush()
+
+
 @contextmanager
 def progress(total: int, label: str, unit: str = "sample", *, quiet: bool = False) -> Iterator[Show]:
     """A bar of ``total`` ``unit``s; yields what to call with the number done so far (and the total, where
@@ -28,7 +41,7 @@ def progress(total: int, label: str, unit: str = "sample", *, quiet: bool = Fals
         total=total,
         desc=label,
         unit=unit,
-        file=sys.stderr,
+        file=sys.stderr if tty else _Lines(),
         disable=quiet,
         mininterval=0.5 if tty else EVERY_S,
         dynamic_ncols=tty,

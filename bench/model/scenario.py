@@ -87,12 +87,7 @@ class Scenario:
     roll_deg: float
     align_s: float
     bias_estimation: str
-    algorithm: str
-    arithmetic: str
-    lsb_deg: float
-    rounding: str
-    orthonormalize: bool
-    update_divider: int
+    unit: UnitConfig  # [unit]: what HC_CONFIG tells the unit (its sample period is the mission's)
     pattern_s: float
     terms: tuple[SineTerm, ...]
     sensors: SensorModel = field(default_factory=SensorModel)
@@ -103,7 +98,6 @@ class Scenario:
     variant: str = ""
     faults: FaultPlan = field(default_factory=FaultPlan)
     limits: Limits = field(default_factory=Limits)
-    count_correction: bool = False  # [unit]: read the counts 1/2 LSB ahead in the last pulse's direction
     threshold_lsb: float = 1.0  # [integrator]: a pulse at +-threshold (the report's 1 LSB; 0.5 rounds)
     residual0_lsb: tuple[float, float, float] = (0.0, 0.0, 0.0)  # where each integrator's residual starts
 
@@ -124,9 +118,17 @@ class Scenario:
 
     @property
     def unit_config(self) -> UnitConfig:
-        """The configuration the unit must be in for this scenario (sent as HC_CONFIG): the scenario's
-        fields of the same names."""
-        return UnitConfig(**{f.name: getattr(self, f.name) for f in dataclasses.fields(UnitConfig)})
+        """The configuration the unit must be in for this scenario (sent as HC_CONFIG)."""
+        return dataclasses.replace(self.unit, sample_period_us=self.sample_period_us)
+
+    @property
+    def lsb_deg(self) -> float:
+        """The integrators' LSB, deg: the one the unit is told (rounded once to what HC_CONFIG carries)."""
+        return self.unit.lsb_deg
+
+    def with_unit(self, **changes: Any) -> Scenario:
+        """The scenario with some of [unit] changed."""
+        return dataclasses.replace(self, unit=dataclasses.replace(self.unit, **changes))
 
 
 GIMBALS = ("inner", "middle", "outer")
@@ -230,16 +232,18 @@ def _integrator(t: Table) -> dict[str, Any]:
 
 
 def _unit(t: Table) -> dict[str, Any]:
-    return {
-        "algorithm": t.text("algorithm", "second_order", choices=ALGORITHMS),
-        "arithmetic": t.text("arithmetic", "double", choices=ARITHMETICS),
+    unit = UnitConfig(
+        sample_period_us=0,  # the mission's (Scenario.unit_config)
+        algorithm=t.text("algorithm", "second_order", choices=ALGORITHMS),
+        arithmetic=t.text("arithmetic", "double", choices=ARITHMETICS),
         # rounded once to what HC_CONFIG carries: the integrators count with the LSB the unit is told
-        "lsb_deg": carried_lsb_deg(t.number("lsb_deg", POWER_ON.lsb_deg, positive=True, hi=1.6777215)),
-        "rounding": t.text("rounding", "nearest", choices=ROUNDINGS),
-        "orthonormalize": t.flag("orthonormalize", False),
-        "update_divider": t.integer("update_divider", 1, lo=1, hi=8),
-        "count_correction": t.flag("count_correction", False),
-    }
+        lsb_deg=carried_lsb_deg(t.number("lsb_deg", POWER_ON.lsb_deg, positive=True, hi=1.6777215)),
+        rounding=t.text("rounding", "nearest", choices=ROUNDINGS),
+        orthonormalize=t.flag("orthonormalize", False),
+        update_divider=t.integer("update_divider", 1, lo=1, hi=8),
+        count_correction=t.flag("count_correction", False),
+    )
+    return {"unit": unit}
 
 
 def _check_gimbal_edges(gimbal: tuple[SineTerm, ...], source: str) -> None:

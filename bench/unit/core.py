@@ -300,7 +300,7 @@ class Core:
 def setup_for(core: Core, scn: Scenario) -> None:
     """Configure, enter the alignment and command ALIGN as the scenario says (numeric API)."""
     if not core.configure(scn.unit_config):
-        raise UnitError(f"{scn.name}: the core refused the configuration {scn.algorithm}/{scn.arithmetic}")
+        raise UnitError(f"{scn.name}: the core refused the configuration {scn.unit.algorithm}/{scn.unit.arithmetic}")
     core.align((scn.latitude_deg, scn.pitch_deg, scn.roll_deg, scn.heading_deg), scn.bias_estimation)
 
 

@@ -53,10 +53,9 @@ def sensor_model(errors: Mapping[str, float], m_seed: int) -> SensorModel:
 
 def with_unit(base: Scenario, point: Point) -> Scenario:
     """The base scenario with the point's unit settings (algorithm, arithmetic) where it has them."""
-    return dataclasses.replace(
-        base,
-        algorithm=str(point.get("algorithm", base.algorithm)),
-        arithmetic=str(point.get("arithmetic", base.arithmetic)),
+    u = base.unit
+    return base.with_unit(
+        algorithm=str(point.get("algorithm", u.algorithm)), arithmetic=str(point.get("arithmetic", u.arithmetic))
     )
 
 

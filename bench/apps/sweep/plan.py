@@ -79,7 +79,7 @@ def make(
     if duration_s is not None:
         base = scenario_mod.with_duration(base, duration_s)
     if algorithm is not None:
-        base = dataclasses.replace(base, algorithm=algorithm)
+        base = base.with_unit(algorithm=algorithm)
     base = dataclasses.replace(base, sensors=SensorModel())
     if base.stops or base.faults != FaultPlan():
         raise BenchError(f"{source}: a sweep flies plain missions (no stops, no fault plan)")

@@ -122,8 +122,8 @@ def _loosest_lines(sweep: Sweep, best: list[dict[str, Any]]) -> list[str]:
 def _json(sweep: Sweep, lv: list[dict[str, Any]], best: list[dict[str, Any]]) -> dict[str, Any]:
     return {
         "scenario": sweep.source,
-        "algorithm": sweep.base.algorithm,
-        "arithmetic": sweep.base.arithmetic,
+        "algorithm": sweep.base.unit.algorithm,
+        "arithmetic": sweep.base.unit.arithmetic,
         "mission_h": sweep.mission_h,
         "goal_deg_h": sweep.goal_deg_h,
         "confidence": sweep.confidence,
@@ -142,7 +142,7 @@ def report(sweep: Sweep, out: Path, t: Any, outcome: Outcome | None = None) -> s
     best = loosest(sweep, lv)
     limit = sweep.goal_deg_h * sweep.mission_h
     lines = [
-        f"# Monte Carlo sweep: {sweep.source}, {sweep.base.algorithm}/{sweep.base.arithmetic}, "
+        f"# Monte Carlo sweep: {sweep.source}, {sweep.base.unit.algorithm}/{sweep.base.unit.arithmetic}, "
         f"{sweep.mission_h:.2f} h missions, goal {sweep.goal_deg_h:g} deg/h at {sweep.confidence:.0%}",
         "",
         f"{len(lv)} grid points x {sweep.runs} missions, seed {sweep.seed}. A mission meets the goal if its "
