@@ -199,9 +199,10 @@ test-target: $(foreach t,$(TARGETS),$(BUILD)/test_hc_core_$(t).elf)
 	  || { tail -20 $(BUILD)/test_target_*.txt; exit 1; }
 
 # the default scenario's Section 4 motion for 60 s through the M3 firmware in QEMU, over python-can's slcan
+# (and the cost-model builds `bench perf pil` reads, so that it runs after `make pil` as the README shows)
 PIL_FW := $(foreach t,$(TARGETS),$(BUILD)/fw_$(t).elf)
 PIL_PERF := $(foreach t,$(TARGETS),$(BUILD)/perf_$(t).elf)
-pil: deps $(VENV)/.stamp $(PIL_FW) $(BUILD)/libhcs.so
+pil: deps $(VENV)/.stamp $(PIL_FW) $(PIL_PERF) $(BUILD)/libhcs.so
 	$(VENV)/bin/bench run $(SCENARIO) --duration-s 60 --pil $(BUILD)/fw_m3.elf --trace --no-rrd
 
 test-pil: deps $(VENV)/.stamp pil $(PIL_PERF) $(BUILD)/libhc_core.so
