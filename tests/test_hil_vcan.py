@@ -16,6 +16,7 @@ import socket
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import can
 import numpy as np
@@ -362,3 +363,70 @@ def test_a_campaign_over_vcan_runs_its_cases_one_after_another_against_the_unit_
     ev = json.loads((out / "evidence.json").read_text())
     assert ev["unit"]["path"] == str(UNIT) and len(ev["unit"]["sha256"]) == 64
     assert ev["unit"]["bus"] == f"socketcan {CHANNEL}" and ev["unit"]["protocol_version"] == 2
+
+
+FREEZE_S = 3.0
+
+
+def frozen_run(tmp_path: Path, *, bench: bool, unit: bool) -> dict[str, Any]:
+    """`bench run` (a process of its own, lockstep with 4 samples in flight, 120 s of Section 4's motion) against
+    the unit process on vcan0; once 3,000 samples have gone, the bench, the unit or both are SIGSTOPped for 3 s
+    (as a loaded host or an unscheduled VM holds them), then continued. Returns the run's summary."""
+    import subprocess
+    import sys
+
+    require_vcan()
+    stem = tmp_path / "frozen"
+    listener = can.Bus(interface="socketcan", channel=CHANNEL, ignore_config=True)
+    listener.set_filters([{"can_id": 0x100, "can_mask": 0x7FF}])
+    unit_proc = subprocess.Popen([str(UNIT), CHANNEL])
+    cmd = [sys.executable, "-m", "bench.cli", "run", str(SCENARIOS / "section4.toml"), "--channel", CHANNEL]
+    cmd += ["--duration-s", "120", "--window", "4", "--stem", str(stem), "--no-rrd", "--no-trace"]
+    bench_proc = subprocess.Popen(cmd, cwd=ROOT)
+    try:
+        seen, deadline = 0, time.monotonic() + 120
+        while seen < 3000 and time.monotonic() < deadline and bench_proc.poll() is None:
+            seen += listener.recv(1.0) is not None
+        listener.shutdown()
+        assert seen >= 3000, f"the run sent only {seen} samples before it ended or the wait ran out"
+        held = ([bench_proc.pid] if bench else []) + ([unit_proc.pid] if unit else [])
+        for pid in held:
+            os.kill(pid, signal.SIGSTOP)
+        time.sleep(FREEZE_S)
+        for pid in reversed(held):
+            os.kill(pid, signal.SIGCONT)
+        bench_proc.wait(timeout=300)
+    finally:
+        for p in (bench_proc, unit_proc):
+            if p.poll() is None:
+                os.kill(p.pid, signal.SIGCONT)
+                p.terminate()
+                p.wait(timeout=10)
+    summary: dict[str, Any] = json.loads(stem.with_suffix(".json").read_text())
+    print(
+        f"frozen bench={bench} unit={unit}: wall {summary['wall_s']:.1f} s,",
+        summary["verdict"],
+        summary["failures"],
+        summary["inconclusive"],
+    )
+    print("  bench watchdog:", {k: v for k, v in summary["bench_watchdog"].items() if k != "stalls"})
+    return summary
+
+
+def test_bench_and_unit_frozen_together_is_inconclusive_naming_the_stall(tmp_path: Path) -> None:
+    s = frozen_run(tmp_path, bench=True, unit=True)
+    assert s["verdict"] == "inconclusive" and not s["failures"], (s["failures"], s["inconclusive"])
+    assert any(re.match(r"the bench itself was not scheduled for 3\.\d s", str(x)) for x in s["inconclusive"])
+
+
+def test_the_unit_frozen_alone_fails_as_silent(tmp_path: Path) -> None:
+    s = frozen_run(tmp_path, bench=False, unit=True)
+    assert s["verdict"] == "fail"
+    assert any(re.match(r"the unit was silent 3\.\d s", str(x)) for x in s["failures"]), s["failures"]
+
+
+def test_the_bench_frozen_alone_passes_the_kernel_stamped_the_units_frames_on_time(tmp_path: Path) -> None:
+    s = frozen_run(tmp_path, bench=True, unit=False)
+    assert s["verdict"] == "pass", (s["failures"], s["inconclusive"])
+    watchdog = s["bench_watchdog"]
+    assert isinstance(watchdog, dict) and watchdog["source"] == "host" and watchdog["longest_s"] >= FREEZE_S - 0.2

@@ -21,12 +21,14 @@ from can.io.canutils import CanutilsLogReader
 
 from bench.contract import dbc
 from bench.errors import BenchError
+from bench.judge.clocks import DOMAINS
 from bench.judge.monitor import Monitor
 from bench.judge.summarize import summarize
 from bench.judge.summary import RunFacts, RunSummary
 from bench.loop import exchange as ex
 from bench.loop.faults import Injector
 from bench.loop.link import CanLink
+from bench.loop.watchdog import Record
 from bench.model import scenario
 from bench.model.faults import FaultEvent, FaultPlan
 from bench.model.limits import LIMIT_NAMES
@@ -132,7 +134,16 @@ def load_manifest(path: Path) -> tuple[scenario.Scenario, FaultPlan, RunFacts]:
                 seed=int(f["seed"]),
                 events=tuple(FaultEvent(**e) for e in f["events"]),
             )
-        facts = RunFacts(pacing=str(m.get("pacing", "lockstep")), lockstep_stream=bool(m.get("lockstep_stream")))
+        facts = RunFacts(
+            pacing=str(m.get("pacing", "lockstep")),
+            lockstep_stream=bool(m.get("lockstep_stream")),
+            watchdog=Record.from_dict(m["watchdog"]) if m.get("watchdog") else None,
+            unit_clock=str(m.get("unit_clock", "own")),
+            reply_timeout_s=float(m.get("reply_timeout_s", 1.0)),
+            silence_timeout_s=float(m.get("silence_timeout_s", 2.0)),
+        )
+        if facts.unit_clock not in DOMAINS:
+            raise ValueError(f"unit_clock {facts.unit_clock!r}: expected one of {', '.join(DOMAINS)}")
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise BenchError(f"{path}: not a manifest (expected JSON: {exc})") from None
     except (KeyError, TypeError, ValueError) as exc:

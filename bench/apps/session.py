@@ -33,12 +33,13 @@ from bench.loop.clock import Clock
 from bench.loop.faults import Injector
 from bench.loop.link import CanLink
 from bench.loop.runner import Runner, Timeouts
+from bench.loop.watchdog import HostWatchdog, Watchdog
 from bench.model import scenario
 from bench.model.faults import FaultPlan
 from bench.output import report
 from bench.output.trace import Trace
 from bench.stimulus import emulator
-from bench.unit.direct import exchange_for
+from bench.unit.direct import DirectBus, exchange_for
 
 if TYPE_CHECKING:
     from bench.output import viz
@@ -60,6 +61,7 @@ class Options:
     window: int = 16  # lockstep: samples in flight
     bitrate: int | None = None  # the bus's configured bitrate (the load is given against it; None: nominal)
     samples: bool = False  # STEM.npz (the per-sample series) also without a recording
+    unit_clock: str = "own"  # the unit's clock's domain (bench.judge.clocks): "emulated" for firmware in QEMU
 
 
 class _Outputs:
@@ -148,12 +150,28 @@ def _runner(
         exchange=exchange,
         threaded_exchange=threaded,
         window=opts.window,
+        watchdog=watchdog_for(bus),
     )
 
 
-def _drive(runner: Runner, facts: RunFacts) -> None:
-    """The run, its end said in ``facts`` (the unit's, the link's or the operator's abort, each caught)."""
+def watchdog_for(bus: can.BusABC) -> Watchdog | None:
+    """The watchdog of the bench's own scheduling: the in-process core's on its simulated clock, the bench's
+    C thread on any real bus (None where ``build/libhcx.so`` is not built: the summary then says so)."""
+    if isinstance(bus, DirectBus):
+        return bus.watchdog
     try:
+        return HostWatchdog()
+    except LinkError:
+        return None
+
+
+def _drive(runner: Runner, facts: RunFacts) -> None:
+    """The run, its end said in ``facts`` (the unit's, the link's or the operator's abort, each caught), the
+    bench's watchdog on throughout."""
+    dog = runner.watchdog
+    try:
+        if dog is not None:
+            dog.start()
         facts.wall_s = runner.run().wall_s
     except KeyboardInterrupt:
         facts.aborted, facts.abort_kind = "interrupted by the operator", "operator"
@@ -161,8 +179,12 @@ def _drive(runner: Runner, facts: RunFacts) -> None:
         facts.aborted, facts.abort_kind = str(exc), "unit"
     except LinkError as exc:
         facts.aborted, facts.abort_kind = str(exc), "link"
+    finally:
+        if dog is not None:
+            dog.stop()
     if facts.aborted is not None:
         facts.unit_left_in_idle = runner.abort_to_idle()
+    facts.watchdog = dog.record() if dog is not None else None
     st = runner.stats
     facts.late_sends, facts.phase_s, facts.send_interval_s = st.late_sends, st.phase_s, st.send_interval_s
     facts.path = type(runner.exchange).__name__
@@ -221,6 +243,9 @@ def execute(
         sample_period_s=scn.sample_period_s,
         window=opts.window if opts.pacing == "lockstep" else 0,
         lockstep_stream=runner.lockstep_stream,
+        unit_clock="simulated" if isinstance(bus, DirectBus) else opts.unit_clock,
+        reply_timeout_s=opts.reply_timeout_s,
+        silence_timeout_s=opts.silence_timeout_s,
     )
     try:
         _drive(runner, facts)
@@ -238,9 +263,22 @@ def execute(
     finally:
         if out.trace is not None:
             out.trace.stop()
+        if opts.stem is not None and manifest is not None:  # what a replay needs of the bench's own time
+            report.write_json(opts.stem.with_suffix(".manifest.json"), manifest | facts_of_time(facts))
     heap.trim()  # the summary's series
     out.files(opts, monitor, summary, scn)
     return summary
+
+
+def facts_of_time(facts: RunFacts) -> dict[str, Any]:
+    """The manifest's record of the bench's own time: its watchdog's stalls, the unit's clock domain and the
+    timeouts the run kept (a replay judges them as the run did)."""
+    return {
+        "watchdog": facts.watchdog.to_dict() if facts.watchdog is not None else None,
+        "unit_clock": facts.unit_clock,
+        "reply_timeout_s": facts.reply_timeout_s,
+        "silence_timeout_s": facts.silence_timeout_s,
+    }
 
 
 def timestamp_source(bus: can.BusABC) -> dict[str, str]:

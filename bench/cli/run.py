@@ -83,6 +83,7 @@ def run(args: argparse.Namespace) -> int:
         interface=interface,
         window=args.window,
         bitrate=bitrate,
+        unit_clock="emulated" if args.pil else "own",
     )
     path = str(scn.path or args.scenario)
     manifest = replay_mod.manifest_for(path, scn.variant, args.duration_s, scn, plan, pacing=args.pacing)

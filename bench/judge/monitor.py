@@ -31,6 +31,8 @@ from bench.stimulus.emulator import Stimulus
 from bench.units import FloatArray, wrap_deg
 
 MAX_REPLY_LAG = 128  # samples: a reply later than this is not paired (the sequence is 8 bits)
+SILENCE_KEPT_S = 1.0  # an interval this long (s) in which no frame at all came from the unit is kept
+MAX_SILENCES_KEPT = 10000
 
 
 class Monitor:
@@ -55,6 +57,8 @@ class Monitor:
         self.events: list[tuple[float, str]] = []  # (frame time, text)
         self.det_series: list[tuple[int, float]] = []  # (last sample sent, det(C) - 1) per HC_HEALTH
         self.faults: list[tuple[int, str]] = []  # (sample, what the bench injected)
+        self.unit_last_rx_s = math.nan  # the frame time of the unit's newest frame (any of its frames)
+        self.silences: list[tuple[float, float]] = []  # (from, to): frame times with nothing from the unit between
 
     # ------------------------------------------------------------- what the runner tells
     @property
@@ -113,6 +117,7 @@ class Monitor:
             self._tilt(decoded["ATTITUDE_TILT"], last_sent_row, att_rows, att_k)
         if att_k.size:
             self._last_attitude_k = int(att_k[-1])
+        self._heard(frames, decoded)
         # the unit's own frames (few) one by one, in the block's order, each with the sample sent before it
         status = sorted(
             (int(r), name, i) for name, (rs, _) in decoded.items() if name in STATUS_FRAMES for i, r in enumerate(rs)
@@ -123,6 +128,21 @@ class Monitor:
             signals = {n: float(v[i]) for n, v in decoded[name].signals.items()}
             self._status(Decoded(name, signals, float(frames["t_s"][r])))
         self.last_sent = keep
+
+    def _heard(self, frames: Frames, decoded: dict[str, DecodedRows]) -> None:
+        """When the unit was heard: the intervals past SILENCE_KEPT_S with no frame of its between."""
+        rows = [rs for rs, _ in decoded.values()]
+        if not rows:
+            return
+        t = np.sort(frames["t_s"][np.concatenate(rows)])
+        if not math.isnan(self.unit_last_rx_s):
+            t = np.concatenate(([self.unit_last_rx_s], t))
+        long = np.flatnonzero(np.diff(t) > SILENCE_KEPT_S)
+        room = MAX_SILENCES_KEPT - len(self.silences)
+        self.silences += [(float(t[i]), float(t[i + 1])) for i in long[: max(room, 0)]]
+        self.unit_last_rx_s = (
+            max(float(t[-1]), self.unit_last_rx_s) if not math.isnan(self.unit_last_rx_s) else float(t[-1])
+        )
 
     def _paired(self, echo: npt.NDArray[np.int64], last_sent: npt.NDArray[np.int64], modulus: int) -> Any:
         """The samples the echoes name: the newest sent with that sequence, if less than MAX_REPLY_LAG ago

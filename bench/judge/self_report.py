@@ -1,7 +1,8 @@
 """What a unit says of itself, held against what the bench knows and against itself (docs/CONTRACT.md,
 how a run is judged): HC_BIAS and HC_BIAS_RATE against the true sensor errors, HC_HEALTH's orthogonality
-against its determinant, HC_HEARTBEAT's UPTIME against the frames' times, the periodic frames' cadence
-against the DBC's cycle times. Each check returns what is wrong ("" or [] when all holds).
+against its determinant, the periodic frames' cadence
+against the DBC's cycle times (HC_HEARTBEAT's UPTIME, the unit's clock, and the required frames' gaps are
+:mod:`bench.judge.clocks`'). Each check returns what is wrong ("" or [] when all holds).
 
 Units: deg/h, deg/h/h, ms; frame times in epoch seconds.
 """
@@ -67,9 +68,11 @@ REQUIRED = frozenset(("HC_HEARTBEAT", "HC_HEALTH", "HC_CONFIG_REPORT"))  # the c
 CADENCE_TOLERANCE = 0.1  # a few REPORT_REQUEST answers among hundreds, and the clocks' difference
 
 
-def cadences(u: Any) -> dict[str, float]:
-    """Each periodic status frame's mean interval over the run, ms: the span of the unit's status frames
-    over its periodic frames less one (infinite with fewer than two). A command's REPORT_REQUEST brings
+def cadences(u: Any, rate: float = 1.0, unseen_s: dict[str, float] | None = None) -> dict[str, float]:
+    """Each periodic status frame's mean interval over the run in the unit's own time, ms: the span of the
+    unit's status frames (less ``unseen_s``, the time the bench was stalled within that frame's gaps), times
+    the unit's clock rate against the bus's, over its periodic frames less one (infinite with fewer than two).
+    A command's REPORT_REQUEST brings
     one more HC_CONFIG_REPORT, HC_HEALTH, HC_BIAS and HC_BIAS_RATE each, and every HC_CONFIG the bench sent
     one more HC_CONFIG_REPORT: those are counted out (an upper bound on the extra frames). HC_COUNTERS
     counts its complete rounds (one more on each REPORT_REQUEST). An optional frame the unit never sent is
@@ -77,16 +80,20 @@ def cadences(u: Any) -> dict[str, float]:
     t0, t1 = u.status_span_t_s
     if not t1 > t0:
         return {}
+    unseen_s = unseen_s or {}
+    rate = rate if math.isfinite(rate) and rate > 0 else 1.0
     out = {}
     for name in sorted(REQUIRED | set(u.cadence)):
         extra = u.commands if name in REPORTED else 0
         if name == "HC_CONFIG_REPORT":
             extra += u.configs
         periodic = u.cadence.get(name, 0) - extra
-        out[name] = (t1 - t0) * 1e3 / (periodic - 1) if periodic >= 2 else math.inf
+        span_ms = (t1 - t0 - unseen_s.get(name, 0.0)) * 1e3 * rate
+        out[name] = span_ms / (periodic - 1) if periodic >= 2 else math.inf
     if u.counter_frames:  # HC_COUNTERS: its rounds (REPORT_REQUEST brings one more)
         periodic = u.counter_rounds - u.commands
-        out["HC_COUNTERS"] = (t1 - t0) * 1e3 / (periodic - 1) if periodic >= 2 else math.inf
+        span_ms = (t1 - t0 - min(unseen_s.values(), default=0.0)) * 1e3 * rate
+        out["HC_COUNTERS"] = span_ms / (periodic - 1) if periodic >= 2 else math.inf
     return out
 
 
@@ -113,33 +120,18 @@ def cadence_off(
 GAP_CYCLES = 20  # a required frame missing for 20 cycles (and 2 s, the silence timeout) has stopped
 
 
-def gaps_off(longest_gap_s: dict[str, float], sample_period_s: float, bench_rx_dropped: int) -> list[str]:
-    """A required periodic frame that stops while the unit goes on (a schedule that fell behind and never
-    caught up): its longest interval past 20 cycle times, 2 s (the silence timeout: a unit held up that
-    long is told otherwise) and three sample periods (the in-process core is polled at the samples)."""
-    if bench_rx_dropped:
-        return []
+def gap_limits_s(sample_period_s: float) -> dict[str, float]:
+    """How long each required periodic frame may be missing before it has stopped (a schedule that fell
+    behind and never caught up): 20 cycle times, 2 s (the silence timeout: a unit held up that long is told
+    otherwise) and three sample periods (the in-process core is polled at the samples). Judged by
+    :func:`bench.judge.clocks.gap_findings` for the time the bench was awake."""
     db = dbc.load()
-    out = []
-    for name, gap_s in sorted(longest_gap_s.items()):
+    out = {}
+    for name in sorted(REQUIRED):
         cycle = db.get_message_by_name(name).cycle_time
-        if name in REQUIRED and cycle and gap_s > max(GAP_CYCLES * cycle * 1e-3, 2.0, 3.0 * sample_period_s):
-            out.append(f"{name} stopped for {gap_s:.1f} s within the run (its cycle time {cycle} ms)")
+        if cycle:
+            out[name] = max(GAP_CYCLES * cycle * 1e-3, 2.0, 3.0 * sample_period_s)
     return out
-
-
-UPTIME_SLACK_MS = 1000.0  # two heartbeat periods (500 ms): where in its period each heartbeat was sent
-
-
-def uptime_inconsistency(uptime_ms: list[float], uptime_t_s: list[float]) -> str:
-    """HC_HEARTBEAT's UPTIME against the frames' times: it is the unit's time, and advances as they do."""
-    if len(uptime_ms) != 2 or len(uptime_t_s) != 2:
-        return ""
-    elapsed_ms = (uptime_t_s[1] - uptime_t_s[0]) * 1e3
-    told_ms = uptime_ms[1] - uptime_ms[0]
-    if elapsed_ms < 10 * UPTIME_SLACK_MS or abs(told_ms - elapsed_ms) <= UPTIME_SLACK_MS + 0.01 * elapsed_ms:
-        return ""
-    return f"the unit's UPTIME advanced {told_ms:.0f} ms while {elapsed_ms:.0f} ms passed between its heartbeats"
 
 
 def configuration_kept(

@@ -14,12 +14,13 @@ import numpy as np
 import numpy.typing as npt
 
 from bench.contract.names import AttitudeFlags
-from bench.judge import diagnose, self_report
+from bench.judge import clocks, diagnose, self_report
 from bench.judge.measure import slope
 from bench.judge.monitor import Monitor
 from bench.judge.summary import SILENCE_BOUND_PERIODS, RunFacts, RunSummary, judge
 from bench.judge.verdict import Outcome
 from bench.loop.unit_status import UnitStatus
+from bench.loop.watchdog import Record, Stall, overlap_s
 
 PCTS = ("p50", "p95", "p99", "max")
 Mask = npt.NDArray[np.bool_]
@@ -86,9 +87,17 @@ def _errors(monitor: Monitor, replied: Mask, nav: Mask) -> dict[str, Any]:
     }
 
 
-def _unit(u: UnitStatus) -> dict[str, Any]:
-    """What the unit said of itself: counters, configuration, health, heartbeat, cadence, bias."""
+def _unit(u: UnitStatus, stalls: list[Stall], domain: str, max_clock_error_pct: float) -> dict[str, Any]:
+    """What the unit said of itself: counters, configuration, health, heartbeat, its clock, cadence (in its
+    own time where its clock holds or is emulated, else the bus's; less what the bench's stalls hid of each
+    frame), the required frames' long gaps, bias."""
+    clock = clocks.clock(list(u.uptime_span_ms), list(u.uptime_span_t_s), domain)
+    unseen = {name: sum(overlap_s(stalls, a, b) for a, b in gaps) for name, gaps in u.gaps.items()}
+    trusted = domain == "emulated" or clock["error_pct"] <= max_clock_error_pct
     return {
+        "unit_clock": clock,
+        "cadence_ms": self_report.cadences(u, clock["rate"] if trusted else 1.0, unseen),
+        "status_gaps": _status_gaps(u),
         "unit_counters": u.run_counters(),
         "unit_counters_total": dict(u.counters),
         "counters_reports": u.counter_rounds,
@@ -101,12 +110,56 @@ def _unit(u: UnitStatus) -> dict[str, Any]:
         "health_worst": list(u.health_worst),
         "uptime_ms": list(u.uptime_span_ms),
         "uptime_t_s": list(u.uptime_span_t_s),
-        "cadence_ms": self_report.cadences(u),
         "longest_gap_s": dict(u.longest_gap_s),
         "status_span_s": float(np.nan_to_num(u.status_span_t_s[1] - u.status_span_t_s[0])),
         "bias_deg_h": list(u.bias_deg_h),
         "bias_rate_deg_h2": list(u.bias_rate_deg_h2),
     }
+
+
+GAP_LISTED_S = 2.0  # the shortest limit of a required frame's gap (bench.judge.self_report.gap_limits_s)
+MAX_LISTED = 100  # the longest gaps and silences kept in the summary
+
+
+def _status_gaps(u: UnitStatus) -> dict[str, list[list[float]]]:
+    """The required frames' gaps that may be judged: [from, to (frame times), the unit's own time between s]."""
+    out = {}
+    for name in sorted(self_report.REQUIRED & set(u.gaps)):
+        g = np.array(u.gaps[name], dtype=float).reshape(-1, 2)
+        own = np.diff(clocks.unit_time_s(u.heartbeat_points, g), axis=1)[:, 0] if g.size else np.empty(0)
+        keep = np.flatnonzero(np.maximum(g[:, 1] - g[:, 0], own) > GAP_LISTED_S)
+        keep = keep[np.argsort(g[keep, 0] - g[keep, 1], kind="stable")][:MAX_LISTED]
+        if keep.size:
+            out[name] = [[float(g[i, 0]), float(g[i, 1]), float(own[i])] for i in sorted(keep)]
+    return out
+
+
+def _silences(monitor: Monitor) -> list[list[float]]:
+    longest = sorted(monitor.silences, key=lambda x: x[0] - x[1])[:MAX_LISTED]
+    return [[a, b] for a, b in sorted(longest)]
+
+
+def _sent_in_stalls(monitor: Monitor, sent: Mask, stalls: list[Stall]) -> set[int]:
+    """The samples sent within a stall of the bench or just after it (a unit on its clock may see a gap)."""
+    k = np.flatnonzero(sent)
+    if not stalls or not k.size:
+        return set()
+    t = np.maximum.accumulate(monitor.sent_wall_s[k])  # in send order
+    starts = np.searchsorted(t, [st.start_s for st in stalls], side="left")
+    ends = np.searchsorted(t, [st.end_s + 0.1 for st in stalls], side="right")
+    out: set[int] = set()
+    for a, b in zip(starts, ends, strict=True):
+        out.update(int(x) + d for x in k[a:b] for d in (0, 1))
+    return out
+
+
+def _reordered(monitor: Monitor, sent: Mask, replied: Mask) -> list[int]:
+    """Samples the link may have delivered after the next one: no reply to k, and the reply to k + 1 says
+    GAP_BEFORE (the unit took k + 1 as following a lost sample, then k as stale); a swap where the unit's
+    REJECTED_STALE counted as many, a lost sample otherwise."""
+    k = np.flatnonzero(sent[:-1] & ~replied[:-1] & replied[1:])
+    gap = (monitor.flags[k + 1] & int(AttitudeFlags.GAP_BEFORE)) != 0
+    return [int(x) for x in k[gap]]
 
 
 def _timing(monitor: Monitor, replied: Mask, facts: RunFacts) -> dict[str, Any]:
@@ -158,6 +211,11 @@ def summarize(
     if no_reply:
         sent[list(no_reply)] = False
     replied = sent & np.isfinite(monitor.heading_deg)
+    watchdog = facts.watchdog or Record("none", 0.0, 0.0)
+    missing = np.flatnonzero(sent & ~replied)
+    in_stalls = clocks.missing_in_stalls(monitor.sent_wall_s, missing, watchdog.stalls, facts.reply_timeout_s)
+    swaps = [] if no_reply else _reordered(monitor, sent, replied)
+    first_sample_s = float(np.nanmin(monitor.sent_wall_s)) if sent.any() else math.nan
     nav = replied.copy()
     nav[: scn.n_align + 1] = False
     simulated_s = float(monitor.stim.n * scn.sample_period_s)
@@ -174,17 +232,28 @@ def summarize(
         sample_period_s=scn.sample_period_s,
         bus=_with_sample_rate_load(bus or {}, simulated_s),
         bench_stalls=bench_stalls,
+        bench_watchdog=watchdog.to_dict(),
+        unit_silences=_silences(monitor),
+        started_s=first_sample_s,
+        silence_timeout_s=facts.silence_timeout_s,
         faults=faults or {},
         **_errors(monitor, replied, nav),
-        **_unit(monitor.unit),
+        **_unit(monitor.unit, watchdog.stalls, facts.unit_clock, scn.limits.max_clock_error_pct),
         **self_report.bias_truth(scn),
         **_timing(monitor, replied, facts),
     )
     flagged = bool(np.any(monitor.flags & int(AttitudeFlags.NUMERIC_FAULT)))
+    # samples the link swapped: as many as the unit's counters say it took as stale beyond the bench's faults
+    stale = s.unit_counters.get("rejected_stale", 0) - injected.get("rejected_stale", 0)
+    reordered = swaps if swaps and s.counters_reports and stale == len(swaps) else []
+    s.reordered = reordered
+    s.missing_in_stalls = int(np.count_nonzero(in_stalls[~np.isin(missing, reordered)]))
     judge(s, scn.limits, injected, numeric_fault=flagged, facts=facts)
     u = monitor.unit
-    # the sample after a stall of the bench's stream, or the one before (held within its own send)
-    stalled = {int(x["before_sample"]) - d for x in s.bench_stalls for d in (0, 1)}
+    # the sample after a stall of the bench's stream, or the one before (held within its own send), the sample
+    # the link delivered out of order, and those sent within a stall of the bench (the unit may count a gap)
+    stalled = {int(x["before_sample"]) - d for x in s.bench_stalls for d in (0, 1)} | {k + 1 for k in reordered}
+    stalled |= _sent_in_stalls(monitor, sent, watchdog.stalls)
     lost = set(no_reply or ())
     s.failures.extend(self_report.findings(scn, u, monitor.flags, replied, injected, lost, s.bench_rx_dropped, stalled))
     if u.saturated:

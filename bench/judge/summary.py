@@ -19,8 +19,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from bench.contract.names import FAULT_COUNTERS
-from bench.judge import self_report
+from bench.judge import clocks, self_report
 from bench.judge.verdict import NOT_AVAILABLE, NOT_JUDGED, Measurement, Outcome, measure, outcome_of
+from bench.loop.watchdog import Record, Stall
 from bench.model.limits import Limits
 
 #: The contract's silence bound: a pause of the stream this many sample periods longer than its
@@ -51,6 +52,10 @@ class RunFacts:
     sample_period_s: float = math.nan
     phase_s: dict[str, tuple[int, float]] = field(default_factory=dict)  # samples, host seconds, per phase
     path: str = ""  # the exchange the samples went through: NativeExchange, DirectBus or FrameExchange
+    watchdog: Record | None = None  # the bench's own stalls over the run (bench.loop.watchdog)
+    unit_clock: str = "own"  # the unit's clock's domain (bench.judge.clocks.DOMAINS)
+    reply_timeout_s: float = 1.0
+    silence_timeout_s: float = 2.0
 
 
 @dataclass
@@ -112,6 +117,14 @@ class RunSummary:
     bench_rx_dropped: int = 0  # frames the bench's own receive queue dropped (the kernel's SO_RXQ_OVFL count)
     bus: dict[str, Any] = field(default_factory=dict)  # bus statistics (bench.loop.bus_stats): bus_load_pct ...
     bench_stalls: list[dict[str, float]] = field(default_factory=list)  # the bench's own pauses past the bound
+    bench_watchdog: dict[str, Any] = field(default_factory=dict)  # the bench's scheduling: its stalls (watchdog)
+    unit_clock: dict[str, Any] = field(default_factory=dict)  # the unit's clock: domain, rate, error (clocks.clock)
+    status_gaps: dict[str, list[list[float]]] = field(default_factory=dict)  # required frames: [from, to, unit's s]
+    unit_silences: list[list[float]] = field(default_factory=list)  # [from, to]: nothing from the unit, past 1 s
+    started_s: float = math.nan  # when sample 0 went (frame time): "+12.3 s" is from here
+    missing_in_stalls: int = 0  # missing replies whose wait overlapped a stall of the bench
+    reordered: list[int] = field(default_factory=list)  # samples the link delivered after the next one
+    silence_timeout_s: float = 2.0
     faults: dict[str, Any] = field(default_factory=dict)  # what the bench injected (empty: nothing)
     files: dict[str, str] = field(default_factory=dict)
     measurements: list[dict[str, Any]] = field(default_factory=list)  # verdict.Measurement, each judged
@@ -157,6 +170,9 @@ MEASURED = (
     "latency_ms",
     "service_ms",
     "bench_stalls",
+    "status_gaps",
+    "unit_silences",
+    "reordered",
 )
 
 
@@ -191,11 +207,16 @@ def measurements(s: RunSummary, lim: Limits) -> list[Measurement]:
         ("max_ortho_error", s.max_ortho_error, "", lim.max_ortho_error, ""),
         ("max_latency_ms", s.latency_ms["p99"], "ms", lim.max_latency_ms, "realtime"),
         ("missing_replies", float(s.missing_replies), "samples", 0.0, ""),
+        ("unit_clock_error_pct", s.unit_clock.get("error_pct", math.nan), "%", lim.max_clock_error_pct, ""),
     ]
     ms = [
         measure(name, value, unit, limit, requirement=req(name), pacing=only or "any", run_pacing=pacing)
         for name, value, unit, limit, only in rows
     ]
+    if s.unit_clock:
+        m = next(m for m in ms if m.name == "unit_clock_error_pct")
+        override, m.note = clocks.clock_note(s.unit_clock)
+        m.outcome = override or m.outcome
     if pacing != "realtime":
         latency = next(m for m in ms if m.name == "max_latency_ms")
         latency.note += f"; the unit's service time p99 {s.service_ms['p99']:.2f} ms"
@@ -221,16 +242,52 @@ def judge(
         s.failures.append("the unit flagged a numeric fault")
     told = (
         self_report.health_inconsistency(*s.health_worst) if len(s.health_worst) == 2 else "",
-        self_report.uptime_inconsistency(s.uptime_ms, s.uptime_t_s),
         *self_report.cadence_off(s.cadence_ms, s.sample_period_s, s.bench_rx_dropped, s.status_span_s),
-        *self_report.gaps_off(s.longest_gap_s, s.sample_period_s, s.bench_rx_dropped),
     )
     s.failures.extend(x for x in told if x)
+    _judge_time(s)
     for reason, count in s.bench_rejected.items():  # unknown ids, error and remote frames: other nodes, the bus
         if reason in ("checksum", "length"):
             s.failures.append(f"the bench rejected {count} frames from the unit ({reason})")
     ms.append(_judge_counters(s, lim, injected))
     s.measurements = [m.to_dict() for m in ms]
+
+
+def stalls_of(s: RunSummary) -> list[Stall]:
+    return Record.from_dict(s.bench_watchdog).stalls if s.bench_watchdog else []
+
+
+def _judge_time(s: RunSummary) -> None:
+    """What the unit's frames say of its time, judged only where the bench was awake to see it: a required
+    frame that stopped, the unit silent past the contract's timeout."""
+    stalls = stalls_of(s)
+    if not s.bench_rx_dropped:  # frames the bench's socket lost would make gaps: not the unit's
+        limits = self_report.gap_limits_s(s.sample_period_s)
+        fail, doubt = clocks.gap_findings(s.status_gaps, limits, stalls, s.unit_clock.get("domain", "own"), s.started_s)
+        s.failures.extend(fail)
+        s.inconclusive.extend(doubt)
+    limit = max(s.silence_timeout_s, 3.0 * s.sample_period_s)  # the in-process core is polled at the samples
+    fail, doubt = clocks.silence_findings(s.unit_silences, limit, stalls, s.started_s)
+    s.failures.extend(fail)
+    s.inconclusive.extend(doubt)
+
+
+def _missing_text(s: RunSummary, text: str) -> tuple[str, str]:
+    """A missing-replies finding split by what the bench knows of them: (the unit's, the bench's or link's)."""
+    ours = s.missing_in_stalls + len(s.reordered)
+    if ours < s.missing_replies:
+        more = f" (and {ours} more not judged)" if ours else ""
+        return f"{s.missing_replies - ours} samples got no reply{more}", ""
+    why = []
+    if s.missing_in_stalls:
+        st = max(stalls_of(s), key=lambda x: x.length_s)
+        why.append(f"{s.missing_in_stalls} while {clocks.stall_text(st, s.started_s)}")
+    if s.reordered:
+        why.append(
+            f"{len(s.reordered)} that the link delivered out of order (sample {s.reordered[0]} after "
+            f"{s.reordered[0] + 1}: the unit rightly took it as stale)"
+        )
+    return "", f"{text}: " + "; ".join(why) + ": not the unit's"
 
 
 def _judge_limits(s: RunSummary, lim: Limits, injected: dict[str, int]) -> list[Measurement]:
@@ -250,7 +307,16 @@ def _judge_limits(s: RunSummary, lim: Limits, injected: dict[str, int]) -> list[
             else f"{m.name} {m.value:.4g} {m.unit} > {m.limit:g} {m.unit}"
             + (f" (requirement {m.requirement})" if m.requirement else "")
         )
-        if m.name == "missing_replies" and s.bench_rx_dropped:  # the bench may have lost them itself
+        if m.name == "unit_clock_error_pct":
+            text = f"the unit's clock is off by {m.value:.3g} % (limit {m.limit:g} %): its {m.note}"
+        if m.name == "missing_replies" and (s.missing_in_stalls or s.reordered) and not s.bench_rx_dropped:
+            mine, theirs = _missing_text(s, text)
+            if theirs:
+                m.outcome = Outcome.INCONCLUSIVE.value
+                s.inconclusive.append(theirs)
+            else:
+                s.failures.append(mine)
+        elif m.name == "missing_replies" and s.bench_rx_dropped:  # the bench may have lost them itself
             m.outcome = Outcome.INCONCLUSIVE.value
             s.inconclusive.append(
                 f"{text}, and the bench's own socket dropped {s.bench_rx_dropped} frames (SO_RXQ_OVFL): "
@@ -286,14 +352,25 @@ def _judge_counters(s: RunSummary, lim: Limits, injected: dict[str, int]) -> Mea
     wrong: list[str] = []  # the unit's
     doubt: list[str] = []  # maybe the bench's
     stalled = f" (the bench's link stalled {s.link_stalls} times: a frame may have gone out in part)"
+    swapped = len(s.reordered)
+    reorder = (
+        f" (the link delivered {swapped} samples out of order: sample {s.reordered[0]} after {s.reordered[0] + 1}; "
+        "the link's, not the unit's)"
+        if swapped
+        else ""
+    )
     for name in FAULT_COUNTERS:
         got, expected = s.unit_counters.get(name, 0), injected.get(name, 0)
-        if got != expected:
+        if name == "rejected_stale" and swapped and got - expected == swapped:
+            doubt.append(f"unit: counter {name} = {got}, but the bench caused {expected}{reorder}")
+        elif got != expected:
             text = f"unit: counter {name} = {got}, but the bench caused {expected}"
             (doubt if s.link_stalls else wrong).append(text + (stalled if s.link_stalls else ""))
     lost, dropped = s.unit_counters.get("samples_lost", 0), injected.get("samples_lost", 0)
     timed_stalls = [] if s.lockstep_stream else s.bench_stalls
-    if lost > dropped and timed_stalls:
+    if swapped and lost - dropped == swapped:
+        doubt.append(f"the unit counted {swapped} samples lost that the bench did not drop{reorder}")
+    elif lost > dropped and timed_stalls:
         worst = max(timed_stalls, key=lambda x: x["pause_s"])
         doubt.append(
             f"the unit counted {lost - dropped} samples lost that the bench did not drop, after {len(timed_stalls)} "

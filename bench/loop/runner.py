@@ -43,6 +43,7 @@ from bench.loop.frame_exchange import FrameExchange
 from bench.loop.intake import Intake, Replies, RunStats
 from bench.loop.link import CanLink
 from bench.loop.pacing import BLOCK_SAMPLES, REALTIME_BLOCK_S, Packer, ahead, spans
+from bench.loop.watchdog import Watchdog
 from bench.stimulus.emulator import Stimulus
 
 MAX_CONSECUTIVE_MISSING = 20
@@ -77,6 +78,7 @@ class Runner:
         exchange: Exchange | None = None,
         threaded_exchange: bool = False,
         window: int = LOCKSTEP_WINDOW,
+        watchdog: Watchdog | None = None,
     ) -> None:
         if pacing not in ("lockstep", "realtime"):
             raise ValueError(f"pacing: expected lockstep or realtime, but got {pacing!r}")
@@ -98,6 +100,8 @@ class Runner:
         if not 1 <= window <= 64:
             raise ValueError(f"window: expected 1 to 64 samples in flight, but got {window}")
         self.window = window
+        self.watchdog = watchdog  # the bench's own stalls: a silence is counted in the time the bench was awake
+        self._stalled_at_rx = 0.0  # the watchdog's stalled time when the last frame came
         # the stream is untimed (LOCKSTEP) unless the unit must tell a silence from its clock
         silences = injector is not None and any(ev.kind == "silence" for ev in injector.plan.events)
         self.lockstep_stream = pacing == "lockstep" and not silences
@@ -123,7 +127,7 @@ class Runner:
         now = self.clock.now()
         self._same_time_rx = self._same_time_rx + n if now == self._last_rx else 0
         self._flooding(self._same_time_rx)  # a simulated clock stands still while frames keep coming
-        self._last_rx = now
+        self._heard(now)
         self.replies.handle_block(*got)
         return n
 
@@ -144,6 +148,15 @@ class Runner:
         while got := self.pump(0.0):
             n += got
             self._flooding(n)
+
+    def _heard(self, now: float) -> None:
+        self._last_rx = now
+        self._stalled_at_rx = self.watchdog.stalled_s() if self.watchdog is not None else 0.0
+
+    def _silent_s(self) -> float:
+        """How long the unit has said nothing, in the time the bench was awake to hear it."""
+        stalled = self.watchdog.stalled_s() - self._stalled_at_rx if self.watchdog is not None else 0.0
+        return self.clock.now() - self._last_rx - stalled
 
     @staticmethod
     def _flooding(n: int) -> None:
@@ -222,10 +235,10 @@ class Runner:
             return
         rep, u = self.replies, self.replies.unit
         self._restarted(k)
-        silent = self.clock.now() - self._last_rx
+        silent = self._silent_s()
         if silent > self.timeouts.silence_s and not self.threaded_exchange:
             self.take_waiting()  # what came while the bench itself was held up is no silence
-            silent = self.clock.now() - self._last_rx
+            silent = self._silent_s()
         if silent > self.timeouts.silence_s:
             raise UnitError(f"the unit has been silent for {silent:.1f} s (timeout {self.timeouts.silence_s:g} s)")
         r, sent = rep.last_reply, rep.last_sent  # samples a fault kept back are not waited for
@@ -284,7 +297,7 @@ class Runner:
     # ------------------------------------------------------------- samples
     def _take(self, block: Block) -> None:
         if self.intake.take(block):
-            self._last_rx = self.clock.now()
+            self._heard(self.clock.now())
 
     def _producer(self, k0: int) -> tuple[Callable[[int, int], Block], int]:
         """How a block of samples a..b is made, and how many a block holds."""

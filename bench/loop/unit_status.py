@@ -49,6 +49,11 @@ MAX_OUT_OF_RANGE = 5  # the first few are evidence enough
 #: The status frames' rolling counters: each frame one more than the last of its kind (modulo 2^8).
 ROLLING = {"HC_HEALTH": "HEALTH_COUNTER", "HC_COUNTERS": "COUNTERS_COUNTER", "HC_HEARTBEAT": "HEARTBEAT_COUNTER"}
 RANGE_SLACK = 1e-9  # relative: the DBC's limits as floats
+#: A periodic status frame's interval this long (s) is kept, with when it was, for the judge to hold against
+#: the bench's own stalls and the unit's clock (the required frames' gaps are judged from 2 s on).
+GAP_KEPT_S = 1.0
+MAX_GAPS_KEPT = 10000  # per frame: past that only the longest interval is kept
+MAX_HEARTBEATS_KEPT = 200_000  # (bench time, UPTIME) pairs: a 27-hour run's at 2 Hz
 
 
 @dataclass
@@ -86,6 +91,8 @@ class UnitStatus:
     baseline_restarts: int = 0
     cadence: dict[str, int] = field(default_factory=dict)  # name: frames of it
     longest_gap_s: dict[str, float] = field(default_factory=dict)  # name: its longest interval, frame to frame
+    gaps: dict[str, list[tuple[float, float]]] = field(default_factory=dict)  # name: intervals past GAP_KEPT_S
+    heartbeat_points: list[tuple[float, float]] = field(default_factory=list)  # (frame time s, UPTIME ms)
     _last_t_s: dict[str, float] = field(default_factory=dict)
     status_span_t_s: tuple[float, float] = (math.nan, math.nan)  # the first and last status frame's time
     out_of_range: list[str] = field(default_factory=list)  # the first status signals sent outside their DBC range
@@ -122,6 +129,9 @@ class UnitStatus:
             last = self._last_t_s.get(d.name)
             if last is not None:
                 self.longest_gap_s[d.name] = max(self.longest_gap_s.get(d.name, 0.0), d.t_s - last)
+                kept = self.gaps.setdefault(d.name, [])
+                if d.t_s - last > GAP_KEPT_S and len(kept) < MAX_GAPS_KEPT:
+                    kept.append((last, d.t_s))
             self._last_t_s[d.name] = d.t_s
         if d.name in STATUS_FRAMES:
             first = self.status_span_t_s[0]
@@ -173,9 +183,12 @@ class UnitStatus:
         self.uptime_ms = s["UPTIME"]
         if events or not self.uptime_span_ms:  # the span begins again at a restart
             self.uptime_span_ms, self.uptime_span_t_s = (float(s["UPTIME"]),), (t_s,)
+            self.heartbeat_points = []
         else:
             self.uptime_span_ms = (self.uptime_span_ms[0], float(s["UPTIME"]))
             self.uptime_span_t_s = (self.uptime_span_t_s[0], t_s)
+        if len(self.heartbeat_points) < MAX_HEARTBEATS_KEPT:
+            self.heartbeat_points.append((t_s, float(s["UPTIME"])))
         if "PROTOCOL_VERSION" in s:
             self.protocol_version = int(s["PROTOCOL_VERSION"])
         if s.get("SATURATED") and not self.saturated:

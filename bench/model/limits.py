@@ -25,6 +25,7 @@ class Limits:
     max_drift_deg_h: float = math.inf
     max_ortho_error: float = math.inf  # HC_HEALTH.ORTHO_ERROR, over the run (the matrix held a rotation)
     abort_heading_error_deg: float = math.inf
+    max_clock_error_pct: float = 1.0  # the unit's UPTIME against the bus's time (a real unit's crystal)
     requirements: tuple[tuple[str, str], ...] = ()
 
     def requirement(self, name: str) -> str:
@@ -39,9 +40,17 @@ LIMIT_NAMES = (
     "max_drift_deg_h",
     "max_ortho_error",
     "abort_heading_error_deg",
+    "max_clock_error_pct",
 )
 #: What a requirement id may be given for: each measurement and check of the verdict.
-REQUIREMENT_KEYS = (*LIMIT_NAMES[:5], "bias_error_deg_h", "bias_rate_error_deg_h2", "missing_replies", "unit_counters")
+REQUIREMENT_KEYS = (
+    *LIMIT_NAMES[:5],
+    "bias_error_deg_h",
+    "bias_rate_error_deg_h2",
+    "missing_replies",
+    "unit_counters",
+    "unit_clock_error_pct",
+)
 
 
 def read_limits(top: Table) -> Limits:
@@ -57,6 +66,7 @@ def read_limits(top: Table) -> Limits:
         max_drift_deg_h=t.number("max_drift_deg_h", math.inf, positive=True),
         max_ortho_error=t.number("max_ortho_error", math.inf, positive=True),
         abort_heading_error_deg=t.number("abort_heading_error_deg", math.inf, positive=True),
+        max_clock_error_pct=t.number("max_clock_error_pct", 1.0, positive=True),
         requirements=requirements,
     )
     t.done()

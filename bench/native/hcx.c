@@ -177,9 +177,31 @@ static int wait_readable(rec_t *c, int64_t timeout_ns)
     return rc > 0 ? 1 : 0;
 }
 
+/* The bench's own time awake: the monotonic clock less every step between two readings that took more than
+ * HCX_STALL_NS longer than the wait asked for (the bench, or the machine it runs in, was not scheduled). A
+ * reply is waited for in this time, so a stall of the bench is never a reply the unit missed. */
+#define HCX_STALL_NS 100000000
+typedef struct {
+    int64_t last, awake, asked;
+} awake_t;
+
+static int64_t awake_now(awake_t *a)
+{
+    const int64_t now = mono_ns();
+    int64_t step = now - a->last;
+    if (step > a->asked + HCX_STALL_NS) {
+        step = a->asked;
+    }
+    a->awake += step;
+    a->last = now;
+    a->asked = 0;
+    return a->awake;
+}
+
 static size_t lockstep(rec_t *c, uint32_t k0, uint32_t n, const uint8_t *payload)
 {
     const hcx_params_t *p = c->p;
+    awake_t clock = {mono_ns(), 0, 0};
     int64_t sent_ns[256];
     const uint32_t window = p->window > 128u ? 128u : p->window; /* 7 bits of echo tell 128 apart */
     uint32_t next = 0u, oldest = 0u, run_missing = 0u;
@@ -188,7 +210,7 @@ static size_t lockstep(rec_t *c, uint32_t k0, uint32_t n, const uint8_t *payload
             if (send_sample(c, k0 + next, payload + 8u * next) != 0) {
                 return c->n;
             }
-            sent_ns[next % 256u] = mono_ns();
+            sent_ns[next % 256u] = awake_now(&clock);
             next++;
         }
         int echo = -1;
@@ -208,7 +230,7 @@ static size_t lockstep(rec_t *c, uint32_t k0, uint32_t n, const uint8_t *payload
             }
             continue;
         }
-        const int64_t left = sent_ns[oldest % 256u] + p->reply_timeout_ns - mono_ns();
+        const int64_t left = sent_ns[oldest % 256u] + p->reply_timeout_ns - awake_now(&clock);
         if (left <= 0) {
             c->r->missing++;
             oldest++;
@@ -218,11 +240,34 @@ static size_t lockstep(rec_t *c, uint32_t k0, uint32_t n, const uint8_t *payload
             }
             continue;
         }
+        clock.asked = left;
         if (wait_readable(c, left) < 0) {
             return c->n;
         }
     }
     return c->n;
+}
+
+/* Keeps the calling thread on the CPU it runs on from its first block on. A frame written on SocketCAN reaches
+ * the other sockets of the host through the backlog of the CPU that wrote it (netif_rx): a sender that moves
+ * from one CPU to another while the first one's backlog waits (its softirq deferred to ksoftirqd on a busy or
+ * descheduled CPU) has its next frame delivered before the one still waiting. Measured in the VM on a loaded
+ * host: sample 10504 reached the unit before 10503. On one CPU the frames keep their order. */
+static void stay_on_this_cpu(void)
+{
+    static _Thread_local int pinned;
+    if (pinned) {
+        return;
+    }
+    pinned = 1;
+    const int cpu = sched_getcpu();
+    if (cpu < 0) {
+        return;
+    }
+    cpu_set_t one;
+    CPU_ZERO(&one);
+    CPU_SET((size_t)cpu, &one);
+    (void)pthread_setaffinity_np(pthread_self(), sizeof one, &one);
 }
 
 /* Receives until each deadline, sends on it; returns just after the last send, so that the caller has a
@@ -286,5 +331,6 @@ size_t hcx_exchange(const hcx_params_t *p, uint32_t k0, uint32_t n, const uint8_
 {
     memset(r, 0, sizeof *r);
     rec_t c = {p, out, 0u, out_max, r, 0};
+    stay_on_this_cpu();
     return p->window > 0u ? lockstep(&c, k0, n, payload) : realtime(&c, k0, n, payload);
 }

@@ -79,6 +79,7 @@ def text(s: RunSummary) -> str:
         lines.append(f"  bench faults    {len(s.faults['events'])} injected; the unit should count: {injected}")
     if math.isfinite(s.throughput_samples_s):
         lines.append(f"  throughput      {s.throughput_samples_s:.0f} samples/s ({s.pacing})")
+    lines += [_watchdog_line(s), _clock_line(s)]
     if s.link_stalls or s.bench_stalls:
         lines.append(
             f"  bench stalls    {s.link_stalls} sends waited out; {len(s.bench_stalls)} pauses of the stream past "
@@ -89,6 +90,33 @@ def text(s: RunSummary) -> str:
         lines += [f"  - {label}{f}" for f in items]
     lines += [f"  diagnosis: {d}" for d in s.diagnoses]
     return "\n".join(lines)
+
+
+def _watchdog_line(s: RunSummary) -> str:
+    """The bench's own scheduling over the run (always said: no stall is a finding too)."""
+    w = s.bench_watchdog
+    if not w or w.get("source") == "none":
+        return "  bench time      not watched (build/libhcx.so missing: run make)"
+    if w["source"] == "simulated":
+        head = "  bench time      simulated clock"
+        return head + (f": frozen {w['count']} times, {w['total_s']:.1f} s in all" if w["count"] else ": no stalls")
+    every = f"(woke every {w['period_s'] * 1e3:g} ms; a stall is a wake-up {w['threshold_s'] * 1e3:g} ms late or more)"
+    if not w["count"]:
+        return f"  bench time      no stalls {every}"
+    at = w["longest_at_s"] - s.started_s if math.isfinite(s.started_s) and w["longest_at_s"] is not None else math.nan
+    return (
+        f"  bench time      {w['count']} stalls of the bench itself, longest {w['longest_s']:.2f} s "
+        f"at {at:+.1f} s (from sample 0), {w['total_s']:.2f} s in all {every}"
+    )
+
+
+def _clock_line(s: RunSummary) -> str:
+    c = s.unit_clock
+    if not c:
+        return "  unit clock      -"
+    rate = f"rate {c['rate']:.5f} against the bus's time" if math.isfinite(c.get("rate", math.nan)) else "rate -"
+    domain = {"own": "its own", "emulated": "emulated (QEMU): not the unit's", "simulated": "simulated"}
+    return f"  unit clock      {domain.get(c['domain'], c['domain'])}, {rate} over {c['elapsed_s']:.1f} s"
 
 
 def markdown(s: RunSummary, lim: Limits) -> str:

@@ -22,7 +22,18 @@ import numpy as np
 from bench.contract import dbc
 from bench.errors import UnitError
 from bench.loop.clock import Clock, SimClock
-from bench.loop.exchange import FRAME_DTYPE, NO_SAMPLE, Block, Exchange, Flow, Payloads, native_for
+from bench.loop.exchange import (
+    FRAME_DTYPE,
+    NO_SAMPLE,
+    Block,
+    Exchange,
+    Flow,
+    Payloads,
+    message_record,
+    native_for,
+    records,
+)
+from bench.loop.watchdog import SimWatchdog
 from bench.unit import core
 from bench.unit.core import Core
 
@@ -99,6 +110,26 @@ class DirectBus(can.BusABC):
         db = dbc.load()
         self.sample_id = db.get_message_by_name("INTEG_COUNTS").frame_id
         self.reply_id = db.get_message_by_name("ATTITUDE_TILT").frame_id  # the last frame of a reply
+        self.watchdog = SimWatchdog()  # the bench's stalls: only those frozen on purpose (freeze)
+        self._freezes: list[tuple[int, float, bool, bool]] = []
+
+    def freeze(self, before_sample: int, seconds: float, *, bench: bool, unit: bool) -> None:
+        """Before sample ``before_sample`` goes, ``seconds`` pass with the bench, the unit or both frozen (as
+        SIGSTOP freezes a process): a frozen bench is a stall its watchdog sees, while the unit it left
+        running keeps its periodic frames coming, stamped on time; a frozen unit sends nothing meanwhile."""
+        self._freezes.append((before_sample, seconds, bench, unit))
+        self._freezes.sort()
+
+    def _frozen(self, seconds: float, bench: bool, unit: bool) -> None:
+        t0 = self.clock.wall()
+        end_us = self.clock.now_us() + round(seconds * 1e6)
+        if unit:
+            self._polled_us = end_us  # nothing of the unit's own comes in the meantime
+        else:
+            self._poll(end_us)
+        self.clock.sleep(seconds)
+        if bench:
+            self.watchdog.add(t0, self.clock.wall())
 
     def _push(self, frames: list[tuple[int, bytes]], t: float | None = None) -> None:
         t = self.clock.wall() if t is None else t
@@ -136,7 +167,28 @@ class DirectBus(can.BusABC):
     # -- the runner's exchange in blocks (bench.loop.exchange.Exchange)
     def lockstep(self, k0: int, payloads: Payloads, due_s: float, period_s: float, flow: Flow = ANY_FLOW) -> Block:
         """Samples k0.. each at its due time (``due_s`` + j period, never before now): the frames a lockstep
-        run of :meth:`send` and :meth:`recv` gives, in one call to the core."""
+        run of :meth:`send` and :meth:`recv` gives, in one call to the core (a planned :meth:`freeze` between)."""
+        n = payloads.shape[0]
+        ahead = [f for f in self._freezes if k0 <= f[0] < k0 + n]
+        if not ahead:
+            return self._lockstep(k0, payloads, due_s, period_s)
+        at, seconds, bench, unit = ahead[0]
+        self._freezes.remove(ahead[0])
+        parts = [self._lockstep(k0, payloads[: at - k0], due_s, period_s)] if at > k0 else []
+        self._frozen(seconds, bench, unit)
+        queued = [message_record(m, float(m.timestamp), True) for m in self._queue]
+        self._queue.clear()
+        parts.append(Block(records(queued)))
+        rest = self.lockstep(at, payloads[at - k0 :], due_s + (at - k0) * period_s, period_s, flow)
+        parts.append(rest)
+        return Block(
+            np.concatenate([b.frames for b in parts]),
+            sent=sum(b.sent for b in parts),
+            answered=sum(b.answered for b in parts),
+            missing=sum(b.missing for b in parts),
+        )
+
+    def _lockstep(self, k0: int, payloads: Payloads, due_s: float, period_s: float) -> Block:
         if self._queue:  # frames of the procedure not yet taken come first
             raise RuntimeError("DirectBus.lockstep with replies still queued: drain the bus first")
         n = payloads.shape[0]

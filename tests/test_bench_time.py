@@ -1,0 +1,139 @@
+"""The bench's time and the unit's (bench.loop.watchdog, bench.judge.clocks): a stall of the bench is never the
+unit's failure, a unit that falls silent while the bench is awake is, and the unit's clock is a domain of its
+own. In-process, on the simulated clock: the bench, the unit or both frozen for 3 s (as SIGSTOP freezes a
+process); the same over vcan is tests/test_hil_vcan.py."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+from bench.apps import replay, session
+from bench.judge import clocks
+from bench.judge.summary import RunSummary
+from bench.loop.unit_status import UnitStatus
+from bench.loop.watchdog import HostWatchdog, Stall, overlap_s, within
+from bench.output import report
+from bench.unit.direct import DirectBus
+from conftest import execute, load_scenario
+
+FREEZE_S = 3.0
+
+
+def frozen(tmp_path: Path, *, bench: bool, unit: bool, at: int = 1500) -> RunSummary:
+    """Section 4's motion for 30 s with bench, unit or both frozen for 3 s before sample ``at``."""
+    scn = load_scenario("section4", duration_s=30.0)
+    bus = DirectBus()
+    bus.freeze(at, FREEZE_S, bench=bench, unit=unit)
+    opts = session.Options(stem=tmp_path / "run", channel="test", rrd=False)
+    manifest = replay.manifest_for(str(scn.path), None, 30.0, scn)
+    return execute(scn, bus, opts, manifest=manifest)
+
+
+def test_a_stall_of_the_bench_and_the_unit_together_is_inconclusive_naming_the_stall(tmp_path: Path) -> None:
+    s = frozen(tmp_path, bench=True, unit=True)
+    assert s.verdict == "inconclusive", (s.failures, s.inconclusive)
+    assert not s.failures
+    assert any("the bench itself was not scheduled for 3.0 s" in x for x in s.inconclusive), s.inconclusive
+    assert any(re.search(r"HC_HEALTH gap of 3\.[01] s is not judged", x) for x in s.inconclusive), s.inconclusive
+    assert s.bench_watchdog["count"] == 1 and s.bench_watchdog["longest_s"] == pytest.approx(FREEZE_S)
+    assert "bench time      simulated clock: frozen 1 times, 3.0 s in all" in report.text(s)
+
+
+def test_a_unit_frozen_while_the_bench_is_awake_fails_as_silent(tmp_path: Path) -> None:
+    s = frozen(tmp_path, bench=False, unit=True)
+    assert s.verdict == "fail"
+    assert any(x.startswith("the unit was silent 3.0 s") for x in s.failures), s.failures
+    assert any(re.match(r"HC_HEALTH stopped for 3\.[01] s", x) for x in s.failures), s.failures
+    assert s.bench_watchdog["count"] == 0
+
+
+def test_a_stall_of_the_bench_alone_passes_its_frames_stamped_on_time(tmp_path: Path) -> None:
+    s = frozen(tmp_path, bench=True, unit=False)
+    assert s.verdict == "pass", (s.failures, s.inconclusive)
+    assert s.bench_watchdog["count"] == 1
+    assert s.longest_gap_s["HC_HEALTH"] < 0.2  # the unit's periodic frames kept coming through the stall
+
+
+def test_the_replay_judges_the_stall_as_the_run_did(tmp_path: Path) -> None:
+    live = frozen(tmp_path, bench=True, unit=True)
+    manifest = json.loads((tmp_path / "run.manifest.json").read_text())
+    assert manifest["watchdog"]["count"] == 1 and manifest["unit_clock"] == "simulated"
+    again = replay.replay(tmp_path / "run.log")
+    assert again.verdict == live.verdict == "inconclusive"
+    assert again.inconclusive == live.inconclusive
+    assert not again.differences(live.to_dict())
+
+
+def test_gaps_are_judged_for_the_time_the_bench_was_awake() -> None:
+    stall = [Stall(10.0, 17.0)]
+    limits = {"HC_HEALTH": 2.0}
+    # a 7.1 s gap that the bench slept through all but 0.1 s of: not judged; one it was awake for: failed
+    fail, doubt = clocks.gap_findings({"HC_HEALTH": [[9.95, 17.05, 7.1]]}, limits, stall, "own", 0.0)
+    assert fail == [] and doubt == [
+        "the bench itself was not scheduled for 7.0 s at +10.0 s: the unit's HC_HEALTH gap of 7.1 s is not judged"
+    ]
+    fail, doubt = clocks.gap_findings({"HC_HEALTH": [[20.0, 27.1, 7.1]]}, limits, stall, "own", 0.0)
+    assert fail and fail[0].startswith("HC_HEALTH stopped for 7.1 s") and not doubt
+    # half of it in a stall, the half awake still past the limit: the unit's
+    fail, _ = clocks.gap_findings({"HC_HEALTH": [[14.0, 21.0, 7.0]]}, limits, stall, "own", 0.0)
+    assert fail
+    # an emulated unit whose own clock advanced 0.4 s over a 2.3 s gap of the bus: its clock lost the ticks
+    fail, doubt = clocks.gap_findings({"HC_HEALTH": [[30.0, 32.3, 0.4]]}, limits, [], "emulated", 0.0)
+    assert fail == [] == doubt
+    fail, _ = clocks.gap_findings({"HC_HEALTH": [[30.0, 32.3, 2.3]]}, limits, [], "emulated", 0.0)
+    assert fail and "of the unit's own clock" in fail[0]
+
+
+def test_stall_arithmetic() -> None:
+    st = [Stall(1.0, 2.0), Stall(5.0, 8.0)]
+    assert overlap_s(st, 0.0, 10.0) == pytest.approx(4.0)
+    assert overlap_s(st, 1.5, 6.0) == pytest.approx(1.5)
+    assert within(st, 4.0, 6.0) == st[1] and within(st, 2.5, 4.5) is None
+
+
+def test_the_unit_s_time_between_heartbeats_is_piecewise_linear() -> None:
+    # the unit's clock stood still between 10 s and 12 s of the bus's time (an emulator not scheduled)
+    points = [(10.0, 5000.0), (12.0, 5100.0), (13.0, 6100.0)]
+    t = clocks.unit_time_s(points, [9.0, 11.0, 12.5, 14.0])
+    assert list(t) == pytest.approx([4.0, 5.05, 5.6, 7.1])
+
+
+def test_an_emulated_unit_s_clock_is_not_judged_and_its_cadence_is_its_own() -> None:
+    # the firmware's UPTIME advanced 25.5 s while 43.5 s passed: QEMU lost its ticks, the unit kept its cadence
+    c = clocks.clock([1000.0, 26499.0], [100.0, 143.482], "emulated")
+    assert c["rate"] == pytest.approx(0.5864, abs=1e-4)
+    assert clocks.clock_note(c)[0] == "not judged"
+    u = UnitStatus()
+    u.status_span_t_s = (100.0, 143.482)
+    u.cadence = {"HC_HEALTH": 256, "HC_HEARTBEAT": 52, "HC_CONFIG_REPORT": 26}
+    on_the_bus = session_cadence(u, 1.0)
+    assert on_the_bus["HC_HEALTH"] == pytest.approx(170.5, abs=0.1)  # what the bench's clock says
+    own = session_cadence(u, c["rate"])
+    assert own["HC_HEALTH"] == pytest.approx(100.0, abs=0.1) and own["HC_HEARTBEAT"] == pytest.approx(500.0, abs=1)
+    own_clock = clocks.clock([1000.0, 26499.0], [100.0, 143.482], "own")
+    assert own_clock["error_pct"] > 35 and clocks.clock_note(own_clock)[0] == ""
+
+
+def session_cadence(u: UnitStatus, rate: float) -> dict[str, float]:
+    from bench.judge import self_report
+
+    return self_report.cadences(u, rate)
+
+
+def test_the_host_watchdog_keeps_its_books() -> None:
+    """The C watchdog thread starts, stops and says what it saw, consistently (that it sees a process held up
+    is tests/test_hil_vcan.py's, with SIGSTOP; no test here waits on the wall clock for it)."""
+    dog = HostWatchdog(period_s=1e-6, threshold_s=0.0)  # every wake-up is late by something: all recorded
+    dog.start()
+    with pytest.raises(Exception, match="could not start"):
+        HostWatchdog().start()  # one per process
+    dog.stop()
+    rec = dog.record()
+    assert rec.source == "host" and rec.count == rec.wakes == len(rec.stalls)
+    assert rec.total_s == pytest.approx(sum(s.length_s for s in rec.stalls), rel=1e-6, abs=1e-6 * (rec.count + 1))
+    assert all(s.end_s >= s.start_s for s in rec.stalls)
+    assert dog.stalled_s() == pytest.approx(rec.total_s, rel=1e-6, abs=1e-6 * (rec.count + 1))
