@@ -5,6 +5,7 @@ process); the same over vcan is tests/test_hil_vcan.py."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import re
 from pathlib import Path
@@ -15,7 +16,7 @@ from bench.apps import replay, session
 from bench.judge import clocks
 from bench.judge.summary import RunSummary
 from bench.loop.unit_status import UnitStatus
-from bench.loop.watchdog import HostWatchdog, Stall, overlap_s, within
+from bench.loop.watchdog import HostWatchdog, Stall, merged, overlap_s, within
 from bench.output import report
 from bench.unit.direct import DirectBus
 from conftest import execute, load_scenario
@@ -88,6 +89,11 @@ def test_gaps_are_judged_for_the_time_the_bench_was_awake() -> None:
     assert fail and "of the unit's own clock" in fail[0]
 
 
+def test_a_whole_vm_held_up_is_one_stall_of_its_vcpus() -> None:
+    both = merged([Stall(10.0, 12.0), Stall(10.1, 12.05), Stall(20.0, 20.2)])
+    assert both == [Stall(10.0, 12.05), Stall(20.0, 20.2)]
+
+
 def test_stall_arithmetic() -> None:
     st = [Stall(1.0, 2.0), Stall(5.0, 8.0)]
     assert overlap_s(st, 0.0, 10.0) == pytest.approx(4.0)
@@ -133,7 +139,9 @@ def test_the_host_watchdog_keeps_its_books() -> None:
         HostWatchdog().start()  # one per process
     dog.stop()
     rec = dog.record()
-    assert rec.source == "host" and rec.count == rec.wakes == len(rec.stalls)
-    assert rec.total_s == pytest.approx(sum(s.length_s for s in rec.stalls), rel=1e-6, abs=1e-6 * (rec.count + 1))
-    assert all(s.end_s >= s.start_s for s in rec.stalls)
+    assert rec.source == "host" and rec.count == len(rec.stalls) and rec.wakes >= rec.count
+    starts = [x.start_s for x in rec.stalls]
+    assert starts == sorted(starts) and all(a.end_s < b.start_s for a, b in itertools.pairwise(rec.stalls))
+    assert all(x.end_s >= x.start_s for x in rec.stalls)  # one timeline: every CPU's stalls, overlaps made one
+    assert rec.total_s >= sum(x.length_s for x in rec.stalls) - 1e-6 * (rec.count + 1)
     assert dog.stalled_s() == pytest.approx(rec.total_s, rel=1e-6, abs=1e-6 * (rec.count + 1))

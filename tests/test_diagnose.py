@@ -114,10 +114,17 @@ def test_the_correct_unit_passes_without_a_diagnosis(tmp_path: Path) -> None:
         ("late_by_one", r"the replies lag truth by 1 sample: ", None),
         ("heading_negated", r"heading = -truth", None),
         ("pitch_roll_swapped", r"pitch and roll swapped", None),
-        # a unit given -latitude adds the vertical earth rate instead of removing it: -2 x 10.64 deg/h
-        ("earth_rate_sign", r"drift ([-+.0-9]+) deg/h = -2 x Omega sin\(latitude\).*earth rate added instead", -21.27),
-        ("z_scale", r"a scale factor: the heading error is ([-+.0-9]+) % of the angle turned", 1.0),
-        ("z_bias", r"a bias: the heading error grows in proportion to time, ([-+.0-9]+) deg/h", 54.0),
+        # a unit given -latitude adds the vertical earth rate instead of removing it: -2 x 10.64 deg/h; on this
+        # level motion a Z bias grows the same way, so it is said as ambiguous, both readings given
+        (
+            "earth_rate_sign",
+            r"^ambiguous: .*drifts ([-+.0-9]+) x Omega sin\(latitude\).*added instead of removed.*"
+            r"or a bias about body Z -21\.\d+ deg/h.*cannot tell them apart",
+            -2.0,
+        ),
+        ("z_scale", r"^identified: a Z scale factor ([-+.0-9]+) % \+- ", 1.0),
+        # 54 deg/h about Z, or the vertical earth rate's 5.07 x: the Section 4 motion stays level
+        ("z_bias", r"^ambiguous: .*a bias about body Z ([-+.0-9]+) deg/h .*cannot tell them apart", 54.0),
         ("no_wrap", r"a counter wrap: the replies stop at sample \d+, the first where COUNT_X wrapped", None),
     ],
 )

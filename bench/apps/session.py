@@ -62,6 +62,7 @@ class Options:
     bitrate: int | None = None  # the bus's configured bitrate (the load is given against it; None: nominal)
     samples: bool = False  # STEM.npz (the per-sample series) also without a recording
     unit_clock: str = "own"  # the unit's clock's domain (bench.judge.clocks): "emulated" for firmware in QEMU
+    identify: bool = False  # the unit's error model identified whatever the verdict (a failed run's always is)
 
 
 class _Outputs:
@@ -246,6 +247,7 @@ def execute(
         unit_clock="simulated" if isinstance(bus, DirectBus) else opts.unit_clock,
         reply_timeout_s=opts.reply_timeout_s,
         silence_timeout_s=opts.silence_timeout_s,
+        identify=opts.identify,
     )
     try:
         _drive(runner, facts)

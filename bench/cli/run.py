@@ -84,6 +84,7 @@ def run(args: argparse.Namespace) -> int:
         window=args.window,
         bitrate=bitrate,
         unit_clock="emulated" if args.pil else "own",
+        identify=args.identify,
     )
     path = str(scn.path or args.scenario)
     manifest = replay_mod.manifest_for(path, scn.variant, args.duration_s, scn, plan, pacing=args.pacing)
@@ -143,6 +144,12 @@ def _add_files(r: argparse.ArgumentParser, operate: bool) -> None:
         help="log every frame to STEM.log (candump), STEM.asc, STEM.blf and STEM.mf4",
     )
     g.add_argument("--json", default=None, type=checks.writable_file, help="also write the summary here")
+    g.add_argument(
+        "--identify",
+        action="store_true",
+        help="identify the unit's error model whatever the verdict (a failed run's always is); "
+        "scenarios/identify.toml is the motion made for it",
+    )
     live = r.add_argument_group("live viewing")
     live.add_argument("--spawn", action="store_true", help="also stream live to a new Rerun viewer")
     live.add_argument(

@@ -1,20 +1,20 @@
-"""Diagnoses: the likely fault of a unit that failed, named with the figure that shows it.
+"""Diagnoses: the likely fault of a unit that failed, named with its evidence, never more than it shows.
 
-A failed limit names a symptom ("max tilt error 0.28 deg"); a unit's developer needs the fault.
-Each test below compares the unit's replies with truth in the way one kind of fault shows, over
-the samples of NAVIGATE that have a reply, and speaks only when that way fits far better than the
-plain pairing:
+In order, the first that speaks:
 
-* a reply lag of k samples: the unit's attitude matches truth k samples earlier;
-* a sign or axis convention: heading = -truth; pitch and roll swapped, or negated;
-* an earth-rate error: the heading drift is a multiple of the vertical earth rate Omega sin(lat)
-  (-2: added instead of removed; -1: not removed; +1: removed twice; within 10 %);
-* a scale factor: the heading error is proportional to the angle turned;
-* a bias: the heading error grows in proportion to time;
-* a counter wrap: the replies stop, or the error jumps, where a 16-bit counter wrapped.
+1. **The unit's own word**: a unit that says SATURATED, RESTARTED, NUMERIC_FAULT or CONFIG_ERROR is
+   diagnosed by that flag, and no fitted model is offered over it.
+2. **A counter wrap**: the replies stop, or the error jumps, where a 16-bit counter wrapped.
+3. **A discrete fault of the counts**: two axes' counts swapped, an axis's sign reversed
+   (:func:`bench.judge.identify.permuted`); else **a convention of the reply**: heading = -truth; pitch and
+   roll swapped, or negated (each only where it leaves a twentieth of the error as paired).
+4. **The unit's error model identified** (:func:`bench.judge.identify.identify`): bias, scale factor and
+   misalignment per axis, a reply lag, the earth rate's parts, the attitude moving in a STOP, fitted
+   jointly with their uncertainty and chosen by BIC; each stated with its interval, or **ambiguous** where
+   this motion cannot tell two apart (with both readings, and the scenario that can).
 
-Angles in deg, drift in deg/h, time in s. Attitude of truth from ``mat_nb`` (body -> NAV):
-heading atan2(C21, C11), pitch asin(-C31), roll atan2(C32, C33).
+Angles in deg, rates in deg/h. Attitude of truth from ``mat_nb`` (body -> NAV): heading atan2(C21, C11),
+pitch asin(-C31), roll atan2(C32, C33).
 """
 
 from __future__ import annotations
@@ -24,7 +24,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from bench.judge import measure
+from bench.contract.names import AttitudeFlags
+from bench.judge import identify, measure
 from bench.units import EARTH_RATE_RAD_S, wrap_deg
 
 if TYPE_CHECKING:
@@ -32,9 +33,8 @@ if TYPE_CHECKING:
     from bench.judge.summary import RunSummary
 
 EARTH_RATE_DEG_H = math.degrees(EARTH_RATE_RAD_S) * 3600.0  # 15.041 deg/h
-MAX_SAMPLES = 200_000  # a long run is looked at on an even subset
-LAGS = range(-4, 5)
-CLEARLY = 0.25  # a fit must leave at most this share of the plain pairing's rms error
+MAX_SAMPLES = 200_000  # a long run's conventions are looked at on an even subset
+CLEARLY = 0.05  # a convention must leave at most this share of the plain pairing's rms error
 
 
 def _rms(x: Any) -> float:
@@ -47,23 +47,74 @@ def _truth(monitor: Monitor, k: Any) -> tuple[Any, Any, Any]:
 
 
 def diagnose(monitor: Monitor, nav: Any, s: RunSummary) -> list[str]:
-    """What fault the replies of ``nav`` samples point to, most telling first (empty: none is clear)."""
+    """What fault the replies of ``nav`` samples point to (empty: none is clear). Sets ``s.identified``."""
+    told = own_word(monitor, s)
+    if told:
+        return told
     wrap = _wrap(monitor)
     if wrap:
         return [wrap]
     k = np.flatnonzero(nav & np.isfinite(monitor.pitch_deg))
     if k.size < 20:
         return []
-    k = k[:: max(1, k.size // MAX_SAMPLES)]
-    out: list[str] = []
-    lag = _lag(monitor, k)
-    if lag:
-        out.append(lag)
-        return out  # the other tests would read the lag as something else
-    out += _conventions(monitor, k)
+    out = identify.permuted(monitor, nav) or _conventions(monitor, k[:: max(1, k.size // MAX_SAMPLES)])
     if out:
         return out
-    out += _heading_growth(monitor, k, s)
+    found = identify.identify(monitor, nav)
+    s.identified = found.to_dict()
+    return model_diagnoses(found, s)
+
+
+def model_diagnoses(found: identify.Identified, s: RunSummary) -> list[str]:
+    """The identified model as diagnoses: each clear parameter, the ambiguous ones as such, a bias that is the
+    unit's own estimate left unremoved."""
+    ambiguous = {a.split(",")[0] for a in found.ambiguous}
+    out = [f"ambiguous: {a}" for a in found.ambiguous]
+    for term in found.terms:
+        if term.text in ambiguous:
+            continue
+        out.append(f"identified: {term.text}{_own_estimate(term, s)}")
+    return out
+
+
+def _own_estimate(term: identify.Term, s: RunSummary) -> str:
+    """A bias the size of the unit's own HC_BIAS estimate of that axis: estimated, not removed."""
+    if not term.name.startswith("bias_") or len(s.bias_deg_h) != 3:
+        return ""
+    axis = "xyz".index(term.name[-1])
+    told = s.bias_deg_h[axis]
+    value = term.value * identify.DEG_H_PER_RAD_S
+    if (
+        math.isfinite(told)
+        and abs(told) > 1.0
+        and abs(value - told) < max(4 * term.se * identify.DEG_H_PER_RAD_S, 0.05 * abs(told))
+    ):
+        return f" = the unit's own HC_BIAS estimate ({told:+.3f} deg/h): estimated in ALIGN, not removed in NAVIGATE"
+    return ""
+
+
+def own_word(monitor: Monitor, s: RunSummary) -> list[str]:
+    """What the unit said of itself that explains a failure: no model is fitted over it."""
+    u = monitor.unit
+    out = []
+    if u.restarts:
+        out.append(
+            "the unit says it restarted (HC_HEARTBEAT.RESTARTED set again, or its UPTIME went back): it lost its "
+            "state; what followed is its restart's, not a fault of its processing"
+        )
+    if u.saturated:
+        out.append(
+            f"the unit says its fixed-point arithmetic saturated (HC_HEARTBEAT.SATURATED; SATURATIONS "
+            f"{s.unit_counters.get('saturations', '?')}): a word clamped, so the attitude after it is not a model's"
+        )
+    flags = monitor.flags
+    for flag, text in (
+        (AttitudeFlags.NUMERIC_FAULT, "the unit flagged NUMERIC_FAULT"),
+        (AttitudeFlags.CONFIG_ERROR, "the unit flagged CONFIG_ERROR: it refused a configuration"),
+    ):
+        hit = np.flatnonzero(flags & int(flag))
+        if hit.size and not (flag == AttitudeFlags.CONFIG_ERROR and s.faults.get("config_refused_at") is not None):
+            out.append(f"{text} (first at sample {int(hit[0])}, in {hit.size} replies)")
     return out
 
 
@@ -91,32 +142,6 @@ def _wrap(monitor: Monitor) -> str:
     return ""
 
 
-def _lag(monitor: Monitor, k: Any) -> str:
-    """The shift j for which the unit's reply to sample k best matches truth at sample k - j."""
-    k = k[(k >= max(LAGS)) & (k <= monitor.stim.n + min(LAGS))]
-    if k.size < 20:
-        return ""
-    h, p, r = monitor.heading_deg[k], monitor.pitch_deg[k], monitor.roll_deg[k]
-    _, tp0, tr0 = _truth(monitor, k)
-    by_tilt = math.hypot(float(np.std(tp0)), float(np.std(tr0))) > 0.5  # the fastest motion tells the lag best
-    cost = {}
-    for j in LAGS:
-        th, tp, tr = _truth(monitor, k - j)
-        cost[j] = math.hypot(_rms(p - tp), _rms(r - tr)) if by_tilt else _rms(wrap_deg(h - th))
-    best = min(cost, key=lambda j: cost[j])
-    if best == 0 or not cost[best] < 0.5 * cost[0]:
-        return ""
-    when = "behind" if best > 0 else "ahead of"
-    return (
-        f"the replies lag truth by {best} sample{'s' if abs(best) != 1 else ''}: each reply is the attitude "
-        f"{abs(best)} sample{'s' if abs(best) != 1 else ''} {when} the sample it names (rms "
-        f"{'tilt' if by_tilt else 'heading'} error {cost[best]:.4f} deg at that lag, {cost[0]:.4f} deg as paired)"
-        if best > 0
-        else f"the replies run {-best} samples ahead of truth (rms error {cost[best]:.4f} deg at that shift, "
-        f"{cost[0]:.4f} deg as paired)"
-    )
-
-
 def _conventions(monitor: Monitor, k: Any) -> list[str]:
     h, p, r = monitor.heading_deg[k], monitor.pitch_deg[k], monitor.roll_deg[k]
     th, tp, tr = _truth(monitor, k)
@@ -141,54 +166,3 @@ def _conventions(monitor: Monitor, k: Any) -> list[str]:
             if np.std(want) > 0.5 and _rms(got + want) < CLEARLY * _rms(got - want):
                 out.append(f"{name} negated (rms {_rms(got + want):.4f} deg negated, {_rms(got - want):.4f} deg)")
     return out
-
-
-def _heading_growth(monitor: Monitor, k: Any, s: RunSummary) -> list[str]:
-    """Heading error = a x (angle turned) + b x time + c: a scale factor, a rate (bias or earth rate)."""
-    th, _, _ = _truth(monitor, k)
-    turned = np.unwrap(np.radians(th))
-    turned = np.degrees(turned - turned[0])
-    t_h = monitor.stim.truth.t_s[k] / 3600.0
-    err = wrap_deg(monitor.heading_deg[k] - th)
-    base = _rms(err - np.mean(err))
-    if not base > 1e-3:
-        return []
-    span_turned = float(np.ptp(turned))
-    one = np.ones_like(t_h)
-    fits = [("time",), ("turned",), ("turned", "time")] if span_turned > 10.0 else [("time",)]
-    for terms in fits:
-        a = np.stack([one, *({"time": t_h, "turned": turned}[x] for x in terms)], axis=1)
-        coef, *_ = np.linalg.lstsq(a, err, rcond=None)
-        if _rms(err - a @ coef) < CLEARLY * base:
-            fit = dict(zip(("offset", *terms), coef.tolist(), strict=True))
-            break
-    else:
-        return []
-    out = []
-    if "turned" in fit:
-        out.append(
-            f"a scale factor: the heading error is {fit['turned'] * 100:+.3f} % of the angle turned "
-            f"(the vehicle turned through {span_turned:.0f} deg; a Z scale factor of about {1 + fit['turned']:.5f})"
-        )
-    if "time" in fit:
-        out.append(_rate(fit["time"], monitor.stim.scenario.latitude_deg))
-    return out
-
-
-def _rate(rate_deg_h: float, latitude_deg: float) -> str:
-    vertical = EARTH_RATE_DEG_H * math.sin(math.radians(latitude_deg))
-    if abs(vertical) > 1.0:
-        for ratio, what in (
-            (-2.0, "earth rate added instead of removed"),
-            (-1.0, "earth rate not removed"),
-            (1.0, "earth rate removed twice"),
-        ):
-            if abs(rate_deg_h / vertical - ratio) < 0.1 * abs(ratio):
-                return (
-                    f"drift {rate_deg_h:+.2f} deg/h = {ratio:+g} x Omega sin(latitude) "
-                    f"({vertical:.2f} deg/h at {latitude_deg:g} deg): {what}"
-                )
-    return (
-        f"a bias: the heading error grows in proportion to time, {rate_deg_h:+.3f} deg/h (a rate bias about "
-        "the vertical of that size, not a multiple of the earth rate)"
-    )

@@ -14,7 +14,7 @@ import numpy as np
 import numpy.typing as npt
 
 from bench.contract.names import AttitudeFlags
-from bench.judge import clocks, diagnose, self_report
+from bench.judge import clocks, diagnose, identify, self_report
 from bench.judge.measure import slope
 from bench.judge.monitor import Monitor
 from bench.judge.summary import SILENCE_BOUND_PERIODS, RunFacts, RunSummary, judge
@@ -263,4 +263,6 @@ def summarize(
     s.settle()
     if s.verdict == Outcome.FAIL.value:
         s.diagnoses = diagnose.diagnose(monitor, nav, s)
+    if facts.identify and not s.identified:
+        s.identified = identify.identify(monitor, nav).to_dict()
     return s

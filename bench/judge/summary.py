@@ -56,6 +56,7 @@ class RunFacts:
     unit_clock: str = "own"  # the unit's clock's domain (bench.judge.clocks.DOMAINS)
     reply_timeout_s: float = 1.0
     silence_timeout_s: float = 2.0
+    identify: bool = False  # identify the unit's error model whatever the verdict (bench run --identify)
 
 
 @dataclass
@@ -132,6 +133,7 @@ class RunSummary:
     inconclusive: list[str] = field(default_factory=list)  # conditions the bench could not hold
     errors: list[str] = field(default_factory=list)  # the bench, the bus or the link failed: ERROR
     diagnoses: list[str] = field(default_factory=list)  # the likely fault of a failed unit, with evidence
+    identified: dict[str, Any] = field(default_factory=dict)  # the unit's error model (bench.judge.identify)
     verdict: str = "fail"  # verdict.Outcome's value
 
     def settle(self) -> None:

@@ -2,10 +2,10 @@
 the whole machine or VM it runs in) was not scheduled, so that nothing it saw or did not see in it can be
 held against the unit.
 
-* :class:`HostWatchdog`: a thread of the bench's C (``bench/native/hcw.c``, in ``build/libhcx.so``) that
-  asks to wake every :data:`PERIOD_S` and records each wake-up later than :data:`THRESHOLD_S`, as
-  ``cyclictest`` measures a host. It runs for the whole of a run on a real bus, beside the exchange: in the
-  VM beside the unit, so a stall of the whole VM is seen as one.
+* :class:`HostWatchdog`: threads of the bench's C (``bench/native/hcw.c``, in ``build/libhcx.so``), one on
+  each CPU, that ask to wake every :data:`PERIOD_S` and record each wake-up later than :data:`THRESHOLD_S`,
+  as ``cyclictest`` measures a host. They run for the whole of a run on a real bus, beside the exchange: in
+  the VM beside the unit, so a stall of the whole VM, or of the vCPU the unit was on, is seen.
 * :class:`SimWatchdog`: the in-process core's, on the simulated clock: the host's scheduling is nobody's
   there; a test freezes the bench on purpose (:meth:`bench.unit.direct.DirectBus.freeze`).
 
@@ -32,6 +32,18 @@ class Stall:
     @property
     def length_s(self) -> float:
         return self.end_s - self.start_s
+
+
+def merged(stalls: list[Stall]) -> list[Stall]:
+    """The stalls of every CPU as one timeline: overlapping ones (a whole VM held up is a stall on each of its
+    vCPUs) made one."""
+    out: list[Stall] = []
+    for s in sorted(stalls, key=lambda x: x.start_s):
+        if out and s.start_s <= out[-1].end_s:
+            out[-1] = Stall(out[-1].start_s, max(out[-1].end_s, s.end_s))
+        else:
+            out.append(s)
+    return out
 
 
 def overlap_s(stalls: list[Stall], t0_s: float, t1_s: float) -> float:
@@ -103,7 +115,12 @@ class Watchdog(Protocol):
 
 
 class _Stall(ctypes.Structure):
-    _fields_ = [("start_s", ctypes.c_double), ("end_s", ctypes.c_double)]
+    _fields_ = [
+        ("start_s", ctypes.c_double),
+        ("end_s", ctypes.c_double),
+        ("cpu", ctypes.c_int32),
+        ("pad", ctypes.c_int32),
+    ]
 
 
 class HostWatchdog:
@@ -141,8 +158,10 @@ class HostWatchdog:
         out = (_Stall * MAX_LISTED)()
         total, wakes = ctypes.c_int64(), ctypes.c_uint64()
         count = int(self._lib.hcw_stalls(out, MAX_LISTED, ctypes.byref(total), ctypes.byref(wakes)))
-        stalls = [Stall(out[i].start_s, out[i].end_s) for i in range(min(count, MAX_LISTED))]
-        return Record("host", self.period_s, self.threshold_s, stalls, count, total.value * 1e-9, int(wakes.value))
+        stalls = merged([Stall(out[i].start_s, out[i].end_s) for i in range(min(count, MAX_LISTED))])
+        return Record(
+            "host", self.period_s, self.threshold_s, stalls, len(stalls), total.value * 1e-9, int(wakes.value)
+        )
 
     def stalled_s(self) -> float:
         return float(self._lib.hcw_stalled_ns()) * 1e-9

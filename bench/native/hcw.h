@@ -1,7 +1,8 @@
 /*
- * hcw.h: the bench's watchdog of its own scheduling, as cyclictest measures a host's: a thread that asks to
- * wake every period_ns (CLOCK_MONOTONIC, absolute) and records each wake-up later than threshold_ns as a
- * stall of the bench (its process, or the whole machine or VM it runs in, was not scheduled). It runs beside
+ * hcw.h: the bench's watchdog of its own scheduling, as cyclictest measures a host's: a thread on each CPU the
+ * process may use that asks to wake every period_ns (CLOCK_MONOTONIC, absolute) and records each wake-up later
+ * than threshold_ns as a stall of the bench (its process, a CPU of the machine, or a vCPU of the VM it runs in,
+ * was not scheduled). It runs beside
  * the exchange for the whole run; the judge holds nothing against the unit that falls within a stall.
  *
  * Times: start_s and end_s are epoch seconds (CLOCK_REALTIME, as the frames' receive stamps are), taken from
@@ -17,6 +18,8 @@
 typedef struct {
     double start_s; /* epoch seconds: when the watchdog was due */
     double end_s;   /* epoch seconds: when it woke */
+    int32_t cpu;    /* the CPU watched (-1: not known) */
+    int32_t pad;
 } hcw_stall_t;
 
 /* Starts the watchdog (one at a time in a process). 0, or an errno. */
@@ -24,6 +27,9 @@ int hcw_start(int64_t period_ns, int64_t threshold_ns);
 
 /* Stops and joins it; what it recorded stays readable. */
 void hcw_stop(void);
+
+/* The CPUs watched (threads running). */
+int hcw_cpus(void);
 
 /* Stalls recorded since the start: copies the first max of them to out, returns how many there were in all
  * (past HCW_MAX_STALLS only the count and total go on). *total_ns gets their summed length, *wakes the

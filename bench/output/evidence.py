@@ -85,6 +85,7 @@ def _details(r: Mapping[str, Any]) -> str:
     lines = [f"verdict {r['verdict'].upper()} (expected {r['expect'].upper()})"]
     lines += [f"failure: {x}" for x in s.get("failures", [])]
     lines += [f"error: {x}" for x in s.get("errors", [])]
+    lines += [f"inconclusive: {x}" for x in s.get("inconclusive", [])]
     lines += [f"diagnosis: {x}" for x in s.get("diagnoses", [])]
     return "\n".join(lines)
 
@@ -203,9 +204,11 @@ def page(name: str, results: Sequence[Mapping[str, Any]], manifest: Mapping[str,
         if r["description"]:
             out.append(f"<p>{e(r['description'])}</p>")
         out.append(svg_plot(r["series"], limits))
-        items = s.get("failures", []) + s.get("errors", []) + s.get("inconclusive", []) + s.get("diagnoses", [])
+        items = [("error", x) for x in s.get("errors", [])] + [("failure", x) for x in s.get("failures", [])]
+        items += [("inconclusive", x) for x in s.get("inconclusive", [])]
+        items += [("diagnosis", x) for x in s.get("diagnoses", [])]
         if items:
-            out.append("<ul>" + "".join(f"<li>{e(x)}</li>" for x in items) + "</ul>")
+            out.append("<ul>" + "".join(f"<li class='{k}'><b>{k}:</b> {e(x)}</li>" for k, x in items) + "</ul>")
         links = " ".join(f"<a href='{e(p)}'>{e(k)}</a>" for k, p in r["files"].items())
         out.append(f"<p>files: {links} ({r['wall_s']:.1f} s)</p></section>")
     out.append("</body></html>\n")

@@ -89,7 +89,21 @@ def text(s: RunSummary) -> str:
     for label, items in (("", s.errors), ("", s.failures), ("inconclusive: ", s.inconclusive)):
         lines += [f"  - {label}{f}" for f in items]
     lines += [f"  diagnosis: {d}" for d in s.diagnoses]
+    lines += _model_lines(s)
     return "\n".join(lines)
+
+
+def _model_lines(s: RunSummary) -> list[str]:
+    """The unit's identified error model (bench.judge.identify), where one was fitted."""
+    m = s.identified
+    if not m:
+        return []
+    head = (
+        f"  error model     identified over {m['samples']} samples (the design's condition {m['condition']:.1f}; "
+        f"rms {m['rms_deg']:.4g} deg from the counts' exact integration, {m['residual_rms_deg']:.4g} deg left)"
+    )
+    body = [f"    {t['text']}" for t in m["terms"]] + [f"    ambiguous: {a}" for a in m["ambiguous"]]
+    return [head, *body, *([f"    {m['note']}"] if m.get("note") else [])]
 
 
 def _watchdog_line(s: RunSummary) -> str:
