@@ -18,6 +18,7 @@ from bench.apps import session
 from bench.contract import dbc
 from bench.judge import identify
 from bench.judge.summary import RunSummary
+from bench.output import report
 from bench.stimulus.truth import attitude_angles, euler_matrix, quat_to_mat, rotvec_to_quat
 from bench.unit.direct import DirectBus
 from conftest import execute, load_scenario
@@ -201,3 +202,18 @@ def test_on_the_section4_motion_a_z_scale_factor_is_ambiguous_not_a_bias() -> No
     assert all(d.startswith("ambiguous: ") for d in s.diagnoses), s.diagnoses
     assert any("Z scale factor" in d and "cannot tell them apart" in d and "identify.toml" in d for d in s.diagnoses)
     assert not any(re.match(r"identified: a bias", d) for d in s.diagnoses)
+
+
+def test_a_correct_unit_s_allan_deviation_sits_on_the_quantization_floor(tmp_path: Any) -> None:
+    """Section 4's 180 s in-process: the heading and tilt errors' Allan deviation is the integrators' LSB / (2 tau)
+    to 10 % from one sample to 10 s (a unit limited by its sensors), and the run's files hold the plot."""
+    scn = load_scenario("section4")
+    s = execute(scn, DirectBus(), session.Options(stem=tmp_path / "run", channel="test", rrd=False))
+    a = s.allan
+    assert a["samples"] == 18000 and a["tau_s"][0] == pytest.approx(0.01)
+    for tau, h, t, floor in zip(a["tau_s"], a["heading_deg_h"], a["tilt_deg_h"], a["floor_deg_h"], strict=True):
+        assert floor == pytest.approx(LSB_DEG * 3600.0 / (2.0 * tau))
+        if 0.02 <= tau <= 10.0:
+            assert h == pytest.approx(floor, rel=0.1) and t == pytest.approx(floor, rel=0.1), (tau, h, t, floor)
+    assert (tmp_path / "run.adev.png").stat().st_size > 10_000
+    assert "allan dev       deg/h at 0.01 s: heading" in report.text(s)

@@ -118,6 +118,9 @@ class _Outputs:
         if self.trace is not None:
             for label, path in zip(("trace", "trace_asc", "trace_blf", "trace_mf4"), self.trace.paths, strict=True):
                 files[label] = str(path)
+        if summary.allan:
+            report.write_allan_png(opts.stem.with_suffix(".adev.png"), summary.allan, scn.name)
+            files["allan"] = str(opts.stem.with_suffix(".adev.png"))
         summary.files = files
         report.write_json(opts.stem.with_suffix(".json"), summary.to_dict())
         opts.stem.with_suffix(".md").write_text(report.markdown(summary, scn.limits))

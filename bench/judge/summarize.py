@@ -14,7 +14,7 @@ import numpy as np
 import numpy.typing as npt
 
 from bench.contract.names import AttitudeFlags
-from bench.judge import clocks, diagnose, identify, self_report
+from bench.judge import allan, clocks, diagnose, identify, self_report
 from bench.judge.measure import slope
 from bench.judge.monitor import Monitor
 from bench.judge.summary import SILENCE_BOUND_PERIODS, RunFacts, RunSummary, judge
@@ -78,7 +78,11 @@ def _errors(monitor: Monitor, replied: Mask, nav: Mask) -> dict[str, Any]:
     drift = math.nan
     if nav.sum() >= 2:  # least-squares slope, deg/h (np.polyfit's, without its n x 2 matrix)
         drift = slope(e["t_s"] / 3600.0, he, nav)
+    scn = monitor.stim.scenario
     return {
+        "allan": allan.allan(
+            e["t_s"], np.where(nav, he, np.nan), np.where(nav, te, np.nan), scn.lsb_deg, scn.sample_period_s
+        ),
         "final_heading_error_deg": float(he[last]) if last >= 0 else math.nan,
         "max_abs_heading_error_deg": float(np.nanmax(np.abs(he[replied]))) if nav.any() else math.nan,
         "final_tilt_error_deg": float(te[last]) if last >= 0 else math.nan,

@@ -134,6 +134,9 @@ class RunSummary:
     errors: list[str] = field(default_factory=list)  # the bench, the bus or the link failed: ERROR
     diagnoses: list[str] = field(default_factory=list)  # the likely fault of a failed unit, with evidence
     identified: dict[str, Any] = field(default_factory=dict)  # the unit's error model (bench.judge.identify)
+    allan: dict[str, Any] = field(
+        default_factory=dict
+    )  # Allan deviation of its errors over NAVIGATE (bench.judge.allan)
     verdict: str = "fail"  # verdict.Outcome's value
 
     def settle(self) -> None:

@@ -13,6 +13,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+from bench.judge import allan
 from bench.judge.summary import RunSummary
 from bench.model.limits import Limits
 
@@ -80,6 +81,8 @@ def text(s: RunSummary) -> str:
     if math.isfinite(s.throughput_samples_s):
         lines.append(f"  throughput      {s.throughput_samples_s:.0f} samples/s ({s.pacing})")
     lines += [_watchdog_line(s), _clock_line(s)]
+    if s.allan:
+        lines.append(allan.line(s.allan))
     if s.link_stalls or s.bench_stalls:
         lines.append(
             f"  bench stalls    {s.link_stalls} sends waited out; {len(s.bench_stalls)} pauses of the stream past "
@@ -157,8 +160,38 @@ def markdown(s: RunSummary, lim: Limits) -> str:
     ):
         if items:
             lines += ["", f"**{title}**", ""] + [f"- {x}" for x in items]
+    if s.allan:
+        lines += ["", "**Allan deviation** of the errors over NAVIGATE (deg/h; the integrators' quantization floor"]
+        lines += ["LSB / (2 tau) beside)", "", "| tau s | heading | tilt | floor |", "| --- | --- | --- | --- |"]
+        lines += [
+            f"| {t:g} | {h:.4g} | {ti:.4g} | {f:.4g} |"
+            for t, h, ti, f in zip(
+                s.allan["tau_s"], s.allan["heading_deg_h"], s.allan["tilt_deg_h"], s.allan["floor_deg_h"], strict=True
+            )
+        ]
     lines += ["", "```", text(s), "```", ""]
     return "\n".join(lines)
+
+
+def write_allan_png(path: Path, a: dict[str, Any], title: str) -> None:
+    """The Allan deviation of the heading and tilt errors against tau, log-log, with the quantization floor."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=100)
+    ax.loglog(a["tau_s"], a["heading_deg_h"], "o-", label="heading error")
+    ax.loglog(a["tau_s"], a["tilt_deg_h"], "s-", label="tilt error")
+    ax.loglog(a["tau_s"], a["floor_deg_h"], "k--", label="quantization floor, LSB / (2 tau)")
+    ax.set_xlabel("tau, s")
+    ax.set_ylabel("Allan deviation, deg/h")
+    ax.set_title(f"{title}: {a['samples']} samples of NAVIGATE")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
 
 
 def write_samples(path: Path, columns: Mapping[str, Callable[[], Any]]) -> None:
