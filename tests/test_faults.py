@@ -126,3 +126,19 @@ def test_cli_fault_spec() -> None:
     assert plan.events[0] == faults.FaultEvent("drop", 12.5, 5) and plan.drop_rate == 0.01
     with pytest.raises(ScenarioError, match="expected KIND@AT_S"):
         faults.parse_cli(["explode@3"], 0.0)
+
+
+def test_a_silence_costs_any_unit_its_path_and_the_limits_say_how_much(tmp_path: Path) -> None:
+    """3 s of silence in Section 4's motion: no unit can know the path its counts took (the contract has it
+    spread a gap's counts evenly), so the heading and tilt limits are widened by what that costs a unit that
+    does so, as the bench computes it from the counts; the project's unit then passes, and a unit whose error
+    exceeds even that still fails."""
+    plan = faults.FaultPlan(events=(faults.FaultEvent("silence", 60.0, 300),))
+    s = run(tmp_path, plan, duration_s=180.0)
+    assert s.verdict == "pass", (s.failures, s.inconclusive)
+    heading, tilt = s.gap_allowance_deg
+    assert 0.05 < heading < 1.0 and 0.05 < tilt < 1.0
+    judged = {m["name"]: m for m in s.measurements}
+    assert judged["max_heading_error_deg"]["limit"] == pytest.approx(0.1 + heading)
+    assert "the lost samples' path costs" in judged["max_tilt_error_deg"]["note"]
+    assert s.max_abs_heading_error_deg > 0.1  # past the plain limit: the gap's cost is real

@@ -16,6 +16,7 @@ from bench.judge.summary import RunSummary
 from bench.model import scenario
 from bench.paths import SCENARIOS
 from bench.unit.direct import DirectBus
+from conftest import execute, load_scenario
 
 DB = dbc.load()
 MSG = {m.name: m for m in DB.messages}
@@ -172,3 +173,25 @@ def test_a_unit_whose_self_report_does_not_hold_together_fails(
         assert m["outcome"] == "fail" and m["value"] > 50.0 and m["limit"] == pytest.approx(34.56)
     else:
         assert says is not None and s.verdict == "fail" and any(says in f for f in s.failures), s.failures
+
+
+def test_a_refused_configuration_is_reported_as_refused_never_as_a_change() -> None:
+    """A unit that does not implement what the scenario asks (here every HC_CONFIG reaches it with a sample
+    period below its 100 us, so it refuses each) answers with its power-on report: the run stops on it, and
+    the finding says refused, naming the field, not 'changed during the run'."""
+    config = dbc.load().get_message_by_name("HC_CONFIG")
+
+    class Refusing(DirectBus):
+        def send(self, msg: can.Message, timeout: float | None = None) -> None:
+            if msg.arbitration_id == config.frame_id:
+                s = dbc.decode(config, bytes(msg.data))
+                s.pop("CRC", None)
+                s["SAMPLE_PERIOD"] = 50  # us: what this unit reads of a configuration it has not got: refused
+                msg = can.Message(arbitration_id=msg.arbitration_id, data=dbc.encode(config, s), is_extended_id=False)
+            super().send(msg, timeout)
+
+    scn = load_scenario("rate_table", duration_s=5.0, arithmetic="fixed32")
+    s = execute(scn, Refusing(), session.Options(stem=None, channel="test"))
+    assert s.verdict == "fail" and "not set up for this scenario" in (s.aborted or "")
+    assert not any("changed during the run" in f for f in s.failures), s.failures
+    assert any(f.startswith("the unit refused the scenario's configuration") and "ARITHMETIC" in f for f in s.failures)

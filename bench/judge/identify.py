@@ -230,6 +230,35 @@ def reference(
     return np.asarray(c)
 
 
+def gap_allowance(monitor: Monitor, nav: np.ndarray, lost: set[int]) -> tuple[float, float]:
+    """What lost samples cost a correct unit, deg (heading, tilt): the counts of a gap come with the next
+    sample, and the contract has the unit spread them evenly over the gap's periods; the path they took is
+    lost. The largest difference, at the replies of ``nav``, between the counts' exact integration with each
+    gap spread so and without. A run's heading and tilt limits are widened by it."""
+    k = np.flatnonzero(nav & np.isfinite(monitor.heading_deg) & np.isfinite(monitor.pitch_deg))
+    gone = np.array(sorted(x for x in lost if k.size and x > k[0]), dtype=np.int64)
+    if k.size < 2 or gone.size == 0:
+        return 0.0, 0.0
+    navigating = np.zeros(monitor.stim.n + 1, dtype=bool)
+    for mode, a, b in monitor.stim.phases():
+        navigating[a : b + 1] = mode == "NAVIGATE"
+    d = increments_rad(monitor)
+    spread = d.copy()
+    for run in np.split(gone, np.flatnonzero(np.diff(gone) != 1) + 1):
+        a, c = int(run[0]), min(int(run[-1]) + 1, monitor.stim.n)
+        spread[a : c + 1] = d[a : c + 1].sum(axis=0) / (c - a + 1)
+    k0 = int(k[0])
+    exact = reference(monitor, k0, k, navigating, d=d)
+    gapped = reference(monitor, k0, k, navigating, d=spread)
+    heading = np.abs(
+        np.degrees(np.arctan2(gapped[:, 1, 0], gapped[:, 0, 0]) - np.arctan2(exact[:, 1, 0], exact[:, 0, 0]))
+    )
+    heading = np.minimum(heading, 360.0 - heading)
+    down_g, down_e = gapped[:, 2, :], exact[:, 2, :]
+    tilt = np.degrees(np.arccos(np.clip(np.einsum("kj,kj->k", down_g, down_e), -1.0, 1.0)))
+    return float(heading.max()), float(tilt.max())
+
+
 def _small(phi: np.ndarray) -> np.ndarray:
     """I + [phi x], re-orthonormalised as a rotation (k, 3, 3)."""
     return quat_to_mat(rotvec_to_quat(phi))

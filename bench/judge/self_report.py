@@ -140,17 +140,26 @@ def configuration_kept(
     flags: npt.NDArray[np.uint8],
     replied: npt.NDArray[np.bool_],
     books: dict[str, int],
+    seen: list[dict[str, float]] | None = None,
 ) -> list[str]:
     """The configuration over the run: the unit's last HC_CONFIG_REPORT is still the scenario's (an HC_CONFIG
     sent outside IDLE is refused and changes nothing), and after a refused one every reply flags
-    CONFIG_ERROR (until a good one: the bench sends none). Not told of a unit that restarted."""
+    CONFIG_ERROR (until a good one: the bench sends none). A configuration no report of the run ever said
+    (``seen``: each distinct report) was refused, not changed. Not told of a unit that restarted."""
+    seen = seen if seen is not None else ([report] if report is not None else [])
     if books.get("unit_restarted") or report is None:
         return []
     out = []
     changed = scn.unit_config.mismatches(report)
-    if changed:
+    accepted = any(not scn.unit_config.mismatches(r) for r in seen)
+    if changed and accepted:
         out.append(
             "the unit's configuration changed during the run: its last HC_CONFIG_REPORT says " + ", ".join(changed)
+        )
+    elif changed:
+        out.append(
+            "the unit refused the scenario's configuration: no HC_CONFIG_REPORT of the run said it; the last says "
+            + ", ".join(changed)
         )
     at = books.get("config_refused_at")
     if at is not None:
@@ -194,7 +203,7 @@ def findings(
         out += reply_flags(flags, replied, lost, stalled)
     if u.out_of_range:
         out.append("the unit sent signals outside their DBC range: " + "; ".join(u.out_of_range))
-    out += configuration_kept(scn, u.config, flags, replied, books)
+    out += configuration_kept(scn, u.config, flags, replied, books, u.configs_seen)
     return [x for x in out if x]
 
 

@@ -247,6 +247,8 @@ def summarize(
         **_timing(monitor, replied, facts),
     )
     flagged = bool(np.any(monitor.flags & int(AttitudeFlags.NUMERIC_FAULT)))
+    if no_reply:  # what the bench's faults cost any unit: its limits are widened by it
+        s.gap_allowance_deg = list(identify.gap_allowance(monitor, nav, set(no_reply)))
     # samples the link swapped: as many as the unit's counters say it took as stale beyond the bench's faults
     stale = s.unit_counters.get("rejected_stale", 0) - injected.get("rejected_stale", 0)
     reordered = swaps if swaps and s.counters_reports and stale == len(swaps) else []

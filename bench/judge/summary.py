@@ -125,6 +125,7 @@ class RunSummary:
     started_s: float = math.nan  # when sample 0 went (frame time): "+12.3 s" is from here
     missing_in_stalls: int = 0  # missing replies whose wait overlapped a stall of the bench
     reordered: list[int] = field(default_factory=list)  # samples the link delivered after the next one
+    gap_allowance_deg: list[float] = field(default_factory=list)  # heading, tilt: what lost samples cost any unit
     silence_timeout_s: float = 2.0
     faults: dict[str, Any] = field(default_factory=dict)  # what the bench injected (empty: nothing)
     files: dict[str, str] = field(default_factory=dict)
@@ -178,6 +179,7 @@ MEASURED = (
     "status_gaps",
     "unit_silences",
     "reordered",
+    "gap_allowance_deg",
 )
 
 
@@ -203,9 +205,10 @@ def measurements(s: RunSummary, lim: Limits) -> list[Measurement]:
     req, pacing = lim.requirement, s.pacing
     bias = (s.bias_deg_h, s.bias_truth_deg_h, "deg/h", s.bias_resolution_deg_h)
     bias_rate = (s.bias_rate_deg_h2, s.bias_rate_truth_deg_h2, "deg/h/h", s.bias_rate_resolution_deg_h2)
+    gap = s.gap_allowance_deg or [0.0, 0.0]
     rows: list[tuple[str, float, str, float, str]] = [  # name, value, unit, limit, the pacing it is judged in
-        ("max_heading_error_deg", s.max_abs_heading_error_deg, "deg", lim.max_heading_error_deg, ""),
-        ("max_tilt_error_deg", s.max_tilt_error_deg, "deg", lim.max_tilt_error_deg, ""),
+        ("max_heading_error_deg", s.max_abs_heading_error_deg, "deg", lim.max_heading_error_deg + gap[0], ""),
+        ("max_tilt_error_deg", s.max_tilt_error_deg, "deg", lim.max_tilt_error_deg + gap[1], ""),
         ("max_drift_deg_h", abs(s.drift_deg_h), "deg/h", lim.max_drift_deg_h, ""),
         ("bias_error_deg_h", _largest_difference(bias[0], bias[1]), bias[2], bias[3], ""),
         ("bias_rate_error_deg_h2", _largest_difference(bias_rate[0], bias_rate[1]), bias_rate[2], bias_rate[3], ""),
@@ -218,6 +221,12 @@ def measurements(s: RunSummary, lim: Limits) -> list[Measurement]:
         measure(name, value, unit, limit, requirement=req(name), pacing=only or "any", run_pacing=pacing)
         for name, value, unit, limit, only in rows
     ]
+    if s.gap_allowance_deg:
+        for m, base, extra in zip(ms, (lim.max_heading_error_deg, lim.max_tilt_error_deg), gap, strict=False):
+            m.note = (
+                f"the limit {base:g} deg + {extra:.4f} deg the lost samples' path costs a unit that spreads a gap's "
+                "counts evenly, as the contract says"
+            )
     if s.unit_clock:
         m = next(m for m in ms if m.name == "unit_clock_error_pct")
         override, m.note = clocks.clock_note(s.unit_clock)

@@ -81,6 +81,7 @@ class UnitStatus:
     power_on_config: dict[str, float] | None = None  # the first report before any HC_CONFIG, of a unit just powered
     first_restarted: bool | None = None  # the run's first heartbeat's RESTARTED
     config_reports: int = 0
+    configs_seen: list[dict[str, float]] = field(default_factory=list)  # each distinct HC_CONFIG_REPORT (a few)
     counters: dict[str, int] = field(default_factory=dict)
     counter_rounds: int = 0  # complete HC_COUNTERS reports (the last id seen)
     counter_frames: int = 0  # HC_COUNTERS frames of any id (none: the unit has no counters to report)
@@ -162,6 +163,8 @@ class UnitStatus:
                     self.baseline, self.baseline_restarts = dict(self.counters), self.restarts
         elif d.name == "HC_CONFIG_REPORT":
             self.config = {k: v for k, v in s.items() if k != "CRC"}
+            if self.config not in self.configs_seen and len(self.configs_seen) < MAX_OUT_OF_RANGE:
+                self.configs_seen.append(self.config)
             if self.first_restarted and not self.configs and self.power_on_config is None:
                 self.power_on_config = self.config
             self.config_reports += 1

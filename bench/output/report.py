@@ -71,7 +71,11 @@ def text(s: RunSummary) -> str:
         lines.append(
             f"  bus             load {b['bus_load_pct']:.1f} % of {b['bus_bitrate_bps'] / 1000:g} kbit/s"
             f"{'' if b['bus_bitrate_source'] == 'configured' else ' (nominal)'}, {per_s:.0f} frames/s"
-            + (f" ({at_rate:.1f} % at the sample rate)" if s.pacing != "realtime" and math.isfinite(at_rate) else "")
+            + (
+                f" over the run's wall time (lockstep runs faster than real time; {at_rate:.1f} % at the sample rate)"
+                if s.pacing != "realtime" and math.isfinite(at_rate)
+                else ""
+            )
             + f", error frames {b['bus_error_frames']}"
             + (f", state {b['bus_state']}" if b["bus_state"] else "")
         )
