@@ -217,3 +217,44 @@ def test_a_correct_unit_s_allan_deviation_sits_on_the_quantization_floor(tmp_pat
             assert h == pytest.approx(floor, rel=0.1) and t == pytest.approx(floor, rel=0.1), (tau, h, t, floor)
     assert (tmp_path / "run.adev.png").stat().st_size > 10_000
     assert "allan dev       deg/h at 0.01 s: heading" in report.text(s)
+
+
+class StopThrough(DirectBus):
+    """A unit that says STOP but navigates on through each stop: the bench's STOP reaches it as NAVIGATE, and
+    its frames say STOP until the bench's next NAVIGATE."""
+
+    stopped = False
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        data = bytes(msg.data)
+        if msg.arbitration_id == MSG["HC_COMMAND"].frame_id:
+            mode = int(dbc.decode(MSG["HC_COMMAND"], data)["MODE_REQUEST"])
+            self.stopped = mode == 3
+            if mode == 3:
+                data = _recode("HC_COMMAND", data, MODE_REQUEST=2)
+        super().send(can.Message(arbitration_id=msg.arbitration_id, data=data, is_extended_id=False), timeout)
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        msg = super().recv(timeout)
+        if msg is None or not self.stopped:
+            return msg
+        for name in ("ATTITUDE", "HC_HEALTH", "HC_HEARTBEAT"):
+            if msg.arbitration_id == MSG[name].frame_id and int(dbc.decode(MSG[name], bytes(msg.data))["MODE"]) == 2:
+                data = _recode(name, bytes(msg.data), MODE=3)
+                return can.Message(
+                    arbitration_id=msg.arbitration_id, data=data, is_extended_id=False, timestamp=msg.timestamp
+                )
+        return msg
+
+
+def test_a_unit_that_navigates_through_its_stops_is_named() -> None:
+    """vehicle_stop.toml: a drifting 20 deg/h Z bias, two 300-s stops. A unit that keeps integrating in STOP
+    moves its attitude there at the Z bias less its ALIGN estimate; named so, with its rate."""
+    s = execute(load_scenario("vehicle_stop"), StopThrough(), session.Options(stem=None, channel="test"))
+    assert s.verdict == "fail"
+    assert len(s.diagnoses) == 1 and s.diagnoses[0].startswith(
+        "identified: the attitude moving about body Z in STOP +"
+    ), s.diagnoses
+    assert "navigated through the stop" in s.diagnoses[0]
+    value, _ = _value(s, "stop_bias_z")
+    assert 10.0 < math.degrees(value) * 3600.0 < 30.0

@@ -449,8 +449,13 @@ def say(t: Term) -> str:
     """One identified parameter in the field's units, with its 2-sigma interval."""
     v, e = t.value, Z_INTERVAL * t.se
     kind = t.name.split("_")[0]
-    if kind in ("bias", "stop"):
+    if kind == "bias":
         return f"{label(t.name)} {v * DEG_H_PER_RAD_S:+.3f} deg/h +- {e * DEG_H_PER_RAD_S:.3f} deg/h"
+    if kind == "stop":
+        return (
+            f"{label(t.name)} {v * DEG_H_PER_RAD_S:+.3f} deg/h +- {e * DEG_H_PER_RAD_S:.3f} deg/h: "
+            "a unit in STOP holds its matrix; this one navigated through the stop"
+        )
     if kind == "scale":
         return f"{label(t.name)} {v * 100:+.3f} % +- {e * 100:.3f} %"
     if kind == "misalign":
