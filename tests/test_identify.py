@@ -258,3 +258,17 @@ def test_a_unit_that_navigates_through_its_stops_is_named() -> None:
     assert "navigated through the stop" in s.diagnoses[0]
     value, _ = _value(s, "stop_bias_z")
     assert 10.0 < math.degrees(value) * 3600.0 < 30.0
+
+
+def test_bench_run_identify_prints_the_model_of_a_passing_unit(
+    tmp_path: Any, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from bench import cli
+    from bench.paths import SCENARIOS
+
+    stem = tmp_path / "id"
+    args = ["run", str(SCENARIOS / "identify.toml"), "--in-process", "--identify", "--no-rrd", "--stem", str(stem)]
+    assert cli.main(args) == 0
+    out = capsys.readouterr().out
+    assert "error model     identified over 14000 samples (the design's condition 12." in out
+    assert "follows the counts it was sent" in out
