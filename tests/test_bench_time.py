@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import os
 import re
 from pathlib import Path
 
@@ -16,7 +17,7 @@ from bench.apps import replay, session
 from bench.judge import clocks
 from bench.judge.summary import RunSummary
 from bench.loop.unit_status import UnitStatus
-from bench.loop.watchdog import HostWatchdog, Stall, merged, overlap_s, within
+from bench.loop.watchdog import HostWatchdog, Record, Stall, UnitWaits, merged, overlap_s, within
 from bench.output import report
 from bench.unit.direct import DirectBus
 from conftest import execute, load_scenario
@@ -145,3 +146,17 @@ def test_the_host_watchdog_keeps_its_books() -> None:
     assert all(x.end_s >= x.start_s for x in rec.stalls)  # one timeline: every CPU's stalls, overlaps made one
     assert rec.total_s >= sum(x.length_s for x in rec.stalls) - 1e-6 * (rec.count + 1)
     assert dog.stalled_s() == pytest.approx(rec.total_s, rel=1e-6, abs=1e-6 * (rec.count + 1))
+
+
+def test_a_unit_process_that_waited_for_a_cpu_is_the_machines_not_the_units() -> None:
+    """The unit process's own wait on a run queue (/proc/PID/schedstat, sampled while a run goes): a silence it
+    explains is not judged, said as the machine's."""
+    assert isinstance(UnitWaits.waited_ns(os.getpid()), int)
+    assert UnitWaits.waited_ns(2**22 + 12345) is None  # no such process
+    waited = [Stall(30.0, 32.2, "unit")]
+    fail, doubt = clocks.silence_findings([[29.9, 32.3]], 2.0, waited, 0.0)
+    assert fail == [] and doubt and doubt[0].startswith("the unit process waited 2.2 s for a CPU of this machine")
+    fail, _ = clocks.silence_findings([[29.9, 32.3]], 2.0, [], 0.0)
+    assert fail and fail[0].startswith("the unit was silent 2.4 s")
+    rec = Record.from_dict({"source": "host", "stalls": [[1.0, 2.0]], "unit_waits": [[30.0, 32.2]]})
+    assert [x.what for x in rec.judged()] == ["bench", "unit"]

@@ -426,7 +426,12 @@ def test_the_unit_frozen_alone_fails_as_silent(tmp_path: Path) -> None:
 
 
 def test_the_bench_frozen_alone_passes_the_kernel_stamped_the_units_frames_on_time(tmp_path: Path) -> None:
+    """PASS where the kernel stamped the unit's frames on time while the bench slept (a quiet host: measured so).
+    On a loaded host the unit's frames of those seconds have come stamped late, in a burst after the stall
+    (measured once with four `yes` and a second make test beside it): then INCONCLUSIVE, every reason naming
+    the bench's stall; never a FAIL."""
     s = frozen_run(tmp_path, bench=True, unit=False)
-    assert s["verdict"] == "pass", (s["failures"], s["inconclusive"])
+    assert not s["failures"], s["failures"]
+    assert s["verdict"] == "pass" or all("the bench itself was not scheduled" in x for x in s["inconclusive"])
     watchdog = s["bench_watchdog"]
     assert isinstance(watchdog, dict) and watchdog["source"] == "host" and watchdog["longest_s"] >= FREEZE_S - 0.2

@@ -33,12 +33,13 @@ from bench.loop.clock import Clock
 from bench.loop.faults import Injector
 from bench.loop.link import CanLink
 from bench.loop.runner import Runner, Timeouts
-from bench.loop.watchdog import HostWatchdog, Watchdog
+from bench.loop.watchdog import HostWatchdog, UnitWaits, Watchdog, merged
 from bench.model import scenario
 from bench.model.faults import FaultPlan
 from bench.output import report
 from bench.output.trace import Trace
 from bench.stimulus import emulator
+from bench.unit import process
 from bench.unit.direct import DirectBus, exchange_for
 
 if TYPE_CHECKING:
@@ -173,9 +174,12 @@ def _drive(runner: Runner, facts: RunFacts) -> None:
     """The run, its end said in ``facts`` (the unit's, the link's or the operator's abort, each caught), the
     bench's watchdog on throughout."""
     dog = runner.watchdog
+    waits = UnitWaits(process.pids) if not isinstance(runner.link.bus, DirectBus) else None
     try:
         if dog is not None:
             dog.start()
+        if waits is not None:
+            waits.start()
         facts.wall_s = runner.run().wall_s
     except KeyboardInterrupt:
         facts.aborted, facts.abort_kind = "interrupted by the operator", "operator"
@@ -186,9 +190,13 @@ def _drive(runner: Runner, facts: RunFacts) -> None:
     finally:
         if dog is not None:
             dog.stop()
+        if waits is not None:
+            waits.stop()
     if facts.aborted is not None:
         facts.unit_left_in_idle = runner.abort_to_idle()
     facts.watchdog = dog.record() if dog is not None else None
+    if facts.watchdog is not None and waits is not None:
+        facts.watchdog.unit_waits = merged(waits.waits)
     st = runner.stats
     facts.late_sends, facts.phase_s, facts.send_interval_s = st.late_sends, st.phase_s, st.send_interval_s
     facts.path = type(runner.exchange).__name__

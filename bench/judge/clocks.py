@@ -75,6 +75,11 @@ def at(t_s: float, t0_s: float) -> str:
 
 
 def stall_text(st: Stall, t0_s: float) -> str:
+    if st.what == "unit":
+        return (
+            f"the unit process waited {st.length_s:.1f} s for a CPU of this machine at {at(st.start_s, t0_s)} "
+            "(/proc/PID/schedstat: the host's scheduling, not the unit's software)"
+        )
     return f"the bench itself was not scheduled for {st.length_s:.1f} s at {at(st.start_s, t0_s)}"
 
 

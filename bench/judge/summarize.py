@@ -101,6 +101,7 @@ def _unit(u: UnitStatus, stalls: list[Stall], domain: str, max_clock_error_pct: 
     return {
         "unit_clock": clock,
         "cadence_ms": self_report.cadences(u, clock["rate"] if trusted else 1.0, unseen),
+        "cadence_as_stamped_ms": self_report.cadences(u, clock["rate"] if trusted else 1.0),
         "status_gaps": _status_gaps(u),
         "unit_counters": u.run_counters(),
         "unit_counters_total": dict(u.counters),
@@ -217,7 +218,7 @@ def summarize(
     replied = sent & np.isfinite(monitor.heading_deg)
     watchdog = facts.watchdog or Record("none", 0.0, 0.0)
     missing = np.flatnonzero(sent & ~replied)
-    in_stalls = clocks.missing_in_stalls(monitor.sent_wall_s, missing, watchdog.stalls, facts.reply_timeout_s)
+    in_stalls = clocks.missing_in_stalls(monitor.sent_wall_s, missing, watchdog.judged(), facts.reply_timeout_s)
     swaps = [] if no_reply else _reordered(monitor, sent, replied)
     first_sample_s = float(np.nanmin(monitor.sent_wall_s)) if sent.any() else math.nan
     nav = replied.copy()
@@ -242,7 +243,7 @@ def summarize(
         silence_timeout_s=facts.silence_timeout_s,
         faults=faults or {},
         **_errors(monitor, replied, nav),
-        **_unit(monitor.unit, watchdog.stalls, facts.unit_clock, scn.limits.max_clock_error_pct),
+        **_unit(monitor.unit, watchdog.judged(), facts.unit_clock, scn.limits.max_clock_error_pct),
         **self_report.bias_truth(scn),
         **_timing(monitor, replied, facts),
     )
@@ -259,7 +260,7 @@ def summarize(
     # the sample after a stall of the bench's stream, or the one before (held within its own send), the sample
     # the link delivered out of order, and those sent within a stall of the bench (the unit may count a gap)
     stalled = {int(x["before_sample"]) - d for x in s.bench_stalls for d in (0, 1)} | {k + 1 for k in reordered}
-    stalled |= _sent_in_stalls(monitor, sent, watchdog.stalls)
+    stalled |= _sent_in_stalls(monitor, sent, watchdog.judged())
     lost = set(no_reply or ())
     s.failures.extend(self_report.findings(scn, u, monitor.flags, replied, injected, lost, s.bench_rx_dropped, stalled))
     if u.saturated:

@@ -94,6 +94,8 @@ class RunSummary:
     uptime_ms: list[float] = field(default_factory=list)  # the first and last heartbeat's UPTIME since a restart
     uptime_t_s: list[float] = field(default_factory=list)  # and when they came (frame time)
     cadence_ms: dict[str, float] = field(default_factory=dict)  # periodic status frames: the mean interval
+    # the same without the bench's stalls left out of the span (a stall that only delayed frames leaves the count)
+    cadence_as_stamped_ms: dict[str, float] = field(default_factory=dict)
     status_span_s: float = 0.0  # from the unit's first status frame to its last
     longest_gap_s: dict[str, float] = field(default_factory=dict)  # periodic status frames: the longest interval
     sample_period_s: float = math.nan
@@ -254,11 +256,9 @@ def judge(
     ms = _judge_limits(s, lim, injected)
     if numeric_fault:
         s.failures.append("the unit flagged a numeric fault")
-    told = (
-        self_report.health_inconsistency(*s.health_worst) if len(s.health_worst) == 2 else "",
-        *self_report.cadence_off(s.cadence_ms, s.sample_period_s, s.bench_rx_dropped, s.status_span_s),
-    )
+    told = (self_report.health_inconsistency(*s.health_worst) if len(s.health_worst) == 2 else "",)
     s.failures.extend(x for x in told if x)
+    _judge_cadence(s)
     _judge_time(s)
     for reason, count in s.bench_rejected.items():  # unknown ids, error and remote frames: other nodes, the bus
         if reason in ("checksum", "length"):
@@ -268,7 +268,8 @@ def judge(
 
 
 def stalls_of(s: RunSummary) -> list[Stall]:
-    return Record.from_dict(s.bench_watchdog).stalls if s.bench_watchdog else []
+    """The stretches this machine ran neither the bench nor the unit process it started (the watchdog's)."""
+    return Record.from_dict(s.bench_watchdog).judged() if s.bench_watchdog else []
 
 
 def _judge_time(s: RunSummary) -> None:
@@ -284,6 +285,26 @@ def _judge_time(s: RunSummary) -> None:
     fail, doubt = clocks.silence_findings(s.unit_silences, limit, stalls, s.started_s)
     s.failures.extend(fail)
     s.inconclusive.extend(doubt)
+
+
+def _judge_cadence(s: RunSummary) -> None:
+    """The periodic frames' cadence, in the unit's time: with the bench's stalls left out of each frame's gaps
+    (frames the unit did not send while the VM was held up) or as stamped (frames only delayed); off both
+    ways, the unit's, unless the bench stalled within the run: then not judged, the stall named."""
+    args = (s.sample_period_s, s.bench_rx_dropped, s.status_span_s)
+    off = self_report.cadence_off(s.cadence_ms, *args)
+    stamped = set(self_report.cadence_off(s.cadence_as_stamped_ms or s.cadence_ms, *args))
+    names = {x.split(" ")[0] for x in stamped}
+    both = [x for x in off if x.split(" ")[0] in names]
+    stalls = stalls_of(s)
+    if both and stalls:
+        st = max(stalls, key=lambda x: x.length_s)
+        s.inconclusive.append(
+            f"{clocks.stall_text(st, s.started_s)} ({len(stalls)} stalls, {sum(x.length_s for x in stalls):.1f} s "
+            f"in all): the cadence of {', '.join(sorted(x.split(' ')[0] for x in both))} is not judged ({both[0]})"
+        )
+    else:
+        s.failures.extend(both)
 
 
 def _missing_text(s: RunSummary, text: str) -> tuple[str, str]:

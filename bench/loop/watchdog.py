@@ -15,6 +15,9 @@ Times are epoch seconds, as the frames' receive stamps are. A stall is :class:`S
 from __future__ import annotations
 
 import ctypes
+import threading
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -28,6 +31,7 @@ THRESHOLD_S = 0.1  # a wake-up this much later than asked is a stall (shorter on
 class Stall:
     start_s: float  # epoch s: when the bench was due to wake
     end_s: float  # epoch s: when it woke
+    what: str = "bench"  # "bench": the bench was not scheduled; "unit": the unit process waited for a CPU
 
     @property
     def length_s(self) -> float:
@@ -39,8 +43,8 @@ def merged(stalls: list[Stall]) -> list[Stall]:
     vCPUs) made one."""
     out: list[Stall] = []
     for s in sorted(stalls, key=lambda x: x.start_s):
-        if out and s.start_s <= out[-1].end_s:
-            out[-1] = Stall(out[-1].start_s, max(out[-1].end_s, s.end_s))
+        if out and s.start_s <= out[-1].end_s and s.what == out[-1].what:
+            out[-1] = Stall(out[-1].start_s, max(out[-1].end_s, s.end_s), s.what)
         else:
             out.append(s)
     return out
@@ -68,6 +72,13 @@ class Record:
     count: int = 0
     total_s: float = 0.0
     wakes: int = 0
+    # the unit process's waits for a CPU (where the bench started it on this machine: /proc/PID/schedstat), each
+    # sampling interval's wait as one stretch at its end
+    unit_waits: list[Stall] = field(default_factory=list)
+
+    def judged(self) -> list[Stall]:
+        """Every stretch in which this machine did not run the bench, or the unit process it started."""
+        return sorted([*self.stalls, *self.unit_waits], key=lambda s: s.start_s)
 
     def to_dict(self) -> dict[str, Any]:
         longest = max(self.stalls, key=lambda s: s.length_s) if self.stalls else None
@@ -81,11 +92,13 @@ class Record:
             "longest_at_s": longest.start_s if longest else None,
             "wakes": self.wakes,
             "stalls": [[s.start_s, s.end_s] for s in self.stalls],
+            "unit_waits": [[s.start_s, s.end_s] for s in self.unit_waits],
         }
 
     @staticmethod
     def from_dict(d: dict[str, Any]) -> Record:
         stalls = [Stall(float(a), float(b)) for a, b in d.get("stalls", [])]
+        waits = [Stall(float(a), float(b), "unit") for a, b in d.get("unit_waits", [])]
         return Record(
             source=str(d.get("source", "none")),
             period_s=float(d.get("period_s", PERIOD_S)),
@@ -94,6 +107,7 @@ class Record:
             count=int(d.get("count", len(stalls))),
             total_s=float(d.get("total_s", sum(s.length_s for s in stalls))),
             wakes=int(d.get("wakes", 0)),
+            unit_waits=waits,
         )
 
 
@@ -188,3 +202,48 @@ class SimWatchdog:
 
     def stalled_s(self) -> float:
         return sum(s.length_s for s in self._stalls)
+
+
+SCHED_PERIOD_S = 0.05  # how often the unit process's schedstat is read
+UNIT_WAIT_KEPT_S = 0.05  # a sampling interval's wait for a CPU this long is kept
+
+
+class UnitWaits:
+    """The waits for a CPU of the unit processes this bench started on its own machine (``bench/unit/process``),
+    read from ``/proc/PID/schedstat`` (its second field: ns on a run queue) every :data:`SCHED_PERIOD_S` by a
+    thread: a unit process that was runnable and not run is the machine's, not the unit's software."""
+
+    def __init__(self, pids: Callable[[], list[int]]) -> None:
+        self._pids = pids
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="unit-schedstat", daemon=True)
+        self.waits: list[Stall] = []
+
+    @staticmethod
+    def waited_ns(pid: int) -> int | None:
+        try:
+            with open(f"/proc/{pid}/schedstat", encoding="ascii") as f:
+                return int(f.read().split()[1])
+        except (OSError, ValueError, IndexError):
+            return None
+
+    def _loop(self) -> None:
+        last: dict[int, int] = {}
+        while not self._stop.wait(SCHED_PERIOD_S):
+            now = time.time()
+            for pid in self._pids():
+                w = self.waited_ns(pid)
+                if w is None:
+                    continue
+                step_s = (w - last.get(pid, w)) * 1e-9
+                last[pid] = w
+                if step_s >= UNIT_WAIT_KEPT_S and len(self.waits) < MAX_LISTED:
+                    self.waits.append(Stall(now - step_s, now, "unit"))
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=1.0)

@@ -122,6 +122,10 @@ def _watchdog_line(s: RunSummary) -> str:
         head = "  bench time      simulated clock"
         return head + (f": frozen {w['count']} times, {w['total_s']:.1f} s in all" if w["count"] else ": no stalls")
     every = f"(woke every {w['period_s'] * 1e3:g} ms; a stall is a wake-up {w['threshold_s'] * 1e3:g} ms late or more)"
+    waits = w.get("unit_waits", [])
+    if waits:
+        longest = max(b - a for a, b in waits)
+        every += f"; the unit process waited for a CPU {len(waits)} times, longest {longest:.2f} s"
     if not w["count"]:
         return f"  bench time      no stalls {every}"
     at = w["longest_at_s"] - s.started_s if math.isfinite(s.started_s) and w["longest_at_s"] is not None else math.nan

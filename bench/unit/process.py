@@ -12,6 +12,13 @@ from pathlib import Path
 
 from bench.errors import UnitError
 
+_RUNNING: list[UnitProcess] = []  # the unit processes this bench has started and not yet stopped
+
+
+def pids() -> list[int]:
+    """The pids of the unit processes this bench started (the run's watchdog reads their waits for a CPU)."""
+    return [u.proc.pid for u in _RUNNING if u.proc.poll() is None]
+
 
 class UnitProcess:
     """The unit binary on a channel, which the bench can restart (fault injection)."""
@@ -61,7 +68,9 @@ def unit_process(path: str | None, channel: str) -> Iterator[UnitProcess | None]
     if not exe.exists():
         raise UnitError(f"{exe}: no such unit binary (run make)")
     unit = UnitProcess(exe, channel)
+    _RUNNING.append(unit)
     try:
         yield unit
     finally:
+        _RUNNING.remove(unit)
         unit.stop()
