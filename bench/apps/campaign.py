@@ -284,7 +284,8 @@ def run_case(
         stem.parent.mkdir(parents=True, exist_ok=True)
     given = dict(opts or {})
     trace = bool(given.pop("trace", True)) and stem is not None
-    o = session.Options(stem=stem, rrd=False, trace=trace, samples=stem is not None, **given)
+    # a run without files is a mutant's: its verdict counts, a diagnosis would only cost its time
+    o = session.Options(stem=stem, rrd=False, trace=trace, samples=stem is not None, diagnose=stem is not None, **given)
     if o.interface == "":
         o.interface, o.channel = "in-process", "in-process"
     manifest = replay_mod.manifest_for(str(camp.path), None, None, scn, plan, pacing=o.pacing)

@@ -64,6 +64,7 @@ class Options:
     samples: bool = False  # STEM.npz (the per-sample series) also without a recording
     unit_clock: str = "own"  # the unit's clock's domain (bench.judge.clocks): "emulated" for firmware in QEMU
     identify: bool = False  # the unit's error model identified whatever the verdict (a failed run's always is)
+    diagnose: bool = True  # a failed run's diagnosis (False: a mutant's run, whose verdict alone counts)
 
 
 class _Outputs:
@@ -259,6 +260,7 @@ def execute(
         reply_timeout_s=opts.reply_timeout_s,
         silence_timeout_s=opts.silence_timeout_s,
         identify=opts.identify,
+        diagnose=opts.diagnose,
     )
     try:
         _drive(runner, facts)

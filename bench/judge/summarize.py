@@ -268,7 +268,7 @@ def summarize(
             f"the unit's fixed-point arithmetic saturated ({s.unit_counters.get('saturations', '?')} times)"
         )
     s.settle()
-    if s.verdict == Outcome.FAIL.value:
+    if s.verdict == Outcome.FAIL.value and facts.diagnose:
         s.diagnoses = diagnose.diagnose(monitor, nav, s)
     if facts.identify and not s.identified:
         s.identified = identify.identify(monitor, nav).to_dict()

@@ -57,6 +57,7 @@ class RunFacts:
     reply_timeout_s: float = 1.0
     silence_timeout_s: float = 2.0
     identify: bool = False  # identify the unit's error model whatever the verdict (bench run --identify)
+    diagnose: bool = True  # diagnose a failed run (its error model identified)
 
 
 @dataclass
