@@ -35,12 +35,15 @@ if [ -z "$kernel" ] || [ ! -x "$vng" ] || ! command -v qemu-system-x86_64 >/dev/
   exit 1
 fi
 mkdir -p "$here/runs"
+# matplotlib's font cache (the run's Allan plot), built here once: the guest's HOME is its own /tmp, and a
+# cache built there, in software emulation, costs a minute every boot
+MPLCONFIGDIR="$here/runs/.matplotlib" "$here/.venv/bin/python" -c 'import matplotlib.font_manager' 2>/dev/null || true
 # The guest runs this script's inner part; the environment does not cross.
 inner=$(mktemp "$here/runs/.vcan-inner.XXXXXX.sh")
 trap 'rm -f "$inner"' EXIT
 {
   echo "set -e"
-  echo "export PATH=$here/.venv/bin:$PATH HOME=/tmp PYTHONDONTWRITEBYTECODE=1"
+  echo "export PATH=$here/.venv/bin:$PATH HOME=/tmp PYTHONDONTWRITEBYTECODE=1 MPLCONFIGDIR=$here/runs/.matplotlib"
   [ -n "${CI:-}" ] && echo "export CI=$CI"
   # 9p with cache=loose on the read-only trees that hold Python: imports ~4x faster.
   for d in /root/.pyenv "$here/.venv"; do
