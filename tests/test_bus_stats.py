@@ -8,6 +8,7 @@ import pytest
 
 from bench.apps import session
 from bench.loop.bus_stats import TAIL_BITS, BusStats, frame_bits
+from bench.output import report
 from bench.unit.direct import DirectBus
 from conftest import load_scenario
 
@@ -76,6 +77,8 @@ def test_a_runs_summary_carries_its_bus_statistics() -> None:
     assert s.bus["bus_load_pct_at_sample_rate"] == pytest.approx(s.bus["bus_load_pct"], rel=0.15)  # simulated clock
     assert s.bus["bus_frames_per_s"]["0x100 tx"] == pytest.approx(100.0, rel=0.05)
     assert s.bus["bus_error_frames"] == 0 and "nominal" in s.bus["bus_bitrate_source"]
+    line = next(x for x in report.text(s).splitlines() if x.strip().startswith("bus "))
+    assert "of 500 kbit/s (nominal)" in line and "lockstep runs faster than real time" in line, line
 
 
 def test_frame_by_frame_and_in_bulk_count_the_same() -> None:

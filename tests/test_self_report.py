@@ -92,6 +92,9 @@ class MisreportingUnit(DirectBus):
                 "valid_never": {"ATTITUDE_VALID": 0},
                 "gap_never": {"GAP_BEFORE": 0},
                 "gap_always": {"GAP_BEFORE": 1},
+                "bias_applied_always": {"BIAS_APPLIED": 1},
+                "bias_applied_never": {"BIAS_APPLIED": 0},
+                "attitude_counter_stuck": {"ATTITUDE_COUNTER": 7},
             }
             return flags.get(self.bug, {})
         return {}
@@ -152,6 +155,9 @@ def fly(bug: str, name: str, duration_s: float, **unit: object) -> RunSummary:
         ("gap_none", "section4", 20.0, {}, None),
         ("gap_never", "section4", 20.0, {}, "1 replies after lost samples did not say GAP_BEFORE"),
         ("gap_always", "section4", 20.0, {}, "replies said GAP_BEFORE where no sample was lost"),
+        ("bias_applied_always", "section4", 5.0, {}, "replies said BIAS_APPLIED = 1 where no estimate is held"),
+        ("bias_applied_never", "bias_estimation", 10.0, {}, "replies said BIAS_APPLIED = 0 where an estimate is held"),
+        ("attitude_counter_stuck", "section4", 5.0, {}, "ATTITUDE.ATTITUDE_COUNTER went from 7 to 7"),
         ("bias_x_off", "bias_estimation", 10.0, {}, None),
         ("bias_rate_y_is_z", "bias_estimation", 10.0, {}, None),
     ],

@@ -153,6 +153,7 @@ class Monitor:
     def _attitude(self, frames: Frames, att: DecodedRows, last_sent_row: Any) -> tuple[Any, Any]:
         """The block's ATTITUDE frames: the first reply to each sample kept. Returns their rows and samples."""
         rows, sig = att
+        self.unit.check_rolling_many("ATTITUDE", "ATTITUDE_COUNTER", sig["ATTITUDE_COUNTER"])
         k = self._paired(sig["SEQUENCE_ECHO"].astype(np.int64), last_sent_row[rows], 256)
         paired = k >= 0
         self.unpaired += int(np.count_nonzero(~paired))

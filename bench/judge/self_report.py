@@ -17,7 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 from bench.contract import dbc
-from bench.contract.names import PROTOCOL_VERSION, AttitudeFlags
+from bench.contract.names import MODE, PROTOCOL_VERSION, AttitudeFlags
 from bench.contract.unit_config import POWER_ON
 from bench.loop.unit_status import ORTHO_SATURATED, ORTHO_STEP
 
@@ -183,11 +183,13 @@ def findings(
     lost: set[int],
     bench_rx_dropped: int,
     stalled: set[int],
+    mode: npt.NDArray[np.int16] | None = None,
 ) -> list[str]:
     """What the unit's frames say that breaks the contract, beyond the numbers (the docs/CONTRACT.md list):
     another version of the contract, a power-on configuration not the contract's, frames that disagree on
     the mode, rolling counters that skip, status signals outside their DBC range, a configuration that
-    changed or a refused one not flagged, ATTITUDE_VALID and GAP_BEFORE not as the samples were.
+    changed or a refused one not flagged, ATTITUDE_VALID, GAP_BEFORE and BIAS_APPLIED not as the samples were
+    (``mode``: the mode each reply said).
     ``lost``: the samples the bench's faults kept from the unit; ``stalled``: those after which the bench's
     own stream stalled past the silence bound (a unit on the sample clock may count a gap there)."""
     out = [power_on_off(u.power_on_config)]
@@ -201,6 +203,8 @@ def findings(
         out.append("the unit's rolling counters skipped: " + "; ".join(u.rolling_skips))
     if not u.restarts:
         out += reply_flags(flags, replied, lost, stalled)
+        if mode is not None:
+            out.append(bias_applied_off(flags, replied, mode, scn.bias_estimation != "none" and scn.n_align >= 2))
     if u.out_of_range:
         out.append("the unit sent signals outside their DBC range: " + "; ".join(u.out_of_range))
     out += configuration_kept(scn, u.config, flags, replied, books, u.configs_seen)
@@ -236,6 +240,26 @@ def reply_flags(
     if extra:
         out.append(f"{len(extra)} replies said GAP_BEFORE where no sample was lost (the first: sample {min(extra)})")
     return out
+
+
+def bias_applied_off(
+    flags: npt.NDArray[np.uint8], replied: npt.NDArray[np.bool_], mode: npt.NDArray[np.int16], estimating: bool
+) -> str:
+    """BIAS_APPLIED says an estimate is held for NAVIGATE to remove: 1 in every NAVIGATE and STOP reply after an
+    ALIGN that estimated (BIAS, BIAS_AND_RATE; two samples or more), 0 in ALIGN and in every reply of a run that
+    estimates nothing (docs/CONTRACT.md, commands)."""
+    k = np.flatnonzero(replied & np.isin(mode, [MODE.value(m) for m in ("ALIGN", "NAVIGATE", "STOP")]))
+    held = np.isin(mode[k], (MODE.value("NAVIGATE"), MODE.value("STOP"))) & estimating
+    says = (flags[k] & int(AttitudeFlags.BIAS_APPLIED)) != 0
+    wrong = k[says != held]
+    if not wrong.size:
+        return ""
+    first = int(wrong[0])
+    return (
+        f"{wrong.size} replies said BIAS_APPLIED = {int(not held[np.searchsorted(k, first)])} where "
+        f"{'an estimate is held' if held[np.searchsorted(k, first)] else 'no estimate is held'} "
+        f"(the first: sample {first}, {MODE.name(int(mode[first]))})"
+    )
 
 
 def power_on_off(report: dict[str, float] | None) -> str:

@@ -262,7 +262,9 @@ def summarize(
     stalled = {int(x["before_sample"]) - d for x in s.bench_stalls for d in (0, 1)} | {k + 1 for k in reordered}
     stalled |= _sent_in_stalls(monitor, sent, watchdog.judged())
     lost = set(no_reply or ())
-    s.failures.extend(self_report.findings(scn, u, monitor.flags, replied, injected, lost, s.bench_rx_dropped, stalled))
+    s.failures.extend(
+        self_report.findings(scn, u, monitor.flags, replied, injected, lost, s.bench_rx_dropped, stalled, monitor.mode)
+    )
     if u.saturated:
         s.failures.append(
             f"the unit's fixed-point arithmetic saturated ({s.unit_counters.get('saturations', '?')} times)"

@@ -15,6 +15,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
+import numpy.typing as npt
+
 from bench.contract import dbc
 from bench.contract.names import COUNTER, MODE
 from bench.loop.link import Decoded
@@ -198,6 +201,18 @@ class UnitStatus:
             events.append("the unit's fixed-point arithmetic saturated")
         self.saturated = self.saturated or bool(s.get("SATURATED"))
         return events + self._set_mode(int(s["MODE"]), "HC_HEARTBEAT")
+
+    def check_rolling_many(self, name: str, signal: str, values: npt.NDArray[np.float64]) -> None:
+        """A block of one frame's rolling counter (ATTITUDE's, many a block), checked as the status frames' are."""
+        if not values.size:
+            return
+        v = values.astype(np.int64)
+        last = self._rolling.get(name)
+        prev = np.concatenate(([v[0] - 1 if last is None else last], v[:-1]))
+        self._rolling[name] = int(v[-1])
+        room = MAX_OUT_OF_RANGE - len(self.rolling_skips)
+        for i in np.flatnonzero((v - prev) % 256 != 1)[: max(room, 0)]:
+            self.rolling_skips.append(f"{name}.{signal} went from {int(prev[i])} to {int(v[i])}")
 
     def _check_rolling(self, d: Decoded) -> None:
         name = ROLLING.get(d.name)

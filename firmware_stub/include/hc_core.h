@@ -63,8 +63,10 @@ typedef struct {
 } hc_config_t;
 
 #define HC_PROTOCOL_VERSION 2u
-#define HC_HEALTH_FRAMES    3u  /* HC_HEALTH, HC_BIAS, HC_BIAS_RATE */
-#define HC_TX_MAX           24u /* reply frames one call can produce, at most */
+#define HC_HEALTH_FRAMES    3u     /* HC_HEALTH, HC_BIAS, HC_BIAS_RATE */
+#define HC_TX_MAX           24u    /* reply frames one call can produce, at most */
+#define HC_UNIT_IDS_FIRST   0x200u /* the unit's own standard ids (0x200 - 0x3FF): ignored if handed back, */
+#define HC_UNIT_IDS_LAST    0x3FFu /* never counted as UNKNOWN_ID (docs/CONTRACT.md, the bus) */
 
 #define HC_HEALTH_PERIOD_US       100000             /* HC_HEALTH, HC_BIAS, HC_BIAS_RATE */
 #define HC_COUNTERS_PERIOD_US     1000000            /* all HC_COUNTERS */

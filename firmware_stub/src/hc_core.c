@@ -272,8 +272,7 @@ static void navigate(hc_state_t *s, const double sensed_rad[3], uint32_t gap)
     }
     if (s->att.saturations != 0u) {
         s->saturated = true;
-        const uint64_t total = (uint64_t)s->counters[HC_CNT_SATURATIONS] + s->att.saturations;
-        s->counters[HC_CNT_SATURATIONS] = (total > UINT32_MAX) ? UINT32_MAX : (uint32_t)total;
+        hc_count_by(s, HC_CNT_SATURATIONS, s->att.saturations);
         s->att.saturations = 0u;
     }
     double m[9];
@@ -294,6 +293,7 @@ static void observe(hc_state_t *s, const double sensed_rad[3], double dt_s)
         s->obs_angle_rad[i] += sensed_rad[i] - earth_b[i] * dt_s;
     }
     s->obs_time_s += dt_s;
+    s->since_obs_s += dt_s; /* a STOP that estimates nothing: the bias drifts on through it */
     const double t = s->obs_time_s, t2 = t * t;
     s->obs_sum_t2 += t2;
     s->obs_sum_t3 += t2 * t;
@@ -369,7 +369,7 @@ bool hc_ingest_counts_at(hc_state_t *s, hc_us_t now_us, const uint16_t count_now
         }
         if (gap > 1u) {
             s->gap_before = true;
-            s->counters[HC_CNT_SAMPLES_LOST] += gap - 1u;
+            hc_count_by(s, HC_CNT_SAMPLES_LOST, gap - 1u);
             hc_count(s, HC_CNT_GAP_EVENTS);
         }
         const double dt_s = (double)gap * (double)s->cfg.sample_period_us * 1e-6;
@@ -444,8 +444,7 @@ _Static_assert(sizeof k_counter_names / sizeof k_counter_names[0] == HC_CNT_COUN
 
 void hc_note_rx_dropped(hc_state_t *s, uint32_t n)
 {
-    const uint64_t total = (uint64_t)s->counters[HC_CNT_RX_OVERFLOW] + n;
-    s->counters[HC_CNT_RX_OVERFLOW] = (total > UINT32_MAX) ? UINT32_MAX : (uint32_t)total;
+    hc_count_by(s, HC_CNT_RX_OVERFLOW, n);
 }
 
 void hc_note_remote_frame(hc_state_t *s)

@@ -227,7 +227,11 @@ size_t hc_handle_frame(hc_state_t *s, hc_us_t now_us, uint32_t id, const uint8_t
     case HC_CAN_HC_COMMAND_FRAME_ID: handler = on_command; break;
     case HC_CAN_ALIGN_ENTRY_FRAME_ID: handler = on_entry; break;
     case HC_CAN_HC_CONFIG_FRAME_ID: handler = on_config; break;
-    default: hc_count(s, HC_CNT_UNKNOWN_ID); return 0u;
+    default:
+        if (id < HC_UNIT_IDS_FIRST || id > HC_UNIT_IDS_LAST) { /* the unit's own range, handed back: not counted */
+            hc_count(s, HC_CNT_UNKNOWN_ID);
+        }
+        return 0u;
     }
     if (len != 8u || data == NULL) {
         hc_count(s, HC_CNT_REJECTED_LENGTH);

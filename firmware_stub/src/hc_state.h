@@ -35,7 +35,7 @@ struct hc_state {
     double obs_sum_t2, obs_sum_t3, obs_sum_t4;
     double obs_sum_at[3], obs_sum_at2[3];
     double bias_rate_rad_s2[3]; /* BIAS_AND_RATE: the bias changes by this per second */
-    double since_obs_s;         /* NAVIGATE time since the observation ended */
+    double since_obs_s;         /* time since the observation ended (NAVIGATE, and STOPs that estimate nothing) */
 
     /* alignment entry, radians: latitude, pitch, roll, heading */
     double entry_rad[4];
@@ -76,6 +76,13 @@ static inline void hc_count(hc_state_t *s, hc_counter_id_t id)
     if (s->counters[id] != UINT32_MAX) {
         s->counters[id]++;
     }
+}
+
+/* n more, saturating like hc_count (a counter never wraps) */
+static inline void hc_count_by(hc_state_t *s, hc_counter_id_t id, uint32_t n)
+{
+    const uint64_t total = (uint64_t)s->counters[id] + n;
+    s->counters[id] = (total > UINT32_MAX) ? UINT32_MAX : (uint32_t)total;
 }
 
 static inline int32_t hc_clamp_i32(long long v, int32_t lo, int32_t hi)
