@@ -35,7 +35,7 @@ CORE_HDR := $(FW)/include/hc_core.h $(wildcard $(FW)/src/*.h) $(FW)/src/hc_att_r
 # clang's UBSan, with what gcc's lacks (float-cast-overflow): the tests and the fuzzer run under it
 CLANG_UB := -fsanitize=undefined,float-cast-overflow,integer-divide-by-zero -fno-sanitize-recover=all
 
-.PHONY: all gen run campaign mutation test test-c test-py test-web test-vcan test-target test-pil pil lint bench deps vcan vectors contract-doc clean fuzz fuzz-short
+.PHONY: all gen run campaign mutation test test-c test-py test-web test-vcan test-target test-pil pil lint bench deps vcan vectors contract-doc schemas clean fuzz fuzz-short
 
 all: $(BUILD)/hc_unit $(BUILD)/libhc_core.so $(BUILD)/libhcx.so $(BUILD)/hcx_raw $(BUILD)/libhcs.so $(BUILD)/core_cflags.txt
 
@@ -253,6 +253,10 @@ vectors: $(VENV)/.stamp
 # the frame tables of docs/CONTRACT.md, made from the DBC (a test fails while they are stale)
 contract-doc: $(VENV)/.stamp
 	$(VPY) -m bench.contract.doc docs/CONTRACT.md
+
+# the input files' JSON Schemas (schemas/, which the shipped TOML files declare for editors)
+schemas: $(VENV)/.stamp
+	for k in scenario campaign equivalent bus-config manifest; do $(VENV)/bin/python -m bench.cli schema $$k --out schemas/$$k.schema.json; done
 
 # in-process benchmarks, the Monte Carlo sweep on Dask (1 worker against 2, and the two goal sweeps: about
 # 4 minutes; runs/perf-sweep.json), then the speed over vcan0 against the raw C<->C limit (bench perf vcan,

@@ -32,7 +32,7 @@ BROKEN_SCENARIOS: list[tuple[str, str | bytes, str]] = [
     ("binary", b"\x00\x01\x02\xff\xfe", "not UTF-8"),
     ("utf16", "name = 'x'\n".encode("utf-16"), "not UTF-8"),
     ("latin1", "name = 'caf\xe9'\n".encode("latin-1"), "not UTF-8"),
-    ("name-path", sub('name = "section4"', 'name = "../../x"'), "name: expected letters"),
+    ("name-path", sub('name = "section4"', 'name = "../../x"'), "name: expected a name of letters"),
     ("name-number", sub('name = "section4"', "name = 4"), "name: expected a string"),
     ("unknown-top", "foo = 1\n" + GOOD, "foo: unknown key"),
     ("duration-unitless", sub("duration_s = 180.0", "duration = 180"), "unknown key 'duration'"),
@@ -236,7 +236,10 @@ def test_bad_recording_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[
 def test_bad_manifest_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     trace = tmp_path / "run.log"
     trace.write_text("(1.000000) can0 100#0000000000000000\n")
-    for text, needle in (("{not json", "not a manifest"), ('{"variant": null}', "expected the keys")):
+    for text, needle in (
+        ("{not json", "not valid JSON"),
+        ('{"variant": null}', "run.manifest.json: scenario: missing"),
+    ):
         trace.with_suffix(".manifest.json").write_text(text)
         code, err = run_cli(["replay", str(trace)], capsys)
         refused(code, err, needle)

@@ -35,10 +35,10 @@ CASE = f'[[case]]\nid = "s4"\nscenario = "{ROOT / "scenarios" / "section4.toml"}
     ("text", "says"),
     [
         ("name = 'x'\n", "expected at least one [[case]]"),
-        (CASE + "colour = 'red'\n", "unknown key 'colour'"),
+        (CASE + "colour = 'red'\n", "case s4: colour: unknown key"),
         (CASE + CASE, "case s4: a second case of this id"),
         ('[[case]]\nid = "a"\nscenario = "nowhere.toml"\n', "nowhere.toml: cannot read"),
-        (CASE + "faults = ['melt@5']\n", "case s4: faults: --fault melt@5"),
+        (CASE + "faults = ['melt@5']\n", "case s4: faults: fault 'melt@5': expected KIND@AT_S"),
         (CASE + "limits = { max_heading_error_deg = -1 }\n", "case s4: limits.max_heading_error_deg"),
         (CASE + "expect = 'maybe'\n", "case s4: expect: expected one of pass, fail"),
         (CASE + "set = { mission = { duration_s = -5.0 } }\n", "c.toml case s4: mission.duration_s"),
@@ -204,8 +204,8 @@ def test_the_mutation_machinery_kills_counts_and_scores(tmp_path: Path) -> None:
     result = mutate.summary(camp, rows, len(made), 1, 1.0, 1.0, 1)
     assert (result["mutants"], result["killed"], result["not_built"], result["equivalent"]) == (5, 2, 1, 1)
     assert result["score"] == 2 / 3 and [s["id"] for s in result["survivors"]] == ["survives"]
-    eq = write(tmp_path, '[[mutant]]\nid = "a:1:x"\nwhy = "the same"\n', "e.toml")
-    assert mutate.equivalents(eq) == {"a:1:x": "the same"}
+    eq = write(tmp_path, '[[mutant]]\nid = "firmware_stub/src/hc_core.c:1:0123abcd"\nwhy = "the same"\n', "e.toml")
+    assert mutate.equivalents(eq) == {"firmware_stub/src/hc_core.c:1:0123abcd": "the same"}
 
 
 def test_a_scenario_sampled_slowly_runs_in_process(tmp_path: Path) -> None:

@@ -66,7 +66,10 @@ def test_degrees_become_radians(tmp_path: Path) -> None:
         (GOOD + "[mission2]\n", r"mission2: unknown key"),
         (GOOD.replace("period_s = 1.5", "period_s = 1.5\nperiod_ms = 3"), r"period_ms: unknown key"),
         (GOOD + "[mission\n", "not valid TOML"),
-        (GOOD.replace("[mission]", "[mission]\nlatitude_deg = 95"), r"latitude_deg: expected a number in"),
+        (
+            GOOD.replace("[mission]", "[mission]\nlatitude_deg = 95"),
+            r"latitude_deg: expected a number <= 90, but got 95",
+        ),
     ],
     ids=[
         "missing",

@@ -20,8 +20,8 @@ Words, said once here:
 from __future__ import annotations
 
 import hashlib
+import re
 import time
-import tomllib
 import warnings
 from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager
@@ -34,27 +34,13 @@ from bench.apps import session
 from bench.errors import BenchError, ScenarioError
 from bench.judge.verdict import Outcome
 from bench.model import faults as faults_mod
+from bench.model import files, inputs
 from bench.model import scenario as scenario_mod
-from bench.model.limits import LIMIT_NAMES, REQUIREMENT_KEYS
 from bench.model.scenario import Scenario
 from bench.paths import ROOT
 from bench.stimulus import emulator
 from bench.unit.direct import Loop, in_process
 
-CASE_KEYS = (
-    "id",
-    "scenario",
-    "description",
-    "set",
-    "unset",
-    "faults",
-    "limits",
-    "requirements",
-    "expect",
-    "expect_failures",
-    "quick",
-)
-EXPECT = ("pass", "fail")
 SERIES_POINTS = 600  # each case's error plot: at most this many points (min and max of each bin kept)
 
 
@@ -82,98 +68,58 @@ class Campaign:
     quick: bool
 
 
-def _table(value: Any, where: str, what: str) -> dict[str, Any]:
-    if not isinstance(value, dict):
-        raise ScenarioError(f"{where}: {what}: expected a table")
-    return value
-
-
-def _case(raw: Any, i: int, path: Path, quick: bool, seen: set[str]) -> Case | None:
-    where = f"{path} case {i + 1}"
-    t = _table(raw, where, "[[case]]")
-    unknown = sorted(set(t) - set(CASE_KEYS))
-    if unknown:
-        raise ScenarioError(f"{where}: unknown key {unknown[0]!r} (expected one of {', '.join(CASE_KEYS)})")
-    cid = t.get("id")
-    if not isinstance(cid, str) or not cid or not all(c.isalnum() or c in "-_." for c in cid):
-        raise ScenarioError(f"{where}: id: expected a name of letters, digits, '-', '_' or '.'")
-    where = f"{path} case {cid}"
-    if cid in seen:
-        raise ScenarioError(f"{where}: a second case of this id")
-    seen.add(cid)
-    scn = t.get("scenario")
-    if not isinstance(scn, str) or not scn:
-        raise ScenarioError(f"{where}: scenario: expected FILE.toml or FILE.toml:VARIANT")
-    limits = _table(t.get("limits", {}), where, "limits")
-    for k, v in limits.items():
-        if k not in LIMIT_NAMES:
-            raise ScenarioError(f"{where}: limits.{k}: expected one of {', '.join(LIMIT_NAMES)}")
-        if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0:
-            raise ScenarioError(f"{where}: limits.{k}: expected a positive number, got {v!r}")
-    reqs = _table(t.get("requirements", {}), where, "requirements")
-    for k, v in reqs.items():
-        if k not in REQUIREMENT_KEYS or not isinstance(v, str):
-            raise ScenarioError(f"{where}: requirements.{k}: expected an id string for one of {REQUIREMENT_KEYS}")
-    unset = t.get("unset", [])
-    if not isinstance(unset, list) or not all(isinstance(u, str) for u in unset):
-        raise ScenarioError(f'{where}: unset: expected a list of dotted keys, e.g. ["motion.quantized"]')
+def _case(c: inputs.Case, path: Path, quick: bool) -> Case | None:
+    where = f"{path} case {c.id}"
+    limits = c.limits.model_dump(exclude_none=True)
+    reqs = c.requirements.model_dump(exclude_none=True)
     # the case's limits as the scenario's own [limits], its set over them, and in --quick its quick over all
-    overrides = scenario_mod.merge({"limits": {**limits, "requirements": reqs}}, _table(t.get("set", {}), where, "set"))
-    q = t.get("quick", {})
+    overrides = scenario_mod.merge({"limits": {**limits, "requirements": reqs}}, c.set)
     if quick:
-        if q is False:
+        if c.quick is False:
             return None
-        overrides = scenario_mod.merge(overrides, _table(q, where, "quick"))
-    fl = t.get("faults", [])
-    if not isinstance(fl, list) or not all(isinstance(f, str) for f in fl):
-        raise ScenarioError(f"{where}: faults: expected a list of KIND@AT_S[xCOUNT] strings")
-    expect = t.get("expect", "pass")
-    if expect not in EXPECT:
-        raise ScenarioError(f"{where}: expect: expected one of {', '.join(EXPECT)}, got {expect!r}")
-    ef = t.get("expect_failures", [])
-    if not isinstance(ef, list) or not all(isinstance(x, str) and x for x in ef) or (expect == "fail") != bool(ef):
-        raise ScenarioError(f'{where}: expect_failures: expected, with expect = "fail" only, a list of texts')
-    desc = t.get("description", "")
+        overrides = scenario_mod.merge(overrides, c.quick if isinstance(c.quick, dict) else {})
     return Case(
-        cid,
-        scn,
-        str(desc),
+        c.id,
+        c.scenario,
+        c.description,
         overrides,
-        tuple(unset),
-        tuple(fl),
+        tuple(c.unset),
+        tuple(c.faults),
         {k: float(v) for k, v in limits.items()},
         dict(reqs),
-        expect,
-        tuple(ef),
+        c.expect,
+        tuple(c.expect_failures),
         where,
     )
 
 
 def load(path: str | Path, *, quick: bool = False, only: tuple[str, ...] = ()) -> Campaign:
-    """Read a campaign file and check every case's scenario (loaded, faults parsed) before anything runs."""
+    """Read a campaign file (an :class:`~bench.model.inputs.CampaignFile`) and check every case's scenario
+    (loaded, faults parsed) before anything runs."""
     p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ScenarioError(f"{p}: cannot read: {exc.strerror}") from exc
-    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ScenarioError(f"{p}: not a valid TOML file: {exc}") from None
-    unknown = sorted(set(data) - {"name", "description", "case"})
-    if unknown:
-        raise ScenarioError(f"{p}: unknown key {unknown[0]!r} (expected name, description, [[case]])")
-    raw = data.get("case", [])
-    if not isinstance(raw, list) or not raw:
+    data = files.read_toml(p, "a campaign file (TOML)")
+    raw = data.get("case")
+    if not raw:
         raise ScenarioError(f"{p}: expected at least one [[case]]")
+    for i, r in enumerate(raw if isinstance(raw, list) else []):  # each case's errors name the case
+        cid = r.get("id") if isinstance(r, dict) else None
+        named = isinstance(cid, str) and re.fullmatch(files.Named.PATTERN, cid) and len(cid) <= 64
+        files.validate(inputs.Case, r, f"{p} case {cid if named else i + 1}")
+    doc = files.validate(inputs.CampaignFile, data, str(p))
     seen: set[str] = set()
-    cases = [c for i, r in enumerate(raw) if (c := _case(r, i, p, quick, seen)) is not None]
+    for c in doc.case:
+        if c.id in seen:
+            raise ScenarioError(f"{p} case {c.id}: a second case of this id")
+        seen.add(c.id)
     missing = [o for o in only if o not in seen]
     if missing:
-        raise ScenarioError(f"{p}: --case {missing[0]}: no such case (it has: {', '.join(sorted(seen))})")
-    if only:
-        cases = [c for c in cases if c.id in only]
-    camp = Campaign(str(data.get("name", p.stem)), p, str(data.get("description", "")), tuple(cases), quick)
-    for c in camp.cases:
-        scenario_of(camp, c)
+        raise ScenarioError(
+            files.bounded(f"{p}: --case {files.quoted(missing[0])}: no such case (it has: {', '.join(sorted(seen))})")
+        )
+    cases = [x for c in doc.case if (x := _case(c, p, quick)) is not None and (not only or x.id in only)]
+    camp = Campaign(doc.name or p.stem, p, doc.description, tuple(cases), quick)
+    for case in camp.cases:
+        scenario_of(camp, case)
     return camp
 
 

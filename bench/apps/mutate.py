@@ -29,7 +29,6 @@ import signal
 import subprocess
 import sys
 import time
-import tomllib
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -37,6 +36,7 @@ from typing import Any
 
 from bench.apps import campaign as campaign_mod
 from bench.errors import BenchError
+from bench.model import files, inputs
 from bench.paths import BUILD, ROOT
 from bench.unit import core
 
@@ -291,19 +291,11 @@ def equivalents_path(camp: campaign_mod.Campaign) -> Path:
 
 
 def equivalents(path: Path) -> dict[str, str]:
-    """The mutants argued equivalent: id -> why."""
-    if not path.is_file():
+    """The mutants argued equivalent (an :class:`~bench.model.inputs.EquivalentFile`): id -> why. No file: none."""
+    if not path.exists():
         return {}
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise BenchError(f"{path}: not a valid TOML file: {exc}") from None
-    out = {}
-    for i, m in enumerate(data.get("mutant", [])):
-        if not isinstance(m, dict) or not isinstance(m.get("id"), str) or not isinstance(m.get("why"), str):
-            raise BenchError(f'{path}: mutant {i + 1}: expected id = "FILE:LINE:HASH" and why = "..."')
-        out[m["id"]] = m["why"]
-    return out
+    doc = files.validate(inputs.EquivalentFile, files.read_toml(path, "a list of equivalent mutants"), str(path))
+    return {m.id: m.why for m in doc.mutant}
 
 
 def _evaluate(

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import io
-import json
 import math
 import time
 from collections.abc import Iterator
@@ -20,8 +19,7 @@ import can
 from can.io.canutils import CanutilsLogReader
 
 from bench.contract import dbc
-from bench.errors import BenchError
-from bench.judge.clocks import DOMAINS
+from bench.errors import BenchError, ScenarioError
 from bench.judge.monitor import Monitor
 from bench.judge.summarize import summarize
 from bench.judge.summary import RunFacts, RunSummary
@@ -29,7 +27,7 @@ from bench.loop import exchange as ex
 from bench.loop.faults import Injector
 from bench.loop.link import CanLink
 from bench.loop.watchdog import Record
-from bench.model import scenario
+from bench.model import files, inputs, scenario
 from bench.model.faults import FaultEvent, FaultPlan
 from bench.model.limits import LIMIT_NAMES
 from bench.output import report
@@ -93,7 +91,7 @@ def expected_of(plan: FaultPlan, stim: emulator.Stimulus, last_sample: int) -> t
     return {**injector.expected, **injector.books()}, injector.no_reply
 
 
-def read_trace(path: Path, bad: list[int]) -> Iterator[can.Message]:
+def read_trace(path: Path, bad: list[int], repeated: list[int] | None = None) -> Iterator[can.Message]:
     """The frames of a candump log, read as they go (python-can's reader, line by line); the numbers of
     the lines it could not read go to ``bad``: a damaged line is counted, never the end of the replay."""
     try:
@@ -101,9 +99,13 @@ def read_trace(path: Path, bad: list[int]) -> Iterator[can.Message]:
     except OSError as exc:
         raise BenchError(f"{path}: cannot read: {exc.strerror}") from exc
     with f:
+        last = ""
         for n, line in enumerate(f, 1):
             if not line.strip():
                 continue
+            if line == last and repeated is not None:  # the same frame at the same time again
+                repeated.append(n)
+            last = line
             try:
                 yield from CanutilsLogReader(io.StringIO(line if line.endswith("\n") else line + "\n"))
             except (ValueError, IndexError, KeyError):
@@ -111,43 +113,37 @@ def read_trace(path: Path, bad: list[int]) -> Iterator[can.Message]:
 
 
 def load_manifest(path: Path) -> tuple[scenario.Scenario, FaultPlan, RunFacts]:
-    """The scenario a run's manifest names (with its variant and duration), the fault plan the run
-    applied and how it was paced; BenchError naming the file."""
+    """The scenario a run's manifest (an :class:`~bench.model.inputs.Manifest`) names, with its variant,
+    duration and limits, the fault plan the run applied and how it was paced, each checked as a live run's
+    are; BenchError naming the file."""
     if not path.is_file():
         raise BenchError(f"{path}: no manifest beside the trace (it names the scenario to rebuild truth)")
+    m = files.validate(inputs.Manifest, files.read_json(path, "a run's manifest (JSON)"), str(path))
     try:
-        m = json.loads(path.read_text(encoding="utf-8"))
-        scn = scenario.load(str(m["scenario"]), m.get("variant"))
-        if m.get("duration_s") is not None:
-            scn = scenario.with_duration(scn, float(m["duration_s"]))
-        if m.get("limits") is not None:
-            given: dict[str, Any] = {
-                k: math.inf if v is None else float(v) for k, v in m["limits"].items() if k in LIMIT_NAMES
-            }
-            given["requirements"] = tuple(tuple(r) for r in m["limits"].get("requirements", ()))
-            scn = dataclasses.replace(scn, limits=dataclasses.replace(scn.limits, **given))
-        plan = scn.faults
-        if m.get("faults") is not None:
-            f = m["faults"]
-            plan = FaultPlan(
-                drop_rate=float(f["drop_rate"]),
-                seed=int(f["seed"]),
-                events=tuple(FaultEvent(**e) for e in f["events"]),
-            )
-        facts = RunFacts(
-            pacing=str(m.get("pacing", "lockstep")),
-            lockstep_stream=bool(m.get("lockstep_stream")),
-            watchdog=Record.from_dict(m["watchdog"]) if m.get("watchdog") else None,
-            unit_clock=str(m.get("unit_clock", "own")),
-            reply_timeout_s=float(m.get("reply_timeout_s", 1.0)),
-            silence_timeout_s=float(m.get("silence_timeout_s", 2.0)),
-        )
-        if facts.unit_clock not in DOMAINS:
-            raise ValueError(f"unit_clock {facts.unit_clock!r}: expected one of {', '.join(DOMAINS)}")
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise BenchError(f"{path}: not a manifest (expected JSON: {exc})") from None
-    except (KeyError, TypeError, ValueError) as exc:
-        raise BenchError(f"{path}: expected the keys scenario, variant, duration_s, faults ({exc!r})") from None
+        scn = scenario.load(m.scenario, m.variant)
+        if m.duration_s is not None:
+            scn = scenario.with_duration(scn, m.duration_s)
+    except ScenarioError as exc:
+        raise ScenarioError(files.bounded(f"{path}: scenario: {exc}")) from None
+    if m.limits is not None:
+        given: dict[str, Any] = {
+            k: math.inf if v is None else float(v) for k, v in m.limits.model_dump().items() if k in LIMIT_NAMES
+        }
+        given["requirements"] = tuple(tuple(r) for r in m.limits.requirements)
+        scn = dataclasses.replace(scn, limits=dataclasses.replace(scn.limits, **given))
+    plan = scn.faults
+    if m.faults is not None:
+        events = tuple(FaultEvent(e.kind, e.at_s, e.count, e.delay_s) for e in m.faults.events)
+        plan = FaultPlan(drop_rate=m.faults.drop_rate, seed=m.faults.seed, events=events)
+        scenario.check_faults(scn, plan, f"{path}: faults")
+    facts = RunFacts(
+        pacing=m.pacing,
+        lockstep_stream=m.lockstep_stream,
+        watchdog=Record.from_dict(m.watchdog.model_dump()) if m.watchdog is not None else None,
+        unit_clock=m.unit_clock,
+        reply_timeout_s=m.reply_timeout_s,
+        silence_timeout_s=m.silence_timeout_s,
+    )
     return scn, plan, facts
 
 
@@ -202,13 +198,18 @@ def replay(trace_path: Path, rrd_path: Path | None = None) -> RunSummary:
     stim = emulator.stimulus(scn)
     link = CanLink(None)
     monitor = Monitor(stim)
-    k = _feed(read_trace(trace_path, bad), monitor, link)
+    repeated: list[int] = []
+    k = _feed(read_trace(trace_path, bad, repeated), monitor, link)
     injected, no_reply = expected_of(plan, stim, min(k, stim.n))
     summary = summarize(monitor, bench_rejected=dict(link.rejected), injected=injected, no_reply=no_reply, facts=facts)
     if k < stim.n:
         summary.errors.insert(0, f"the trace is incomplete: it holds {k + 1} of the run's {stim.n + 1} samples")
     if bad:
         summary.errors.insert(0, f"{len(bad)} lines of {trace_path} could not be read (first: line {bad[0]})")
+    if len(repeated) > max(100, k // 10):  # a frame the bench sent twice has two times: this is the file's doing
+        summary.errors.insert(
+            0, f"{len(repeated)} lines of {trace_path} repeat the line before them (first: line {repeated[0]}): damaged"
+        )
     summary.settle()
     if rrd_path is not None:
         from bench.output import viz

@@ -200,6 +200,8 @@ def run(
         for c, p, v in known
         if not wanted or c in wanted
     ]
+    for _, p, v, _, d, th, cc in jobs:  # every case's scenario checked before a worker starts or a row is written
+        _case_scenario(Path(p), v, d, th, cc)
     n_workers = 1 if loop else (workers or os.cpu_count() or 1)
     rows = study.parallel(_job, jobs, n_workers, out_dir / "section3.rows.jsonl", on_done)
     order = {c: i for i, (c, _, _) in enumerate(known)}

@@ -23,6 +23,7 @@ import can.cli
 from bench.cli import checks
 from bench.errors import BenchError, LinkError
 from bench.loop.clock import WallClock
+from bench.model import files, inputs
 from bench.paths import BUILD
 from bench.unit.direct import Loop, in_process
 from bench.unit.process import unit_process
@@ -79,6 +80,44 @@ def check_unit_arguments(args: argparse.Namespace) -> None:
         raise BenchError("--pil: the bus is QEMU's serial link (slcan); drop the bus options")
     if args.pil and not Path(args.pil).is_file():
         raise BenchError(f"--pil {args.pil}: no such firmware image (run make {args.pil})")
+    if args.pil:
+        why = arm_elf_problem(Path(args.pil))
+        if why:
+            raise BenchError(f"--pil {args.pil}: {why}")
+    if getattr(args, "bus_config", None):
+        read_bus_config(Path(args.bus_config))
+
+
+def arm_elf_problem(path: Path) -> str:
+    """Why ``path`` is no 32-bit little-endian ARM ELF executable QEMU's Cortex-M boards can run ("" if it is)."""
+    try:
+        with path.open("rb") as f:
+            head = f.read(20)
+    except OSError as exc:
+        return f"cannot read: {exc.strerror}"
+    if head[:4] != b"\x7fELF":
+        return "not an ELF image (expected the firmware, e.g. build/fw_m3.elf)"
+    if len(head) < 20 or head[4] != 1 or head[5] != 1:
+        return "not a 32-bit little-endian ELF image (expected a Cortex-M firmware)"
+    if int.from_bytes(head[16:18], "little") != 2 or int.from_bytes(head[18:20], "little") != 40:
+        return "not an ARM executable (expected a Cortex-M firmware: e_type EXEC, e_machine ARM)"
+    return ""
+
+
+def read_bus_config(path: Path) -> dict[str, Any]:
+    """A python-can configuration file's [default] section, checked as a
+    :class:`~bench.model.inputs.BusSection` (read bounded, as every input file is)."""
+    text = files.read_text(path, "a python-can configuration file (INI)")
+    parser = configparser.ConfigParser(interpolation=None)
+    try:
+        parser.read_string(text, source=str(path))
+    except configparser.Error as exc:
+        raise BenchError(files.bounded(f"{path}: not a python-can configuration file ({exc})")) from None
+    if not parser.has_section("default"):
+        raise BenchError(f"{path}: no [default] section (python-can reads the bus from there)")
+    section = dict(parser["default"])
+    files.validate(inputs.BusSection, section, f"{path} [default]")
+    return section
 
 
 def given(args: argparse.Namespace) -> dict[str, Any]:
@@ -94,13 +133,7 @@ def resolve(args: argparse.Namespace, default_channel: str) -> dict[str, Any]:
     config = given(args)
     path = getattr(args, "bus_config", None)
     if path is not None:
-        parser = configparser.ConfigParser()
-        try:
-            parser.read(path, encoding="utf-8")
-        except (configparser.Error, UnicodeDecodeError) as exc:
-            raise BenchError(f"{path}: not a python-can configuration file ({exc})") from None
-        if not parser.has_section("default"):
-            raise BenchError(f"{path}: no [default] section (python-can reads the bus from there)")
+        read_bus_config(Path(path))
     try:
         resolved = dict(can.util.load_config(path=path, config=config))
     except can.CanInterfaceNotImplementedError as exc:

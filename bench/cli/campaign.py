@@ -33,7 +33,6 @@ def run_campaign(args: argparse.Namespace) -> int:
     over_bus = bool(buses.given(args) or args.bus_config or args.unit)
     camp = campaign.load(args.campaign, quick=args.quick, only=tuple(args.case))
     out = Path(args.out) if args.out else RUNS / f"campaign-{camp.name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    out.mkdir(parents=True, exist_ok=True)
     loop: Callable[[], AbstractContextManager[buses.Loop]] | None = None
     opts: dict[str, Any] = {"pacing": args.pacing}
     if args.pil:
@@ -51,6 +50,7 @@ def run_campaign(args: argparse.Namespace) -> int:
 
         unit = {"kind": "the C core in-process", "path": str(core.LIB_PATH)}
     workers = 1 if loop is not None else args.workers
+    out.mkdir(parents=True, exist_ok=True)  # after every check: a refused campaign leaves nothing behind
     note(
         f"bench: campaign {camp.name}: {len(camp.cases)} cases{' (quick)' if camp.quick else ''} "
         f"against {unit['kind']}, {workers} worker{'s' if workers > 1 else ''}; files in {out}"
@@ -108,7 +108,11 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     c = sub.add_parser("campaign", help="run a campaign of scenarios against one unit: JUnit XML, HTML, evidence")
     c.add_argument("campaign", nargs="?", default=str(DEFAULT_CAMPAIGN), help="campaign TOML (default: %(default)s)")
     c.add_argument(
-        "--out", default=None, metavar="DIR", help="directory of its files (default: runs/campaign-<name>-<time>)"
+        "--out",
+        type=checks.writable_dir,
+        default=None,
+        metavar="DIR",
+        help="directory of its files (default: runs/campaign-<name>-<time>)",
     )
     c.add_argument("--quick", action="store_true", help="each case in its quick form (the campaign file's quick)")
     c.add_argument("--case", action="append", default=[], metavar="ID", help="run only this case; repeatable")
@@ -143,6 +147,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     m.add_argument(
         "--id",
         action="append",
+        type=checks.mutant_id,
         default=[],
         metavar="ID",
         help="check only this drawn mutant (FILE:LINE:HASH, e.g. a survivor of an earlier run; repeatable)",
@@ -150,6 +155,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     m.add_argument("--work", default=None, help="where mutants are built (default build/mutants)")
     m.add_argument(
         "--equivalent",
+        type=checks.existing_file,
         default=None,
         metavar="TOML",
         help="the mutants argued equivalent (default: CAMPAIGN.equivalent.toml beside the campaign)",

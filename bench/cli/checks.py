@@ -6,8 +6,12 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
+
+from bench.model import inputs
 
 
 def number(
@@ -46,15 +50,40 @@ POSITIVE = number(0.0, lo_open=True)
 
 
 def writable_file(text: str) -> str:
-    """A path a file can be written to: not a folder, in a folder that exists (or can be made) and is writable."""
+    """A path a file can be written to, found by trying (``os.access`` says yes to root for a read-only mount):
+    not a folder, in a folder that exists (or can be made). Nothing is left behind."""
     p = Path(text)
     if p.is_dir():
         raise argparse.ArgumentTypeError(f"{text}: is a folder, expected a file name")
     parent = p.parent
     while not parent.exists() and parent != parent.parent:
         parent = parent.parent
-    if not parent.is_dir() or not os.access(parent, os.W_OK):
-        raise argparse.ArgumentTypeError(f"{text}: cannot write there ({parent} is not a writable folder)")
+    if not parent.is_dir():
+        raise argparse.ArgumentTypeError(f"{text}: cannot write there ({parent} is not a folder)")
+    try:
+        with tempfile.NamedTemporaryFile(dir=parent, prefix=".bench-write-test-"):
+            pass
+    except OSError as exc:
+        raise argparse.ArgumentTypeError(f"{text}: cannot write there ({parent}: {exc.strerror})") from None
+    return text
+
+
+def writable_dir(text: str) -> str:
+    """A folder the run can write its files to (made if missing, found by trying); nothing is left behind."""
+    p = Path(text)
+    if p.exists() and not p.is_dir():
+        raise argparse.ArgumentTypeError(f"{text}: not a folder")
+    writable_file(str(p / "x"))
+    return text
+
+
+def mutant_id(text: str) -> str:
+    """A mutant's id as bench mutate names it: FILE:LINE:HASH."""
+    if not re.fullmatch(inputs.MUTANT_ID, text):
+        shown = text if len(text) <= 60 else text[:57] + "..."
+        raise argparse.ArgumentTypeError(
+            f"expected FILE:LINE:HASH, e.g. firmware_stub/src/hc_core.c:120:3fa2c1d0, but got {shown!r}"
+        )
     return text
 
 

@@ -14,7 +14,8 @@ from bench.cli.bus import socketcan_unit
 from bench.cli.progress import note, progress
 from bench.contract.names import ALGORITHM
 from bench.judge.verdict import EXIT_CODES, Outcome
-from bench.paths import RUNS
+from bench.model import scenario
+from bench.paths import RUNS, SCENARIOS
 
 
 def _out(args: argparse.Namespace, name: str) -> Path:
@@ -23,6 +24,12 @@ def _out(args: argparse.Namespace, name: str) -> Path:
 
 def _loop(args: argparse.Namespace) -> study_app.LoopFactory | None:
     return functools.partial(socketcan_unit, args.bus) if args.bus else None
+
+
+def _check_duration(duration_s: float | None, scenario_file: str = "section4.toml") -> None:
+    """A --duration-s the scenario takes (whole samples), checked before any worker or file."""
+    if duration_s is not None:
+        scenario.with_duration(scenario.load(SCENARIOS / scenario_file), duration_s)
 
 
 def section3_study(args: argparse.Namespace) -> int:
@@ -54,6 +61,7 @@ def section3_study(args: argparse.Namespace) -> int:
 
 
 def section4_study(args: argparse.Namespace) -> int:
+    _check_duration(args.duration_s)
     out = _out(args, "section4")
     with progress(0, "section4", "configuration") as show:
         _, text = study_app.section4(

@@ -28,7 +28,6 @@ import re
 from dataclasses import dataclass
 
 from bench.errors import ScenarioError
-from bench.model.toml_table import Table
 
 KINDS = (
     "drop",
@@ -86,24 +85,3 @@ def parse_cli(specs: list[str], drop_rate: float, seed: int = 0) -> FaultPlan:
             )
         events.append(FaultEvent(m.group(1), float(m.group(2)), int(m.group(3) or 1)))
     return FaultPlan(drop_rate=drop_rate, seed=seed, events=tuple(events))
-
-
-def read_plan(top: Table) -> FaultPlan:
-    """A scenario file's ``[faults]``: its drop rate, seed and ``[[faults.event]]`` tables, every key checked."""
-    ft = top.table("faults")
-    events = []
-    for t in ft.tables("event"):
-        events.append(
-            FaultEvent(
-                kind=t.text("kind", choices=KINDS),
-                at_s=t.number("at_s", lo=0.0),
-                count=t.integer("count", 1, lo=1),
-                delay_s=t.number("delay_s", 0.05, lo=0.0),
-            )
-        )
-        t.done()
-    plan = FaultPlan(
-        drop_rate=ft.number("drop_rate", 0.0, lo=0.0, hi=0.5), seed=ft.integer("seed", 0), events=tuple(events)
-    )
-    ft.done()
-    return plan

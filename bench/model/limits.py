@@ -11,7 +11,6 @@ from dataclasses import dataclass
 from typing import Any
 
 from bench.errors import ScenarioError
-from bench.model.toml_table import Table
 
 
 @dataclass(frozen=True)
@@ -51,26 +50,6 @@ REQUIREMENT_KEYS = (
     "unit_counters",
     "unit_clock_error_pct",
 )
-
-
-def read_limits(top: Table) -> Limits:
-    """``[limits]`` and its ``[limits.requirements]``, every key checked."""
-    t = top.table("limits")
-    rt = t.table("requirements")
-    requirements = tuple((name, rt.text(name)) for name in sorted(rt.data) if name in REQUIREMENT_KEYS)
-    rt.done()
-    limits = Limits(
-        max_heading_error_deg=t.number("max_heading_error_deg", 0.1, positive=True),
-        max_tilt_error_deg=t.number("max_tilt_error_deg", 0.1, positive=True),
-        max_latency_ms=t.number("max_latency_ms", 100.0, positive=True),
-        max_drift_deg_h=t.number("max_drift_deg_h", math.inf, positive=True),
-        max_ortho_error=t.number("max_ortho_error", math.inf, positive=True),
-        abort_heading_error_deg=t.number("abort_heading_error_deg", math.inf, positive=True),
-        max_clock_error_pct=t.number("max_clock_error_pct", 1.0, positive=True),
-        requirements=requirements,
-    )
-    t.done()
-    return limits
 
 
 def overridden(limits: Limits, overrides: list[str]) -> Limits:

@@ -16,27 +16,20 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
-import re
-import tomllib
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from bench.contract.names import ALGORITHM, ARITHMETIC, BIAS_ESTIMATION, ROUNDING
-from bench.contract.unit_config import POWER_ON, UNIT_MAX_RATE_DEG_S, UnitConfig, carried_lsb_deg
+from bench.contract.unit_config import UNIT_MAX_RATE_DEG_S, UnitConfig, carried_lsb_deg
 from bench.errors import ScenarioError
-from bench.model.faults import FaultPlan, read_plan
-from bench.model.limits import Limits, overridden, read_limits
+from bench.model import files
+from bench.model import scenario_file as sf
+from bench.model.faults import FaultEvent, FaultPlan
+from bench.model.limits import Limits, overridden
 from bench.model.sensors import SensorErrors, SensorModel, Vibration
-from bench.model.toml_table import Table
 from bench.units import EARTH_RATE_RAD_S
 
 AXES = ("x", "y", "z")
-ALGORITHMS = tuple(ALGORITHM.names())
-ARITHMETICS = tuple(ARITHMETIC.names())
-ROUNDINGS = tuple(ROUNDING.names())
-BIAS_ESTIMATIONS = tuple(BIAS_ESTIMATION.names())
 
 
 @dataclass(frozen=True)
@@ -132,118 +125,70 @@ class Scenario:
 
 
 GIMBALS = ("inner", "middle", "outer")
-
-
-def _sine(t: Table, axes: tuple[str, ...] = AXES, amplitude_key: str | None = None) -> SineTerm:
-    """A sine term: an axis angle (``amplitude_deg`` or ``amplitude_rad``), or with ``amplitude_key`` another
-    quantity whose unit that key names."""
-    axis = t.text("axis", choices=axes)
-    term = SineTerm(
-        axis=axes.index(axis),
-        amplitude=t.angle_rad("amplitude") if amplitude_key is None else t.number(amplitude_key),
-        period_s=t.number("period_s", positive=True),
-        phase_rad=t.angle_rad("phase", 0.0),
-        start_s=t.number("start_s", 0.0, lo=0.0),
-        end_s=t.number("end_s", math.inf),
-        clock=t.text("clock", "pattern", choices=("pattern", "mission")),
-    )
-    if term.end_s <= term.start_s:
-        raise t.error("end_s", f"expected end_s > start_s = {term.start_s:g}, but got {term.end_s:g}")
-    t.done()
-    return term
-
-
 NAV_AXES = ("north", "east", "down")
 
 
-def _sensor(t: Table, base: SensorErrors) -> SensorErrors:
-    s = SensorErrors(
-        bias_deg_h=t.number("bias_deg_h", base.bias_deg_h),
-        bias_drift_deg_h_h=t.number("bias_drift_deg_h_h", base.bias_drift_deg_h_h),
-        scale_factor=t.number("scale_factor", base.scale_factor, positive=True),
-        asymmetry=t.number("asymmetry", base.asymmetry, lo=-1.0, hi=1.0),
-        nonlinearity=t.number("nonlinearity", base.nonlinearity, lo=-1.0, hi=1.0),
-        full_scale_deg_s=t.number("full_scale_deg_s", base.full_scale_deg_s, positive=True),
-        hysteresis_deg_s=t.number("hysteresis_deg_s", base.hysteresis_deg_s, lo=0.0),
-        cross_axis=t.vector("cross_axis", base.cross_axis),
-        g_sensitivity_deg_h_g=t.vector("g_sensitivity_deg_h_g", base.g_sensitivity_deg_h_g),
-        arw_deg_rt_h=t.number("arw_deg_rt_h", base.arw_deg_rt_h, lo=0.0),
+def _angle(deg: float | None, rad: float | None, default: float = 0.0) -> float:
+    return math.radians(deg) if deg is not None else rad if rad is not None else default
+
+
+def _sine(t: sf.BodySine | sf.GimbalSine | sf.AccelSine, axes: tuple[str, ...], where: str) -> SineTerm:
+    """A sine term: an axis angle (rad), or an acceleration (m/s^2)."""
+    amplitude = t.amplitude_m_s2 if isinstance(t, sf.AccelSine) else _angle(t.amplitude_deg, t.amplitude_rad)
+    term = SineTerm(
+        axis=axes.index(t.axis),
+        amplitude=amplitude,
+        period_s=t.period_s,
+        phase_rad=_angle(t.phase_deg, t.phase_rad),
+        start_s=t.start_s,
+        end_s=files.finite_or(t.end_s),
+        clock=t.clock,
     )
-    t.done()
-    return s
+    if term.end_s <= term.start_s:
+        raise ScenarioError(f"{where}.end_s: expected end_s > start_s = {term.start_s:g}, but got {term.end_s:g}")
+    return term
 
 
-def _sensor_model(t: Table) -> SensorModel:
-    base = _sensor(t.table("all"), SensorErrors())
-    axes = tuple(_sensor(t.table(a), base) for a in AXES)
-    vt = t.table("vibration")
-    pair = vt.text("axes", "xy", choices=("xy", "yz", "xz"))
+def _sensor(t: sf.SensorAxis, base: SensorErrors) -> SensorErrors:
+    given: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v) for k, v in t.model_dump().items()}
+    return dataclasses.replace(base, **{k: v for k, v in given.items() if v is not None})
+
+
+def _sensor_model(t: sf.Sensor) -> SensorModel:
+    base = _sensor(t.all, SensorErrors())
+    x, y, z = (_sensor(a, base) for a in (t.x, t.y, t.z))
+    v = t.vibration
     vibration = Vibration(
-        amplitude_deg=vt.number("amplitude_deg", 0.0, lo=0.0),
-        frequency_hz=vt.number("frequency_hz", 0.0, lo=0.0),
-        axes=(AXES.index(pair[0]), AXES.index(pair[1])),
+        amplitude_deg=v.amplitude_deg, frequency_hz=v.frequency_hz, axes=(AXES.index(v.axes[0]), AXES.index(v.axes[1]))
     )
-    vt.done()
-    seed = t.integer("seed", 0)
-    t.done()
-    return SensorModel(axes=(axes[0], axes[1], axes[2]), vibration=vibration, seed=seed)
+    return SensorModel(axes=(x, y, z), vibration=vibration, seed=t.seed)
 
 
-def _read(top: Table, name: str, read: Callable[[Table], dict[str, Any]]) -> dict[str, Any]:
-    """The fields ``read`` takes from table ``name``; any other key of it is an error."""
-    t = top.table(name)
-    out = read(t)
-    t.done()
-    return out
-
-
-def _mission(t: Table) -> dict[str, Any]:
-    return {
-        "duration_s": t.number("duration_s", positive=True),
-        "sample_period_s": t.number("sample_period_s", 0.01, lo=1e-4, hi=1.0),
-        "latitude_deg": t.number("latitude_deg", 45.0, lo=-90.0, hi=90.0),
-    }
-
-
-def _initial(t: Table) -> dict[str, Any]:
-    return {
-        "heading_deg": t.number("heading_deg", 0.0, lo=0.0, hi=360.0),
-        "pitch_deg": t.number("pitch_deg", 0.0, lo=-90.0, hi=90.0),
-        "roll_deg": t.number("roll_deg", 0.0, lo=-180.0, hi=180.0),
-    }
-
-
-def _align(t: Table) -> dict[str, Any]:
-    return {
-        "align_s": t.number("duration_s", 1.0, lo=0.0),
-        "bias_estimation": t.text("bias_estimation", "none", choices=BIAS_ESTIMATIONS),
-    }
-
-
-def _integrator(t: Table) -> dict[str, Any]:
+def _integrator(t: sf.Integrator, source: str) -> dict[str, Any]:
     """The pulse-rebalanced integrators (SPEC 1): the threshold a pulse is sent at, in LSB (the report's
     1; 0.5 rounds), and where each axis's residual starts (within the threshold)."""
-    th = t.number("threshold_lsb", 1.0, lo=0.05, hi=1.0)
-    r0 = t.vector("residual_lsb", (0.0, 0.0, 0.0))
+    th, r0 = t.threshold_lsb, tuple(t.residual_lsb)
     for i, r in enumerate(r0):
         if not -th < r < th:
-            raise t.error("residual_lsb", f"expected each within (-{th:g}, {th:g}) LSB, but got {r:g} on {AXES[i]}")
-    return {"threshold_lsb": th, "residual0_lsb": r0}
+            raise ScenarioError(
+                f"{source}: integrator.residual_lsb: expected each within (-{th:g}, {th:g}) LSB, but got {r:g} on "
+                f"{AXES[i]}"
+            )
+    return {"threshold_lsb": th, "residual0_lsb": (r0[0], r0[1], r0[2])}
 
 
-def _unit(t: Table) -> dict[str, Any]:
-    unit = UnitConfig(
+def _unit(t: sf.Unit) -> UnitConfig:
+    return UnitConfig(
         sample_period_us=0,  # the mission's (Scenario.unit_config)
-        algorithm=t.text("algorithm", "second_order", choices=ALGORITHMS),
-        arithmetic=t.text("arithmetic", "double", choices=ARITHMETICS),
+        algorithm=t.algorithm,
+        arithmetic=t.arithmetic,
         # rounded once to what HC_CONFIG carries: the integrators count with the LSB the unit is told
-        lsb_deg=carried_lsb_deg(t.number("lsb_deg", POWER_ON.lsb_deg, positive=True, hi=1.6777215)),
-        rounding=t.text("rounding", "nearest", choices=ROUNDINGS),
-        orthonormalize=t.flag("orthonormalize", False),
-        update_divider=t.integer("update_divider", 1, lo=1, hi=8),
-        count_correction=t.flag("count_correction", False),
+        lsb_deg=carried_lsb_deg(t.lsb_deg),
+        rounding=t.rounding,
+        orthonormalize=t.orthonormalize,
+        update_divider=t.update_divider,
+        count_correction=t.count_correction,
     )
-    return {"unit": unit}
 
 
 def _check_gimbal_edges(gimbal: tuple[SineTerm, ...], source: str) -> None:
@@ -260,30 +205,24 @@ def _check_gimbal_edges(gimbal: tuple[SineTerm, ...], source: str) -> None:
                 )
 
 
-def _motion(top: Table, sample_period_s: float, source: str) -> dict[str, Any]:
-    t = top.table("motion")
-    pattern_s = t.number("pattern_s", math.inf, positive=True)
-    terms = tuple(_sine(x) for x in t.tables("sine"))
-    gimbal = tuple(_sine(x, GIMBALS) for x in t.tables("gimbal"))
+def _motion(m: sf.Motion, sample_period_s: float, source: str) -> dict[str, Any]:
+    pattern_s = files.finite_or(m.pattern_s)
+    terms = tuple(_sine(x, AXES, f"{source}: motion.sine[{i}]") for i, x in enumerate(m.sine))
+    gimbal = tuple(_sine(x, GIMBALS, f"{source}: motion.gimbal[{i}]") for i, x in enumerate(m.gimbal))
     # vehicle acceleration along NAV axes: amplitude_m_s2 sin(2 pi tau / period_s + phase)
-    accel = tuple(_sine(x, NAV_AXES, "amplitude_m_s2") for x in t.tables("accel"))
+    accel = tuple(_sine(x, NAV_AXES, f"{source}: motion.accel[{i}]") for i, x in enumerate(m.accel))
     if gimbal and terms:
-        raise t.error("gimbal", "give body-axis sine terms or rate-table gimbal angles, not both")
+        raise ScenarioError(f"{source}: motion.gimbal: give body-axis sine terms or rate-table gimbal angles, not both")
     _check_gimbal_edges(gimbal, source)
     quantize = None
-    if t.has("quantized"):
-        q = t.table("quantized")
-        quantize = Quantize(
-            interval_s=q.number("interval_s", positive=True, hi=1.0), min_step_rad=q.angle_rad("min_step", 0.0)
-        )
-        q.done()
+    if m.quantized is not None:
+        q = m.quantized
+        quantize = Quantize(interval_s=q.interval_s, min_step_rad=_angle(q.min_step_deg, q.min_step_rad))
         if abs(quantize.interval_s - sample_period_s) > 1e-12:
-            raise q.error(
-                "interval_s",
-                f"expected mission.sample_period_s = {sample_period_s:g} (the unit samples "
-                f"at the quantizing interval), but got {quantize.interval_s:g}",
+            raise ScenarioError(
+                f"{source}: motion.quantized.interval_s: expected mission.sample_period_s = {sample_period_s:g} (the "
+                f"unit samples at the quantizing interval), but got {quantize.interval_s:g}"
             )
-    t.done()
     for i, term in enumerate(terms):
         if term.clock == "pattern" and math.isfinite(term.end_s) and term.end_s > pattern_s:
             raise ScenarioError(
@@ -293,12 +232,8 @@ def _motion(top: Table, sample_period_s: float, source: str) -> dict[str, Any]:
     return {"pattern_s": pattern_s, "terms": terms, "gimbal": gimbal, "accel": accel, "quantize": quantize}
 
 
-def _stops(top: Table, source: str) -> tuple[Stop, ...]:
-    stops = []
-    for t in top.tables("stop"):
-        stops.append(Stop(start_s=t.number("start_s", lo=0.0), duration_s=t.number("duration_s", positive=True)))
-        t.done()
-    stops.sort(key=lambda st: st.start_s)
+def _stops(given: list[sf.Stop], source: str) -> tuple[Stop, ...]:
+    stops = sorted((Stop(start_s=t.start_s, duration_s=t.duration_s) for t in given), key=lambda st: st.start_s)
     for a, b in itertools.pairwise(stops):  # start_s is motion time: the motion stands still during a stop
         if b.start_s == a.start_s:
             raise ScenarioError(
@@ -307,30 +242,54 @@ def _stops(top: Table, source: str) -> tuple[Stop, ...]:
     return tuple(stops)
 
 
-def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = None) -> Scenario:
-    """Validate a decoded TOML document, table by table; errors name ``source`` and the key."""
-    top = Table(data, "", source)
-    name = top.text("name")
-    if not NAME_RE.fullmatch(name):
-        raise top.error(
-            "name", f"expected letters, digits, '_', '-' or '.' (it names the run's files), but got {name!r}"
-        )
-    fields: dict[str, Any] = {"name": name, "path": path, "description": top.text("description", "")}
-    for table, read in (
-        ("mission", _mission),
-        ("initial", _initial),
-        ("align", _align),
-        ("unit", _unit),
-        ("integrator", _integrator),
-    ):
-        fields |= _read(top, table, read)
-    fields |= _motion(top, fields["sample_period_s"], source)
-    fields["stops"] = _stops(top, source)
-    fields["sensors"] = _sensor_model(top.table("sensor"))
-    fields["faults"] = read_plan(top)
-    fields["limits"] = read_limits(top)
-    top.done()
+def _plan(f: sf.Faults) -> FaultPlan:
+    events = tuple(FaultEvent(kind=e.kind, at_s=e.at_s, count=e.count, delay_s=e.delay_s) for e in f.event)
+    return FaultPlan(drop_rate=f.drop_rate, seed=f.seed, events=events)
 
+
+def _limits(t: sf.LimitsT) -> Limits:
+    return Limits(
+        max_heading_error_deg=t.max_heading_error_deg,
+        max_tilt_error_deg=t.max_tilt_error_deg,
+        max_latency_ms=t.max_latency_ms,
+        max_drift_deg_h=files.finite_or(t.max_drift_deg_h),
+        max_ortho_error=files.finite_or(t.max_ortho_error),
+        abort_heading_error_deg=files.finite_or(t.abort_heading_error_deg),
+        max_clock_error_pct=t.max_clock_error_pct,
+        requirements=tuple(sorted((k, v) for k, v in t.requirements.model_dump().items() if v is not None)),
+    )
+
+
+#: The fewest samples of ALIGN that estimate what BIAS_ESTIMATION asks for: the baseline and one increment
+#: for BIAS (a mean), three increments for BIAS_AND_RATE (a line through the observed rates).
+MIN_ALIGN_SAMPLES = {"none": 0, "bias": 2, "bias_and_rate": 4}
+
+
+def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = None) -> Scenario:
+    """Validate a decoded TOML document as a :class:`~bench.model.scenario_file.ScenarioFile`, then the checks
+    across its tables; errors name ``source`` and the key."""
+    doc = files.validate(sf.ScenarioFile, data, source)
+    mission = doc.mission
+    fields: dict[str, Any] = {
+        "name": doc.name,
+        "path": path,
+        "description": doc.description,
+        "duration_s": mission.duration_s,
+        "sample_period_s": mission.sample_period_s,
+        "latitude_deg": mission.latitude_deg,
+        "heading_deg": doc.initial.heading_deg,
+        "pitch_deg": doc.initial.pitch_deg,
+        "roll_deg": doc.initial.roll_deg,
+        "align_s": doc.align.duration_s,
+        "bias_estimation": doc.align.bias_estimation,
+        "unit": _unit(doc.unit),
+        **_integrator(doc.integrator, source),
+        **_motion(doc.motion, mission.sample_period_s, source),
+        "stops": _stops(doc.stop, source),
+        "sensors": _sensor_model(doc.sensor),
+        "faults": _plan(doc.faults),
+        "limits": _limits(doc.limits),
+    }
     period = fields["sample_period_s"]
     timed = [("mission.duration_s", fields["duration_s"]), ("align.duration_s", fields["align_s"])]
     timed += [("stop.start_s", st.start_s) for st in fields["stops"]]
@@ -340,10 +299,15 @@ def parse(data: dict[str, Any], source: str = "<scenario>", path: Path | None = 
             raise ScenarioError(
                 f"{source}: {key}: expected a whole number of samples of {period:g} s, but got {value:g}"
             )
+    need = MIN_ALIGN_SAMPLES[fields["bias_estimation"]]
+    if round(fields["align_s"] / period) < need:
+        raise ScenarioError(
+            f"{source}: align.duration_s: {fields['align_s']:g} s is too short for bias_estimation = "
+            f"{fields['bias_estimation']!r}: expected at least {need * period:g} s ({need} samples of {period:g} s)"
+        )
     return check(Scenario(**fields), source)
 
 
-NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 MAX_SAMPLES = 5_000_000  # a run is held in memory: about 300 bytes a sample
 
 
@@ -434,10 +398,7 @@ def merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
 
 def variants(path: str | Path) -> list[str]:
     """Names of the variants a scenario file defines (its ``[variant.NAME]`` tables)."""
-    try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ScenarioError(f"{path}: cannot read its variants: {exc}") from None
+    data = files.read_toml(Path(path), "a scenario file")
     v = data.get("variant", {})
     return sorted(v) if isinstance(v, dict) else []
 
@@ -462,16 +423,7 @@ def load(
     if variant is None and ":" in Path(text_path).name:
         text_path, _, variant = text_path.rpartition(":")
     p = Path(text_path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ScenarioError(f"{p}: cannot read: {exc.strerror}") from exc
-    except UnicodeDecodeError as exc:
-        raise ScenarioError(f"{p}: not UTF-8 text (byte {exc.start}): expected a TOML file") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{p}: not valid TOML: {exc}") from exc
+    data = files.read_toml(p, "a scenario file (TOML)")
     table = data.pop("variant", {})
     if not isinstance(table, dict):
         raise ScenarioError(f"{p}: variant: expected tables [variant.NAME]")

@@ -8,6 +8,7 @@ import dataclasses
 import hashlib
 import zlib
 from collections.abc import Mapping
+from pathlib import Path
 
 import numpy as np
 
@@ -68,6 +69,8 @@ def mission_from_row(base: Scenario, spec: str) -> Scenario:
     path, sep, row_text = spec.rpartition(":")
     if not sep or not row_text.isdigit():
         raise BenchError(f"--mission {spec}: expected FILE.parquet:ROW (a row of a sweep's missions.parquet)")
+    if not Path(path).is_file():
+        raise BenchError(f"--mission {path}: no such file (expected a sweep's missions.parquet)")
     try:
         t = pq.read_table(path)
     except (OSError, ValueError) as e:
