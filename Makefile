@@ -256,7 +256,7 @@ contract-doc: $(VENV)/.stamp
 
 # the input files' JSON Schemas (schemas/, which the shipped TOML files declare for editors)
 schemas: $(VENV)/.stamp
-	for k in scenario campaign equivalent bus-config manifest; do $(VENV)/bin/python -m bench.cli schema $$k --out schemas/$$k.schema.json; done
+	for k in scenario campaign equivalent requirements bus-config manifest; do $(VENV)/bin/python -m bench.cli schema $$k --out schemas/$$k.schema.json; done
 
 # in-process benchmarks, the Monte Carlo sweep on Dask (1 worker against 2, and the two goal sweeps: about
 # 4 minutes; runs/perf-sweep.json), then the speed over vcan0 against the raw C<->C limit (bench perf vcan,

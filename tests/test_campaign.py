@@ -105,18 +105,14 @@ def test_the_evidence_hashes_each_trace_as_written(tmp_path: Path) -> None:
     assert cli.main([*args, "--case", "fault-drop", "--case", "fault-restart"]) == 0
     ev = json.loads((out / "evidence.json").read_text())
     files = ev["files"]["fault-drop"]
-    assert {"trace", "trace_asc", "trace_blf", "trace_mf4", "summary", "samples"} <= set(files)
+    assert {"trace_blf", "trace_mf4", "summary", "samples"} <= set(files)  # BLF and MF4 unless asked
     for f in files.values():
         assert campaign.sha256(out / f["path"]) == f["sha256"]
-    restart = next(iter(junitparser.JUnitXml.fromfile(str(out / "campaign.xml"))))
-    props = {c.name: properties(c) for c in restart}
-    assert props["fault-restart"]["verdict"] == "FAIL" and props["fault-restart"]["expect"] == "FAIL"
-    assert props["fault-drop"]["missing_replies.requirement"] == "CONTRACT-replies"
-
-
-def properties(case: junitparser.TestCase) -> dict[str, str]:
-    found = case.child(junitparser.Properties)  # type: ignore[no-untyped-call]
-    return {p.name: p.value for p in found}
+    suite = next(iter(junitparser.JUnitXml.fromfile(str(out / "campaign.xml"))))
+    said = {c.name: c.system_out for c in suite}
+    assert "verdict FAIL (expected FAIL)" in said["fault-restart"]
+    props = {p.name: p.value for p in suite.properties()}  # type: ignore[no-untyped-call]
+    assert props["fault-drop.missing_replies"].endswith("[CONTRACT-replies]")
 
 
 def bias_never_estimated(tmp_path: Path) -> Path:

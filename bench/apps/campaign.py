@@ -21,11 +21,13 @@ from __future__ import annotations
 
 import hashlib
 import re
+import shlex
 import time
 import warnings
 from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -66,6 +68,8 @@ class Campaign:
     description: str
     cases: tuple[Case, ...]
     quick: bool
+    total: int = 0  # cases in the file (a --quick run may leave some out; --case picks some)
+    only: tuple[str, ...] = ()  # the --case ids asked for (empty: all)
 
 
 def _case(c: inputs.Case, path: Path, quick: bool) -> Case | None:
@@ -117,7 +121,7 @@ def load(path: str | Path, *, quick: bool = False, only: tuple[str, ...] = ()) -
             files.bounded(f"{p}: --case {files.quoted(missing[0])}: no such case (it has: {', '.join(sorted(seen))})")
         )
     cases = [x for c in doc.case if (x := _case(c, p, quick)) is not None and (not only or x.id in only)]
-    camp = Campaign(doc.name or p.stem, p, doc.description, tuple(cases), quick)
+    camp = Campaign(doc.name or p.stem, p, doc.description, tuple(cases), quick, len(doc.case), tuple(only))
     for case in camp.cases:
         scenario_of(camp, case)
     return camp
@@ -158,6 +162,10 @@ class Result:
     summary: dict[str, Any] = field(default_factory=dict)  # the run's summary JSON
     series: dict[str, list[float]] = field(default_factory=dict)  # t_s, heading and tilt errors (bins' extremes)
     files: dict[str, str] = field(default_factory=dict)  # label -> path relative to the campaign's OUT
+    command: str = ""  # the command that runs the case again
+    replay: str = ""  # the command that replays its trace (none without a trace)
+    marks: dict[str, Any] = field(default_factory=dict)  # its plot's: navigate_s, stops_s, faults_s (scenario time)
+    started_s: float = 0.0  # epoch
 
 
 def judged(case: Case, verdict: str, summary: dict[str, Any]) -> tuple[str, str]:
@@ -234,8 +242,8 @@ def run_case(
     o = session.Options(stem=stem, rrd=False, trace=trace, samples=stem is not None, diagnose=stem is not None, **given)
     if o.interface == "":
         o.interface, o.channel = "in-process", "in-process"
-    manifest = replay_mod.manifest_for(str(camp.path), None, None, scn, plan, pacing=o.pacing)
-    t0 = time.perf_counter()
+    manifest = case_manifest(camp, case, scn, plan, o.pacing)
+    t0, started_s = time.perf_counter(), time.time()
     stim = emulator.stimulus(scn, increments=False)
     with loop() as (bus, clock, restart, alive):
         s = session.execute(
@@ -244,6 +252,7 @@ def run_case(
     summary = s.to_dict()
     outcome, message = judged(case, s.verdict, summary)
     files = {k: str(Path(v).relative_to(out)) for k, v in s.files.items()} if out is not None else {}
+    trace_file = next((files[k] for k in ("trace_blf", "trace", "trace_mf4") if k in files), "")
     return Result(
         case.id,
         case.scenario,
@@ -256,7 +265,52 @@ def run_case(
         summary,
         _series(stem) if stem is not None else {},
         files,
+        rerun_command(camp, case),
+        shlex.join(["bench", "replay", str(out / trace_file)]) if trace_file and out is not None else "",
+        _marks(scn, summary),
+        started_s,
     )
+
+
+def _marks(scn: Scenario, summary: dict[str, Any]) -> dict[str, Any]:
+    """Where the plot marks a mode change, a vehicle stop and an injected fault, in scenario time (t = 0: ALIGN
+    begins; a stop's start_s is motion time, the motion standing still in the stops before it)."""
+    stops, before = [], 0.0
+    for st in scn.stops:
+        a = scn.align_s + st.start_s + before
+        stops.append([a, a + st.duration_s])
+        before += st.duration_s
+    faults = sorted({float(e["t_s"]) for e in summary.get("faults", {}).get("events", []) if "t_s" in e})
+    return {"navigate_s": scn.align_s, "stops_s": stops, "faults_s": faults[:200]}
+
+
+def rerun_command(camp: Campaign, case: Case) -> str:
+    """The command that runs ``case`` again, as the campaign ran it."""
+    return shlex.join(["bench", "campaign", str(camp.path), "--case", case.id, *(["--quick"] if camp.quick else [])])
+
+
+def case_manifest(
+    camp: Campaign, case: Case, scn: Scenario, plan: faults_mod.FaultPlan | None, pacing: str
+) -> dict[str, Any]:
+    """The case's own manifest: its scenario file and variant with the campaign's overrides (and the keys it
+    unset), the limits and faults it was judged by, and where it came from (campaign file, case, quick), so
+    that ``bench replay`` rebuilds it alone."""
+    text_path, variant = case.scenario, None
+    if ":" in Path(text_path).name:
+        text_path, _, variant = text_path.rpartition(":")
+    path = camp.path.parent / text_path
+    m = replay_mod.manifest_for(str(path), variant, None, scn, plan, pacing=pacing)
+    return m | {
+        "overrides": case.overrides,
+        "unset": list(case.unset),
+        "campaign": {
+            "file": str(camp.path.resolve()),
+            "sha256": sha256(camp.path),
+            "case": case.id,
+            "quick": camp.quick,
+            "command": rerun_command(camp, case),
+        },
+    }
 
 
 def _run_in_worker(camp_path: str, quick: bool, case_id: str, out: str | None, opts: dict[str, Any]) -> Result:
@@ -334,7 +388,17 @@ def sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-PACKAGES = ("python-can", "cantools", "numpy", "rerun-sdk", "dask", "asammdf", "universalmutator")
+PACKAGES = (
+    "python-can",
+    "cantools",
+    "numpy",
+    "rerun-sdk",
+    "dask",
+    "asammdf",
+    "universalmutator",
+    "pydantic",
+    "junitparser",
+)
 
 
 def _git(*args: str) -> str:
@@ -348,10 +412,26 @@ def _git(*args: str) -> str:
         return ""
 
 
-def manifest(camp: Campaign, results: list[Result], out: Path, unit: dict[str, Any]) -> dict[str, Any]:
-    """The evidence: the bench's code (git commit, dirty), the unit (its kind, image and SHA-256, the
-    configuration it reported and its protocol version), package versions, the host, and the SHA-256 of
-    every file each case wrote."""
+def provenance(path: Path) -> str:
+    """Whether the campaign file is the repository's as committed ("": it is), "edited" or "outside the
+    repository" (a file of the user's own): a campaign so run says so in its title."""
+    rel = _git("ls-files", "--full-name", "--", str(path.resolve()))
+    if not rel:
+        return "outside the repository"
+    return "edited" if _git("status", "--porcelain", "--", str(path.resolve())) else ""
+
+
+def manifest(
+    camp: Campaign,
+    results: list[Result],
+    out: Path,
+    unit: dict[str, Any],
+    run: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The evidence: what was run (the campaign file, its SHA-256 and whether it is the repository's, quick or
+    full, the cases run of the file's, the command, start and duration: ``run``), the bench's code (git commit,
+    dirty), the unit (its kind, image and SHA-256, the configuration it reported and its protocol version),
+    package versions, the host, and the SHA-256 of every file each case wrote."""
     import importlib.metadata
     import os
     import platform
@@ -364,11 +444,21 @@ def manifest(camp: Campaign, results: list[Result], out: Path, unit: dict[str, A
 
     reported = next((r.summary for r in results if r.summary.get("protocol_version") is not None), {})
     image = unit.get("path")
+    run = run or {}
+    started_s = float(run.get("started_s", time.time()))
     return {
         "campaign": camp.name,
         "campaign_file": str(camp.path.resolve()),
         "campaign_sha256": sha256(camp.path),
+        "provenance": provenance(camp.path),
         "quick": camp.quick,
+        "subset": list(camp.only),
+        "cases_run": len(results),
+        "cases_total": camp.total,
+        "command": str(run.get("command", "")),
+        "started_s": started_s,
+        "started": datetime.fromtimestamp(started_s).astimezone().isoformat(timespec="seconds"),
+        "duration_s": float(run.get("duration_s", 0.0)),
         "created": time.strftime("%FT%T%z"),
         "git": {
             "commit": _git("rev-parse", "HEAD"),
@@ -393,19 +483,44 @@ def manifest(camp: Campaign, results: list[Result], out: Path, unit: dict[str, A
     }
 
 
-def write(camp: Campaign, results: list[Result], out: Path, unit: dict[str, Any]) -> dict[str, Path]:
-    """campaign.xml (JUnit), campaign.html, campaign.json (the results) and evidence.json (the manifest)."""
+def catalogue(camp: Campaign) -> dict[str, dict[str, str]]:
+    """The requirement catalogue: ``requirements.toml`` beside the campaign file, else the repository's."""
+    path = camp.path.parent / "requirements.toml"
+    path = path if path.is_file() else ROOT / "campaigns" / "requirements.toml"
+    doc = files.validate(inputs.RequirementsFile, files.read_toml(path, "a requirement catalogue"), str(path))
+    return {k: {"text": v.text, "source": v.source} for k, v in doc.requirement.items()}
+
+
+def write(
+    camp: Campaign, results: list[Result], out: Path, unit: dict[str, Any], run: dict[str, Any] | None = None
+) -> dict[str, Path]:
+    """campaign.xml (JUnit), campaign.html, campaign.json (the results, what was run and the requirements
+    rolled up) and evidence.json (the manifest). ``run``: command, started_s, duration_s."""
     import dataclasses
 
     from bench.output import evidence, report
 
-    ev = manifest(camp, results, out, unit)
+    ev = manifest(camp, results, out, unit, run)
+    reqs = catalogue(camp)
     plain = [dataclasses.asdict(r) for r in results]
     paths = {k: out / f"campaign.{k}" for k in ("xml", "html", "json")} | {"evidence": out / "evidence.json"}
     clean = report.clean(plain)
-    paths["xml"].write_text(evidence.junit(camp.name, clean, ev), encoding="utf-8")
-    paths["html"].write_text(evidence.page(camp.name, clean, ev), encoding="utf-8")
+    paths["xml"].write_text(evidence.junit(clean, ev), encoding="utf-8")
+    paths["html"].write_text(evidence.page(clean, ev, reqs), encoding="utf-8")
     totals = evidence.totals(plain)
-    report.write_json(paths["json"], {"campaign": camp.name, "totals": totals, "results": plain})
+    what = {k: ev[k] for k in ("campaign_file", "campaign_sha256", "provenance", "quick", "subset", "cases_run")}
+    what |= {k: ev[k] for k in ("cases_total", "command", "started", "duration_s")}
+    report.write_json(
+        paths["json"],
+        {
+            "campaign": camp.name,
+            "title": evidence.title(ev),
+            "verdict": evidence.verdict(clean),
+            "run": what,
+            "totals": totals,
+            "requirements": evidence.rollup(clean, reqs),
+            "results": plain,
+        },
+    )
     report.write_json(paths["evidence"], ev)
     return paths

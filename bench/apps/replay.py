@@ -60,6 +60,9 @@ def manifest_for(
     }
 
 
+TRACE_SUFFIXES = (".log", ".blf", ".mf4")  # what a replay reads (ASC: convert it with python-can's can.logconvert)
+
+
 class _NoBus:
     """The injector's view of a replay: it only keeps its books (what the unit should count)."""
 
@@ -92,8 +95,12 @@ def expected_of(plan: FaultPlan, stim: emulator.Stimulus, last_sample: int) -> t
 
 
 def read_trace(path: Path, bad: list[int], repeated: list[int] | None = None) -> Iterator[can.Message]:
-    """The frames of a candump log, read as they go (python-can's reader, line by line); the numbers of
-    the lines it could not read go to ``bad``: a damaged line is counted, never the end of the replay."""
+    """The frames of a trace: a candump log read as it goes (python-can's reader, line by line; the numbers of
+    the lines it could not read go to ``bad``: a damaged line is counted, never the end of the replay), or a
+    BLF or MF4 file by python-can's reader (a damaged one ends with its frames so far, counted in ``bad``)."""
+    if path.suffix in (".blf", ".mf4"):
+        yield from _binary_trace(path, bad)
+        return
     try:
         f = path.open(encoding="utf-8", errors="replace")
     except OSError as exc:
@@ -112,7 +119,18 @@ def read_trace(path: Path, bad: list[int], repeated: list[int] | None = None) ->
                 bad.append(n)
 
 
-def load_manifest(path: Path) -> tuple[scenario.Scenario, FaultPlan, RunFacts]:
+def _binary_trace(path: Path, bad: list[int]) -> Iterator[can.Message]:
+    reader: Any = can.BLFReader if path.suffix == ".blf" else can.MF4Reader
+    n = 0
+    try:
+        for msg in reader(str(path)):
+            n += 1
+            yield msg
+    except Exception:  # any reader's failure is the file's: counted, the frames so far kept
+        bad.append(n + 1)
+
+
+def load_manifest(path: Path) -> tuple[scenario.Scenario, FaultPlan, RunFacts, int | None]:
     """The scenario a run's manifest (an :class:`~bench.model.inputs.Manifest`) names, with its variant,
     duration and limits, the fault plan the run applied and how it was paced, each checked as a live run's
     are; BenchError naming the file."""
@@ -120,7 +138,8 @@ def load_manifest(path: Path) -> tuple[scenario.Scenario, FaultPlan, RunFacts]:
         raise BenchError(f"{path}: no manifest beside the trace (it names the scenario to rebuild truth)")
     m = files.validate(inputs.Manifest, files.read_json(path, "a run's manifest (JSON)"), str(path))
     try:
-        scn = scenario.load(m.scenario, m.variant)
+        by = f"case {m.campaign.case} of {m.campaign.file}" if m.campaign is not None else "the manifest"
+        scn = scenario.load(m.scenario, m.variant, m.overrides or None, by=by, unset=tuple(m.unset))
         if m.duration_s is not None:
             scn = scenario.with_duration(scn, m.duration_s)
     except ScenarioError as exc:
@@ -143,8 +162,10 @@ def load_manifest(path: Path) -> tuple[scenario.Scenario, FaultPlan, RunFacts]:
         unit_clock=m.unit_clock,
         reply_timeout_s=m.reply_timeout_s,
         silence_timeout_s=m.silence_timeout_s,
+        aborted=m.aborted,
+        abort_kind=m.abort_kind,
     )
-    return scn, plan, facts
+    return scn, plan, facts, m.samples_sent
 
 
 def _feed(frames: Iterator[can.Message], monitor: Monitor, link: CanLink) -> int:
@@ -193,7 +214,9 @@ def replay(trace_path: Path, rrd_path: Path | None = None) -> RunSummary:
     saw them); a trace that holds fewer samples than the run, or damaged lines, fails the replay."""
     if not trace_path.is_file():
         raise BenchError(f"{trace_path}: no such trace")
-    scn, plan, facts = load_manifest(trace_path.with_suffix(".manifest.json"))
+    if trace_path.suffix not in TRACE_SUFFIXES:
+        raise BenchError(f"{trace_path}: expected a trace: {', '.join('STEM' + s for s in TRACE_SUFFIXES)}")
+    scn, plan, facts, sent = load_manifest(trace_path.with_suffix(".manifest.json"))
     bad: list[int] = []
     stim = emulator.stimulus(scn)
     link = CanLink(None)
@@ -202,8 +225,9 @@ def replay(trace_path: Path, rrd_path: Path | None = None) -> RunSummary:
     k = _feed(read_trace(trace_path, bad, repeated), monitor, link)
     injected, no_reply = expected_of(plan, stim, min(k, stim.n))
     summary = summarize(monitor, bench_rejected=dict(link.rejected), injected=injected, no_reply=no_reply, facts=facts)
-    if k < stim.n:
-        summary.errors.insert(0, f"the trace is incomplete: it holds {k + 1} of the run's {stim.n + 1} samples")
+    expected = stim.n + 1 if sent is None else min(sent, stim.n + 1)  # a run stopped early sent fewer
+    if k + 1 < expected:
+        summary.errors.insert(0, f"the trace is incomplete: it holds {k + 1} of the run's {expected} samples")
     if bad:
         summary.errors.insert(0, f"{len(bad)} lines of {trace_path} could not be read (first: line {bad[0]})")
     if len(repeated) > max(100, k // 10):  # a frame the bench sent twice has two times: this is the file's doing

@@ -37,7 +37,7 @@ from bench.loop.watchdog import HostWatchdog, UnitWaits, Watchdog, merged
 from bench.model import scenario
 from bench.model.faults import FaultPlan
 from bench.output import report
-from bench.output.trace import Trace
+from bench.output.trace import FORMATS, Trace
 from bench.stimulus import emulator
 from bench.unit import process
 from bench.unit.direct import DirectBus, exchange_for
@@ -53,6 +53,7 @@ class Options:
     reply_timeout_s: float = 1.0
     silence_timeout_s: float = 2.0
     trace: bool = True
+    trace_formats: tuple[str, ...] = FORMATS  # which of the trace's files (bench.output.trace.FORMATS)
     rrd: bool = True
     spawn: bool = False
     connect_url: str | None = None
@@ -80,7 +81,11 @@ class _Outputs:
             name = opts.stem.name if opts.stem else scn.name
             self.rec = viz.open_recording(name, rrd_path, spawn=opts.spawn, connect_url=opts.connect_url)
             self.recorder = viz.Recorder(self.rec, scn.sample_period_s)
-        self.trace = Trace(opts.stem, trace_channel(opts.channel)) if (opts.trace and opts.stem is not None) else None
+        self.trace = (
+            Trace(opts.stem, trace_channel(opts.channel), opts.trace_formats)
+            if (opts.trace and opts.stem is not None)
+            else None
+        )
         self.stamps = timestamp_source(bus)
         if self.trace is not None:
             self.trace.describe(f"timestamps: received frames {self.stamps['rx']}; sent frames {self.stamps['tx']}")
@@ -118,8 +123,9 @@ class _Outputs:
         if self.rec is not None and opts.rrd:
             files["recording"] = str(opts.stem.with_suffix(".rrd"))
         if self.trace is not None:
-            for label, path in zip(("trace", "trace_asc", "trace_blf", "trace_mf4"), self.trace.paths, strict=True):
-                files[label] = str(path)
+            labels = {"log": "trace", "asc": "trace_asc", "blf": "trace_blf", "mf4": "trace_mf4"}
+            for fmt, path in zip(self.trace.formats, self.trace.paths, strict=True):
+                files[labels[fmt]] = str(path)
         if summary.allan:
             report.write_allan_png(opts.stem.with_suffix(".adev.png"), summary.allan, scn.name)
             files["allan"] = str(opts.stem.with_suffix(".adev.png"))
@@ -279,7 +285,8 @@ def execute(
         if out.trace is not None:
             out.trace.stop()
         if opts.stem is not None and manifest is not None:  # what a replay needs of the bench's own time
-            report.write_json(opts.stem.with_suffix(".manifest.json"), manifest | facts_of_time(facts))
+            ended = {"samples_sent": monitor.last_sent + 1}  # a run stopped early: its trace is whole with fewer
+            report.write_json(opts.stem.with_suffix(".manifest.json"), manifest | facts_of_time(facts) | ended)
     heap.trim()  # the summary's series
     out.files(opts, monitor, summary, scn)
     return summary
@@ -292,6 +299,8 @@ def facts_of_time(facts: RunFacts) -> dict[str, Any]:
         "watchdog": facts.watchdog.to_dict() if facts.watchdog is not None else None,
         "unit_clock": facts.unit_clock,
         "reply_timeout_s": facts.reply_timeout_s,
+        "aborted": facts.aborted,
+        "abort_kind": facts.abort_kind,
         "silence_timeout_s": facts.silence_timeout_s,
     }
 

@@ -37,6 +37,7 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)  # the command as given (a campaign records it)
     try:
         return int(args.func(args))
     except LinkError as exc:  # the bus or the link failed before a run could begin

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shlex
 import sys
 import time
 from collections.abc import Callable
@@ -21,6 +22,7 @@ from bench.cli import bus as buses
 from bench.cli import checks
 from bench.cli.progress import note
 from bench.judge.verdict import exit_code, outcome_of
+from bench.output.trace import FORMATS
 from bench.paths import BUILD, ROOT, RUNS
 
 DEFAULT_CAMPAIGN = ROOT / "campaigns" / "acceptance.toml"
@@ -59,8 +61,11 @@ def run_campaign(args: argparse.Namespace) -> int:
     def show(r: campaign.Result) -> None:
         note(f"  {r.id:<26} {r.verdict.upper():<12} {r.outcome:<8} {r.wall_s:6.1f} s  {r.message[:90]}")
 
-    results = campaign.run(camp, out, loop=loop, opts=opts | {"trace": args.trace}, workers=workers, on_result=show)
-    paths = campaign.write(camp, results, out, unit)
+    opts |= {"trace": args.trace, "trace_formats": args.trace_formats}
+    started_s, t0 = time.time(), time.perf_counter()
+    results = campaign.run(camp, out, loop=loop, opts=opts, workers=workers, on_result=show)
+    run = {"command": shlex.join(["bench", *args.argv]), "started_s": started_s}
+    paths = campaign.write(camp, results, out, unit, run | {"duration_s": time.perf_counter() - t0})
     failed = [r.id for r in results if r.outcome == "failure"]
     errors = [r.id for r in results if r.outcome == "error"]
     skipped = [r.id for r in results if r.outcome == "skipped"]
@@ -127,7 +132,15 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
         "--trace",
         action=argparse.BooleanOptionalAction,
         default=True,
-        help="each case's trace (candump, ASC, BLF, MF4) in DIR/cases, hashed in the evidence",
+        help="each case's trace in DIR/cases, hashed in the evidence",
+    )
+    c.add_argument(
+        "--trace-formats",
+        type=checks.formats(FORMATS),
+        default=("blf", "mf4"),
+        metavar="LIST",
+        help="which of the trace's files, of log (candump), asc, blf, mf4 (default: blf,mf4; bench replay reads "
+        "log, blf and mf4)",
     )
     buses.add_unit_arguments(c, "each case")
     c.set_defaults(func=run_campaign)

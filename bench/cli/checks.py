@@ -49,6 +49,20 @@ def whole(lo: int = 1, hi: int = 2**31 - 1) -> Callable[[str], int]:
 POSITIVE = number(0.0, lo_open=True)
 
 
+def formats(known: tuple[str, ...]) -> Callable[[str], tuple[str, ...]]:
+    """A comma-separated list of some of ``known`` (at least one, none twice)."""
+
+    def parse(text: str) -> tuple[str, ...]:
+        items = tuple(x.strip() for x in text.split(",") if x.strip())
+        bad = [x for x in items if x not in known]
+        if not items or bad or len(set(items)) != len(items):
+            shown = text if len(text) <= 60 else text[:57] + "..."
+            raise argparse.ArgumentTypeError(f"expected a list of {', '.join(known)} (e.g. blf,mf4), but got {shown!r}")
+        return items
+
+    return parse
+
+
 def writable_file(text: str) -> str:
     """A path a file can be written to, found by trying (``os.access`` says yes to root for a read-only mount):
     not a folder, in a folder that exists (or can be made). Nothing is left behind."""

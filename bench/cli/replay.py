@@ -46,7 +46,7 @@ def replay(args: argparse.Namespace) -> int:
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     rp = sub.add_parser("replay", help="re-run the monitor offline from a run's trace")
-    rp.add_argument("trace", help="STEM.log of a run (STEM.manifest.json beside it)")
+    rp.add_argument("trace", help="STEM.log, STEM.blf or STEM.mf4 of a run (STEM.manifest.json beside it)")
     rp.add_argument(
         "--rrd", type=checks.writable_file, default=None, help="recording of the replay (default: STEM.replay.rrd)"
     )

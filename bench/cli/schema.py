@@ -1,6 +1,6 @@
-"""``bench schema scenario|campaign|equivalent|bus-config|manifest [--out FILE]``: the JSON Schema of an input
-file, as editors use it (a TOML file declares it with taplo's ``#:schema PATH`` directive on its first line;
-the shipped ones point at ``schemas/``, which ``make schemas`` writes)."""
+"""``bench schema KIND [--out FILE]``: the JSON Schema of an input file (KIND: scenario, campaign, equivalent,
+requirements, bus-config, manifest), as editors use it: a TOML file declares it with taplo's ``#:schema PATH``
+directive on its first line; the shipped ones point at ``schemas/``, which ``make schemas`` writes."""
 
 from __future__ import annotations
 
@@ -19,6 +19,7 @@ MODELS: dict[str, tuple[type[BaseModel], str]] = {
     "scenario": (ScenarioFile, "A scenario of the heading bench (scenarios/*.toml)"),
     "campaign": (inputs.CampaignFile, "A campaign of the heading bench (campaigns/*.toml)"),
     "equivalent": (inputs.EquivalentFile, "The mutants argued equivalent (campaigns/*.equivalent.toml)"),
+    "requirements": (inputs.RequirementsFile, "The requirement catalogue (campaigns/requirements.toml)"),
     "bus-config": (inputs.BusSection, "The [default] section of a python-can configuration file (--bus-config)"),
     "manifest": (inputs.Manifest, "A run's manifest (STEM.manifest.json, read by bench replay)"),
 }

@@ -59,6 +59,7 @@ class Monitor:
         self.faults: list[tuple[int, str]] = []  # (sample, what the bench injected)
         self.unit_last_rx_s = math.nan  # the frame time of the unit's newest frame (any of its frames)
         self.silences: list[tuple[float, float]] = []  # (from, to): frame times with nothing from the unit between
+        self.restart_sample: int | None = None  # the last sample sent before the unit first said it restarted
 
     # ------------------------------------------------------------- what the runner tells
     @property
@@ -95,6 +96,8 @@ class Monitor:
         """One of the unit's own frames (few: one by one)."""
         for text in self.unit.handle(d):
             self.events.append((d.t_s, text))
+            if text == "the unit restarted" and self.restart_sample is None:
+                self.restart_sample = self.last_sent  # the sample sent before the heartbeat that said so
         if d.name == "HC_HEALTH":
             self.det_series.append((self.last_sent, d.signals["DET_MINUS_ONE"]))
 

@@ -22,6 +22,7 @@ class Replies(Protocol):
 
     unit: UnitStatus
     last_sent: int  # the newest sample sent
+    restart_sample: int | None  # the last sample sent before the unit first said it restarted
 
     @property
     def last_reply(self) -> int: ...

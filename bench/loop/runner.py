@@ -227,7 +227,8 @@ class Runner:
     # ------------------------------------------------------------- supervision
     def _restarted(self, k: int) -> None:
         if self.supervised and self.replies.unit.restarts and self.phase != "IDLE":
-            raise UnitError(f"the unit restarted: it says RESTARTED and is back in IDLE (near sample {k})")
+            at = self.replies.restart_sample if self.replies.restart_sample is not None else k
+            raise UnitError(f"the unit restarted: it says RESTARTED and is back in IDLE (near sample {at})")
 
     def supervise(self, k: int) -> None:
         """Stop the run (UnitError with the reason) when the unit misbehaves; called as samples go."""

@@ -88,6 +88,20 @@ class CampaignFile(Table):
     case: list[Case] = Field(min_length=1)
 
 
+# ---------------------------------------------------------------- the requirement catalogue
+
+
+class Requirement(Table):
+    text: str = Field(min_length=1, max_length=300, description="The requirement, in one line.")
+    source: str = Field(min_length=1, max_length=200, description="Where it comes from: SPEC, the contract.")
+
+
+class RequirementsFile(Table):
+    """The requirement ids measurements check (campaigns/requirements.toml), each with its line of text."""
+
+    requirement: dict[Name, Requirement] = Field(min_length=1)
+
+
 # ---------------------------------------------------------------- the equivalent mutants
 
 MUTANT_ID = r"^firmware_stub/src/[a-z_]+\.(c|h|inc):[1-9][0-9]*:[0-9a-f]{8}$"
@@ -196,6 +210,16 @@ class ManifestWatchdog(Table):
     unit_waits: list[Pair] = []
 
 
+class ManifestCampaign(Table):
+    """Where a campaign case's run came from."""
+
+    file: str = Field(min_length=1, max_length=1000)
+    sha256: str = Field(pattern=r"^[0-9a-f]{64}$")
+    case: Name
+    quick: bool
+    command: str = Field(max_length=2000)
+
+
 class Manifest(Table):
     """``STEM.manifest.json``: the scenario file, variant and duration, the limits and faults the run was judged
     by, its pacing, and the bench's own time."""
@@ -204,6 +228,9 @@ class Manifest(Table):
     lockstep_stream: bool = False
     scenario: str = Field(min_length=1, max_length=1000)
     variant: Name | None = None
+    overrides: dict[str, Any] = Field(default_factory=dict, description="Tables over the scenario (a campaign's).")
+    unset: list[Annotated[str, Field(pattern=r"^[a-z_]+(\.[a-z_]+)*$")]] = []
+    campaign: ManifestCampaign | None = None
     duration_s: float | None = Field(None, gt=0)
     sample_period_s: float | None = Field(None, gt=0)
     faults: ManifestFaults | None = None
@@ -213,6 +240,9 @@ class Manifest(Table):
     unit_clock: Annotated[str, OneOf(("own", "emulated", "simulated"))] = "own"
     reply_timeout_s: float = Field(1.0, gt=0, le=3600)
     silence_timeout_s: float = Field(2.0, gt=0, le=3600)
+    aborted: str | None = Field(None, max_length=2000, description="Why the run stopped early (none: it did not).")
+    abort_kind: Annotated[str, OneOf(("unit", "link", "operator", ""))] = ""
+    samples_sent: int | None = Field(None, ge=0, description="Samples the run sent (its trace holds them).")
 
 
 assert tuple(n for n in ManifestLimits.model_fields if n != "requirements") == tuple(

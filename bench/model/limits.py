@@ -28,7 +28,8 @@ class Limits:
     requirements: tuple[tuple[str, str], ...] = ()
 
     def requirement(self, name: str) -> str:
-        return dict(self.requirements).get(name, "")
+        """The requirement ``name`` checks: the scenario's ``[limits.requirements]``, else its default."""
+        return dict(self.requirements).get(name) or DEFAULT_REQUIREMENTS.get(name, "")
 
 
 #: The numeric criteria of [limits] (what --limit may set).
@@ -41,6 +42,19 @@ LIMIT_NAMES = (
     "abort_heading_error_deg",
     "max_clock_error_pct",
 )
+#: The requirement each measurement checks where a scenario names none (campaigns/requirements.toml).
+DEFAULT_REQUIREMENTS = {
+    "max_heading_error_deg": "SPEC-1-heading",
+    "max_tilt_error_deg": "SPEC-1-attitude",
+    "max_latency_ms": "CONTRACT-latency",
+    "max_drift_deg_h": "SPEC-1-drift-1",
+    "max_ortho_error": "SPEC-2-matrix-health",
+    "bias_error_deg_h": "SPEC-1-ALIGN-bias-estimate",
+    "bias_rate_error_deg_h2": "SPEC-1-ALIGN-bias-rate",
+    "missing_replies": "CONTRACT-replies",
+    "unit_counters": "CONTRACT-counters",
+    "unit_clock_error_pct": "CONTRACT-clock",
+}
 #: What a requirement id may be given for: each measurement and check of the verdict.
 REQUIREMENT_KEYS = (
     *LIMIT_NAMES[:5],

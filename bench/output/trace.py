@@ -121,18 +121,43 @@ class MF4Writer(mf4.MF4Writer):
         super().stop()
 
 
-class Trace(can.Listener):
-    """Writes every frame to the three trace files; closed whatever happens to the run."""
+#: The trace's formats, by suffix: candump log, Vector ASC, BLF, MF4 (a campaign writes BLF and MF4 alone unless
+#: asked: the text ones are four fifths of its size).
+FORMATS = ("log", "asc", "blf", "mf4")
 
-    def __init__(self, stem: Path, channel: str = "can0") -> None:
+
+class _Nothing:
+    """A format not written: takes what the writers take, writes nothing."""
+
+    file = None
+    last_timestamp = 0.0
+    started = 0.0
+    channel = 1
+
+    def on_message_received(self, msg: can.Message) -> None:
+        pass
+
+    def log_event(self, text: str, t_s: float | None = None) -> None:
+        pass
+
+    def stop(self) -> None:
+        pass
+
+
+class Trace(can.Listener):
+    """Writes every frame to the trace files of ``formats``; closed whatever happens to the run."""
+
+    def __init__(self, stem: Path, channel: str = "can0", formats: tuple[str, ...] = FORMATS) -> None:
         stem.parent.mkdir(parents=True, exist_ok=True)
         self.channel = channel
-        self.paths = [stem.with_suffix(s) for s in (".log", ".asc", ".blf", ".mf4")]
-        self._log = can.CanutilsLogWriter(str(self.paths[0]), channel=channel)
-        self._asc = ASCWriter(str(self.paths[1]))
+        self.formats = tuple(f for f in FORMATS if f in formats)
+        self.paths = [stem.with_suffix(f".{f}") for f in self.formats]
+        path = {f: str(stem.with_suffix(f".{f}")) for f in self.formats}
+        self._log: Any = can.CanutilsLogWriter(path["log"], channel=channel) if "log" in path else _Nothing()
+        self._asc: Any = ASCWriter(path["asc"]) if "asc" in path else _Nothing()
         # zlib level 1 (python-can's default is 6): a third of the time for a file 15 % larger
-        self._blf = can.BLFWriter(str(self.paths[2]), compression_level=1)
-        self._mf4 = MF4Writer(str(self.paths[3]), database=DBC_PATH, compression_level=1)
+        self._blf: Any = can.BLFWriter(path["blf"], compression_level=1) if "blf" in path else None
+        self._mf4: Any = MF4Writer(path["mf4"], database=DBC_PATH, compression_level=1) if "mf4" in path else None
         self.frames = 0
         self._description = ""  # for the ASC file, with its first frame
         self._buf = np.empty(0, dtype=np.uint8)  # the lines of a block, printed by the bench's C
@@ -147,11 +172,16 @@ class Trace(can.Listener):
         if self._description:
             self._asc.log_event(self._description, float(msg.timestamp))
             self._description = ""
-        self._blf.on_message_received(msg)
-        self._mf4.on_message_received(msg)
+        for w in (self._blf, self._mf4):
+            if w is not None:
+                w.on_message_received(msg)
         if self.frames % 2000 == 0:
-            self._log.file.flush()
-            self._asc.file.flush()
+            self._flush_text()
+
+    def _flush_text(self) -> None:
+        for w in (self._log, self._asc):
+            if w.file is not None:
+                w.file.flush()
 
     def write_block(self, frames: Frames) -> None:
         """A block of records (bench.loop.exchange), written in bulk: the same lines and objects that
@@ -174,16 +204,26 @@ class Trace(can.Listener):
         if self._buf.shape[0] < need:
             self._buf = np.empty(need, dtype=np.uint8)
         out = self._buf.ctypes.data
-        size = lib.hcx_format_log(recs.ctypes.data, n, self.channel.encode("ascii"), out, need)
-        self._log.file.write(self._buf[:size].tobytes().decode("ascii"))
-        self._log.last_timestamp = float(t[-1])
-        asc_ch = channel2int(self.channel)
-        asc_ch = self._asc.channel if asc_ch is None else asc_ch + 1
-        size = lib.hcx_format_asc(recs.ctypes.data, n, float(self._asc.started), asc_ch, out, need)
-        self._asc.file.write(self._buf[:size].tobytes().decode("ascii"))
-        self._asc.last_timestamp = float(t[-1])
-        w = self._blf
+        if self._log.file is not None:
+            size = lib.hcx_format_log(recs.ctypes.data, n, self.channel.encode("ascii"), out, need)
+            self._log.file.write(self._buf[:size].tobytes().decode("ascii"))
+            self._log.last_timestamp = float(t[-1])
+        if self._asc.file is not None:
+            asc_ch = channel2int(self.channel)
+            asc_ch = self._asc.channel if asc_ch is None else asc_ch + 1
+            size = lib.hcx_format_asc(recs.ctypes.data, n, float(self._asc.started), asc_ch, out, need)
+            self._asc.file.write(self._buf[:size].tobytes().decode("ascii"))
+            self._asc.last_timestamp = float(t[-1])
         blf_ch = channel2int(self.channel)
+        if self._mf4 is not None:
+            self._mf4.write_block(t, cid, rx, frames["data"], 0 if blf_ch is None else blf_ch)
+        if self._blf is not None:
+            self._write_blf(frames, t, cid, rx, blf_ch)
+        self._flush_text()
+
+    def _write_blf(self, frames: Frames, t: Any, cid: Any, rx: Any, blf_ch: int | None) -> None:
+        n = frames.shape[0]
+        w = self._blf
         objs = np.zeros(n, dtype=_BLF_OBJECT)
         objs["signature"] = b"LOBJ"
         objs["header_size"] = blf.OBJ_HEADER_BASE_STRUCT.size + blf.OBJ_HEADER_V1_STRUCT.size
@@ -198,19 +238,17 @@ class Trace(can.Listener):
         objs["arbitration_id"] = cid
         objs["data"] = frames["data"]
         w.stop_timestamp = float(t[-1])
-        self._mf4.write_block(t, cid, rx, frames["data"], 0 if blf_ch is None else blf_ch)
         w._buffer.append(objs.tobytes())
         w._buffer_size += objs.nbytes
         w.object_count += n
         while w._buffer_size >= w.max_container_size:
             w._flush()
-        self._log.file.flush()
-        self._asc.file.flush()
 
     def describe(self, text: str) -> None:
         """A line of the trace's header: the MF4 file's header comment, and the ASC file's first comment
         (written with the first frame, whose time starts the ASC file)."""
-        self._mf4._mdf.header.comment = text
+        if self._mf4 is not None:
+            self._mf4._mdf.header.comment = text
         self._description = text
 
     def note(self, text: str, t_s: float) -> None:
@@ -218,7 +256,6 @@ class Trace(can.Listener):
         self._asc.log_event(text, t_s)
 
     def stop(self) -> None:
-        self._log.stop()
-        self._asc.stop()
-        self._blf.stop()
-        self._mf4.stop()
+        for w in (self._log, self._asc, self._blf, self._mf4):
+            if w is not None:
+                w.stop()
