@@ -264,14 +264,14 @@ def svg_plot(
                 f'<rect class="stop" x="{x_of(a):.1f}" y="{top}" width="{max(x_of(b) - x_of(a), 1):.1f}" '
                 f'height="{h - 34}" fill="#eceff1"/>'
             )
-        for tt, text in ((0.0, "t = 0, ALIGN"), (marks.get("navigate_s"), "NAVIGATE")):
+        for i, (tt, text) in enumerate(((0.0, "t = 0, ALIGN"), (marks.get("navigate_s"), "NAVIGATE"))):
             if tt is not None:
                 parts.append(
                     f'<line class="mode" x1="{x_of(tt):.1f}" x2="{x_of(tt):.1f}" y1="{top}" y2="{bottom}" '
                     'stroke="#757575" stroke-dasharray="2 2"/>'
                 )
-                if row == 0:
-                    parts.append(f'<text x="{x_of(tt) + 2:.1f}" y="{top + 10}" font-size="9">{text}</text>')
+                if row == 0:  # one label under the other: NAVIGATE may be a moment after t = 0
+                    parts.append(f'<text x="{x_of(tt) + 2:.1f}" y="{top + 10 + 10 * i}" font-size="9">{text}</text>')
         for tt in marks.get("faults_s", []):
             parts.append(
                 f'<line class="fault" x1="{x_of(tt):.1f}" x2="{x_of(tt):.1f}" y1="{bottom - 8}" y2="{bottom}" '
