@@ -164,9 +164,9 @@ class BusStats(can.Listener):
         self.remote_frames += int(np.count_nonzero(ok & rtr))
         ids = cid & CAN_EFF_MASK
         direction = np.where(frames["rx"] == 1, 1, 0)
-        keys, counts = np.unique(np.stack([ids[ok], direction[ok]], axis=1), axis=0, return_counts=True)
-        for (i, d), c in zip(keys.tolist(), counts.tolist(), strict=True):
-            self.frames[(int(i), "rx" if d else "tx")] += int(c)
+        keys, counts = np.unique(2 * ids[ok] + direction[ok], return_counts=True)  # one key: id and direction
+        for k, c in zip(keys.tolist(), counts.tolist(), strict=True):
+            self.frames[(int(k) >> 1, "rx" if k & 1 else "tx")] += int(c)
         dlc = np.minimum(frames["dlc"], 8)
         for e in (False, True):
             for r in (False, True):
