@@ -112,6 +112,9 @@ def test_a_huge_bad_value_is_quoted_short(tmp_path: Path) -> None:
 def test_messages_name_the_near_miss_and_the_range(tmp_path: Path) -> None:
     text = SECTION4.read_text()
     p = tmp_path / "s.toml"
+    p.write_text(text.replace("[mission]", "[misson]"))
+    with pytest.raises(ScenarioError, match=r"mission: missing \(the table has an unknown key 'misson': did you mean"):
+        scenario.load(p)
     p.write_text(text + '\n[limits.requirements]\nmax_heding_error_deg = "SPEC-1"\n')
     with pytest.raises(ScenarioError, match=r"limits\.requirements\.max_heding_error_deg: unknown key \(did you mean"):
         scenario.load(p)
@@ -213,6 +216,10 @@ def test_mutate_refuses_its_inputs_before_a_mutant_is_made(tmp_path: Path, capsy
     refused(code, err, "none.toml: no such file")
     code, err = run_cli(["mutate", "--id", "nosuch", "--work", str(work)], capsys)
     refused(code, err, "expected FILE:LINE:HASH")
+    bad = tmp_path / "e.toml"
+    bad.write_text("[[mutant]]\nid = 5\n")
+    code, err = run_cli(["mutate", "--equivalent", str(bad), "--work", str(work)], capsys)
+    refused(code, err, "e.toml: mutant[0].id: expected a string, but got 5")
     assert not work.exists()
 
 

@@ -330,8 +330,8 @@ def run(
     """Draw, build and check the mutants (on Dask with ``workers`` > 1); the score and every row.
     ``only``: of the drawn mutants, just these ids (a previous run's survivors, checked again)."""
     t0 = time.perf_counter()
+    argued = equivalents(equivalent_file)  # a bad list is refused before anything is made
     work.mkdir(parents=True, exist_ok=True)
-    argued = equivalents(equivalent_file)
     every = generate(work)
     chosen = draw(every, n_mutants, seed)
     if only:

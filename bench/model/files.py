@@ -246,13 +246,18 @@ def _message(err: Any, model: type[BaseModel], data: Any) -> tuple[str, str]:
         key, table = loc[-1], _at(data, loc[:-1])
         hint = ""
         if isinstance(key, str) and isinstance(table, dict):
+            known = set(_fields_at(model, loc[:-1]) or [])
+            unknown = [k for k in table if isinstance(k, str) and k not in known]
             stem = key.rsplit("_", 1)[0]
-            other = [k for k in table if isinstance(k, str) and (k.startswith(stem + "_") or k == stem)]
-            other += difflib.get_close_matches(key, [k for k in table if isinstance(k, str) and k not in other], n=1)
-            if other:
+            same_stem = [k for k in unknown if k.startswith(stem + "_") or k == stem]
+            near = difflib.get_close_matches(key, unknown, n=1)
+            if same_stem:
                 hint = (
-                    f" (the table has an unknown key {quoted(other[0])}: the unit is part of the name, expected {key})"
+                    f" (the table has an unknown key {quoted(same_stem[0])}: the unit is part of the name, "
+                    f"expected {key})"
                 )
+            elif near:
+                hint = f" (the table has an unknown key {quoted(near[0])}: did you mean {key}?)"
         return _key(loc), "missing" + hint
     if kind == "extra_forbidden":
         fields = _fields_at(model, loc[:-1]) or []
