@@ -260,7 +260,8 @@ schemas: $(VENV)/.stamp
 
 # in-process benchmarks, the Monte Carlo sweep on Dask (1 worker against 2, and the two goal sweeps: about
 # 4 minutes; runs/perf-sweep.json), then the speed over vcan0 against the raw C<->C limit (bench perf vcan,
-# in the VM where the kernel has no CAN; its figures also in runs/perf-vcan.json)
+# in the VM where the kernel has no CAN; its figures also in runs/perf-vcan.json), then the figures users wait on
+# beside their goals (bench perf goals: runs/bench.json; bench perf compare OLD.json NEW.json compares two)
 bench: deps $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/core_cflags.txt $(BUILD)/hc_unit $(BUILD)/libhcx.so $(BUILD)/hcx_raw $(BUILD)/libhcs.so \
        $(PIL_FW) $(PIL_PERF)
 	$(VENV)/bin/bench perf all
@@ -269,6 +270,7 @@ bench: deps $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/core_cflags.txt $(BUI
 	$(VENV)/bin/bench mutate campaigns/acceptance.toml --json $(CURDIR)/runs/mutation.json --min-score 0.9
 	$(VPY) -m compileall -q bench
 	scripts/with_vcan.sh $(CURDIR)/$(VENV)/bin/bench perf vcan --json $(CURDIR)/runs/perf-vcan.json
+	$(VENV)/bin/bench perf goals --json $(CURDIR)/runs/bench.json
 
 clean:
 	rm -rf $(BUILD)
