@@ -8,10 +8,10 @@ import sys
 from pathlib import Path
 
 import pytest
+from test_bad_input import refused, run_cli
 
 from bench import cli
 from bench.apps import perf_goals
-from test_bad_input import refused, run_cli
 
 
 def test_a_figure_says_whether_it_meets_its_goal_either_way() -> None:
