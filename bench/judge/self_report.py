@@ -245,11 +245,11 @@ def reply_flags(
 def bias_applied_off(
     flags: npt.NDArray[np.uint8], replied: npt.NDArray[np.bool_], mode: npt.NDArray[np.int16], estimating: bool
 ) -> str:
-    """BIAS_APPLIED says an estimate is held for NAVIGATE to remove: 1 in every NAVIGATE and STOP reply after an
-    ALIGN that estimated (BIAS, BIAS_AND_RATE; two samples or more), 0 in ALIGN and in every reply of a run that
-    estimates nothing (docs/CONTRACT.md, commands)."""
-    k = np.flatnonzero(replied & np.isin(mode, [MODE.value(m) for m in ("ALIGN", "NAVIGATE", "STOP")]))
-    held = np.isin(mode[k], (MODE.value("NAVIGATE"), MODE.value("STOP"))) & estimating
+    """BIAS_APPLIED says an estimate is held for NAVIGATE to remove: judged in NAVIGATE, where it is 1 in every
+    reply after an ALIGN that estimated (BIAS, BIAS_AND_RATE; two samples or more) and 0 in every reply of a run
+    that estimates nothing (docs/CONTRACT.md, bias observation; ALIGN's 0 and STOP's 1 are not judged)."""
+    k = np.flatnonzero(replied & (mode == MODE.value("NAVIGATE")))
+    held = np.full(k.shape, estimating)
     says = (flags[k] & int(AttitudeFlags.BIAS_APPLIED)) != 0
     wrong = k[says != held]
     if not wrong.size:
