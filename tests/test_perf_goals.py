@@ -23,8 +23,9 @@ def test_a_figure_says_whether_it_meets_its_goal_either_way() -> None:
 
 
 def test_a_child_is_timed_with_its_own_peak_memory() -> None:
-    wall, peak_mb, code = perf_goals._timed([sys.executable, "-c", "x = bytearray(80_000_000); x[-1] = 1"])
-    assert code == 0 and wall > 0 and 75 < peak_mb < 400
+    child = "import time; x = bytearray(80_000_000); x[::4096] = b'1' * len(x[::4096]); time.sleep(0.5)"
+    wall, peak_mb, code = perf_goals._timed([sys.executable, "-c", child])
+    assert code == 0 and wall > 0.5 and 75 < peak_mb < 200, peak_mb  # the child's 80 MB, not its parent's
 
 
 def test_compare_prints_both_and_says_which_way(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import subprocess
 import sys
 import tempfile
@@ -35,13 +34,28 @@ GOALS: dict[str, tuple[str, float, str]] = {
 }
 
 
-def _timed(argv: list[str]) -> tuple[float, float, int]:
-    """(wall s, peak resident MB, exit status) of ``argv`` run as a child of its own."""
+def _hwm_kb(pid: int) -> float:
+    """The process's peak resident memory so far (VmHWM of /proc/PID/status, KB; 0 once it is gone)."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return float(line.split()[1])
+    except OSError:
+        pass
+    return 0.0
+
+
+def _timed(argv: list[str], poll_s: float = 0.05) -> tuple[float, float, int]:
+    """(wall s, peak resident MB, exit status) of ``argv`` run as a child of its own. The peak is the child's
+    own address space's (VmHWM, read as it runs): getrusage's ru_maxrss would count the parent's pages the
+    fork copied before the exec."""
     t0 = time.perf_counter()
     proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
-    _, status, usage = os.wait4(proc.pid, 0)
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    return time.perf_counter() - t0, usage.ru_maxrss / 1024.0, proc.returncode
+    peak = 0.0
+    while proc.poll() is None:
+        peak = max(peak, _hwm_kb(proc.pid))
+        time.sleep(poll_s)
+    return time.perf_counter() - t0, peak / 1024.0, int(proc.returncode)
 
 
 def figure(name: str, value: float, note: str = "") -> dict[str, Any]:
