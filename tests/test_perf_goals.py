@@ -4,7 +4,9 @@ figure by figure (the figures themselves are measured by make bench, not here)."
 from __future__ import annotations
 
 import json
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -23,9 +25,22 @@ def test_a_figure_says_whether_it_meets_its_goal_either_way() -> None:
 
 
 def test_a_child_is_timed_with_its_own_peak_memory() -> None:
-    child = "import time; x = bytearray(80_000_000); x[::4096] = b'1' * len(x[::4096]); time.sleep(0.5)"
-    wall, peak_mb, code = perf_goals._timed([sys.executable, "-c", child])
-    assert code == 0 and wall > 0.5 and 75 < peak_mb < 200, peak_mb  # the child's 80 MB, not its parent's
+    """The peak is the child's own address space's (its VmHWM), not the pages its fork copied from the parent:
+    a child holding 80 MB reads as about 80 MB whatever this test process holds. The child waits on its stdin,
+    so nothing here depends on how fast the host runs it."""
+    hold = "import sys; x = bytearray(80_000_000); x[::4096] = b'1' * len(x[::4096]); sys.stdin.read()"
+    child = subprocess.Popen([sys.executable, "-c", hold], stdin=subprocess.PIPE)
+    try:
+        while perf_goals._hwm_kb(child.pid) < 75_000 and child.poll() is None:
+            time.sleep(0.01)
+        peak_mb = perf_goals._hwm_kb(child.pid) / 1024.0
+    finally:
+        assert child.stdin is not None
+        child.stdin.close()
+        child.wait()
+    assert 73 < peak_mb < 200, peak_mb
+    wall, _, code = perf_goals._timed([sys.executable, "-c", "raise SystemExit(3)"])
+    assert code == 3 and wall > 0
 
 
 def test_compare_prints_both_and_says_which_way(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
