@@ -9,6 +9,7 @@ import json
 import os
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import junitparser
@@ -17,6 +18,7 @@ import pytest
 from bench import cli
 from bench.apps import campaign, mutate
 from bench.errors import ScenarioError
+from bench.model import inputs
 from bench.paths import ROOT
 
 ACCEPTANCE = ROOT / "campaigns" / "acceptance.toml"
@@ -178,30 +180,48 @@ def test_the_mutation_machinery_kills_counts_and_scores(tmp_path: Path) -> None:
     drawn = mutate.draw(made, 5, 7)  # a mutant's draw is its own: others gone (an edit elsewhere) change nothing
     assert mutate.draw([m for m in made if m in drawn or int(m.id.rsplit(":", 1)[1], 16) % 3], 5, 7) == drawn
     ref = mutate.objects(tmp_path / "w")
-    assert mutate.check(camp, None, 600)["status"] == "survived"
+    base = mutate.check(camp, None, 600)
+    assert base["status"] == "survived" and sorted(base["digests"]) == ["bias", "s4"]
     src = "firmware_stub/src/hc_core.c"
     lines = (ROOT / src).read_text().splitlines()
     bias = next(i for i, x in enumerate(lines) if "s->bias_rad_s[i] = s->obs_angle_rad[i] / s->obs_time_s;" in x)
     frames = "firmware_stub/src/hc_frames.c"  # HC_BIAS's raw values written one past their array
     flines = (ROOT / frames).read_text().splitlines()
     raw = next(i for i, x in enumerate(flines) if "raw[i] = hc_clamp_i32(" in x) - 1
+    head = next(i for i, x in enumerate(flines) if "a.heading = att.heading_bam;" in x)
+    att = "firmware_stub/src/hc_attitude.c"  # the orthonormalisation's correction, its sign reversed
+    alines = (ROOT / att).read_text().splitlines()
+    ortho = next(i for i, x in enumerate(alines) if "c[k] = q_sat(a, c[k] - t[k]);" in x)
     mutants = [
         mutate.Mutant("killed", src, bias + 1, lines[bias], "s->bias_rad_s[i] = 0.0;", ""),
         mutate.Mutant("not-built", src, bias + 1, lines[bias], "s->bias_rad_s[i] = = 0.0;", ""),
-        mutate.Mutant("survives", src, bias + 1, lines[bias], lines[bias] + " /* the same */", ""),
+        mutate.Mutant("same-code", src, bias + 1, lines[bias], lines[bias] + " /* the same */", ""),
         mutate.Mutant("out-of-bounds", frames, raw + 1, flines[raw], flines[raw].replace("i < 3", "i < 4"), ""),
+        mutate.Mutant("same-frames", att, ortho + 1, alines[ortho], alines[ortho].replace("- t[k]", "+ t[k]"), ""),
+        mutate.Mutant("survives", frames, head + 1, flines[head], flines[head].replace(";", " + 1u;"), ""),
     ]
     assert "for (int i = 0; i < 3; i++)" in flines[raw]
-    rows = [mutate._evaluate(camp, m, tmp_path / "w", ref, 600) for m in mutants]
-    rows.append({**rows[2], "id": "argued", "status": "equivalent"})
-    assert [r["status"] for r in rows] == ["killed", "not_built", "survived", "killed", "equivalent"]
+    digests = base["digests"]
+    rows = [mutate._evaluate(camp, m, tmp_path / "w", ref, 600, digests) for m in mutants]
+    tested = inputs.Mutant(id="firmware_stub/src/hc_frames.c:1:0123abcd", why="1 BAM", test="tests/t.py::test_x")
+    rows.append(mutate._evaluate(camp, replace(mutants[5], id="tested"), tmp_path / "w", ref, 600, digests, tested))
+    untested = tested.model_copy(update={"test": None})  # argued, its frames differ, no test: a survivor, and said so
+    rows.append(mutate._evaluate(camp, replace(mutants[5], id="untested"), tmp_path / "w", ref, 600, digests, untested))
+    status = ["killed", "not_built", "equivalent", "killed", "equivalent", "survived", "equivalent", "survived"]
+    assert [r["status"] for r in rows] == status
+    assert [r.get("shown") for r in rows] == [None, None, "code", None, "frames", None, "argued", None]
     assert rows[0]["killed_by"] == "bias"
     assert rows[3]["killed_by"] == "(AddressSanitizer)" and "stack-buffer-overflow" in rows[3]["why"]
+    assert rows[5]["differs_at"] in ("bias", "s4") and rows[7]["argued"] == "1 BAM"
     result = mutate.summary(camp, rows, len(made), 1, 1.0, 1.0, 1)
-    assert (result["mutants"], result["killed"], result["not_built"], result["equivalent"]) == (5, 2, 1, 1)
-    assert result["score"] == 2 / 3 and [s["id"] for s in result["survivors"]] == ["survives"]
+    assert (result["mutants"], result["killed"], result["not_built"], result["equivalent"]) == (8, 2, 1, 3)
+    assert result["equivalent_shown"] == {"code": 1, "frames": 1, "argued": 1}
+    assert result["score"] == 2 / 4 and [s["id"] for s in result["survivors"]] == ["survives", "untested"]
+    assert result["argued_but_differ"] == ["untested"]
     eq = write(tmp_path, '[[mutant]]\nid = "firmware_stub/src/hc_core.c:1:0123abcd"\nwhy = "the same"\n', "e.toml")
-    assert mutate.equivalents(eq) == {"firmware_stub/src/hc_core.c:1:0123abcd": "the same"}
+    assert {k: v.why for k, v in mutate.equivalents(eq).items()} == {
+        "firmware_stub/src/hc_core.c:1:0123abcd": "the same"
+    }
 
 
 def test_a_scenario_sampled_slowly_runs_in_process(tmp_path: Path) -> None:

@@ -11,10 +11,16 @@ Words, said once here:
   in-process core (``HC_CORE_LIB``), the campaign then run against it in a process of its own (a
   mutant may crash or loop) until its first case does not pass.
 * **killed**: a case did not earn its expected verdict (which case and why is kept); **survived**: every
-  case passed; **timeout**: not done within ``TIMEOUT_FACTOR`` x the reference core's time (+ 30 s);
-  **not built**: the compiler refused it; **equivalent**: argued in ``CAMPAIGN.equivalent.toml``
-  (``[[mutant]] id = "..."``, ``why = "..."``), one by one: no campaign can kill it.
-* score = killed / (mutants - equivalent - not built).
+  case passed and the unit's frames differ from the core's; **timeout**: not done within ``TIMEOUT_FACTOR``
+  x the reference core's time (+ 30 s); **not built**: the compiler refused it; **equivalent**, shown, never
+  taken on trust: the mutant compiles to the core's own assembly (``same code``), or over every case of the
+  campaign its unit emits the frames the core emits, byte for byte at the same times (``same frames``: the
+  hash of each case's emitted frames, :attr:`bench.unit.direct.DirectBus.emitted`), or its frames differ and
+  ``CAMPAIGN.equivalent.toml`` states why that is no bug together with the test that checks the reason
+  (``[[mutant]] id``, ``why``, ``test``). An entry of that file is run like every mutant: where its frames
+  differ and it names no test it is a survivor (``argued`` in the row says so).
+* score = killed / (mutants - equivalent - not built), per seed: ``--seeds 2,3,4`` draws each seed's
+  ``n`` (a mutant drawn by two seeds is checked once) and scores each draw, and their mean.
 """
 
 from __future__ import annotations
@@ -23,13 +29,15 @@ import difflib
 import hashlib
 import json
 import os
+import re
 import select
 import shutil
 import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -39,6 +47,7 @@ from bench.errors import BenchError
 from bench.model import files, inputs
 from bench.paths import BUILD, ROOT
 from bench.unit import core
+from bench.unit.direct import Loop, in_process
 
 FW = ROOT / "firmware_stub"
 SRC = FW / "src"
@@ -128,7 +137,8 @@ def draw(mutants: list[Mutant], n: int, seed: int) -> list[Mutant]:
 
 
 def objects(work: Path) -> dict[str, Path]:
-    """The reference core's translation units compiled once, as each mutant's unchanged parts."""
+    """The reference core's translation units compiled once, as each mutant's unchanged parts (and their
+    assembly, which a mutant's is compared with)."""
     d = work / "reference"
     d.mkdir(parents=True, exist_ok=True)
     out = {}
@@ -136,7 +146,43 @@ def objects(work: Path) -> dict[str, Path]:
         o = d / (unit + ".o")
         _cc(["-c", "-o", str(o), str(SRC / unit)], SRC)
         out[unit] = o
+        (d / (unit + ".s")).write_text(assembly(SRC, unit), encoding="utf-8")
     return out
+
+
+#: What an assembly listing says of where it came from, not of the program: the source file's name, the compiler.
+_NOT_PROGRAM = re.compile(r"^\s*\.(file|ident)\b.*$", re.MULTILINE)
+
+
+def assembly(src_dir: Path, unit: str) -> str:
+    """The translation unit ``unit`` of ``src_dir`` as the assembly the project's flags make of it (-O2, no
+    sanitizer, no debug information), less what names its file: two sources with the same listing are one
+    program."""
+    cc = os.environ.get("CC", "cc")
+    inc = [f"-I{src_dir}", f"-I{FW / 'include'}", f"-I{SRC}", f"-I{BUILD / 'gen'}"]
+    r = subprocess.run(
+        [cc, *_cflags(), "-O2", "-fPIC", "-g0", "-S", "-o", "-", *inc, unit],
+        cwd=src_dir,
+        check=True,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    return _NOT_PROGRAM.sub("", r.stdout)
+
+
+def same_code(m: Mutant, d: Path, work: Path) -> bool:
+    """Whether every unit the mutant's file goes into compiles to the reference's assembly (False where the
+    compiler refuses it)."""
+    name = Path(m.file).name
+    ref = work / "reference"
+    try:
+        return all(
+            assembly(d, unit) == (ref / (unit + ".s")).read_text(encoding="utf-8")
+            for unit in INCLUDED_BY.get(name, (name,))
+        )
+    except subprocess.CalledProcessError:
+        return False
 
 
 def _cflags() -> list[str]:
@@ -156,18 +202,24 @@ def _cc(args: list[str], src_dir: Path) -> None:
     )
 
 
-def build(m: Mutant, work: Path, ref: dict[str, Path], extra: tuple[str, ...] = ()) -> Path | None:
-    """The mutant as a shared library (the in-process core), its mutated units with ``extra`` flags too;
-    None: the compiler refused it."""
-    d = work / "m" / (hashlib.sha1(m.id.encode()).hexdigest()[:12] + ("-asan" if extra else ""))
+def tree(m: Mutant, work: Path, tag: str = "") -> Path:
+    """The core's source folder with the mutant's line (a quoted #include looks beside its includer first)."""
+    d = work / "m" / (hashlib.sha1(m.id.encode()).hexdigest()[:12] + tag)
     d.mkdir(parents=True, exist_ok=True)
-    name = Path(m.file).name
-    for f in SRC.iterdir():  # the whole source folder: a quoted #include looks beside its includer first
+    for f in SRC.iterdir():
         if f.is_file():
             shutil.copy2(f, d / f.name)
     lines = (ROOT / m.file).read_text(encoding="utf-8").splitlines()
     lines[m.line - 1] = m.mutated
-    (d / name).write_text("\n".join(lines) + "\n", encoding="utf-8")
+    (d / Path(m.file).name).write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return d
+
+
+def build(m: Mutant, work: Path, ref: dict[str, Path], extra: tuple[str, ...] = ()) -> Path | None:
+    """The mutant as a shared library (the in-process core), its mutated units with ``extra`` flags too;
+    None: the compiler refused it."""
+    d = tree(m, work, "-asan" if extra else "")
+    name = Path(m.file).name
     objs = dict(ref)
     try:
         for unit in INCLUDED_BY.get(name, (name,)):
@@ -215,7 +267,7 @@ def check(camp: campaign_mod.Campaign, lib: Path | None, timeout_s: float) -> di
         return {"status": "killed", "killed_by": "(the core crashed)", "why": f"wait status {status}", "wall_s": wall}
     res = json.loads(text)
     if res["case"] is None:
-        return {"status": "survived", "wall_s": wall}
+        return {"status": "survived", "wall_s": wall, "digests": res["digests"]}
     return {"status": "killed", "killed_by": res["case"], "why": res["why"], "wall_s": wall}
 
 
@@ -278,41 +330,81 @@ def _cost(camp: campaign_mod.Campaign, case: campaign_mod.Case) -> float:
 
 
 def first_not_passed(camp: campaign_mod.Campaign) -> dict[str, Any]:
-    """The cheapest cases first (most mutants die in the first few), until one does not pass."""
+    """The cheapest cases first (most mutants die in the first few), until one does not pass; with every case
+    passed, the hash of each one's emitted frames (``digests``: case id -> hex)."""
     camp = replace(camp, cases=tuple(sorted(camp.cases, key=lambda c: _cost(camp, c))))
-    for r in campaign_mod.run(camp, None, stop_at_first=True):
+    hashes: list[Any] = []
+
+    @contextmanager
+    def tapped() -> Iterator[Loop]:
+        hashes.append(hashlib.blake2b(digest_size=16))
+        with in_process(hashes[-1]) as loop:
+            yield loop
+
+    digests: dict[str, str] = {}
+    for r in campaign_mod.run(camp, None, loop=tapped, stop_at_first=True):
         if r.outcome != "passed":
             return {"case": r.id, "why": r.message[:300]}
-    return {"case": None, "why": ""}
+        digests[r.id] = hashes[len(digests)].hexdigest()
+    return {"case": None, "why": "", "digests": digests}
+
+
+def differs(digests: dict[str, str], reference: dict[str, str]) -> str | None:
+    """The first case (in the reference's order) whose emitted frames differ from the core's; None: none."""
+    return next((case for case, h in reference.items() if digests.get(case) != h), None)
 
 
 def equivalents_path(camp: campaign_mod.Campaign) -> Path:
     return camp.path.with_suffix(".equivalent.toml")
 
 
-def equivalents(path: Path) -> dict[str, str]:
-    """The mutants argued equivalent (an :class:`~bench.model.inputs.EquivalentFile`): id -> why. No file: none."""
+def equivalents(path: Path) -> dict[str, inputs.Mutant]:
+    """The mutants argued equivalent (an :class:`~bench.model.inputs.EquivalentFile`), by id. No file: none."""
     if not path.exists():
         return {}
     doc = files.validate(inputs.EquivalentFile, files.read_toml(path, "a list of equivalent mutants"), str(path))
-    return {m.id: m.why for m in doc.mutant}
+    return {m.id: m for m in doc.mutant}
 
 
 def _evaluate(
-    camp: campaign_mod.Campaign, m: Mutant, work: Path, ref: dict[str, Path], timeout_s: float
+    camp: campaign_mod.Campaign,
+    m: Mutant,
+    work: Path,
+    ref: dict[str, Path],
+    timeout_s: float,
+    reference: dict[str, str] | None = None,
+    argued: inputs.Mutant | None = None,
 ) -> dict[str, Any]:
+    """One mutant's row: its status and why. ``reference``: the core's digests per case (None: frames not
+    compared); ``argued``: its entry in the equivalence file."""
     t0 = time.perf_counter()
+    row: dict[str, Any] = asdict(m) | ({"argued": argued.why} if argued is not None else {})
+    d = tree(m, work, "-s")
+    same = same_code(m, d, work)
+    shutil.rmtree(d, ignore_errors=True)
+    if same:
+        why = "same code: it compiles to the core's own assembly"
+        return row | {"status": "equivalent", "shown": "code", "why": why, "wall_s": time.perf_counter() - t0}
     lib = build(m, work, ref)
-    row: dict[str, Any] = asdict(m)
     if lib is None:
         return row | {"status": "not_built", "wall_s": time.perf_counter() - t0}
     res = check(camp, lib, timeout_s)
     shutil.rmtree(lib.parent, ignore_errors=True)
+    digests = res.pop("digests", {})
     if res["status"] == "survived":  # and again with ASan: a memory error the campaign cannot see
         lib = build(m, work, ref, ASAN)
         if lib is not None:
             res = check_asan(camp, lib, timeout_s)
             shutil.rmtree(lib.parent, ignore_errors=True)
+    if res["status"] == "survived" and reference is not None:
+        case = differs(digests, reference)
+        if case is None:
+            why = f"same frames: byte-identical to the core's, at the same times, in all {len(reference)} cases"
+            res = res | {"status": "equivalent", "shown": "frames", "why": why}
+        elif argued is not None and argued.test:
+            res = res | {"status": "equivalent", "shown": "argued", "why": f"{argued.why} (checked by {argued.test})"}
+        else:
+            res = res | {"differs_at": case}
     return row | res | {"wall_s": time.perf_counter() - t0}
 
 
@@ -320,40 +412,43 @@ def run(
     camp: campaign_mod.Campaign,
     *,
     n_mutants: int,
-    seed: int,
+    seeds: tuple[int, ...],
     workers: int,
     work: Path,
     equivalent_file: Path,
     only: frozenset[str] = frozenset(),
     on_done: Callable[[int, int, dict[str, Any]], None] | None = None,
 ) -> dict[str, Any]:
-    """Draw, build and check the mutants (on Dask with ``workers`` > 1); the score and every row.
-    ``only``: of the drawn mutants, just these ids (a previous run's survivors, checked again)."""
+    """Draw ``n_mutants`` for each seed, build and check each drawn mutant once (on Dask with ``workers`` > 1);
+    the score of each seed's draw, their mean, and every row. ``only``: of the drawn mutants, just these ids
+    (a previous run's survivors, checked again)."""
     t0 = time.perf_counter()
     argued = equivalents(equivalent_file)  # a bad list is refused before anything is made
     work.mkdir(parents=True, exist_ok=True)
     every = generate(work)
-    chosen = draw(every, n_mutants, seed)
+    draws = {seed: draw(every, n_mutants, seed) for seed in seeds}
+    chosen = sorted({m.id: m for d in draws.values() for m in d}.values(), key=lambda m: m.id)
     if only:
         unknown = sorted(only - {m.id for m in chosen})
         if unknown:
-            raise BenchError(f"--id {unknown[0]}: not among the {len(chosen)} mutants drawn with seed {seed}")
+            raise BenchError(f"--id {unknown[0]}: not among the {len(chosen)} mutants drawn with seeds {seeds}")
         chosen = [m for m in chosen if m.id in only]
     ref = objects(work)
     base = check(camp, None, 3600.0)
     if base["status"] != "survived":
         raise BenchError(f"{camp.path}: the reference core does not pass the campaign ({base.get('why', base)})")
+    reference: dict[str, str] = base["digests"]
     timeout_s = TIMEOUT_FACTOR * base["wall_s"] + 30.0
-    todo = [m for m in chosen if m.id not in argued]
-    rows = [asdict(m) | {"status": "equivalent", "why": argued[m.id], "wall_s": 0.0} for m in chosen if m.id in argued]
-    if workers > 1 and len(todo) > 1:
+    rows: list[dict[str, Any]] = []
+    args = [(m, argued.get(m.id)) for m in chosen]
+    if workers > 1 and len(args) > 1:
         from dask.distributed import as_completed
 
         from bench.apps.sweep import connect
 
         client = connect(None, workers, None)
         try:
-            futs = [client.submit(_evaluate, camp, m, work, ref, timeout_s, pure=False) for m in todo]
+            futs = [client.submit(_evaluate, camp, m, work, ref, timeout_s, reference, a, pure=False) for m, a in args]
             for fut in as_completed(futs):  # type: ignore[no-untyped-call]
                 rows.append(fut.result())
                 if on_done is not None:
@@ -362,11 +457,24 @@ def run(
             client.close()
             client.cluster.close()
     else:
-        for m in todo:
-            rows.append(_evaluate(camp, m, work, ref, timeout_s))
+        for m, a in args:
+            rows.append(_evaluate(camp, m, work, ref, timeout_s, reference, a))
             if on_done is not None:
                 on_done(len(rows), len(chosen), rows[-1])
-    return summary(camp, rows, len(every), seed, base["wall_s"], time.perf_counter() - t0, workers)
+    by_id = {r["id"]: r for r in rows}
+    per_seed = [
+        summary(camp, [by_id[m.id] for m in d if m.id in by_id], len(every), seed, base["wall_s"], 0.0, workers)
+        for seed, d in draws.items()
+    ]
+    result = summary(camp, rows, len(every), seeds[0], base["wall_s"], time.perf_counter() - t0, workers)
+    scores = [s["score"] for s in per_seed]
+    return result | {
+        "seeds": list(seeds),
+        "per_seed": [{k: v for k, v in s.items() if k not in ("rows", "wall_s")} for s in per_seed],
+        "mean_score": sum(scores) / len(scores),
+        "min_score": min(scores),
+        "reference_cases": len(reference),
+    }
 
 
 def summary(
@@ -382,6 +490,7 @@ def summary(
     count = {
         s: sum(r["status"] == s for r in rows) for s in ("killed", "survived", "timeout", "not_built", "equivalent")
     }
+    shown = {k: sum(r.get("shown") == k for r in rows) for k in ("code", "frames", "argued")}
     judged = len(rows) - count["equivalent"] - count["not_built"]
     killers: dict[str, int] = {}
     for r in rows:
@@ -395,6 +504,8 @@ def summary(
         "seed": seed,
         "mutants": len(rows),
         **count,
+        "equivalent_shown": shown,
+        "argued_but_differ": sorted(r["id"] for r in rows if r["status"] == "survived" and "argued" in r),
         "score": count["killed"] / judged if judged else float("nan"),
         "reference_s": ref_s,
         "wall_s": wall_s,
@@ -402,6 +513,7 @@ def summary(
         "killed_by_case": dict(sorted(killers.items(), key=lambda kv: -kv[1])),
         "survivors": [
             {k: r[k] for k in ("id", "file", "line", "operator", "original", "mutated")}
+            | {k: r[k] for k in ("differs_at", "argued") if k in r}
             for r in rows
             if r["status"] == "survived"
         ],
@@ -418,15 +530,27 @@ def _version(name: str) -> str:
         return "?"
 
 
-def text(result: dict[str, Any]) -> str:
-    r = result
-    lines = [
+def _line(r: dict[str, Any]) -> str:
+    e = r["equivalent_shown"]
+    return (
         f"mutation score {r['score']:.3f}: {r['killed']} killed of {r['mutants']} mutants "
         f"({r['survived']} survived, {r['timeout']} timed out, {r['not_built']} not built, "
-        f"{r['equivalent']} equivalent); drawn from {r['made']} ({r['tool']}), campaign {r['campaign']}"
-        f"{' (quick)' if r['quick'] else ''}, {r['wall_s']:.0f} s on {r['workers']} workers "
-        f"(the reference core's campaign: {r['reference_s']:.1f} s)",
-    ]
+        f"{r['equivalent']} equivalent: {e['code']} same code, {e['frames']} same frames, {e['argued']} argued "
+        f"with a test)"
+    )
+
+
+def text(result: dict[str, Any]) -> str:
+    r = result
+    lines = [f"seed {s['seed']}: {_line(s)}" for s in r["per_seed"]]
+    if len(r["per_seed"]) > 1:
+        lines.append(f"mean score {r['mean_score']:.3f}, lowest {r['min_score']:.3f}; all draws: {_line(r)}")
+    lines.append(
+        f"drawn from {r['made']} ({r['tool']}), campaign {r['campaign']}{' (quick)' if r['quick'] else ''}, "
+        f"{r['mutants']} mutants in {r['wall_s']:.0f} s on {r['workers']} workers (the reference core's "
+        f"campaign: {r['reference_s']:.1f} s)"
+    )
     for s in r["survivors"]:
-        lines.append(f"  survived {s['id']}  {s['operator']}")
+        said = f"  (argued equivalent; its frames differ from case {s['differs_at']})" if "argued" in s else ""
+        lines.append(f"  survived {s['id']}  {s['operator']}{said}")
     return "\n".join(lines)

@@ -25,6 +25,7 @@ import can
 
 from bench import heap
 from bench.errors import LinkError, UnitError
+from bench.judge.coverage import Coverage
 from bench.judge.monitor import Monitor
 from bench.judge.summarize import summarize
 from bench.judge.summary import RunFacts, RunSummary
@@ -92,6 +93,8 @@ class _Outputs:
         self.link = CanLink(bus, clock)
         self.bus_stats = BusStats(opts.bitrate)
         self.link.tracers.append(self.bus_stats)
+        self.coverage = Coverage()
+        self.link.tracers.append(self.coverage)
         if self.trace is not None:
             self.link.tracers.append(self.trace)
             self.link.annotators.append(self.trace.note)
@@ -239,8 +242,10 @@ def execute(
     faults: FaultPlan | None = None,
     restart_unit: Callable[[], None] | None = None,
     stim: emulator.Stimulus | None = None,
+    inspect: Callable[[Monitor], None] | None = None,
 ) -> RunSummary:
     """Run ``scn`` over ``bus`` on ``clock``: the procedure, supervision, faults, trace, recording, files.
+    ``inspect``: given the monitor once the run is summarized (bench search reads its series).
 
     ``stim``: the scenario's stimulus, computed before the bus was opened (else here). The recorder
     (Rerun) is imported only for a run that records (the caller imports it before opening the bus:
@@ -281,6 +286,7 @@ def execute(
             facts=facts,
             faults=injector.summary() if injector is not None else None,
         )
+        summary.contract_coverage = out.coverage.summary()
     finally:
         if out.trace is not None:
             out.trace.stop()
@@ -289,6 +295,8 @@ def execute(
             report.write_json(opts.stem.with_suffix(".manifest.json"), manifest | facts_of_time(facts) | ended)
     heap.trim()  # the summary's series
     out.files(opts, monitor, summary, scn)
+    if inspect is not None:
+        inspect(monitor)
     return summary
 
 

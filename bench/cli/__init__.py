@@ -8,6 +8,7 @@
     bench study section3|section4|sweep ...                                            (cli/study.py)
     bench vectors [DIR]                                                                (cli/vectors.py)
     bench campaign [CAMPAIGN.toml] [--out DIR] [--quick]; bench mutate [--json FILE]     (cli/campaign.py)
+    bench search SCENARIO --vary KEY=LO:HI ... [--requirement ID | --stl FORMULA]       (cli/search.py)
     bench schema scenario|campaign|equivalent|bus-config|manifest [--out FILE]         (cli/schema.py)
 
 Exit codes of a run (``run``, ``operate``, ``replay``; bench.judge.verdict): 0 PASS, 1 FAIL (the unit),
@@ -21,7 +22,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from bench.cli import campaign, perf, replay, review, run, schema, study, vectors
+from bench.cli import campaign, perf, replay, review, run, schema, search, study, vectors
 from bench.errors import BenchError, LinkError
 from bench.judge.verdict import EXIT_CODES, EXIT_USAGE, Outcome
 
@@ -30,7 +31,7 @@ def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="bench", description="HIL bench for strapdown heading computers over CAN")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = p.add_subparsers(dest="cmd", required=True)
-    for module in (run, replay, review, perf, study, vectors, campaign, schema):
+    for module in (run, replay, review, perf, study, vectors, campaign, search, schema):
         module.add_parsers(sub)
     return p
 

@@ -90,7 +90,7 @@ def run_mutate(args: argparse.Namespace) -> int:
     result = mutate.run(
         camp,
         n_mutants=args.mutants,
-        seed=args.seed,
+        seeds=args.seeds or (args.seed,),
         workers=args.workers,
         work=Path(args.work) if args.work else BUILD / "mutants",
         equivalent_file=Path(args.equivalent) if args.equivalent else mutate.equivalents_path(camp),
@@ -103,8 +103,10 @@ def run_mutate(args: argparse.Namespace) -> int:
 
         report.write_json(Path(args.json), result)
         print(f"json:     {args.json}")
-    if args.min_score is not None and not result["score"] >= args.min_score:
-        print(f"error: mutation score {result['score']:.3f} < --min-score {args.min_score:g}", file=sys.stderr)
+    low = [s for s in result["per_seed"] if not s["score"] >= (args.min_score or 0.0)]
+    if args.min_score is not None and low:
+        said = ", ".join(f"seed {s['seed']} {s['score']:.3f}" for s in low)
+        print(f"error: mutation score below --min-score {args.min_score:g}: {said}", file=sys.stderr)
         return 1
     return 0
 
@@ -155,6 +157,14 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
         help="mutants drawn from all universalmutator makes (default %(default)s: about half build)",
     )
     m.add_argument("--seed", type=checks.whole(0), default=1, help="the draw's seed (default %(default)s)")
+    m.add_argument(
+        "--seeds",
+        type=checks.seeds,
+        default=(),
+        metavar="LIST",
+        help="several draws, each scored (e.g. 2,3,4: draws the campaign was not improved against); a mutant "
+        "two draws share is checked once",
+    )
     m.add_argument("--workers", type=checks.whole(1, 256), default=os.cpu_count() or 1)
     m.add_argument("--full", action="store_true", help="each mutant against the full campaign, not its quick form")
     m.add_argument(

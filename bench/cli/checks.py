@@ -101,6 +101,17 @@ def mutant_id(text: str) -> str:
     return text
 
 
+def seeds(text: str) -> tuple[int, ...]:
+    """Draws' seeds: whole numbers, comma-separated, each once (``2,3,4``)."""
+    parts = [p.strip() for p in text.split(",")]
+    if not parts or not all(re.fullmatch(r"[0-9]{1,9}", p) for p in parts):
+        raise argparse.ArgumentTypeError(f"expected whole numbers separated by commas, e.g. 2,3,4, but got {text!r}")
+    out = tuple(int(p) for p in parts)
+    if len(set(out)) != len(out):
+        raise argparse.ArgumentTypeError(f"a seed given twice in {text!r}")
+    return out
+
+
 def executable(text: str) -> str:
     p = Path(text)
     if not p.is_file():

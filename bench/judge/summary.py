@@ -132,6 +132,7 @@ class RunSummary:
     silence_timeout_s: float = 2.0
     faults: dict[str, Any] = field(default_factory=dict)  # what the bench injected (empty: nothing)
     files: dict[str, str] = field(default_factory=dict)
+    contract_coverage: list[str] = field(default_factory=list)  # the contract's features seen (bench.judge.coverage)
     measurements: list[dict[str, Any]] = field(default_factory=list)  # verdict.Measurement, each judged
     failures: list[str] = field(default_factory=list)  # the unit's: FAIL
     inconclusive: list[str] = field(default_factory=list)  # conditions the bench could not hold

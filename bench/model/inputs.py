@@ -110,10 +110,17 @@ MUTANT_ID = r"^firmware_stub/src/[a-z_]+\.(c|h|inc):[1-9][0-9]*:[0-9a-f]{8}$"
 class Mutant(Table):
     id: str = Field(pattern=MUTANT_ID, description="FILE:LINE:HASH, as bench mutate names a mutant.")
     why: str = Field(min_length=1, max_length=2000)
+    test: str | None = Field(
+        None,
+        pattern=r"^tests/[A-Za-z0-9_/]+\.py::[A-Za-z0-9_]+$",
+        description="The test that checks the reason (tests/FILE.py::NAME): without one, a mutant whose frames "
+        "differ from the core's is a survivor whatever the reason.",
+    )
 
 
 class EquivalentFile(Table):
-    """The mutants argued equivalent to the core (``bench mutate`` leaves them out of its score)."""
+    """The mutants argued equivalent to the core: ``bench mutate`` runs each like every mutant, and takes the
+    argument only for one whose frames differ from the core's and whose reason a named test checks."""
 
     mutant: list[Mutant] = []
 

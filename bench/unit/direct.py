@@ -10,6 +10,8 @@ The same frames, DBC and core as the real ``hc_unit`` process. The core's time i
 
 from __future__ import annotations
 
+import hashlib
+import struct
 import threading
 import time
 from collections import deque
@@ -112,6 +114,9 @@ class DirectBus(can.BusABC):
         self.reply_id = db.get_message_by_name("ATTITUDE_TILT").frame_id  # the last frame of a reply
         self.watchdog = SimWatchdog()  # the bench's stalls: only those frozen on purpose (freeze)
         self._freezes: list[tuple[int, float, bool, bool]] = []
+        #: every frame the unit emits, in order, with the unit's time of it, hashed (None: not kept); bench
+        #: mutate's trace identity: two cores whose runs hash the same emitted the same frames at the same times
+        self.emitted: hashlib._Hash | None = None
 
     def freeze(self, before_sample: int, seconds: float, *, bench: bool, unit: bool) -> None:
         """Before sample ``before_sample`` goes, ``seconds`` pass with the bench, the unit or both frozen (as
@@ -133,6 +138,10 @@ class DirectBus(can.BusABC):
 
     def _push(self, frames: list[tuple[int, bytes]], t: float | None = None) -> None:
         t = self.clock.wall() if t is None else t
+        if self.emitted is not None:  # at the simulated time, in us (the epoch is the host's time at the start)
+            t_us = round((t - self.clock.epoch_s) * 1e6)
+            for frame_id, data in frames:
+                self.emitted.update(struct.pack("<qIB", t_us, frame_id, len(data)) + data)
         for frame_id, data in frames:
             self._queue.append(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, timestamp=t))
 
@@ -214,6 +223,10 @@ class DirectBus(can.BusABC):
         out["rx"][pos_rx] = 1
         out["dlc"][pos_rx] = tx["len"]
         out["data"][pos_rx] = tx["data"]
+        if self.emitted is not None:
+            self.emitted.update(now_us[src].tobytes())  # the fields, not the records (their padding is the C's)
+            for name in ("id", "len", "data"):
+                self.emitted.update(np.ascontiguousarray(tx[name]).tobytes())
         self.clock.catch_up(float(t_s[-1]))
         self._polled_us = max(self._polled_us, int(now_us[-1]))
         replies = int(np.count_nonzero(tx["id"] == self.reply_id))
@@ -237,9 +250,11 @@ Loop = tuple[can.BusABC, Clock, Callable[[], None] | None, Callable[[], bool] | 
 
 
 @contextmanager
-def in_process() -> Iterator[Loop]:
-    """The C core in-process behind a :class:`DirectBus`, on its simulated clock."""
+def in_process(emitted: hashlib._Hash | None = None) -> Iterator[Loop]:
+    """The C core in-process behind a :class:`DirectBus`, on its simulated clock; ``emitted``: the hash its
+    emitted frames go into (:attr:`DirectBus.emitted`)."""
     direct = DirectBus()
+    direct.emitted = emitted
     try:
         yield direct, direct.clock, direct.restart, None
     finally:

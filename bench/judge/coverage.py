@@ -1,0 +1,162 @@
+"""What of the contract a run exercised: each frame, each value of each enumerated signal, each flag set,
+each counter counting, as seen on the bus (both ways), from the DBC alone.
+
+A **feature** is a name: ``frame HC_BIAS`` (the frame went by), ``HC_CONFIG.ARITHMETIC=FIXED24`` (an
+enumerated signal took that value), ``ATTITUDE.GAP_BEFORE=1`` (a flag), ``HC_CONFIG.UPDATE_DIVIDER>1``,
+``HC_HEALTH.DET_MINUS_ONE!=0``, ``HC_COUNTERS.GAP_EVENTS>0`` (the unit reported that counter above 0).
+:func:`features` is the whole list the DBC makes; a :class:`Coverage` listener on the link collects those
+a run's frames show (frames whose CRC fails show nothing); a campaign's table is the cases each was seen
+in (bench.apps.campaign). Frames of other ids are not the contract's.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import Any
+
+import can
+import numpy as np
+
+from bench.contract import dbc
+from bench.loop.exchange import Frames, message_record, records
+
+#: Signals that are no feature: checksums, sequence echoes, rolling counters, values.
+_NOT_FEATURES = {"CRC", "COMMAND_COUNTER", "ENTRY_COUNTER", "SEQUENCE"}
+#: Numeric signals whose features are a condition on their value.
+_CONDITIONS: dict[tuple[str, str], tuple[str, Any]] = {
+    ("HC_CONFIG", "UPDATE_DIVIDER"): (">1", lambda v: v > 1),
+    ("HC_HEALTH", "DET_MINUS_ONE"): ("!=0", lambda v: v != 0),
+    ("HC_HEALTH", "ORTHO_ERROR"): (">0", lambda v: v > 0),
+}
+#: Flags whose 0 is a behaviour of its own (the rest: their 1 only).
+_BOTH_VALUES = {("ATTITUDE", "ATTITUDE_VALID"), ("ATTITUDE", "BIAS_APPLIED")}
+#: Messages the unit sends whose enumerated signals only repeat what another frame carries (the
+#: configuration report mirrors HC_CONFIG; its values are judged against it, not features of their own).
+_MIRRORS = {"HC_CONFIG_REPORT"}
+
+
+def _signal_features(msg: Any) -> dict[str, str]:
+    out: dict[str, str] = {}
+    if msg.name in _MIRRORS:
+        return out
+    for s in msg.signals:
+        key = (msg.name, s.name)
+        if s.name in _NOT_FEATURES or (s.name.endswith("_COUNTER") and s.length == 8 and not s.choices):
+            continue
+        if msg.name == "HC_COUNTERS":
+            if s.name == "COUNTER_ID":
+                for name in s.choices.values():
+                    out[f"HC_COUNTERS.{name}>0"] = f"the unit reported its {name} counter above 0"
+            continue
+        if s.choices:
+            for name in s.choices.values():
+                out[f"{msg.name}.{s.name}={name}"] = f"{msg.name}'s {s.name} was {name}"
+        elif key in _CONDITIONS:
+            cond, _ = _CONDITIONS[key]
+            out[f"{msg.name}.{s.name}{cond}"] = f"{msg.name}'s {s.name} {cond}"
+        elif s.length == 1:
+            for v in (0, 1) if key in _BOTH_VALUES else (1,):
+                out[f"{msg.name}.{s.name}={v}"] = f"{msg.name}'s {s.name} was {v}"
+    return out
+
+
+def features(db: Any = None) -> dict[str, str]:
+    """Every feature of the contract, in the DBC's order: name -> what it means."""
+    db = db if db is not None else dbc.load()
+    out: dict[str, str] = {}
+    for msg in db.messages:
+        out[f"frame {msg.name}"] = f"a {msg.name} frame (0x{msg.frame_id:03X}) went by"
+        out |= _signal_features(msg)
+    return out
+
+
+class Coverage(can.Listener):
+    """The features the frames a link sees exercise (both ways): :attr:`seen`."""
+
+    def __init__(self) -> None:
+        self.db = dbc.load()
+        self.universe = features(self.db)
+        self.seen: set[str] = set()
+        self._by_id: dict[int, Any] = {m.frame_id: m for m in self.db.messages}
+        self._layouts = {m.frame_id: dbc.layout(m) for m in self.db.messages}
+        self._open: dict[int, set[str]] = {}
+        for m in self.db.messages:
+            mine = {f for f in self.universe if f == f"frame {m.name}" or f.startswith(m.name + ".")}
+            self._open[m.frame_id] = mine
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self.write_block(records([message_record(msg, float(msg.timestamp), bool(msg.is_rx))]))
+
+    def write_block(self, frames: Frames | Any) -> None:
+        if frames.shape[0] == 0:
+            return
+        ids = frames["can_id"].astype(np.int64)
+        for fid in np.unique(ids).tolist():
+            left = self._open.get(int(fid))
+            if not left:
+                continue
+            rows = frames[(ids == fid) & (frames["dlc"] == 8)]
+            if rows.shape[0]:
+                self._observe(int(fid), np.ascontiguousarray(rows["data"]).reshape(-1, 8), left)
+
+    def _observe(self, fid: int, data: np.ndarray[Any, Any], left: set[str]) -> None:
+        msg = self._by_id[fid]
+        lay = self._layouts[fid]
+        if lay is not None:
+            cols, ok = lay.decode_many(data)
+            cols = {k: v[ok] for k, v in cols.items()}
+            if not ok.any():
+                return
+        else:  # multiplexed (ALIGN_ENTRY): few frames, cantools
+            decoded: list[Any] = []
+            for row in data:
+                try:
+                    decoded.append(msg.decode(bytes(row), decode_choices=False))
+                except Exception:
+                    continue
+            if not decoded:
+                return
+            cols = {s.name: np.array([d.get(s.name, np.nan) for d in decoded], dtype=np.float64) for s in msg.signals}
+        got = {f"frame {msg.name}"}
+        if msg.name == "HC_COUNTERS":
+            names: Any = msg.get_signal_by_name("COUNTER_ID").choices
+            for cid in np.unique(cols["COUNTER_ID"][cols["COUNTER_VALUE"] > 0]).astype(int).tolist():
+                if cid in names:
+                    got.add(f"HC_COUNTERS.{names[cid]}>0")
+        else:
+            for s in msg.signals:
+                col = cols.get(s.name)
+                if col is None or not np.isfinite(col).any():
+                    continue
+                key = (msg.name, s.name)
+                if s.choices:
+                    for v in np.unique(col[np.isfinite(col)]).astype(int).tolist():
+                        if v in s.choices:
+                            got.add(f"{msg.name}.{s.name}={s.choices[v]}")
+                elif key in _CONDITIONS:
+                    cond, test = _CONDITIONS[key]
+                    if bool(np.any(test(col))):
+                        got.add(f"{msg.name}.{s.name}{cond}")
+                elif s.length == 1:
+                    for v in np.unique(col[np.isfinite(col)]).astype(int).tolist():
+                        got.add(f"{msg.name}.{s.name}={v}")
+        new = got & left
+        self.seen |= new
+        left -= new
+
+    def summary(self) -> list[str]:
+        """The features seen, in the DBC's order."""
+        return [f for f in self.universe if f in self.seen]
+
+
+def table(
+    per_case: Iterable[tuple[str, Iterable[str]]], universe: dict[str, str] | None = None
+) -> dict[str, list[str]]:
+    """feature -> the cases that exercised it, every feature of the contract (an empty list: none did)."""
+    universe = universe if universe is not None else features()
+    out: dict[str, list[str]] = {f: [] for f in universe}
+    for case, seen in per_case:
+        for f in seen:
+            if f in out:
+                out[f].append(case)
+    return out
