@@ -18,6 +18,7 @@ import pytest
 from bench import cli
 from bench.apps import campaign, mutate
 from bench.errors import ScenarioError
+from bench.judge import coverage
 from bench.model import inputs
 from bench.paths import ROOT
 
@@ -98,6 +99,8 @@ def test_the_quick_acceptance_campaign_passes_on_the_reference_core_with_its_evi
     assert len(ev["git"]["commit"]) == 40 and ev["unit"]["protocol_version"] == 2
     assert ev["unit"]["config_report"]["ALGORITHM"] in range(6) and len(ev["unit"]["sha256"]) == 64
     assert ev["packages"]["python-can"] and ev["campaign_sha256"] == campaign.sha256(ACCEPTANCE)
+    zero = [f for f, seen in results["coverage"].items() if not seen and f not in coverage.BY_THE_SHELL]
+    assert zero == [] and (out / "coverage.md").read_text().startswith("# Contract coverage")
 
 
 @pytest.mark.slow

@@ -34,6 +34,7 @@ from typing import Any
 from bench.apps import replay as replay_mod
 from bench.apps import session
 from bench.errors import BenchError, ScenarioError
+from bench.judge import coverage
 from bench.judge.verdict import Outcome
 from bench.model import faults as faults_mod
 from bench.model import files, inputs
@@ -504,6 +505,10 @@ def write(
     reqs = catalogue(camp)
     plain = [dataclasses.asdict(r) for r in results]
     paths = {k: out / f"campaign.{k}" for k in ("xml", "html", "json")} | {"evidence": out / "evidence.json"}
+    paths["coverage"] = out / "coverage.md"
+    universe = coverage.features()
+    covered = coverage.table(((r.id, r.summary.get("contract_coverage", [])) for r in results), universe)
+    paths["coverage"].write_text(coverage.markdown(covered, universe), encoding="utf-8")
     clean = report.clean(plain)
     paths["xml"].write_text(evidence.junit(clean, ev), encoding="utf-8")
     paths["html"].write_text(evidence.page(clean, ev, reqs), encoding="utf-8")
@@ -519,6 +524,7 @@ def write(
             "run": what,
             "totals": totals,
             "requirements": evidence.rollup(clean, reqs),
+            "coverage": covered,
             "results": plain,
         },
     )

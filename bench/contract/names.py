@@ -70,6 +70,8 @@ FAULT_COUNTERS = (
     "rejected_remote",
     "commands_refused",
     "configs_refused",
+    "entries_rejected",
+    "gaps_bounded",
     "tx_overflow",
 )
 

@@ -30,6 +30,23 @@ _CONDITIONS: dict[tuple[str, str], tuple[str, Any]] = {
 }
 #: Flags whose 0 is a behaviour of its own (the rest: their 1 only).
 _BOTH_VALUES = {("ATTITUDE", "ATTITUDE_VALID"), ("ATTITUDE", "BIAS_APPLIED")}
+#: Features no frame on the bench's bus can exercise: what a unit's shell tells its core of its own link, and
+#: a caller's reply array too small (no shell hands one). Each is exercised where it can be, by the test named.
+BY_THE_SHELL = {
+    "HC_COUNTERS.RX_OVERFLOW>0": (
+        "the shell's socket queue overflowing (SO_RXQ_OVFL): "
+        "tests/test_hil_vcan.py::test_a_flood_is_counted_frame_for_frame"
+    ),
+    "HC_COUNTERS.REJECTED_REMOTE>0": (
+        "a remote frame the shell is handed: tests/test_pil.py::"
+        "test_bad_lines_are_answered_with_bel_and_counted_and_the_link_goes_on"
+    ),
+    "HC_COUNTERS.LINK_ERRORS>0": (
+        "a malformed SLCAN line: "
+        "tests/test_pil.py::test_bad_lines_are_answered_with_bel_and_counted_and_the_link_goes_on"
+    ),
+    "HC_COUNTERS.TX_OVERFLOW>0": "a caller's reply array too small: firmware_stub/test/test_hc_core.c test_periodic",
+}
 #: Messages the unit sends whose enumerated signals only repeat what another frame carries (the
 #: configuration report mirrors HC_CONFIG; its values are judged against it, not features of their own).
 _MIRRORS = {"HC_CONFIG_REPORT"}
@@ -147,6 +164,25 @@ class Coverage(can.Listener):
     def summary(self) -> list[str]:
         """The features seen, in the DBC's order."""
         return [f for f in self.universe if f in self.seen]
+
+
+def markdown(tab: dict[str, list[str]], universe: dict[str, str] | None = None) -> str:
+    """The table as Markdown: each feature, the cases that exercised it (or where else it is exercised)."""
+    universe = universe if universe is not None else features()
+    zero = [f for f, cases in tab.items() if not cases and f not in BY_THE_SHELL]
+    lines = [
+        f"# Contract coverage: {sum(1 for c in tab.values() if c)} of {len(tab)} features exercised by the campaign, "
+        f"{len([f for f in tab if not tab[f] and f in BY_THE_SHELL])} by the shell's tests, {len(zero)} by nothing",
+        "",
+        "| feature | what | cases |",
+        "| --- | --- | --- |",
+    ]
+    for f, cases in tab.items():
+        where = f"{len(cases)}: " + ", ".join(cases[:6]) + (" ..." if len(cases) > 6 else "") if cases else ""
+        if not cases:
+            where = f"none (by the shell: {BY_THE_SHELL[f]})" if f in BY_THE_SHELL else "**none**"
+        lines.append(f"| `{f}` | {universe.get(f, '')} | {where} |")
+    return "\n".join(lines) + "\n"
 
 
 def table(

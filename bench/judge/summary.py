@@ -388,6 +388,21 @@ def _judge_counters(s: RunSummary, lim: Limits, injected: dict[str, int]) -> Mea
         return m
     wrong: list[str] = []  # the unit's
     doubt: list[str] = []  # maybe the bench's
+    # counters reset mid-run (RESET_COUNTERS): judged from there on, the last report's values against what
+    # the bench caused after the reset; else the run's difference against everything it caused
+    reset = injected.get("counters_reset_at")
+    counts = s.unit_counters if reset is None else s.unit_counters_total
+
+    def caused(name: str) -> int:
+        return injected.get(name, 0) - injected.get(f"before_reset:{name}", 0)
+
+    if reset is not None:
+        accepted, after = counts.get("samples_accepted", 0), s.samples - reset
+        if accepted > after:
+            wrong.append(
+                f"unit: counter samples_accepted = {accepted} after RESET_COUNTERS before sample {reset}, but only "
+                f"{after} samples went after it (the counters were not reset)"
+            )
     stalled = f" (the bench's link stalled {s.link_stalls} times: a frame may have gone out in part)"
     swapped = len(s.reordered)
     reorder = (
@@ -397,13 +412,18 @@ def _judge_counters(s: RunSummary, lim: Limits, injected: dict[str, int]) -> Mea
         else ""
     )
     for name in FAULT_COUNTERS:
-        got, expected = s.unit_counters.get(name, 0), injected.get(name, 0)
+        got, expected = counts.get(name, 0), caused(name)
         if name == "rejected_stale" and swapped and got - expected == swapped:
             doubt.append(f"unit: counter {name} = {got}, but the bench caused {expected}{reorder}")
+        elif name == "gaps_bounded" and got > expected and s.bench_stalls and not s.lockstep_stream:
+            doubt.append(
+                f"unit: counter {name} = {got}, but the bench caused {expected} (the bench's own stream paused "
+                f"{len(s.bench_stalls)} times: a pause past 256 periods is a bounded gap of the bench's)"
+            )
         elif got != expected:
             text = f"unit: counter {name} = {got}, but the bench caused {expected}"
             (doubt if s.link_stalls else wrong).append(text + (stalled if s.link_stalls else ""))
-    lost, dropped = s.unit_counters.get("samples_lost", 0), injected.get("samples_lost", 0)
+    lost, dropped = counts.get("samples_lost", 0), caused("samples_lost")
     timed_stalls = [] if s.lockstep_stream else s.bench_stalls
     if swapped and lost - dropped == swapped:
         doubt.append(f"the unit counted {swapped} samples lost that the bench did not drop{reorder}")
@@ -422,7 +442,7 @@ def _judge_counters(s: RunSummary, lim: Limits, injected: dict[str, int]) -> Mea
         )
     elif lost < dropped:
         wrong.append(f"unit: counted {lost} samples lost, but the bench dropped {dropped}")
-    back = {k: (1 << 32) - v for k, v in s.unit_counters.items() if v >= 1 << 31}
+    back = {k: (1 << 32) - v for k, v in s.unit_counters.items() if v >= 1 << 31 and reset is None}
     if back:  # a run's difference past half the range: the counter went down, it does not count up
         name, by = next(iter(back.items()))
         wrong.append(f"unit: counter {name} went back by {by} over the run (a counter only counts up)")

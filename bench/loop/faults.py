@@ -19,10 +19,14 @@ import can
 import numpy as np
 
 from bench.contract import dbc
+from bench.contract.names import BIAS_ESTIMATION, MODE
 from bench.errors import ScenarioError
-from bench.model.faults import UNKNOWN_ID, FaultPlan
+from bench.model.faults import BAD_LATITUDE_DEG, NOT_A_MODE, UNKNOWN_ID, FaultPlan
 from bench.model.scenario import check_faults, fault_samples
 from bench.stimulus.emulator import Stimulus
+
+#: The contract's bound on the updates one sample makes (hc_core.h HC_MAX_UPDATES_PER_SAMPLE).
+MAX_UPDATES_PER_SAMPLE = 256
 
 
 class SampleOut(Protocol):
@@ -51,6 +55,9 @@ class Injector:
     no_reply: set[int] = field(default_factory=set)
     restarted: bool = False
     config_refused_at: int | None = None  # the sample before which a config fault sent its HC_CONFIG
+    counters_reset_at: int | None = None  # the sample before which the counters were reset
+    before_reset: Counter[str] = field(default_factory=Counter)  # what was expected by then
+    lockstep: bool = False  # the stream's LOCKSTEP, as the runner commands it (every HC_COMMAND carries it)
 
     def __post_init__(self) -> None:
         scn = self.stim.scenario
@@ -68,6 +75,11 @@ class Injector:
             for k in range(k0, k0 + ev.span):
                 self.by_sample.setdefault(k, []).append(ev.kind)
         self.delays = {round(ev.at_s / period): ev.delay_s for ev in self.plan.events if ev.kind == "delay"}
+        # a silence of n samples: the next sample's gap is n + 1 periods, spread over 256 updates at most
+        self.expected["gaps_bounded"] += sum(
+            1 for ev in self.plan.events if ev.kind == "silence" and ev.count + 1 > MAX_UPDATES_PER_SAMPLE
+        )
+        self._commands = dbc.layout(dbc.load().get_message_by_name("HC_COMMAND"))
         self._held: can.Message | None = None
         self._held_k = -1
 
@@ -122,6 +134,25 @@ class Injector:
             out.send_config(dataclasses.replace(cfg, lsb_deg=cfg.lsb_deg / 2).signals())
             self.expected["configs_refused"] += 1
             self.config_refused_at = k if self.config_refused_at is None else self.config_refused_at
+        elif kind == "refused_command":
+            out.send_frame(self._command(NOT_A_MODE, reset=False))
+            self.expected["commands_refused"] += 1
+        elif kind == "bad_entry":
+            msg = dbc.load().get_message_by_name("ALIGN_ENTRY")
+            data = msg.encode({"ENTRY_ITEM": 0, "LATITUDE": 0.0, "ENTRY_COUNTER": 0, "CRC": 0}, strict=False)
+            raw = bytearray(data)  # the latitude beyond its range, which cantools would refuse to encode
+            lat = msg.get_signal_by_name("LATITUDE")
+            word = int.from_bytes(raw, "little")
+            value = round((BAD_LATITUDE_DEG - lat.offset) / lat.scale) & ((1 << lat.length) - 1)
+            word = (word & ~(((1 << lat.length) - 1) << lat.start)) | (value << lat.start)
+            raw = bytearray(word.to_bytes(8, "little"))
+            raw[7] = dbc.crc8(bytes(raw[:7]))
+            out.send_frame(can.Message(arbitration_id=msg.frame_id, data=bytes(raw), is_extended_id=False))
+            self.expected["entries_rejected"] += 1
+        elif kind == "reset_counters":
+            out.send_frame(self._command(MODE.NAVIGATE, reset=True))
+            self.counters_reset_at = k
+            self.before_reset = Counter(self.expected)
         elif kind == "restart":
             if self.restart_unit is None:
                 raise ScenarioError("fault restart: this bus has no unit process the bench can restart")
@@ -133,12 +164,26 @@ class Injector:
             self.expected["rejected_duplicate"] += 1
         return True
 
+    def _command(self, mode: int, *, reset: bool) -> can.Message:
+        """An HC_COMMAND of the injector's own, raw (a mode the contract does not name is no value cantools
+        encodes), with the stream's LOCKSTEP and no report request."""
+        assert self._commands is not None
+        bias = BIAS_ESTIMATION.value(self.stim.scenario.bias_estimation.upper())
+        cols = {"MODE_REQUEST": mode, "BIAS_ESTIMATION": bias, "REPORT_REQUEST": 0, "RESET_COUNTERS": int(reset)}
+        cols |= {"LOCKSTEP": int(self.lockstep), "COMMAND_COUNTER": 0}
+        data = self._commands.encode_many({k: np.array([v]) for k, v in cols.items()})[0]
+        return can.Message(arbitration_id=self._commands.msg.frame_id, data=bytes(data), is_extended_id=False)
+
     def books(self) -> dict[str, int]:
-        """What the judge needs beside the counters: whether the unit was restarted, and the first sample
-        after a refused HC_CONFIG (from which every reply must flag CONFIG_ERROR)."""
+        """What the judge needs beside the counters: whether the unit was restarted, the first sample
+        after a refused HC_CONFIG (from which every reply must flag CONFIG_ERROR), and where the counters
+        were reset with what was expected by then (``before_reset:NAME``)."""
         out = {"unit_restarted": int(self.restarted)}
         if self.config_refused_at is not None:
             out["config_refused_at"] = self.config_refused_at
+        if self.counters_reset_at is not None:
+            out["counters_reset_at"] = self.counters_reset_at
+            out |= {f"before_reset:{k}": v for k, v in self.before_reset.items()}
         return out
 
     def summary(self) -> dict[str, Any]:
@@ -147,6 +192,7 @@ class Injector:
             "events": [{"sample": k, "t_s": t, "fault": text} for k, t, text in self.log],
             "unit_restarted": self.restarted,
             "config_refused_at": self.config_refused_at,
+            "counters_reset_at": self.counters_reset_at,
         }
 
 

@@ -105,6 +105,8 @@ class Runner:
         # the stream is untimed (LOCKSTEP) unless the unit must tell a silence from its clock
         silences = injector is not None and any(ev.kind == "silence" for ev in injector.plan.events)
         self.lockstep_stream = pacing == "lockstep" and not silences
+        if injector is not None:  # its own commands carry the stream's LOCKSTEP too
+            injector.lockstep = self.lockstep_stream
         self.no_counters = False  # the unit sends no HC_COUNTERS (commands are acknowledged by mode)
         self.phase = "IDLE"  # the mode the bench has commanded
         self._last_rx = clock.now()

@@ -17,6 +17,14 @@ Declared in a scenario (``[faults]``: ``drop_rate``, ``seed``, ``[[faults.event]
     restart            the unit is restarted            unit: back in IDLE, saying RESTARTED
     config             an HC_CONFIG first (the run's,   unit: CONFIGS_REFUSED, CONFIG_ERROR in every reply
                        half the LSB), not in IDLE             from then on, its configuration unchanged
+    refused_command    an HC_COMMAND first, for a mode  unit: COMMANDS_REFUSED, nothing else changed
+                       the contract does not name (5)
+    bad_entry          an ALIGN_ENTRY first, latitude   unit: ENTRIES_REJECTED, nothing else changed
+                       100 deg (beyond its range)
+    reset_counters     NAVIGATE again first, with       unit: every counter from 0 (judged from there on),
+                       RESET_COUNTERS                         nothing else changed
+
+A silence longer than 255 samples makes a gap the unit spreads over 256 updates at most: GAPS_BOUNDED.
 
 The injector keeps what the unit's counters should then show (``expected``) and a log of every
 fault with its sample and time, which goes to the trace (ASC events), the recording and the summary.
@@ -41,13 +49,20 @@ KINDS = (
     "unknown_id",
     "restart",
     "config",
+    "refused_command",
+    "bad_entry",
+    "reset_counters",
 )
 UNKNOWN_ID = 0x6AB
 
 
 #: Kinds that act once, whatever the count: the sample is reordered, delayed, the unit restarted or told
 #: to change its configuration.
-ONCE = ("reorder", "delay", "restart", "config")
+ONCE = ("reorder", "delay", "restart", "config", "reset_counters")
+#: The mode a refused_command asks for: no mode of the contract's (HC_COMMAND.MODE_REQUEST names 0 to 3).
+NOT_A_MODE = 5
+#: What a bad_entry enters: the latitude, beyond its +-90 deg.
+BAD_LATITUDE_DEG = 100.0
 
 
 @dataclass(frozen=True)

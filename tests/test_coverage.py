@@ -1,0 +1,62 @@
+"""The contract's coverage: every feature the DBC makes, seen on the bus from the frames alone."""
+
+from __future__ import annotations
+
+import can
+import numpy as np
+
+from bench.contract import dbc
+from bench.judge import coverage
+from bench.loop.exchange import message_record, records
+from bench.paths import ROOT
+
+
+def _frames(*msgs: tuple[str, dict[str, float]], bad_crc: bool = False) -> np.ndarray:  # type: ignore[type-arg]
+    db = dbc.load()
+    out = []
+    for name, signals in msgs:
+        msg = db.get_message_by_name(name)
+        data = bytearray(dbc.encode(msg, signals))
+        if bad_crc:
+            data[7] ^= 0xFF
+        out.append(
+            message_record(can.Message(arbitration_id=msg.frame_id, data=bytes(data), is_extended_id=False), 0.0, True)
+        )
+    return records(out)
+
+
+def test_the_features_are_the_dbcs() -> None:
+    f = coverage.features()
+    for name in ("frame HC_BIAS_RATE", "HC_CONFIG.ROUNDING=TRUNCATE", "HC_COMMAND.RESET_COUNTERS=1"):
+        assert name in f
+    assert "HC_COUNTERS.GAPS_BOUNDED>0" in f and "ATTITUDE.BIAS_APPLIED=0" in f and "HC_CONFIG.UPDATE_DIVIDER>1" in f
+    assert not any("CRC" in k or "SEQUENCE" in k or "_COUNTER=" in k for k in f)
+    assert len([k for k in f if k.startswith("HC_COUNTERS.")]) == 18  # one per counter the DBC names
+    assert set(coverage.BY_THE_SHELL) <= set(f)
+
+
+def test_a_frame_shows_its_features_and_a_damaged_one_nothing() -> None:
+    cov = coverage.Coverage()
+    cfg = {"SAMPLE_PERIOD": 10000, "INTEG_LSB": 0.06, "ALGORITHM": 2, "ARITHMETIC": 3, "COUNT_CORRECTION": 1}
+    cfg |= {"ROUNDING": 0, "ORTHONORMALIZE": 0, "UPDATE_DIVIDER": 2}
+    cov.write_block(_frames(("HC_CONFIG", cfg), bad_crc=True))
+    assert cov.summary() == []
+    counters = {"COUNTER_ID": 14, "COUNTER_VALUE": 0, "COUNTERS_COUNTER": 0}
+    cov.write_block(_frames(("HC_CONFIG", cfg), ("HC_COUNTERS", counters)))
+    seen = set(cov.summary())
+    assert {"frame HC_CONFIG", "HC_CONFIG.ALGORITHM=EXACT", "HC_CONFIG.ARITHMETIC=FIXED24"} <= seen
+    assert {"HC_CONFIG.ROUNDING=TRUNCATE", "HC_CONFIG.COUNT_CORRECTION=1", "HC_CONFIG.UPDATE_DIVIDER>1"} <= seen
+    assert "HC_CONFIG.ORTHONORMALIZE=1" not in seen and "HC_COUNTERS.GAPS_BOUNDED>0" not in seen  # a 0 counts not
+    cov.write_block(_frames(("HC_COUNTERS", counters | {"COUNTER_VALUE": 3})))
+    assert "HC_COUNTERS.GAPS_BOUNDED>0" in cov.summary()
+    tab = coverage.table([("a", cov.summary()), ("b", ["frame HC_CONFIG"])])
+    assert tab["frame HC_CONFIG"] == ["a", "b"] and tab["frame HC_BIAS"] == []
+    assert "**none**" in coverage.markdown(tab)
+
+
+def test_what_only_a_shell_exercises_is_exercised_by_the_test_it_names() -> None:
+    for feature, where in coverage.BY_THE_SHELL.items():
+        path, _, name = where.rpartition(": ")[2].partition("::")
+        if not name:  # a C test: FILE NAME
+            path, name = where.rpartition(": ")[2].split(" ")
+        assert f"{name}(" in (ROOT / path).read_text(), (feature, where)
