@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 import can
 import numpy as np
 
@@ -11,12 +14,12 @@ from bench.loop.exchange import message_record, records
 from bench.paths import ROOT
 
 
-def _frames(*msgs: tuple[str, dict[str, float]], bad_crc: bool = False) -> np.ndarray:  # type: ignore[type-arg]
+def _frames(*msgs: tuple[str, Mapping[str, float]], bad_crc: bool = False) -> np.ndarray[Any, Any]:
     db = dbc.load()
     out = []
     for name, signals in msgs:
         msg = db.get_message_by_name(name)
-        data = bytearray(dbc.encode(msg, signals))
+        data = bytearray(dbc.encode(msg, dict(signals)))
         if bad_crc:
             data[7] ^= 0xFF
         out.append(
