@@ -230,7 +230,14 @@ class Runner:
     def _restarted(self, k: int) -> None:
         if self.supervised and self.replies.unit.restarts and self.phase != "IDLE":
             at = self.replies.restart_sample if self.replies.restart_sample is not None else k
-            raise UnitError(f"the unit restarted: it says RESTARTED and is back in IDLE (near sample {at})")
+            raise UnitError(self._restart_text(at))
+
+    def _restart_text(self, at: int) -> str:
+        if self.replies.unit.unsaid_restarts:  # the contract: a unit back from a restart says RESTARTED
+            return (
+                f"the unit came back from a power-on without saying RESTARTED: its uptime went back (near sample {at})"
+            )
+        return f"the unit restarted: it says RESTARTED and is back in IDLE (near sample {at})"
 
     def supervise(self, k: int) -> None:
         """Stop the run (UnitError with the reason) when the unit misbehaves; called as samples go."""
@@ -261,7 +268,7 @@ class Runner:
         if mode != MODE.value(self.phase) and r > self._phase_start + 1:
             self.idle(0.6)  # a heartbeat tells whether it restarted
             if u.restarts:
-                raise UnitError(f"the unit restarted: it says RESTARTED and is back in IDLE (at sample {r})")
+                raise UnitError(self._restart_text(r))
             raise UnitError(f"the unit left {self.phase} (mode {MODE.name(mode)}) at sample {r}")
         limit = self.stim.scenario.limits.abort_heading_error_deg
         if math.isfinite(limit) and self.phase == "NAVIGATE":

@@ -64,6 +64,7 @@ class UnitStatus:
     heartbeats: int = 0
     restarted: bool | None = None
     restarts: int = 0  # seen during the run: RESTARTED set again, or the uptime going back
+    unsaid_restarts: int = 0  # of those, the uptime went back with RESTARTED 0 (the contract wants it said)
     saturated: bool = False  # a heartbeat said SATURATED (the fixed-point arithmetic clamped)
     uptime_ms: float = 0.0
     uptime_span_ms: tuple[float, ...] = ()  # (first, last) UPTIME since the last restart
@@ -182,6 +183,7 @@ class UnitStatus:
             self.first_restarted = now_restarted
         if self.heartbeats and ((now_restarted and self.restarted is False) or s["UPTIME"] < self.uptime_ms):
             self.restarts += 1
+            self.unsaid_restarts += int(not now_restarted)
             self._rolling.clear()
             events.append("the unit restarted")
         self.heartbeats += 1
