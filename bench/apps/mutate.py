@@ -43,6 +43,7 @@ from pathlib import Path
 from typing import Any
 
 from bench.apps import campaign as campaign_mod
+from bench.apps import ccov
 from bench.errors import BenchError
 from bench.model import files, inputs
 from bench.paths import BUILD, ROOT
@@ -374,9 +375,11 @@ def _evaluate(
     timeout_s: float,
     reference: dict[str, str] | None = None,
     argued: inputs.Mutant | None = None,
+    unexecuted: frozenset[tuple[str, int]] = frozenset(),
 ) -> dict[str, Any]:
     """One mutant's row: its status and why. ``reference``: the core's digests per case (None: frames not
-    compared); ``argued``: its entry in the equivalence file."""
+    compared); ``argued``: its entry in the equivalence file; ``unexecuted``: the lines the campaign never
+    executes (bench.apps.ccov), where a mutant that builds survives unrun: nothing the campaign does runs it."""
     t0 = time.perf_counter()
     row: dict[str, Any] = asdict(m) | ({"argued": argued.why} if argued is not None else {})
     d = tree(m, work, "-s")
@@ -388,6 +391,9 @@ def _evaluate(
     lib = build(m, work, ref)
     if lib is None:
         return row | {"status": "not_built", "wall_s": time.perf_counter() - t0}
+    if (m.file, m.line) in unexecuted:
+        shutil.rmtree(lib.parent, ignore_errors=True)
+        return row | {"status": "survived", "unexecuted": True, "wall_s": time.perf_counter() - t0}
     res = check(camp, lib, timeout_s)
     shutil.rmtree(lib.parent, ignore_errors=True)
     digests = res.pop("digests", {})
@@ -438,6 +444,8 @@ def run(
     if base["status"] != "survived":
         raise BenchError(f"{camp.path}: the reference core does not pass the campaign ({base.get('why', base)})")
     reference: dict[str, str] = base["digests"]
+    lines = ccov.measure(camp, work / "gcov")
+    never = frozenset(ccov.unexecuted(lines))
     timeout_s = TIMEOUT_FACTOR * base["wall_s"] + 30.0
     rows: list[dict[str, Any]] = []
     args = [(m, argued.get(m.id)) for m in chosen]
@@ -448,7 +456,10 @@ def run(
 
         client = connect(None, workers, None)
         try:
-            futs = [client.submit(_evaluate, camp, m, work, ref, timeout_s, reference, a, pure=False) for m, a in args]
+            futs = [
+                client.submit(_evaluate, camp, m, work, ref, timeout_s, reference, a, never, pure=False)
+                for m, a in args
+            ]
             for fut in as_completed(futs):  # type: ignore[no-untyped-call]
                 rows.append(fut.result())
                 if on_done is not None:
@@ -458,7 +469,7 @@ def run(
             client.cluster.close()
     else:
         for m, a in args:
-            rows.append(_evaluate(camp, m, work, ref, timeout_s, reference, a))
+            rows.append(_evaluate(camp, m, work, ref, timeout_s, reference, a, never))
             if on_done is not None:
                 on_done(len(rows), len(chosen), rows[-1])
     by_id = {r["id"]: r for r in rows}
@@ -474,6 +485,7 @@ def run(
         "mean_score": sum(scores) / len(scores),
         "min_score": min(scores),
         "reference_cases": len(reference),
+        "c_coverage": ccov.to_json(lines),
     }
 
 
@@ -513,7 +525,7 @@ def summary(
         "killed_by_case": dict(sorted(killers.items(), key=lambda kv: -kv[1])),
         "survivors": [
             {k: r[k] for k in ("id", "file", "line", "operator", "original", "mutated")}
-            | {k: r[k] for k in ("differs_at", "argued") if k in r}
+            | {k: r[k] for k in ("differs_at", "argued", "unexecuted") if k in r}
             for r in rows
             if r["status"] == "survived"
         ],
@@ -550,7 +562,16 @@ def text(result: dict[str, Any]) -> str:
         f"{r['mutants']} mutants in {r['wall_s']:.0f} s on {r['workers']} workers (the reference core's "
         f"campaign: {r['reference_s']:.1f} s)"
     )
+    cov = r.get("c_coverage", {})
+    if cov:
+        n, e = sum(f["lines"] for f in cov.values()), sum(f["executed"] for f in cov.values())
+        b, t = sum(f["branches"] for f in cov.values()), sum(f["branches_taken"] for f in cov.values())
+        lines.append(
+            f"the campaign executes {e} of the core's {n} lines ({100.0 * e / n:.1f} %), {t} of {b} branches "
+            f"({100.0 * t / max(b, 1):.1f} %): a mutant on a line it never executes survives unrun"
+        )
     for s in r["survivors"]:
         said = f"  (argued equivalent; its frames differ from case {s['differs_at']})" if "argued" in s else ""
+        said += "  (a line the campaign never executes)" if s.get("unexecuted") else ""
         lines.append(f"  survived {s['id']}  {s['operator']}{said}")
     return "\n".join(lines)

@@ -7,7 +7,7 @@
     bench perf [coning|loop|truth|all|vcan|sweep] [--json FILE]                        (cli/perf.py)
     bench study section3|section4|sweep ...                                            (cli/study.py)
     bench vectors [DIR]                                                                (cli/vectors.py)
-    bench campaign [CAMPAIGN.toml] [--out DIR] [--quick]; bench mutate [--json FILE]     (cli/campaign.py)
+    bench campaign [CAMPAIGN.toml] [--out DIR] [--quick]; bench mutate [--seeds 2,3,4]; bench coverage (cli/campaign.py)
     bench search SCENARIO --vary KEY=LO:HI ... [--requirement ID | --stl FORMULA]       (cli/search.py)
     bench schema scenario|campaign|equivalent|bus-config|manifest [--out FILE]         (cli/schema.py)
 

@@ -111,6 +111,22 @@ def run_mutate(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_coverage(args: argparse.Namespace) -> int:
+    from bench.apps import campaign, ccov
+
+    camp = campaign.load(args.campaign, quick=args.quick)
+    note(f"bench: the C core built with gcov, campaign {camp.name}{' (quick)' if args.quick else ''} against it")
+    cov = ccov.measure(camp, Path(args.work) if args.work else BUILD / "gcov")
+    print(ccov.text(cov))
+    if args.json:
+        from bench.output import report
+
+        report.write_json(Path(args.json), ccov.to_json(cov))
+        print(f"json:     {args.json}")
+    missing, _ = ccov.unexplained(cov)
+    return 1 if missing else 0
+
+
 def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     c = sub.add_parser("campaign", help="run a campaign of scenarios against one unit: JUnit XML, HTML, evidence")
     c.add_argument("campaign", nargs="?", default=str(DEFAULT_CAMPAIGN), help="campaign TOML (default: %(default)s)")
@@ -185,3 +201,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     )
     m.add_argument("--min-score", type=checks.number(0.0, 1.0), default=None, help="exit 1 below this score")
     m.set_defaults(func=run_mutate)
+
+    v = sub.add_parser("coverage", help="the C core's line and branch coverage over a campaign (gcov)")
+    v.add_argument("campaign", nargs="?", default=str(DEFAULT_CAMPAIGN), help="campaign TOML (default: %(default)s)")
+    v.add_argument("--quick", action="store_true", help="each case in its quick form")
+    v.add_argument("--json", type=checks.writable_file, default=None, help="write the figures here")
+    v.add_argument("--work", default=None, help="where the core is built with gcov (default build/gcov)")
+    v.set_defaults(func=run_coverage)

@@ -21,7 +21,7 @@ import numpy as np
 from bench.contract import dbc
 from bench.contract.names import BIAS_ESTIMATION, MODE
 from bench.errors import ScenarioError
-from bench.model.faults import BAD_LATITUDE_DEG, NOT_A_MODE, UNKNOWN_ID, FaultPlan
+from bench.model.faults import BAD_LATITUDE_DEG, NOT_A_MODE, NOT_AN_ITEM, UNKNOWN_ID, FaultPlan
 from bench.model.scenario import check_faults, fault_samples
 from bench.stimulus.emulator import Stimulus
 
@@ -148,7 +148,10 @@ class Injector:
             raw = bytearray(word.to_bytes(8, "little"))
             raw[7] = dbc.crc8(bytes(raw[:7]))
             out.send_frame(can.Message(arbitration_id=msg.frame_id, data=bytes(raw), is_extended_id=False))
-            self.expected["entries_rejected"] += 1
+            raw[0] = NOT_AN_ITEM  # and an item the contract does not name
+            raw[7] = dbc.crc8(bytes(raw[:7]))
+            out.send_frame(can.Message(arbitration_id=msg.frame_id, data=bytes(raw), is_extended_id=False))
+            self.expected["entries_rejected"] += 2
         elif kind == "reset_counters":
             out.send_frame(self._command(MODE.NAVIGATE, reset=True))
             self.counters_reset_at = k

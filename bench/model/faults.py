@@ -19,8 +19,8 @@ Declared in a scenario (``[faults]``: ``drop_rate``, ``seed``, ``[[faults.event]
                        half the LSB), not in IDLE             from then on, its configuration unchanged
     refused_command    an HC_COMMAND first, for a mode  unit: COMMANDS_REFUSED, nothing else changed
                        the contract does not name (5)
-    bad_entry          an ALIGN_ENTRY first, latitude   unit: ENTRIES_REJECTED, nothing else changed
-                       100 deg (beyond its range)
+    bad_entry          two ALIGN_ENTRY first: latitude  unit: ENTRIES_REJECTED (2), nothing else changed
+                       100 deg, and item 7 (no item)
     reset_counters     NAVIGATE again first, with       unit: every counter from 0 (judged from there on),
                        RESET_COUNTERS                         nothing else changed
 
@@ -61,8 +61,9 @@ UNKNOWN_ID = 0x6AB
 ONCE = ("reorder", "delay", "restart", "config", "reset_counters")
 #: The mode a refused_command asks for: no mode of the contract's (HC_COMMAND.MODE_REQUEST names 0 to 3).
 NOT_A_MODE = 5
-#: What a bad_entry enters: the latitude, beyond its +-90 deg.
+#: What a bad_entry enters: the latitude, beyond its +-90 deg; then an item ALIGN_ENTRY does not name (0 to 3).
 BAD_LATITUDE_DEG = 100.0
+NOT_AN_ITEM = 7
 
 
 @dataclass(frozen=True)
