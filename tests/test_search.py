@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -128,3 +129,18 @@ def test_the_search_finds_the_hand_written_bug_and_shrinks_it_to_a_case(tmp_path
     assert scn.unit.orthonormalize and found.shrunk["terms"] <= 2
     doc = search_app.load_base(path, None)
     assert search_app.evaluate(doc, str(path), path, objective, None)["margin"] > 0.0  # the core passes it
+
+
+def test_bench_search_writes_its_history_plot_and_says_what_it_found(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "out"
+    argv = ["search", str(SPACE), "--duration-s", "2", "--evals", "3", "--popsize", "3", "--workers", "1"]
+    argv += ["--vary", "motion.sine.0.amplitude_deg=0:2", "--out", str(out), "--json", str(tmp_path / "s.json")]
+    code, _ = run_cli(argv, capsys)
+    printed = capsys.readouterr().out
+    assert code == 0, printed  # nothing fails in 2 s of gentle motion: exit 0, no scenario written
+    doc = json.loads((out / "search.json").read_text())
+    assert doc["evaluations"] == 3 and doc["first_failure"] is None and len(doc["history"]) == 3
+    assert doc["report_worst"]["case"] == "3.4.1(d)" and (out / "search.png").stat().st_size > 1000
+    assert not (out / "found.toml").exists() and json.loads((tmp_path / "s.json").read_text())["evaluations"] == 3
