@@ -221,7 +221,7 @@ def test_the_mutation_machinery_kills_counts_and_scores(tmp_path: Path) -> None:
     assert result["equivalent_shown"] == {"code": 1, "frames": 1, "argued": 1}
     assert result["score"] == 2 / 4 and [s["id"] for s in result["survivors"]] == ["survives", "untested"]
     assert result["argued_but_differ"] == ["untested"]
-    never = frozenset({(att, ortho + 1)})  # a line the campaign never executes: its mutant survives unrun
+    never: dict[tuple[str, int], str | None] = {(att, ortho + 1): None}  # never executed, no reason: survives
     unrun = mutate._evaluate(camp, mutants[4], tmp_path / "w", ref, 600, digests, None, never)
     assert unrun["status"] == "survived" and unrun["unexecuted"] and unrun["wall_s"] < rows[4]["wall_s"]
     eq = write(tmp_path, '[[mutant]]\nid = "firmware_stub/src/hc_core.c:1:0123abcd"\nwhy = "the same"\n', "e.toml")

@@ -28,35 +28,60 @@ FW = ROOT / "firmware_stub"
 SRC = FW / "src"
 UNITS = ("hc_core.c", "hc_frames.c", "hc_attitude.c")
 
-#: Why each function with lines the acceptance campaign never executes has them ((file, function) -> why);
-#: tests/test_ccov.py holds the list to gcov's: every unexecuted line's function is here, and nothing else is.
-UNEXECUTED: dict[tuple[str, str], str] = {
-    ("firmware_stub/src/hc_attitude.c", "q_add"): "int64 overflow of a sum: the fixed-point values stay within "
-    "2^(W+5) (hc_attitude.c's bounds), far from 2^63; defensive, saturating instead of undefined behaviour",
-    ("firmware_stub/src/hc_attitude.c", "q_mul"): "int64 overflow of a product: as q_add",
-    ("firmware_stub/src/hc_attitude.c", "q_shift"): "a shift by <= 0 or > 62 bits: no call makes one (the "
-    "fraction bits of each product are fixed by the word length); defensive",
-    ("firmware_stub/src/hc_attitude.c", "q_from"): "a double beyond 2^62 (or NaN) into fixed point: the entry "
-    "and the increments are bounded before (ALIGN_ENTRY's ranges, the unit's plausible rate); defensive",
-    ("firmware_stub/src/hc_attitude.c", "update_q"): "an update's angle beyond the word: only a gap of more "
-    "than the word holds, and gaps are spread over 256 updates first (HC_MAX_UPDATES_PER_SAMPLE); the increments' "
-    "own clamp (the fixed32-beyond-increment cases) acts before it",
-    ("firmware_stub/src/hc_core.c", "finish_observation"): "an observation that saw no increment (obs_time_s 0) "
-    "while OBSERVING: ALIGN needs its minimum samples (MIN_ALIGN_SAMPLES) and a stop lasts whole samples, so the "
-    "bench never makes one",
-    ("firmware_stub/src/hc_core.c", "hc_ingest_counts"): "the studies' API (no frame, no time): "
-    "tests/test_vectors.py and the C tests",
-    ("firmware_stub/src/hc_core.c", "hc_ingest_angles"): "the studies' API (angles, not counts): the C tests",
-    ("firmware_stub/src/hc_core.c", "hc_run_angles"): "the studies' API: bench perf, the C tests",
-    ("firmware_stub/src/hc_core.c", "hc_run_counts"): "the studies' API: bench perf, the C tests",
-    ("firmware_stub/src/hc_core.c", "hc_counter"): "the shell's accessor (hc_unit's status line): the C tests",
-    ("firmware_stub/src/hc_core.c", "hc_counter_name"): "the shell's accessor: the C tests",
-    ("firmware_stub/src/hc_core.c", "hc_note_rx_dropped"): "told by the SocketCAN shell (SO_RXQ_OVFL): "
-    "tests/test_hil_vcan.py::test_a_flood_is_counted_frame_for_frame",
-    ("firmware_stub/src/hc_core.c", "hc_note_remote_frame"): "told by a shell of a remote frame: tests/test_pil.py",
-    ("firmware_stub/src/hc_core.c", "hc_note_link_error"): "told by the SLCAN shell: tests/test_pil.py",
-    ("firmware_stub/src/hc_frames.c", "emit"): "a caller's reply array too small: no shell hands one; "
-    "firmware_stub/test/test_hc_core.c test_periodic",
+#: Why the acceptance campaign never executes each block of lines it does not: (file, function, the block's
+#: first line) -> why. A block is a run of unexecuted lines within one function; tests/test_ccov.py holds
+#: this list to gcov's (every block explained, no explanation without its block).
+UNEXECUTED: dict[tuple[str, str, str], str] = {
+    ("firmware_stub/src/hc_attitude.c", "q_add", "a->saturations++;"): "int64 overflow of a sum: the "
+    "fixed-point values stay within 2^(W+5) (hc_attitude.c's bounds), far from 2^63; defensive, saturating "
+    "instead of undefined behaviour",
+    ("firmware_stub/src/hc_attitude.c", "q_mul", "a->saturations++;"): "int64 overflow of a product: as q_add",
+    ("firmware_stub/src/hc_attitude.c", "q_shift", "return q_mul(a, v, (int64_t)1 << -s);"): "a shift by <= 0 "
+    "bits: no call makes one (each product's fraction bits are fixed by the word length); defensive",
+    ("firmware_stub/src/hc_attitude.c", "q_shift", "return (v < 0) ? -1 : 0;"): "a shift by more than 62 bits: "
+    "as the one by <= 0",
+    ("firmware_stub/src/hc_attitude.c", "q_from", "a->saturations++;"): "a double beyond 2^62 (or NaN) into "
+    "fixed point: the entry and the increments are bounded before (ALIGN_ENTRY's ranges, the unit's plausible "
+    "rate); defensive",
+    ("firmware_stub/src/hc_attitude.c", "update_q", "a->saturations++;"): "an update's angle beyond the word: "
+    "only a gap of more than the word holds, and gaps are spread over 256 updates first "
+    "(HC_MAX_UPDATES_PER_SAMPLE); the increments' own clamp (the fixed32-beyond-increment cases) acts before",
+    ("firmware_stub/src/hc_core.c", "finish_observation", "s->bias_state = HC_BIAS_STATE_NONE;"): "an "
+    "observation that saw no increment while OBSERVING: ALIGN needs its minimum samples (MIN_ALIGN_SAMPLES) and a "
+    "stop lasts whole samples, so the bench never makes one",
+    (
+        "firmware_stub/src/hc_core.c",
+        "hc_ingest_counts",
+        "bool hc_ingest_counts(hc_state_t *s, const uint16_t count_now[3], uint8_t seq)",
+    ): "the studies' API (no frame, no time): the C tests",
+    (
+        "firmware_stub/src/hc_core.c",
+        "hc_ingest_angles",
+        "bool hc_ingest_angles(hc_state_t *s, const double dtheta_rad[3], uint32_t gap)",
+    ): "the studies' API (angles, not counts): the C tests",
+    (
+        "firmware_stub/src/hc_core.c",
+        "hc_run_angles",
+        "size_t hc_run_angles(hc_state_t *s, size_t n, const double *dtheta_rad, double *mat_nb)",
+    ): "the studies' API: bench perf, the C tests",
+    (
+        "firmware_stub/src/hc_core.c",
+        "hc_run_counts",
+        "size_t hc_run_counts(hc_state_t *s, size_t n, const "
+        "uint16_t *counts, const uint8_t *seq, uint32_t *heading_bam,",
+    ): "the studies' API: bench perf, the C tests",
+    ("firmware_stub/src/hc_core.c", "hc_counter", "uint32_t hc_counter(const hc_state_t *s, uint8_t id)"): "the "
+    "shell's accessor (hc_unit's status line): the C tests",
+    ("firmware_stub/src/hc_core.c", "hc_counter_name", "const char *hc_counter_name(uint8_t id)"): "the shell's "
+    "accessor: the C tests",
+    ("firmware_stub/src/hc_core.c", "hc_note_rx_dropped", "void hc_note_rx_dropped(hc_state_t *s, uint32_t n)"): ""
+    "told by the SocketCAN shell (SO_RXQ_OVFL): tests/test_hil_vcan.py::test_a_flood_is_counted_frame_for_frame",
+    ("firmware_stub/src/hc_core.c", "hc_note_remote_frame", "void hc_note_remote_frame(hc_state_t *s)"): "told by "
+    "a shell of a remote frame: tests/test_pil.py",
+    ("firmware_stub/src/hc_core.c", "hc_note_link_error", "void hc_note_link_error(hc_state_t *s)"): "told by the "
+    "SLCAN shell: tests/test_pil.py",
+    ("firmware_stub/src/hc_frames.c", "emit", "hc_count(o->s, HC_CNT_TX_OVERFLOW);"): "a caller's reply array "
+    "too small: no shell hands one; firmware_stub/test/test_hc_core.c test_periodic",
 }
 
 _CHILD = (
@@ -170,9 +195,25 @@ def measure(camp: campaign_mod.Campaign, work: Path) -> dict[str, FileCoverage]:
     return out
 
 
-def unexecuted(cov: dict[str, FileCoverage]) -> set[tuple[str, int]]:
-    """(file, line) of every line gcov counts that the campaign never executed."""
-    return {(f, n) for f, fc in cov.items() for n in fc.unexecuted}
+def blocks(cov: dict[str, FileCoverage]) -> list[tuple[str, str, str, list[int]]]:
+    """Each run of unexecuted lines within one function: (file, function, its first line's text, lines)."""
+    out: list[tuple[str, str, str, list[int]]] = []
+    for f, fc in sorted(cov.items()):
+        src = (ROOT / f).read_text(encoding="utf-8").splitlines()
+        run: list[int] = []
+        for n in [*sorted(fc.lines), -1]:
+            fn = function_of(src, n) if n > 0 else ""
+            if run and (n < 0 or fc.lines[n] > 0 or fn != function_of(src, run[0])):
+                out.append((f, function_of(src, run[0]), src[run[0] - 1].strip(), run))
+                run = []
+            if n > 0 and fc.lines[n] == 0:
+                run.append(n)
+    return out
+
+
+def unexecuted(cov: dict[str, FileCoverage]) -> dict[tuple[str, int], str | None]:
+    """(file, line) of every line gcov counts that the campaign never executed -> why (None: not explained)."""
+    return {(f, n): UNEXECUTED.get((f, fn, first)) for f, fn, first, ns in blocks(cov) for n in ns}
 
 
 def function_of(src: list[str], line: int) -> str:
@@ -196,19 +237,11 @@ def to_json(cov: dict[str, FileCoverage]) -> dict[str, Any]:
     }
 
 
-def unexplained(cov: dict[str, FileCoverage]) -> tuple[list[str], list[tuple[str, str]]]:
-    """Unexecuted lines whose function :data:`UNEXECUTED` does not explain, and explanations of functions
-    whose every line ran (stale)."""
-    seen: set[tuple[str, str]] = set()
-    missing = []
-    for f, fc in sorted(cov.items()):
-        src = (ROOT / f).read_text(encoding="utf-8").splitlines()
-        for n in fc.unexecuted:
-            key = (f, function_of(src, n))
-            seen.add(key)
-            if key not in UNEXECUTED:
-                missing.append(f"{f}:{n} ({key[1]}): {src[n - 1].strip()}")
-    return missing, sorted(set(UNEXECUTED) - seen)
+def unexplained(cov: dict[str, FileCoverage]) -> tuple[list[str], list[tuple[str, str, str]]]:
+    """Blocks of unexecuted lines :data:`UNEXECUTED` does not explain, and explanations without their block."""
+    found = blocks(cov)
+    missing = [f"{f}:{ns[0]} ({fn}): {first}" for f, fn, first, ns in found if (f, fn, first) not in UNEXECUTED]
+    return missing, sorted(set(UNEXECUTED) - {(f, fn, first) for f, fn, first, _ in found})
 
 
 def text(cov: dict[str, FileCoverage]) -> str:
@@ -221,12 +254,7 @@ def text(cov: dict[str, FileCoverage]) -> str:
         rows.append(f"| `{f}` | {n} | {e} ({100.0 * e / n:.1f} %) | {fc.branches_taken} of {fc.branches} ({pct}) |")
     rows.append(f"| all | {tl} | {te} ({100.0 * te / tl:.1f} %) | {tt} of {tb} ({100.0 * tt / max(tb, 1):.1f} %) |")
     lines = [*rows, "", "Lines never executed, by function, and why:", ""]
-    for f, fc in sorted(cov.items()):
-        src = (ROOT / f).read_text(encoding="utf-8").splitlines()
-        by: dict[str, list[int]] = {}
-        for n in fc.unexecuted:
-            by.setdefault(function_of(src, n), []).append(n)
-        for fn, ns in by.items():
-            why = UNEXECUTED.get((f, fn), "**not explained**")
-            lines.append(f"* `{f}` `{fn}` (lines {', '.join(map(str, ns))}): {why}")
+    for f, fn, first, ns in blocks(cov):
+        why = UNEXECUTED.get((f, fn, first), "**not explained**")
+        lines.append(f"* `{f}` `{fn}` (lines {', '.join(map(str, ns))}): {why}")
     return "\n".join(lines)

@@ -19,7 +19,11 @@ Words, said once here:
   ``CAMPAIGN.equivalent.toml`` states why that is no bug together with the test that checks the reason
   (``[[mutant]] id``, ``why``, ``test``). An entry of that file is run like every mutant: where its frames
   differ and it names no test it is a survivor (``argued`` in the row says so).
-* score = killed / (mutants - equivalent - not built), per seed: ``--seeds 2,3,4`` draws each seed's
+* **unreached**: built, on a line the campaign never executes (gcov, bench.apps.ccov) in a block of lines
+  ``ccov.UNEXECUTED`` says no frame reaches, with its reason: not run (nothing would run it), out of the
+  score and counted beside it (``score_strict`` counts them survivors); a mutant on any other line the
+  campaign never executes is a survivor, not run either.
+* score = killed / (mutants - equivalent - not built - unreached), per seed: ``--seeds 2,3,4`` draws each seed's
   ``n`` (a mutant drawn by two seeds is checked once) and scores each draw, and their mean.
 """
 
@@ -375,7 +379,7 @@ def _evaluate(
     timeout_s: float,
     reference: dict[str, str] | None = None,
     argued: inputs.Mutant | None = None,
-    unexecuted: frozenset[tuple[str, int]] = frozenset(),
+    unexecuted: dict[tuple[str, int], str | None] | None = None,
 ) -> dict[str, Any]:
     """One mutant's row: its status and why. ``reference``: the core's digests per case (None: frames not
     compared); ``argued``: its entry in the equivalence file; ``unexecuted``: the lines the campaign never
@@ -391,9 +395,11 @@ def _evaluate(
     lib = build(m, work, ref)
     if lib is None:
         return row | {"status": "not_built", "wall_s": time.perf_counter() - t0}
-    if (m.file, m.line) in unexecuted:
+    if unexecuted is not None and (m.file, m.line) in unexecuted:
         shutil.rmtree(lib.parent, ignore_errors=True)
-        return row | {"status": "survived", "unexecuted": True, "wall_s": time.perf_counter() - t0}
+        reason = unexecuted[(m.file, m.line)]
+        status = {"status": "unreached", "why": reason} if reason else {"status": "survived"}
+        return row | status | {"unexecuted": True, "wall_s": time.perf_counter() - t0}
     res = check(camp, lib, timeout_s)
     shutil.rmtree(lib.parent, ignore_errors=True)
     digests = res.pop("digests", {})
@@ -445,7 +451,7 @@ def run(
         raise BenchError(f"{camp.path}: the reference core does not pass the campaign ({base.get('why', base)})")
     reference: dict[str, str] = base["digests"]
     lines = ccov.measure(camp, work / "gcov")
-    never = frozenset(ccov.unexecuted(lines))
+    never = ccov.unexecuted(lines)
     timeout_s = TIMEOUT_FACTOR * base["wall_s"] + 30.0
     rows: list[dict[str, Any]] = []
     args = [(m, argued.get(m.id)) for m in chosen]
@@ -500,10 +506,11 @@ def summary(
 ) -> dict[str, Any]:
     rows = sorted(rows, key=lambda r: str(r["id"]))
     count = {
-        s: sum(r["status"] == s for r in rows) for s in ("killed", "survived", "timeout", "not_built", "equivalent")
+        s: sum(r["status"] == s for r in rows)
+        for s in ("killed", "survived", "timeout", "not_built", "equivalent", "unreached")
     }
     shown = {k: sum(r.get("shown") == k for r in rows) for k in ("code", "frames", "argued")}
-    judged = len(rows) - count["equivalent"] - count["not_built"]
+    judged = len(rows) - count["equivalent"] - count["not_built"] - count["unreached"]
     killers: dict[str, int] = {}
     for r in rows:
         if r["status"] == "killed":
@@ -519,6 +526,8 @@ def summary(
         "equivalent_shown": shown,
         "argued_but_differ": sorted(r["id"] for r in rows if r["status"] == "survived" and "argued" in r),
         "score": count["killed"] / judged if judged else float("nan"),
+        # the unreached counted as survivors
+        "score_strict": count["killed"] / (judged + count["unreached"]) if judged else float("nan"),
         "reference_s": ref_s,
         "wall_s": wall_s,
         "workers": workers,
@@ -548,7 +557,7 @@ def _line(r: dict[str, Any]) -> str:
         f"mutation score {r['score']:.3f}: {r['killed']} killed of {r['mutants']} mutants "
         f"({r['survived']} survived, {r['timeout']} timed out, {r['not_built']} not built, "
         f"{r['equivalent']} equivalent: {e['code']} same code, {e['frames']} same frames, {e['argued']} argued "
-        f"with a test)"
+        f"with a test; {r['unreached']} on lines no frame reaches: {r['score_strict']:.3f} counting them survivors)"
     )
 
 
