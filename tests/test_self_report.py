@@ -201,3 +201,19 @@ def test_a_refused_configuration_is_reported_as_refused_never_as_a_change() -> N
     assert s.verdict == "fail" and "not set up for this scenario" in (s.aborted or "")
     assert not any("changed during the run" in f for f in s.failures), s.failures
     assert any(f.startswith("the unit refused the scenario's configuration") and "ARITHMETIC" in f for f in s.failures)
+
+
+def test_numeric_fault_said_with_a_determinant_never_reported_off_is_the_units_failure() -> None:
+    import numpy as np
+
+    from bench.contract.names import AttitudeFlags
+    from bench.judge import self_report
+
+    flags = np.zeros(10, dtype=np.uint8)
+    flags[7] = int(AttitudeFlags.NUMERIC_FAULT)
+    replied = np.ones(10, dtype=bool)
+    said = self_report.numeric_fault_unsaid(flags, replied, 0.0)
+    assert "never said |DET_MINUS_ONE| beyond 0" in said and "sample 7" in said
+    assert self_report.numeric_fault_unsaid(flags, replied, 0.09) == ""  # it said the determinant was going
+    assert self_report.numeric_fault_unsaid(flags, replied, float("nan")) == ""  # no HC_HEALTH: nothing to hold
+    assert self_report.numeric_fault_unsaid(np.zeros(10, dtype=np.uint8), replied, 0.0) == ""

@@ -207,6 +207,7 @@ def findings(
             out.append(bias_applied_off(flags, replied, mode, scn.bias_estimation != "none" and scn.n_align >= 2))
     if u.out_of_range:
         out.append("the unit sent signals outside their DBC range: " + "; ".join(u.out_of_range))
+    out.append(numeric_fault_unsaid(flags, replied, u.det_minus_one_max))
     out += configuration_kept(scn, u.config, flags, replied, books, u.configs_seen)
     return [x for x in out if x]
 
@@ -259,6 +260,24 @@ def bias_applied_off(
         f"{wrong.size} replies said BIAS_APPLIED = {int(not held[np.searchsorted(k, first)])} where "
         f"{'an estimate is held' if held[np.searchsorted(k, first)] else 'no estimate is held'} "
         f"(the first: sample {first}, {MODE.name(int(mode[first]))})"
+    )
+
+
+#: NUMERIC_FAULT: |det C - 1| past this (docs/CONTRACT.md); HC_HEALTH must have said the determinant near it.
+NUMERIC_FAULT_DET = 0.1
+
+
+def numeric_fault_unsaid(flags: npt.NDArray[np.uint8], replied: npt.NDArray[np.bool_], det_max: float) -> str:
+    """A reply says NUMERIC_FAULT (|det - 1| past 0.1) while every HC_HEALTH (``det_max``: their largest
+    |DET_MINUS_ONE|, NaN: none) said a determinant within half of that: its health report is not the matrix
+    it flags."""
+    k = np.flatnonzero(replied)
+    faulted = k[(flags[k] & int(AttitudeFlags.NUMERIC_FAULT)) != 0]
+    if not faulted.size or not det_max < NUMERIC_FAULT_DET / 2:
+        return ""
+    return (
+        f"the unit's HC_HEALTH never said |DET_MINUS_ONE| beyond {det_max:.3g}, though its reply to sample "
+        f"{int(faulted[0])} said NUMERIC_FAULT (|det - 1| past {NUMERIC_FAULT_DET:g})"
     )
 
 

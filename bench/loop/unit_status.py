@@ -77,6 +77,7 @@ class UnitStatus:
     # HC_HEALTH from the bench's first command on: the largest ORTHO_ERROR, and the (DET_MINUS_ONE,
     # ORTHO_ERROR) least consistent (largest |det - 1| / 2 - ortho) of those below ORTHO_ERROR's saturation
     ortho_error_max: float = math.nan
+    det_minus_one_max: float = math.nan  # the largest |DET_MINUS_ONE| reported
     health_worst: tuple[float, float] = (math.nan, math.nan)
     bias_deg_h: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     bias_rate_deg_h2: tuple[float, float, float] = (math.nan, math.nan, math.nan)
@@ -237,6 +238,7 @@ class UnitStatus:
         if not (math.isfinite(det) and math.isfinite(ortho)):
             return
         self.ortho_error_max = ortho if not ortho <= self.ortho_error_max else self.ortho_error_max
+        self.det_minus_one_max = abs(det) if not abs(det) <= self.det_minus_one_max else self.det_minus_one_max
         worst_det, worst_ortho = self.health_worst
         if ortho < ORTHO_SATURATED and not abs(det) / 2 - ortho <= abs(worst_det) / 2 - worst_ortho:
             self.health_worst = (det, ortho)
