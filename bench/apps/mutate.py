@@ -580,7 +580,7 @@ def text(result: dict[str, Any]) -> str:
             f"({100.0 * t / max(b, 1):.1f} %): a mutant on a line it never executes survives unrun"
         )
     for s in r["survivors"]:
-        said = f"  (argued equivalent; its frames differ from case {s['differs_at']})" if "argued" in s else ""
+        said = f"  (argued equivalent; its frames differ from case {s.get('differs_at')})" if "argued" in s else ""
         said += "  (a line the campaign never executes)" if s.get("unexecuted") else ""
         lines.append(f"  survived {s['id']}  {s['operator']}{said}")
     return "\n".join(lines)

@@ -97,11 +97,12 @@ def run_mutate(args: argparse.Namespace) -> int:
         only=frozenset(args.id),
         on_done=lambda i, n, m: note(f"  [{i}/{n}] {m['id']:<34} {m['status']:<10} {m.get('killed_by', '')}"),
     )
-    print(mutate.text(result))
-    if args.json:
+    if args.json:  # first: what took minutes is kept, whatever the printing does
         from bench.output import report
 
         report.write_json(Path(args.json), result)
+    print(mutate.text(result))
+    if args.json:
         print(f"json:     {args.json}")
     low = [s for s in result["per_seed"] if not s["score"] >= (args.min_score or 0.0)]
     if args.min_score is not None and low:
