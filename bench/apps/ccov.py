@@ -162,6 +162,7 @@ def measure(camp: campaign_mod.Campaign, work: Path) -> dict[str, FileCoverage]:
     if r.stdout.strip():
         raise BenchError(f"{camp.path}: cases not passed by the core with coverage: {r.stdout.strip()}")
     out: dict[str, FileCoverage] = {}
+    branches_from: dict[str, str] = {}  # a header's branches counted once, from the first unit that has it
     for unit in UNITS:
         gcda = work / (Path(unit).stem + ".gcda")
         if not gcda.exists():
@@ -188,7 +189,7 @@ def measure(camp: campaign_mod.Campaign, work: Path) -> dict[str, FileCoverage]:
             for line in fdoc["lines"]:
                 n = int(line["line_number"])
                 fc.lines[n] = max(fc.lines.get(n, 0), int(line["count"]))
-                if unit == UNITS[0] or rel.endswith(".c"):  # a header's branches once, from its first unit
+                if branches_from.setdefault(rel, unit) == unit:
                     for b in line.get("branches", []):
                         fc.branches += 1
                         fc.branches_taken += int(b["count"] > 0)
