@@ -64,7 +64,11 @@ def test_keys_are_set_by_dotted_path_with_list_indices() -> None:
 
 def test_an_stl_requirement_is_its_robustness() -> None:
     series = {"heading_error_deg": np.array([0.1, -0.2, 0.05]), "tilt_error_deg": np.zeros(3)}
+    series["truth_tilt_deg"] = np.array([10.0, 80.0, 10.0])
     assert search_app.robustness("always(abs(heading_error_deg) <= 0.25)", series) == pytest.approx(0.05)
+    # where the vehicle stands near its nose its heading is not judged: only the 0.1 and 0.05 count
+    level = "always((truth_tilt_deg < 60.0) -> (abs(heading_error_deg) <= 0.12))"
+    assert search_app.robustness(level, series) == pytest.approx(0.02)
     series["heading_error_deg"][1] = np.nan  # no reply: the worst there is
     assert search_app.robustness("always(abs(heading_error_deg) <= 0.25)", series) < -1e8
 

@@ -11,8 +11,8 @@ build of it, ``core_lib``: a mutant, a hand-written bug) on the simulated clock.
 What is minimised is the requirement's **margin**: the measurement's own (limit - value, the summary's
 ``measurements``) or, for a requirement written as a signal temporal logic formula, its robustness at
 the run's start (rtamt, over the run's series at 1 s: ``heading_error_deg``, ``tilt_error_deg``, the
-errors unit minus truth in deg). Below zero the candidate fails. The optimiser is CMA-ES (``cma``) over
-the varied values scaled to [0, 1], each generation's candidates evaluated in parallel on Dask. The
+errors unit minus truth in deg, and ``truth_tilt_deg``). Below zero the candidate fails. The optimiser
+is CMA-ES (``cma``) over the varied values scaled to [0, 1], each generation's candidates evaluated in parallel on Dask. The
 motion found is then **shrunk**: each motion term (an entry of ``motion.sine`` or ``motion.gimbal``) is
 taken out in turn, smallest amplitude first, and left out where the run still fails; the result is a
 scenario file ready to be a campaign case, and the margin over the search a plot.
@@ -39,8 +39,9 @@ from bench.model import files, scenario
 from bench.unit import core
 from bench.unit.direct import in_process
 
-#: The series an STL formula may name (per second of the run, from its first reply).
-STL_SIGNALS = ("heading_error_deg", "tilt_error_deg")
+#: The series an STL formula may name (per second of the run, from its first reply): the errors, and the
+#: true tilt (a heading is no measure of a vehicle standing on its nose: ``(truth_tilt_deg < 60.0) -> ...``).
+STL_SIGNALS = ("heading_error_deg", "tilt_error_deg", "truth_tilt_deg")
 #: The lists of motion terms the shrinking takes out one by one.
 TERMS = ("motion.sine", "motion.gimbal")
 #: Times a candidate beyond the envelope is drawn again before the search gives up on the generation.

@@ -172,7 +172,11 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     )
     what = s.add_mutually_exclusive_group()
     what.add_argument("--measurement", default=None, help="the measurement whose margin is minimised")
-    what.add_argument("--stl", default=None, help="an STL formula over heading_error_deg, tilt_error_deg (rtamt)")
+    what.add_argument(
+        "--stl",
+        default=None,
+        help="an STL formula over heading_error_deg, tilt_error_deg, truth_tilt_deg at 1 s (rtamt)",
+    )
     s.add_argument("--requirement", default=None, help="the requirement id (the measurement tracing to it)")
     s.add_argument("--evals", type=checks.whole(1, 100000), default=200, help="runs at most (default %(default)s)")
     s.add_argument("--popsize", type=checks.whole(2, 1000), default=None, help="CMA-ES population (its default)")
