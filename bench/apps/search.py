@@ -12,10 +12,10 @@ What is minimised is the requirement's **margin**: the measurement's own (limit 
 ``measurements``) or, for a requirement written as a signal temporal logic formula, its robustness at
 the run's start (rtamt, over the run's series at 1 s: ``heading_error_deg``, ``tilt_error_deg``, the
 errors unit minus truth in deg, and ``truth_tilt_deg``). Below zero the candidate fails. The optimiser
-is CMA-ES (``cma``) over the varied values scaled to [0, 1], each generation's candidates evaluated in parallel on Dask. The
-motion found is then **shrunk**: each motion term (an entry of ``motion.sine`` or ``motion.gimbal``) is
-taken out in turn, smallest amplitude first, and left out where the run still fails; the result is a
-scenario file ready to be a campaign case, and the margin over the search a plot.
+is CMA-ES (``cma``) over the varied values scaled to [0, 1], each generation's candidates evaluated in
+parallel on Dask. The motion found is then **shrunk**: each motion term (an entry of ``motion.sine`` or
+``motion.gimbal``) is taken out in turn, smallest amplitude first, and left out where the run still fails;
+the result is a scenario file ready to be a campaign case, and the margin over the search a plot.
 
 Times in s, angles in deg as the scenario file gives them.
 """
