@@ -219,7 +219,7 @@ campaign: deps $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/libhcs.so
 	$(VENV)/bin/bench campaign campaigns/acceptance.toml --out $(CURDIR)/runs/campaign-acceptance
 
 mutation: deps $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/core_cflags.txt
-	$(VENV)/bin/bench mutate campaigns/acceptance.toml --json $(CURDIR)/runs/mutation.json --min-score 0.9
+	$(VENV)/bin/bench mutate campaigns/acceptance.toml --seeds 2,3,4 --mutants 300 --json $(CURDIR)/runs/mutation.json --min-score 0.95
 
 # ---------------------------------------------------------------- tests
 test: test-c fuzz-short test-py lint test-web test-target test-pil test-vcan
@@ -267,7 +267,7 @@ bench: deps $(VENV)/.stamp $(BUILD)/libhc_core.so $(BUILD)/core_cflags.txt $(BUI
 	$(VENV)/bin/bench perf all
 	$(VENV)/bin/bench perf sweep --json $(CURDIR)/runs/perf-sweep.json
 	$(VENV)/bin/bench perf pil --json $(CURDIR)/runs/perf-pil.json
-	$(VENV)/bin/bench mutate campaigns/acceptance.toml --json $(CURDIR)/runs/mutation.json --min-score 0.9
+	$(VENV)/bin/bench mutate campaigns/acceptance.toml --seeds 2,3,4 --mutants 300 --json $(CURDIR)/runs/mutation.json --min-score 0.95
 	$(VPY) -m compileall -q bench
 	scripts/with_vcan.sh $(CURDIR)/$(VENV)/bin/bench perf vcan --json $(CURDIR)/runs/perf-vcan.json
 	$(VENV)/bin/bench perf goals --json $(CURDIR)/runs/bench.json
