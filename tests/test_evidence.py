@@ -22,6 +22,7 @@ from bench.paths import ROOT, SCENARIOS
 ACCEPTANCE = ROOT / "campaigns" / "acceptance.toml"
 XSD = Path(__file__).parent / "data" / "junit-xunit.xsd"
 CASES = ("section4", "fault-drop", "fault-restart", "first-order-numeric-fault", "align-bias")
+TOTAL = len(campaign.load(ACCEPTANCE).cases)  # the file's cases, however many it has
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +58,7 @@ def test_the_junit_is_valid_against_the_xunit_schema_and_read_by_junitparser(sub
     assert "[[ATTACHMENT|cases/section4.blf]]" in out["section4"]
     assert re.search(r"max_heading_error_deg = [0-9.e-]+ deg <= 0\.1 deg, margin [0-9.e-]+ deg: pass", out["section4"])
     props = {p.name: p.value for p in suite.properties()}  # type: ignore[no-untyped-call]
-    assert props["campaign.quick"] == "True" and props["campaign.cases"] == f"{len(CASES)} of 62"
+    assert props["campaign.quick"] == "True" and props["campaign.cases"] == f"{len(CASES)} of {TOTAL}"
     assert (
         props["section4.max_tilt_error_deg"].endswith("[SPEC-5-section4]")
         and " deg <= " in props["section4.max_tilt_error_deg"]
@@ -67,8 +68,8 @@ def test_the_junit_is_valid_against_the_xunit_schema_and_read_by_junitparser(sub
 def test_a_quick_subset_says_so_in_the_title_the_xml_and_the_json(subset: Path) -> None:
     doc = results(subset)
     # (a working copy whose campaign file is edited says that too: "— campaign file edited")
-    assert doc["title"].startswith("Campaign acceptance — quick — subset: 5 of 62 cases")
-    assert doc["run"]["quick"] is True and set(doc["run"]["subset"]) == set(CASES) and doc["run"]["cases_total"] == 62
+    assert doc["title"].startswith(f"Campaign acceptance — quick — subset: 5 of {TOTAL} cases")
+    assert doc["run"]["quick"] is True and set(doc["run"]["subset"]) == set(CASES) and doc["run"]["cases_total"] == TOTAL
     assert doc["run"]["command"].startswith("bench campaign ") and doc["run"]["duration_s"] > 0
     assert next(iter(junitparser.JUnitXml.fromfile(str(subset / "campaign.xml")))).name == doc["title"]
     page = (subset / "campaign.html").read_text()

@@ -271,20 +271,22 @@ def search(
 
     t0 = time.perf_counter()
     found = Found(objective, varies)
-    opts: dict[str, Any] = {"bounds": [0.0, 1.0], "seed": seed, "verbose": -9, "CMA_stds": [1.0] * len(varies)}
+    opts: dict[str, Any] = {"bounds": [0.0, 1.0], "seed": seed, "verbose": -9}
     if popsize:
         opts["popsize"] = popsize
-    es = cma.CMAEvolutionStrategy(start_of(base, varies).tolist(), sigma0, opts)
+    # CMA-ES takes two dimensions at least: one varied value searches with a second that nothing reads
+    x0 = [*start_of(base, varies).tolist(), *([0.5] if len(varies) == 1 else [])]
+    es = cma.CMAEvolutionStrategy(x0, sigma0, opts)
     while len(found.history) < evals and not es.stop():
         xs, docs = [], []
         for x in es.ask():
-            doc = candidate(base, varies, np.asarray(x))
+            doc = candidate(base, varies, np.asarray(x)[: len(varies)])
             for _ in range(REDRAWS):
                 if not feasible(doc, source, path):
                     break
                 found.redrawn += 1
                 x = es.ask(1)[0]
-                doc = candidate(base, varies, np.asarray(x))
+                doc = candidate(base, varies, np.asarray(x)[: len(varies)])
             else:
                 raise BenchError(
                     f"{source}: {REDRAWS} candidates in a row beyond the envelope ({feasible(doc, source, path)})"
