@@ -69,7 +69,9 @@ def test_a_quick_subset_says_so_in_the_title_the_xml_and_the_json(subset: Path) 
     doc = results(subset)
     # (a working copy whose campaign file is edited says that too: "— campaign file edited")
     assert doc["title"].startswith(f"Campaign acceptance — quick — subset: 5 of {TOTAL} cases")
-    assert doc["run"]["quick"] is True and set(doc["run"]["subset"]) == set(CASES) and doc["run"]["cases_total"] == TOTAL
+    assert (
+        doc["run"]["quick"] is True and set(doc["run"]["subset"]) == set(CASES) and doc["run"]["cases_total"] == TOTAL
+    )
     assert doc["run"]["command"].startswith("bench campaign ") and doc["run"]["duration_s"] > 0
     assert next(iter(junitparser.JUnitXml.fromfile(str(subset / "campaign.xml")))).name == doc["title"]
     page = (subset / "campaign.html").read_text()
