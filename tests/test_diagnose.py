@@ -10,12 +10,16 @@ from __future__ import annotations
 import dataclasses
 import re
 from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
 
 import can
+import numpy as np
 import pytest
 
 from bench.apps import session
 from bench.contract import dbc
+from bench.judge import diagnose
 from bench.judge.summary import RunSummary
 from bench.unit.direct import DirectBus
 from conftest import load_scenario
@@ -138,3 +142,31 @@ def test_a_broken_unit_fails_and_is_named_by_its_fault(
     assert found, (s.diagnoses, s.failures)
     if value is not None:  # the evidence figure is the bug's size
         assert float(found.group(1)) == pytest.approx(value, rel=0.1), s.diagnoses[0]
+
+
+def _wrapping_monitor(readings: np.ndarray, heading_error_deg: np.ndarray) -> Any:
+    """What diagnose's counter-wrap rule reads of a monitor: the counts sent and the heading error."""
+    n = readings.shape[0]
+    return SimpleNamespace(
+        stim=SimpleNamespace(readings=readings),
+        sent_wall_s=np.arange(n, dtype=float),
+        heading_deg=np.zeros(n),
+        column=lambda name: heading_error_deg,
+    )
+
+
+def test_a_counter_wrap_is_named_only_where_the_jumps_follow_the_wraps() -> None:
+    n = 2000
+    rng = np.random.default_rng(7)
+    # one wrap of X at sample 1000, and the heading error jumps there only: the wrap is the cause
+    x = np.where(np.arange(n) < 1000, 60000, 100).astype(np.int64)
+    readings = np.stack((x, np.zeros(n, np.int64), np.zeros(n, np.int64)), axis=1)
+    he = np.where(np.arange(n) < 1000, 0.0, 5.0)
+    said = diagnose._wrap(_wrapping_monitor(readings, he))
+    assert said.startswith("a counter wrap: the heading error jumps at sample 1000, the first where COUNT_X"), said
+    # a fast motion (search: X and Y 13 and 18.6 deg at 0.57 s through 0.0001 deg integrators) wraps the counters
+    # every few samples and moves a distorted heading 1 deg a sample: its jumps fall on wraps by chance
+    steps = rng.integers(15000, 25000, size=n)
+    fast = np.stack((np.cumsum(steps) % 65536, np.cumsum(steps[::-1]) % 65536, np.zeros(n, np.int64)), axis=1)
+    he_fast = np.cumsum(rng.normal(0.0, 1.0, size=n))
+    assert diagnose._wrap(_wrapping_monitor(fast, he_fast)) == ""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -62,7 +63,58 @@ def test_keys_are_set_by_dotted_path_with_list_indices() -> None:
     assert x.tolist() == [0.5]
 
 
-def test_an_stl_requirement_is_its_robustness() -> None:
+def test_a_tied_value_follows_its_source_in_every_candidate() -> None:
+    doc = search_app.load_base(SPACE, None)
+    varies = (search_app.Vary("motion.sine.0.period_s", 0.5, 10.0), search_app.Vary("motion.sine.0.phase_deg", 0, 360))
+    ties = (
+        search_cli.tie("motion.sine.1.period_s=motion.sine.0.period_s"),
+        search_cli.tie("motion.sine.1.phase_deg=motion.sine.0.phase_deg+90"),
+    )
+    assert ties[1] == search_app.Tie("motion.sine.1.phase_deg", "motion.sine.0.phase_deg", 90.0)
+    c = search_app.candidate(doc, varies, np.array([0.0, 0.5]), ties)
+    assert search_app.get_key(c, "motion.sine.1.period_s") == search_app.get_key(c, "motion.sine.0.period_s") == 0.5
+    assert search_app.get_key(c, "motion.sine.1.phase_deg") == pytest.approx(270.0)
+    assert search_app.get_key(doc, "motion.sine.1.period_s") == 5.0  # the base is left as it was
+
+
+@pytest.mark.slow
+def test_the_search_finds_the_algorithms_coning_error_where_two_axes_share_a_period() -> None:
+    """SPEC 3: an algorithm that takes each sample's rate as constant drifts under pitch and roll of one period
+    out of phase, as 1290 theta^2 / Tp^3 Ts^2 deg/h. Over a minute of X and Y at one period (tied), the search
+    finds such a cone: the two axes both kept by the shrinking, well out of phase, at short periods."""
+    base = search_app.load_base(SPACE, None)
+    base["mission"] = {"duration_s": 60.0, "sample_period_s": 0.01}
+    base["motion"] = {"sine": base["motion"]["sine"][:2]}
+    varies = (
+        search_app.Vary("motion.sine.0.amplitude_deg", 0.0, 20.0),
+        search_app.Vary("motion.sine.0.period_s", 0.5, 10.0),
+        search_app.Vary("motion.sine.1.amplitude_deg", 0.0, 20.0),
+        search_app.Vary("motion.sine.1.phase_deg", 0.0, 360.0),
+    )
+    ties = (search_app.Tie("motion.sine.1.period_s", "motion.sine.0.period_s"),)
+    source = "coning_search (test)"
+    objective = search_app.Objective(stl="always((truth_tilt_deg < 60.0) -> (abs(heading_error_deg) <= 1.0))")
+    found = search_app.search(
+        base,
+        source,
+        SPACE,
+        varies,
+        objective,
+        search_app.local(source, SPACE, objective, None),
+        evals=80,
+        seed=1,
+        ties=ties,
+        stop_at_failure=True,
+    )
+    assert found.failed, found.best["margin"]
+    sines = found.shrunk["doc"]["motion"]["sine"]
+    assert [s["axis"] for s in sines] == ["x", "y"]  # neither alone fails: a cone, not a swing
+    x, y = sines
+    assert x["period_s"] == y["period_s"] < 2.0
+    apart = math.radians(y["phase_deg"] - x["phase_deg"])
+    rate_deg_h = 1290.0 * x["amplitude_deg"] * y["amplitude_deg"] * abs(math.sin(apart)) / x["period_s"] ** 3 * 1e-4
+    assert rate_deg_h / 60.0 > 1.0  # SPEC 3's formula says it fails in the minute
+
     series = {"heading_error_deg": np.array([0.1, -0.2, 0.05]), "tilt_error_deg": np.zeros(3)}
     series["truth_tilt_deg"] = np.array([10.0, 80.0, 10.0])
     assert search_app.robustness("always(abs(heading_error_deg) <= 0.25)", series) == pytest.approx(0.05)
@@ -82,6 +134,16 @@ def test_an_stl_requirement_is_its_robustness() -> None:
         (["--vary", "motion.sine.0.period_s=1:2", "--stl", "always(heading <= )"], "--stl"),
         (["--vary", "motion.sine.0.period_s=1:2", "--requirement", "R-9"], "no measurement of the scenario traces"),
         (["--vary", "motion.sine.0.period_s=1:2", "--measurement", "speed"], "--measurement speed: expected one of"),
+        (["--vary", "motion.sine.0.period_s=1:2", "--tie", "motion.sine.1.period_s"], "expected KEY=OTHER"),
+        (["--vary", "motion.sine.0.period_s=1:2", "--tie", "motion.sine.1.period_s=x+"], "expected KEY=OTHER"),
+        (
+            ["--vary", "motion.sine.0.period_s=1:2", "--tie", "motion.sine.1.period_s=motion.sine.9.period_s"],
+            "no key motion.sine.9.period_s",
+        ),
+        (
+            ["--vary", "motion.sine.0.period_s=1:2", "--tie", "motion.sine.0.period_s=motion.sine.1.period_s"],
+            "is varied too",
+        ),
     ],
 )
 def test_a_bad_search_is_refused_before_anything_runs_or_is_written(

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import copy
 import math
+import textwrap
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -53,6 +54,19 @@ class Vary:
     key: str  # a dotted key of the scenario document; a list's entries by index
     lo: float
     hi: float
+
+
+@dataclass(frozen=True)
+class Tie:
+    """``key`` takes the value ``source`` has in each candidate, plus ``offset``: a space with one period
+    for two axes (``motion.sine.1.period_s=motion.sine.0.period_s``), as coning needs (SPEC 3)."""
+
+    key: str
+    source: str
+    offset: float = 0.0
+
+    def label(self) -> str:
+        return self.key + "=" + self.source + (f"{self.offset:+g}" if self.offset else "")
 
 
 @dataclass(frozen=True)
@@ -149,10 +163,14 @@ def robustness(formula: str, series: dict[str, np.ndarray[Any, Any]]) -> float:
     return float(spec.evaluate(data)[0][1])
 
 
-def candidate(base: dict[str, Any], varies: tuple[Vary, ...], x01: np.ndarray[Any, Any]) -> dict[str, Any]:
+def candidate(
+    base: dict[str, Any], varies: tuple[Vary, ...], x01: np.ndarray[Any, Any], ties: tuple[Tie, ...] = ()
+) -> dict[str, Any]:
     doc = copy.deepcopy(base)
     for v, u in zip(varies, np.clip(x01, 0.0, 1.0), strict=True):
         set_key(doc, v.key, float(v.lo + (v.hi - v.lo) * u))
+    for t in ties:
+        set_key(doc, t.key, float(get_key(doc, t.source)) + t.offset)
     return doc
 
 
@@ -208,6 +226,7 @@ def evaluate(
 class Found:
     objective: Objective
     varies: tuple[Vary, ...]
+    ties: tuple[Tie, ...] = ()
     history: list[dict[str, Any]] = field(default_factory=list)  # every evaluation, in order
     best: dict[str, Any] = field(default_factory=dict)
     shrunk: dict[str, Any] = field(default_factory=dict)  # the document after shrinking, and its evaluation
@@ -265,12 +284,14 @@ def search(
     sigma0: float = 0.3,
     stop_at_failure: bool = False,
     on_eval: Callable[[int, dict[str, Any]], None] | None = None,
+    ties: tuple[Tie, ...] = (),
 ) -> Found:
-    """CMA-ES over ``varies`` for at most ``evals`` runs; then the best motion shrunk."""
+    """CMA-ES over ``varies`` (``ties`` following them) for at most ``evals`` runs; then the best motion
+    shrunk."""
     import cma
 
     t0 = time.perf_counter()
-    found = Found(objective, varies)
+    found = Found(objective, varies, ties)
     opts: dict[str, Any] = {"bounds": [0.0, 1.0], "seed": seed, "verbose": -9}
     if popsize:
         opts["popsize"] = popsize
@@ -280,13 +301,13 @@ def search(
     while len(found.history) < evals and not es.stop():
         xs, docs = [], []
         for x in es.ask():
-            doc = candidate(base, varies, np.asarray(x)[: len(varies)])
+            doc = candidate(base, varies, np.asarray(x)[: len(varies)], ties)
             for _ in range(REDRAWS):
                 if not feasible(doc, source, path):
                     break
                 found.redrawn += 1
                 x = es.ask(1)[0]
-                doc = candidate(base, varies, np.asarray(x)[: len(varies)])
+                doc = candidate(base, varies, np.asarray(x)[: len(varies)], ties)
             else:
                 raise BenchError(
                     f"{source}: {REDRAWS} candidates in a row beyond the envelope ({feasible(doc, source, path)})"
@@ -296,7 +317,8 @@ def search(
         left = evals - len(found.history)
         results = evaluator(docs[:left])
         for doc, r in zip(docs, results, strict=False):
-            row = r | {"values": {v.key: get_key(doc, v.key) for v in varies}, "doc": doc}
+            keys = [v.key for v in varies] + [t.key for t in ties]
+            row = r | {"values": {k: get_key(doc, k) for k in keys}, "doc": doc}
             found.history.append(row)
             if on_eval is not None:
                 on_eval(len(found.history), row)
@@ -378,7 +400,7 @@ def figure(path: Path, found: Found) -> None:
     ax.plot(n, np.minimum.accumulate(m), "-", color="tab:red", label="least so far")
     ax.axhline(0.0, color="black", lw=0.8)
     ax.set_xlabel("evaluation")
-    ax.set_ylabel(found.objective.label())
+    ax.set_ylabel(textwrap.fill(found.objective.label(), 48), fontsize=8)
     ax.set_title("bench search: below 0 the motion fails the requirement")
     ax.legend(loc="best")
     fig.tight_layout()
@@ -393,6 +415,7 @@ def to_json(found: Found) -> dict[str, Any]:
     return {
         "objective": found.objective.label(),
         "varies": [{"key": v.key, "lo": v.lo, "hi": v.hi} for v in found.varies],
+        "ties": [{"key": t.key, "source": t.source, "offset": t.offset} for t in found.ties],
         "evaluations": len(found.history),
         "first_failure": found.first_failure(),
         "redrawn": found.redrawn,

@@ -7,6 +7,7 @@ import argparse
 import json
 import math
 import os
+import re
 import shlex
 import time
 from pathlib import Path
@@ -48,6 +49,23 @@ def vary(text: str) -> search_app.Vary:
     return search_app.Vary(key.strip(), a, b)
 
 
+def tie(text: str) -> search_app.Tie:
+    """KEY=OTHER[+C|-C]: KEY takes OTHER's value in each candidate (plus C)."""
+    key, eq, rest = text.partition("=")
+    m = re.fullmatch(r"\s*([A-Za-z0-9_.]+)\s*(?:([+-])\s*([0-9.eE+-]+))?\s*", rest)
+    offset = math.nan
+    if m is not None:
+        try:
+            offset = float(m.group(2) + m.group(3)) if m.group(2) else 0.0
+        except ValueError:
+            offset = math.nan
+    if not eq or not key.strip() or m is None or not math.isfinite(offset):
+        raise argparse.ArgumentTypeError(
+            f"expected KEY=OTHER or KEY=OTHER+C, e.g. motion.sine.1.period_s=motion.sine.0.period_s, but got {text!r}"
+        )
+    return search_app.Tie(key.strip(), m.group(1), offset)
+
+
 def run_search(args: argparse.Namespace) -> int:
     text_path = args.scenario
     variant = None
@@ -69,6 +87,17 @@ def run_search(args: argparse.Namespace) -> int:
             raise ScenarioError(f"{source}: --vary {v.key}: the scenario has no such key") from None
         if not isinstance(search_app.get_key(base, v.key), int | float):
             raise ScenarioError(f"{source}: --vary {v.key}: not a number in the scenario")
+    ties = tuple(args.tie or ())
+    for t in ties:
+        for k in (t.key, t.source):
+            try:
+                value = search_app.get_key(base, k)
+            except KeyError:
+                raise ScenarioError(f"{source}: --tie {t.label()}: the scenario has no key {k}") from None
+            if not isinstance(value, int | float):
+                raise ScenarioError(f"{source}: --tie {t.label()}: {k} is not a number in the scenario")
+        if t.key in {v.key for v in varies}:
+            raise ScenarioError(f"{source}: --tie {t.label()}: {t.key} is varied too; tie it or vary it")
     objective = search_app.objective_for(scn, args.requirement or "", args.measurement or "", args.stl or "")
     if objective.measurement and objective.measurement not in MEASUREMENTS:
         raise BenchError(f"--measurement {objective.measurement}: expected one of {', '.join(MEASUREMENTS)}")
@@ -110,6 +139,7 @@ def run_search(args: argparse.Namespace) -> int:
             popsize=args.popsize,
             stop_at_failure=args.stop_at_failure,
             on_eval=shown,
+            ties=ties,
         )
     finally:
         if client is not None:
@@ -169,6 +199,13 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
         required=True,
         metavar="KEY=LO:HI",
         help="a value of the scenario document and its range (e.g. motion.sine.0.period_s=0.5:10); repeatable",
+    )
+    s.add_argument(
+        "--tie",
+        type=tie,
+        action="append",
+        metavar="KEY=OTHER[+C]",
+        help="KEY takes OTHER's value in each candidate, plus C (e.g. one period for two axes); repeatable",
     )
     what = s.add_mutually_exclusive_group()
     what.add_argument("--measurement", default=None, help="the measurement whose margin is minimised")

@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import allantools
 import numpy as np
 
 MIN_SAMPLES = 1000  # a shorter NAVIGATE says little at any tau
@@ -35,6 +34,8 @@ def allan(t_s: Any, heading_error_deg: Any, tilt_error_deg: Any, lsb_deg: float,
     out: dict[str, Any] = {"samples": int(run.size), "from_s": float(t_s[run[0]]), "to_s": float(t_s[run[-1]])}
     for name, series in (("heading", np.unwrap(np.radians(heading_error_deg[run]))), ("tilt", None)):
         data = np.degrees(series) if series is not None else np.asarray(tilt_error_deg[run], dtype=float)
+        import allantools  # (and scipy with it: a second on the command line's start, wanted only here)
+
         taus, adev, _, _ = allantools.oadev(data, rate=rate, data_type="phase", taus="octave")
         out["tau_s"] = [float(x) for x in taus]
         out[f"{name}_deg_h"] = [float(x) * 3600.0 for x in adev]

@@ -118,9 +118,16 @@ def own_word(monitor: Monitor, s: RunSummary) -> list[str]:
     return out
 
 
+#: How many times likelier a heading error's jump must be at a sample where a counter wrapped than at one
+#: where none did, for the wraps to be its cause.
+WRAP_EVIDENCE = 20.0
+
+
 def _wrap(monitor: Monitor) -> str:
     """The first sample the unit left unanswered, or where its heading error jumped, is one where a counter
-    wrapped (a raw difference past +-32768 that only the 16-bit modulo makes small)."""
+    wrapped (a raw difference past +-32768 that only the 16-bit modulo makes small), and no coincidence:
+    the replies stop at an axis's first wrap, or the jumps come at the wraps far more often than between them (a
+    fast motion wraps the counters every few samples, and its heading error may move 1 deg a sample)."""
     r = monitor.stim.readings.astype(np.int64)
     raw = np.abs(np.diff(r, axis=0)) > 32768
     wrapped = np.flatnonzero(raw.any(axis=1)) + 1  # samples whose counts wrapped since the one before
@@ -129,9 +136,22 @@ def _wrap(monitor: Monitor) -> str:
     sent = np.isfinite(monitor.sent_wall_s)
     missing = np.flatnonzero(sent & np.isnan(monitor.heading_deg))
     he = monitor.column("heading_error_deg")
-    jumps = np.flatnonzero(np.abs(np.diff(he)) > 1.0) + 1
-    for what, where in (("the replies stop", missing[:1]), ("the heading error jumps", jumps[:1])):
-        if where.size and where[0] in wrapped:
+    jumped = np.zeros(he.shape[0], dtype=bool)
+    jumped[1:] = np.abs(np.diff(he)) > 1.0
+    jumps = np.flatnonzero(jumped)
+    at_wrap = np.zeros(he.shape[0], dtype=bool)
+    at_wrap[wrapped[wrapped < he.shape[0]]] = True
+    # the share of wrapped samples with a jump against the share of the others: WRAP_EVIDENCE times at least
+    elsewhere = float(np.mean(jumped[~at_wrap & sent])) if np.any(~at_wrap & sent) else 0.0
+    jumps_follow = bool(np.mean(jumped[at_wrap]) > WRAP_EVIDENCE * elsewhere) if at_wrap.any() else False
+    # the first reply missing where an axis's counter wrapped for the first time
+    first_of_axis = {int(np.flatnonzero(raw[:, a])[0]) + 1 for a in range(raw.shape[1]) if raw[:, a].any()}
+    stops_at_first = missing.size > 0 and int(missing[0]) in first_of_axis
+    for what, where, told in (
+        ("the replies stop", missing[:1], stops_at_first),
+        ("the heading error jumps", jumps[:1], jumps_follow),
+    ):
+        if told and where.size and where[0] in wrapped:
             k = int(where[0])
             axes = "".join("XYZ"[i] for i in np.flatnonzero(raw[k - 1]))
             return (

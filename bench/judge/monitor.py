@@ -89,7 +89,7 @@ class Monitor:
         return int(self.mode[k]), AttitudeFlags(int(self.flags[k]))
 
     def heading_error_deg(self, k: int) -> float:
-        return float(self.errors(k, k + 1)["heading_error_deg"][0])
+        return float(self.errors(k, k + 1, ("heading_error_deg",))["heading_error_deg"][0])
 
     # ------------------------------------------------------------- frames
     def _status(self, d: Decoded) -> None:
@@ -122,14 +122,19 @@ class Monitor:
             self._last_attitude_k = int(att_k[-1])
         self._heard(frames, decoded)
         # the unit's own frames (few) one by one, in the block's order, each with the sample sent before it
-        status = sorted(
-            (int(r), name, i) for name, (rs, _) in decoded.items() if name in STATUS_FRAMES for i, r in enumerate(rs)
-        )
+        mine = [name for name in decoded if name in STATUS_FRAMES]
+        if not mine:
+            return
+        for name in mine:
+            self.unit.check_ranges(name, decoded[name].signals)
+        rows = {name: decoded[name].rows.tolist() for name in mine}
+        columns = {name: [(n, v.tolist()) for n, v in decoded[name].signals.items()] for name in mine}
+        status = sorted((r, name, i) for name in mine for i, r in enumerate(rows[name]))
+        t_s, sent = frames["t_s"].tolist(), last_sent_row.tolist()
         keep = self.last_sent
         for r, name, i in status:
-            self.last_sent = int(last_sent_row[r])
-            signals = {n: float(v[i]) for n, v in decoded[name].signals.items()}
-            self._status(Decoded(name, signals, float(frames["t_s"][r])))
+            self.last_sent = int(sent[r])
+            self._status(Decoded(name, {n: v[i] for n, v in columns[name]}, t_s[r]))
         self.last_sent = keep
 
     def _heard(self, frames: Frames, decoded: dict[str, DecodedRows]) -> None:
@@ -195,23 +200,36 @@ class Monitor:
         self.roll_deg[k[keep]] = sig["ROLL"][keep]
 
     # ------------------------------------------------------------- errors
-    def errors(self, k0: int = 0, k1: int | None = None) -> dict[str, FloatArray]:
-        """Truth, unit and error series of samples [k0, k1) (NaN where no reply), degrees."""
+    def errors(self, k0: int = 0, k1: int | None = None, names: tuple[str, ...] | None = None) -> dict[str, FloatArray]:
+        """Truth, unit and error series of samples [k0, k1) (NaN where no reply), degrees: those of
+        ``names`` (default :data:`COLUMNS`), each made only where asked for."""
         sl = slice(k0, k1)
-        mat = self.stim.truth.mat_nb_at(sl)
-        truth_heading = measure.heading_deg(mat)
-        heading = self.heading_deg[sl]
-        unit_down = measure.down_b(self.pitch_deg[sl], self.roll_deg[sl])
-        return {
-            "t_s": self.stim.truth.t_s[sl],
-            "truth_heading_deg": truth_heading,
-            "unit_heading_deg": wrap_deg(heading),
-            "heading_error_deg": measure.heading_error_deg(heading, truth_heading),
-            "truth_tilt_deg": measure.tilt_deg(mat),
-            "unit_tilt_deg": np.degrees(np.arccos(np.clip(unit_down[:, 2], -1.0, 1.0))),
-            "tilt_error_deg": measure.tilt_error_deg(self.pitch_deg[sl], self.roll_deg[sl], mat[:, 2, :]),
-            "latency_ms": (self.reply_wall_s[sl] - self.sent_wall_s[sl]) * 1e3,
-        }
+        want = self.COLUMNS if names is None else names
+        empty = np.empty((0, 3, 3))
+        mat = self.stim.truth.mat_nb_at(sl) if not set(want) <= _WITHOUT_TRUTH else empty
+        truth_heading = measure.heading_deg(mat) if {"truth_heading_deg", "heading_error_deg"} & set(want) else empty
+        out: dict[str, FloatArray] = {}
+        for name in want:
+            if name == "t_s":
+                out[name] = self.stim.truth.t_s[sl]
+            elif name == "truth_heading_deg":
+                out[name] = truth_heading
+            elif name == "unit_heading_deg":
+                out[name] = wrap_deg(self.heading_deg[sl])
+            elif name == "heading_error_deg":
+                out[name] = measure.heading_error_deg(self.heading_deg[sl], truth_heading)
+            elif name == "truth_tilt_deg":
+                out[name] = measure.tilt_deg(mat)
+            elif name == "unit_tilt_deg":
+                unit_down = measure.down_b(self.pitch_deg[sl], self.roll_deg[sl])
+                out[name] = np.degrees(np.arccos(np.clip(unit_down[:, 2], -1.0, 1.0)))
+            elif name == "tilt_error_deg":
+                out[name] = measure.tilt_error_deg(self.pitch_deg[sl], self.roll_deg[sl], mat[:, 2, :])
+            elif name == "latency_ms":
+                out[name] = (self.reply_wall_s[sl] - self.sent_wall_s[sl]) * 1e3
+            else:
+                raise KeyError(name)
+        return out
 
     COLUMNS = (
         "t_s",
@@ -232,11 +250,15 @@ class Monitor:
         n1 = self.stim.n + 1
         out = np.empty(n1)
         for k0 in range(0, n1, chunk):
-            out[k0 : k0 + chunk] = self.errors(k0, min(k0 + chunk, n1))[name]
+            out[k0 : k0 + chunk] = self.errors(k0, min(k0 + chunk, n1), (name,))[name]
         return out
 
     def angles_deg(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         return self.heading_deg, self.pitch_deg, self.roll_deg
+
+
+#: The series of :meth:`Monitor.errors` made without the true matrix.
+_WITHOUT_TRUTH = frozenset({"t_s", "unit_heading_deg", "unit_tilt_deg", "latency_ms"})
 
 
 def _first_of_each(k: npt.NDArray[np.int64]) -> npt.NDArray[np.bool_]:

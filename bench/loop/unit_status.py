@@ -13,6 +13,7 @@ restarted in between counts from zero again, so its last round is the run's.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -49,6 +50,8 @@ RANGES = _ranges()
 
 
 MAX_OUT_OF_RANGE = 5  # the first few are evidence enough
+_COUNTER_NAMES = {raw: name.lower() for raw, name in COUNTER.items()}
+_LAST_COUNTER = COUNTER.items()[-1][0]  # the last of a round of HC_COUNTERS
 #: The status frames' rolling counters: each frame one more than the last of its kind (modulo 2^8).
 ROLLING = {"HC_HEALTH": "HEALTH_COUNTER", "HC_COUNTERS": "COUNTERS_COUNTER", "HC_HEARTBEAT": "HEARTBEAT_COUNTER"}
 RANGE_SLACK = 1e-9  # relative: the DBC's limits as floats
@@ -126,8 +129,24 @@ class UnitStatus:
             return dict(self.counters)
         return {k: (v - self.baseline.get(k, 0)) % (1 << 32) for k, v in self.counters.items()}
 
+    def check_ranges(self, name: str, signals: Mapping[str, npt.NDArray[np.float64]]) -> None:
+        """A block of one status frame's signals (decoded columns) held to the DBC's ranges, the first few
+        outside kept in the block's order (:meth:`handle` takes the frames one by one after)."""
+        if len(self.out_of_range) >= MAX_OUT_OF_RANGE:
+            return
+        bad: list[tuple[int, str]] = []
+        for sig, lo, hi in RANGES.get(name, ()):
+            v = signals.get(sig)
+            if v is None:
+                continue
+            out = np.flatnonzero(~((lo - RANGE_SLACK * abs(lo) <= v) & (v <= hi + RANGE_SLACK * abs(hi))))
+            bad += [(int(i), f"{name}.{sig} = {float(v[i]):g}, outside its range [{lo:g}, {hi:g}]") for i in out[:5]]
+        room = MAX_OUT_OF_RANGE - len(self.out_of_range)
+        self.out_of_range += [text for _, text in sorted(bad)[:room]]
+
     def handle(self, d: Decoded) -> list[str]:
-        """Take one status frame; returns what it tells that is worth an event (a restart, a mode change)."""
+        """Take one status frame (its ranges checked by :meth:`check_ranges` with its block); returns what it
+        tells that is worth an event (a restart, a mode change)."""
         s = d.signals
         events: list[str] = []
         if d.name in CADENCED:
@@ -142,7 +161,6 @@ class UnitStatus:
         if d.name in STATUS_FRAMES:
             first = self.status_span_t_s[0]
             self.status_span_t_s = (d.t_s if math.isnan(first) else first, d.t_s)
-            self._check_ranges(d)
             self._check_rolling(d)
         if d.name == "HC_HEARTBEAT":
             events += self._heartbeat(s, d.t_s)
@@ -160,8 +178,8 @@ class UnitStatus:
         elif d.name == "HC_COUNTERS":
             cid = int(s["COUNTER_ID"])
             self.counter_frames += 1
-            self.counters[COUNTER.name(cid).lower()] = int(s["COUNTER_VALUE"])
-            if cid == COUNTER.items()[-1][0]:
+            self.counters[_COUNTER_NAMES.get(cid) or COUNTER.name(cid).lower()] = int(s["COUNTER_VALUE"])
+            if cid == _LAST_COUNTER:
                 self.counter_rounds += 1
                 self.counters_t_s = d.t_s
                 if self.baseline is None and self.commands:
@@ -225,14 +243,6 @@ class UnitStatus:
         self._rolling[d.name] = v
         if last is not None and (v - last) % 256 != 1 and len(self.rolling_skips) < MAX_OUT_OF_RANGE:
             self.rolling_skips.append(f"{d.name}.{name} went from {last} to {v}")
-
-    def _check_ranges(self, d: Decoded) -> None:
-        if len(self.out_of_range) >= MAX_OUT_OF_RANGE:
-            return
-        for name, lo, hi in RANGES[d.name]:
-            v = d.signals.get(name)
-            if isinstance(v, (int, float)) and not (lo - RANGE_SLACK * abs(lo) <= v <= hi + RANGE_SLACK * abs(hi)):
-                self.out_of_range.append(f"{d.name}.{name} = {v:g}, outside its range [{lo:g}, {hi:g}]")
 
     def _health(self, det: float, ortho: float) -> None:
         if not (math.isfinite(det) and math.isfinite(ortho)):

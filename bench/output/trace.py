@@ -144,6 +144,17 @@ class _Nothing:
         pass
 
 
+def _write_ascii(file: Any, data: Any) -> None:
+    """ASCII lines the native formatter made, written past the text layer (what it holds first): the bytes
+    are the file's as they are, no decode and encode again."""
+    raw = getattr(file, "buffer", None)
+    if raw is None:
+        file.write(data.tobytes().decode("ascii"))
+        return
+    file.flush()
+    raw.write(memoryview(data))
+
+
 class Trace(can.Listener):
     """Writes every frame to the trace files of ``formats``; closed whatever happens to the run."""
 
@@ -206,13 +217,13 @@ class Trace(can.Listener):
         out = self._buf.ctypes.data
         if self._log.file is not None:
             size = lib.hcx_format_log(recs.ctypes.data, n, self.channel.encode("ascii"), out, need)
-            self._log.file.write(self._buf[:size].tobytes().decode("ascii"))
+            _write_ascii(self._log.file, self._buf[:size])
             self._log.last_timestamp = float(t[-1])
         if self._asc.file is not None:
             asc_ch = channel2int(self.channel)
             asc_ch = self._asc.channel if asc_ch is None else asc_ch + 1
             size = lib.hcx_format_asc(recs.ctypes.data, n, float(self._asc.started), asc_ch, out, need)
-            self._asc.file.write(self._buf[:size].tobytes().decode("ascii"))
+            _write_ascii(self._asc.file, self._buf[:size])
             self._asc.last_timestamp = float(t[-1])
         blf_ch = channel2int(self.channel)
         if self._mf4 is not None:
