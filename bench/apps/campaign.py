@@ -240,7 +240,9 @@ def run_case(
     given = dict(opts or {})
     trace = bool(given.pop("trace", True)) and stem is not None
     # a run without files is a mutant's: its verdict counts, a diagnosis would only cost its time
-    o = session.Options(stem=stem, rrd=False, trace=trace, samples=stem is not None, diagnose=stem is not None, **given)
+    o = session.Options(
+        stem=stem, rrd=False, trace=trace, samples=stem is not None, diagnose=stem is not None, plots=False, **given
+    )
     if o.interface == "":
         o.interface, o.channel = "in-process", "in-process"
     manifest = case_manifest(camp, case, scn, plan, o.pacing)

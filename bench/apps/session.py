@@ -64,6 +64,7 @@ class Options:
     window: int = 16  # lockstep: samples in flight
     bitrate: int | None = None  # the bus's configured bitrate (the load is given against it; None: nominal)
     samples: bool = False  # STEM.npz (the per-sample series) also without a recording
+    plots: bool = True  # STEM.adev.png (a campaign's cases leave it out: a quarter of a short case's time)
     unit_clock: str = "own"  # the unit's clock's domain (bench.judge.clocks): "emulated" for firmware in QEMU
     identify: bool = False  # the unit's error model identified whatever the verdict (a failed run's always is)
     diagnose: bool = True  # a failed run's diagnosis (False: a mutant's run, whose verdict alone counts)
@@ -129,7 +130,7 @@ class _Outputs:
             labels = {"log": "trace", "asc": "trace_asc", "blf": "trace_blf", "mf4": "trace_mf4"}
             for fmt, path in zip(self.trace.formats, self.trace.paths, strict=True):
                 files[labels[fmt]] = str(path)
-        if summary.allan:
+        if summary.allan and opts.plots:
             report.write_allan_png(opts.stem.with_suffix(".adev.png"), summary.allan, scn.name)
             files["allan"] = str(opts.stem.with_suffix(".adev.png"))
         summary.files = files

@@ -8,7 +8,7 @@ reason so the caller can count it.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -158,10 +158,11 @@ class Layout:
         return out
 
     def decode_many(
-        self, data: npt.NDArray[np.uint8]
+        self, data: npt.NDArray[np.uint8], names: Collection[str] | None = None
     ) -> tuple[dict[str, npt.NDArray[np.float64]], npt.NDArray[np.bool_]]:
-        """Decode (n, 8) payloads at once: (signal columns, scaled as :meth:`decode` gives them; the rows
-        whose CRC holds). Columns of the rows that fail are garbage: select with the mask."""
+        """Decode (n, 8) payloads at once: (signal columns, scaled as :meth:`decode` gives them, of those
+        ``names`` (default all); the rows whose CRC holds). Columns of the rows that fail are garbage: select
+        with the mask."""
         data = np.ascontiguousarray(data, dtype=np.uint8).reshape(-1, 8)
         n = data.shape[0]
         ok = np.ones(n, dtype=bool)
@@ -174,6 +175,8 @@ class Layout:
         word = data.view("<u8").reshape(n)
         out = {}
         for name, start, length, signed, scale, offset in self.fields:
+            if names is not None and name not in names:
+                continue
             raw = ((word >> np.uint64(start)) & np.uint64((1 << length) - 1)).astype(np.int64)
             if signed:
                 raw = np.where(raw >> (length - 1) != 0, raw - (1 << length), raw)

@@ -97,9 +97,15 @@ class Coverage(can.Listener):
         self._by_id: dict[int, Any] = {m.frame_id: m for m in self.db.messages}
         self._layouts = {m.frame_id: dbc.layout(m) for m in self.db.messages}
         self._open: dict[int, set[str]] = {}
+        self._signal_of: dict[str, tuple[str, ...]] = {}  # feature -> the signals it is told from
         for m in self.db.messages:
             mine = {f for f in self.universe if f == f"frame {m.name}" or f.startswith(m.name + ".")}
             self._open[m.frame_id] = mine
+            for f in mine:
+                sig = f.removeprefix(m.name + ".")
+                named = [s.name for s in m.signals if sig.startswith(s.name) and not sig[len(s.name) :][:1].isalnum()]
+                named = [n for n in named if not sig[len(n) :].startswith("_")]
+                self._signal_of[f] = ("COUNTER_ID", "COUNTER_VALUE") if m.name == "HC_COUNTERS" else tuple(named)
 
     def on_message_received(self, msg: can.Message) -> None:
         self.write_block(records([message_record(msg, float(msg.timestamp), bool(msg.is_rx))]))
@@ -119,8 +125,8 @@ class Coverage(can.Listener):
     def _observe(self, fid: int, data: np.ndarray[Any, Any], left: set[str]) -> None:
         msg = self._by_id[fid]
         lay = self._layouts[fid]
-        if lay is not None:
-            cols, ok = lay.decode_many(data)
+        if lay is not None:  # only the signals the features still open are told from
+            cols, ok = lay.decode_many(data, {n for f in left for n in self._signal_of.get(f, ())})
             cols = {k: v[ok] for k, v in cols.items()}
             if not ok.any():
                 return

@@ -26,7 +26,7 @@ from bench.contract.names import AttitudeFlags
 from bench.judge import measure
 from bench.loop.exchange import NO_SAMPLE, Frames
 from bench.loop.link import Decoded, DecodedRows
-from bench.loop.unit_status import STATUS_FRAMES, UnitStatus
+from bench.loop.unit_status import PLAIN, STATUS_FRAMES, UnitStatus
 from bench.stimulus.emulator import Stimulus
 from bench.units import FloatArray, wrap_deg
 
@@ -127,6 +127,9 @@ class Monitor:
             return
         for name in mine:
             self.unit.check_ranges(name, decoded[name].signals)
+        for name in [n for n in mine if n in PLAIN]:
+            self.unit.handle_plain(name, frames["t_s"][decoded[name].rows], decoded[name].signals)
+        mine = [n for n in mine if n not in PLAIN]
         rows = {name: decoded[name].rows.tolist() for name in mine}
         columns = {name: [(n, v.tolist()) for n, v in decoded[name].signals.items()] for name in mine}
         status = sorted((r, name, i) for name in mine for i, r in enumerate(rows[name]))

@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -49,6 +50,8 @@ def _ranges() -> dict[str, list[tuple[str, float, float]]]:
 RANGES = _ranges()
 
 
+#: Status frames whose handling no event or other frame depends on: taken a block at a time (handle_plain).
+PLAIN = frozenset(("HC_BIAS", "HC_BIAS_RATE"))
 MAX_OUT_OF_RANGE = 5  # the first few are evidence enough
 _COUNTER_NAMES = {raw: name.lower() for raw, name in COUNTER.items()}
 _LAST_COUNTER = COUNTER.items()[-1][0]  # the last of a round of HC_COUNTERS
@@ -144,6 +147,33 @@ class UnitStatus:
         room = MAX_OUT_OF_RANGE - len(self.out_of_range)
         self.out_of_range += [text for _, text in sorted(bad)[:room]]
 
+    def handle_plain(self, name: str, t_s: npt.NDArray[np.float64], signals: Mapping[str, Any]) -> None:
+        """A block of one of :data:`PLAIN`'s frames (in time order), taken at once: what :meth:`handle` does
+        with each of them (their cadence, gaps and the status frames' span; the last one's values), none of
+        which an event or another frame's handling depends on."""
+        if t_s.size == 0:
+            return
+        last = self._last_t_s.get(name)
+        t = np.concatenate(([last], t_s)) if last is not None else t_s
+        self.cadence[name] = self.cadence.get(name, 0) + int(t_s.size)
+        if t.size > 1:
+            gaps = np.diff(t)
+            self.longest_gap_s[name] = max(self.longest_gap_s.get(name, 0.0), float(gaps.max()))
+            kept = self.gaps.setdefault(name, [])
+            for i in np.flatnonzero(gaps > GAP_KEPT_S)[: max(MAX_GAPS_KEPT - len(kept), 0)]:
+                kept.append((float(t[i]), float(t[i + 1])))
+        self._last_t_s[name] = float(t_s[-1])
+        first, end = self.status_span_t_s
+        self.status_span_t_s = (
+            float(t_s[0]) if math.isnan(first) else first,
+            float(t_s[-1]) if math.isnan(end) else max(end, float(t_s[-1])),
+        )
+        s = {k: float(v[-1]) for k, v in signals.items()}
+        if name == "HC_BIAS":
+            self.bias_deg_h = (s["BIAS_X"], s["BIAS_Y"], s["BIAS_Z"])
+        elif name == "HC_BIAS_RATE":
+            self.bias_rate_deg_h2 = (s["RATE_X"], s["RATE_Y"], s["RATE_Z"])
+
     def handle(self, d: Decoded) -> list[str]:
         """Take one status frame (its ranges checked by :meth:`check_ranges` with its block); returns what it
         tells that is worth an event (a restart, a mode change)."""
@@ -159,8 +189,11 @@ class UnitStatus:
                     kept.append((last, d.t_s))
             self._last_t_s[d.name] = d.t_s
         if d.name in STATUS_FRAMES:
-            first = self.status_span_t_s[0]
-            self.status_span_t_s = (d.t_s if math.isnan(first) else first, d.t_s)
+            first, end = self.status_span_t_s
+            self.status_span_t_s = (
+                d.t_s if math.isnan(first) else first,
+                d.t_s if math.isnan(end) else max(end, d.t_s),
+            )
             self._check_rolling(d)
         if d.name == "HC_HEARTBEAT":
             events += self._heartbeat(s, d.t_s)

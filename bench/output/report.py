@@ -197,7 +197,7 @@ def write_allan_png(path: Path, a: dict[str, Any], title: str) -> None:
     ax.set_title(f"{title}: {a['samples']} samples of NAVIGATE")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.13, right=0.97, bottom=0.12, top=0.92)  # tight_layout's, without its cost
     fig.savefig(path)
     plt.close(fig)
 
