@@ -108,9 +108,9 @@ $(BUILD)/core_cflags.txt: Makefile
 # the bench's native per-sample exchange on SocketCAN and the watchdog of its own scheduling (bench/native: the
 # bench's, not the unit's), and the raw C<->C sender `bench perf vcan` measures the bench against
 NATIVE := bench/native
-$(BUILD)/libhcx.so: $(NATIVE)/hcx.c $(NATIVE)/hcx_trace.c $(NATIVE)/hcx.h $(NATIVE)/hcw.c $(NATIVE)/hcw.h
+$(BUILD)/libhcx.so: $(NATIVE)/hcx.c $(NATIVE)/hcx_trace.c $(NATIVE)/hcx_bits.c $(NATIVE)/hcx.h $(NATIVE)/hcw.c $(NATIVE)/hcw.h
 	mkdir -p $(BUILD)
-	$(CC) $(WARN) $(OPT) -fPIC -shared -pthread -o $@ $(NATIVE)/hcx.c $(NATIVE)/hcx_trace.c $(NATIVE)/hcw.c -lm
+	$(CC) $(WARN) $(OPT) -fPIC -shared -pthread -o $@ $(NATIVE)/hcx.c $(NATIVE)/hcx_trace.c $(NATIVE)/hcx_bits.c $(NATIVE)/hcw.c -lm
 
 # the emulator's sensors and integrators in one pass (bench.stimulus.integrator.readings_for): the numpy
 # model's operations in its order, so no contraction into fused multiply-adds

@@ -8,6 +8,7 @@ import pytest
 
 from bench.apps import session
 from bench.loop.bus_stats import TAIL_BITS, BusStats, frame_bits
+from bench.loop.exchange import CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_RTR_FLAG, records
 from bench.output import report
 from bench.unit.direct import DirectBus
 from conftest import load_scenario
@@ -55,9 +56,13 @@ def test_stuffed_bits_are_counted_as_on_the_wire() -> None:
         data = rng.integers(0, 256, (n, 8)).astype(np.uint8)
         data[:50] = 0  # long runs: the most stuffing
         data[50:100] = 0xFF
-        got = frame_bits(ids.astype(np.int64), data, dlc, extended, remote)
+        flags = (CAN_EFF_FLAG if extended else 0) | (CAN_RTR_FLAG if remote else 0)
+        rows = enumerate(zip(ids, data, strict=True))
+        frames = records([(0.01 * i, int(cid) | flags, 0, 1, dlc, bytes(d)) for i, (cid, d) in rows])
+        got = frame_bits(frames)
         want = [wire_bits(int(i), bytes(d[:dlc]), extended, remote) for i, d in zip(ids, data, strict=True)]
         assert got.tolist() == want, (extended, remote, dlc)
+    assert frame_bits(records([(0.0, CAN_ERR_FLAG, 0, 1, 8, bytes(8))])).tolist() == [0]  # an error frame: none
     # an 8-byte standard frame: 111 bits unstuffed, at most 24 stuff bits more
     assert wire_bits(0x555, bytes([0x55] * 8)) >= 111 and wire_bits(0, bytes(8)) <= 111 + 24
 

@@ -1,5 +1,8 @@
 """Noise as the field measures it: the Allan deviation of the unit's heading and tilt errors over NAVIGATE,
-beside the floor the integrators' quantization sets (allantools' overlapping deviation, octave taus).
+beside the floor the integrators' quantization sets (the overlapping deviation at octave taus, NIST SP 1065
+eq. 11: allantools' ``oadev(..., data_type="phase", taus="octave")``, which tests/test_allan.py holds it to;
+computed here a chunk at a time, since allantools would bring scipy, 60 MB and a second of import, for
+one sum, and a 3-hour run's temporaries at full length).
 
 The errors are angles (allantools' "phase" data, deg) sampled every sample period; their Allan deviation is
 of the rate, said in deg/h. An angle quantized to q (one INTEG_LSB) is white angle noise of q / sqrt(12) per
@@ -15,30 +18,62 @@ from typing import Any
 import numpy as np
 
 MIN_SAMPLES = 1000  # a shorter NAVIGATE says little at any tau
+CHUNK = 1 << 16  # second differences summed this many at a time
 
 
-def allan(t_s: Any, heading_error_deg: Any, tilt_error_deg: Any, lsb_deg: float, period_s: float) -> dict[str, Any]:
+def oadev(phase: Any, rate_hz: float) -> tuple[list[float], list[float]]:
+    """Overlapping Allan deviation of phase data (one unit of ``phase`` per sample, sampled at ``rate_hz``)
+    at the octave averaging factors m = 1, 2, 4 ... with more than one second difference: (taus s, devs in
+    units of phase per second), sigma^2(m tau0) = sum (x[i+2m] - 2 x[i+m] + x[i])^2 / (2 (m tau0)^2 (N-2m))."""
+    x = np.asarray(phase, dtype=np.float64)
+    n_x = x.shape[0]
+    taus, devs = [], []
+    for k in range(n_x.bit_length()):
+        m = 1 << k
+        n = n_x - 2 * m
+        if n <= 1:
+            break
+        s = 0.0
+        for i in range(0, n, CHUNK):
+            j = min(i + CHUNK, n)
+            d = x[i + 2 * m : j + 2 * m] - 2.0 * x[i + m : j + m] + x[i:j]
+            s += float(np.dot(d, d))
+        taus.append(m / rate_hz)
+        devs.append(math.sqrt(s / (2.0 * n)) / m * rate_hz)
+    return taus, devs
+
+
+def longest_run(ok: Any) -> tuple[int, int]:
+    """[first, last + 1) of the longest stretch of True in ``ok`` (the first of equals); (0, 0) if none."""
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], np.asarray(ok, dtype=np.int8), [0]))))
+    if edges.size == 0:
+        return 0, 0
+    starts, ends = edges[0::2], edges[1::2]
+    i = int(np.argmax(ends - starts))
+    return int(starts[i]), int(ends[i])
+
+
+def allan(
+    t_s: Any, heading_error_deg: Any, tilt_error_deg: Any, lsb_deg: float, period_s: float, within: Any = None
+) -> dict[str, Any]:
     """{tau_s, heading_deg_h, tilt_deg_h, floor_deg_h} over the longest stretch of consecutive replies
-    (``t_s`` their scenario times); {} with fewer than MIN_SAMPLES."""
+    (``t_s`` their scenario times; only samples where ``within`` is True, if given); {} with fewer than
+    MIN_SAMPLES. The stretch is taken as a slice: nothing of a 3-hour run is copied but the heading
+    error unwrapped."""
     ok = np.isfinite(heading_error_deg) & np.isfinite(tilt_error_deg)
-    k = np.flatnonzero(ok)
-    if k.size < MIN_SAMPLES:
-        return {}
-    breaks = np.flatnonzero(np.diff(k) != 1)
-    starts, ends = np.r_[0, breaks + 1], np.r_[breaks, k.size - 1]
-    longest = int(np.argmax(ends - starts))
-    run = k[starts[longest] : ends[longest] + 1]
-    if run.size < MIN_SAMPLES:
+    if within is not None:
+        ok &= within
+    k0, k1 = longest_run(ok)
+    del ok
+    if k1 - k0 < MIN_SAMPLES:
         return {}
     rate = 1.0 / period_s
-    out: dict[str, Any] = {"samples": int(run.size), "from_s": float(t_s[run[0]]), "to_s": float(t_s[run[-1]])}
-    for name, series in (("heading", np.unwrap(np.radians(heading_error_deg[run]))), ("tilt", None)):
-        data = np.degrees(series) if series is not None else np.asarray(tilt_error_deg[run], dtype=float)
-        import allantools  # (and scipy with it: a second on the command line's start, wanted only here)
-
-        taus, adev, _, _ = allantools.oadev(data, rate=rate, data_type="phase", taus="octave")
-        out["tau_s"] = [float(x) for x in taus]
-        out[f"{name}_deg_h"] = [float(x) * 3600.0 for x in adev]
+    out: dict[str, Any] = {"samples": k1 - k0, "from_s": float(t_s[k0]), "to_s": float(t_s[k1 - 1])}
+    heading = np.unwrap(np.asarray(heading_error_deg[k0:k1], dtype=np.float64), period=360.0)
+    for name, data in (("heading", heading), ("tilt", np.asarray(tilt_error_deg[k0:k1], dtype=np.float64))):
+        taus, adev = oadev(data, rate)
+        out["tau_s"] = taus
+        out[f"{name}_deg_h"] = [x * 3600.0 for x in adev]
     out["floor_deg_h"] = [lsb_deg * 3600.0 / (2.0 * tau) for tau in out["tau_s"]]
     return out
 

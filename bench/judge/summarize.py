@@ -80,9 +80,7 @@ def _errors(monitor: Monitor, replied: Mask, nav: Mask) -> dict[str, Any]:
         drift = slope(e["t_s"] / 3600.0, he, nav)
     scn = monitor.stim.scenario
     return {
-        "allan": allan.allan(
-            e["t_s"], np.where(nav, he, np.nan), np.where(nav, te, np.nan), scn.lsb_deg, scn.sample_period_s
-        ),
+        "allan": allan.allan(e["t_s"], he, te, scn.lsb_deg, scn.sample_period_s, within=nav),
         "final_heading_error_deg": float(he[last]) if last >= 0 else math.nan,
         "max_abs_heading_error_deg": float(np.nanmax(np.abs(he[replied]))) if nav.any() else math.nan,
         "final_tilt_error_deg": float(te[last]) if last >= 0 else math.nan,

@@ -158,6 +158,9 @@ def library() -> ctypes.CDLL:
     lib.hcx_format_log.restype = size_t
     lib.hcx_format_asc.argtypes = [ptr, size_t, ctypes.c_double, ctypes.c_uint, ptr, size_t]
     lib.hcx_format_asc.restype = size_t
+    # the bits on the wire (bench.loop.bus_stats)
+    lib.hcx_block_bits.argtypes = [ptr, size_t, ptr]
+    lib.hcx_block_bits.restype = ctypes.c_uint64
     _lib = lib
     return lib
 

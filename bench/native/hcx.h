@@ -70,4 +70,9 @@ size_t hcx_exchange(const hcx_params_t *p, uint32_t k0, uint32_t n, const uint8_
 size_t hcx_format_log(const hcx_frame_t *f, size_t n, const char *channel, char *out, size_t cap);
 size_t hcx_format_asc(const hcx_frame_t *f, size_t n, double started_s, unsigned channel, char *out, size_t cap);
 
+/* hcx_bits.c: the bits frame f takes on the wire (ISO 11898-1 classic frame: SOF to CRC stuffed, then 13 tail
+ * bits); the sum over f[0..n), error frames counting none, each frame's into out[i] unless out is NULL. */
+uint16_t hcx_wire_bits(const hcx_frame_t *f);
+uint64_t hcx_block_bits(const hcx_frame_t *f, size_t n, uint16_t *out);
+
 #endif /* HCX_H */
