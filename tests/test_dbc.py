@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -50,7 +52,7 @@ def test_layout_codec_matches_cantools(name: str) -> None:
         got = fast.decode(bytes(data))
         assert got.keys() == want.keys()
         for k in want:
-            assert got[k] == pytest.approx(want[k], rel=1e-12, abs=1e-12), k
+            assert got[k] == pytest.approx(want[k], rel=1e-12, abs=1e-12, nan_ok=True), k
 
 
 def test_encode_many_matches_cantools() -> None:
@@ -123,4 +125,7 @@ def test_decode_many_matches_decode_frame_by_frame(name: str) -> None:
             assert not ok[i]
             continue
         assert ok[i]
-        assert {k: float(v[i]) for k, v in columns.items()} == want
+        got = {k: float(v[i]) for k, v in columns.items()}
+        assert got.keys() == want.keys()
+        for k in want:  # (an IEEE single's random bits may be a NaN)
+            assert got[k] == want[k] or (math.isnan(got[k]) and math.isnan(want[k])), k

@@ -18,7 +18,7 @@ from bench.loop.exchange import FRAME_DTYPE, NO_SAMPLE, Block, Flow, as_message
 from bench.loop.link import CanLink
 from bench.loop.pacing import BLOCK_SAMPLES
 from bench.loop.runner import Runner
-from bench.output.trace import Trace
+from bench.output.trace import BLFWriter, Trace
 from bench.stimulus import emulator
 from bench.unit import direct
 from conftest import load_scenario
@@ -90,6 +90,21 @@ def test_bulk_trace_writes_what_python_can_writes(tmp_path: Path, t0: float) -> 
     for a, b in zip(*m4, strict=True):
         assert (a.arbitration_id, bytes(a.data), a.is_rx) == (b.arbitration_id, bytes(b.data), b.is_rx)
         assert a.timestamp == pytest.approx(b.timestamp, abs=2e-6)
+
+
+def test_blf_containers_compressed_on_their_thread_are_python_cans_bytes(tmp_path: Path) -> None:
+    """Many containers (a small container size), each compressed on the writer's thread: the same file."""
+    rng = np.random.default_rng(8)
+    msgs = [as_message(row, "vcan0") for row in _records(rng, 3000, 1.75e9)]
+    ours = BLFWriter(str(tmp_path / "ours.blf"), compression_level=1, max_container_size=4096)
+    theirs = can.BLFWriter(str(tmp_path / "theirs.blf"), compression_level=1, max_container_size=4096)
+    for m in msgs:
+        ours.on_message_received(m)
+        theirs.on_message_received(m)
+    ours.stop()
+    theirs.stop()
+    assert (tmp_path / "ours.blf").read_bytes() == (tmp_path / "theirs.blf").read_bytes()
+    assert len(list(can.BLFReader(str(tmp_path / "ours.blf")))) == 3000
 
 
 def _frame_records(link: CanLink, frames: list[tuple[str, dict[str, float], int, float]]) -> np.ndarray:

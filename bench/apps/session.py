@@ -276,6 +276,8 @@ def execute(
     )
     try:
         _drive(runner, facts)
+        if out.trace is not None:
+            out.trace.stop_soon()  # no frame comes after: its files close while the summary is made
         heap.trim()  # what the run's blocks left, before the summary's series
         facts.unit_exited = unit_alive is not None and not unit_alive()
         summary = summarize(

@@ -8,6 +8,7 @@ reason so the caller can count it.
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Collection, Mapping
 from functools import cache
 from pathlib import Path
@@ -121,9 +122,10 @@ def check(msg: Any, data: bytes) -> None:
 class Layout:
     """A fast codec for one message, built from its DBC signal definitions.
 
-    For messages whose signals are all little-endian integers, not multiplexed
-    (every frame of the per-sample path): decoding is one ``int.from_bytes``
-    and a shift and mask per signal, encoding the reverse, and
+    For messages whose signals are all little-endian integers or IEEE singles
+    (HC_HEALTH's DET_MINUS_ONE), not multiplexed (every frame of the per-sample
+    path and the periodic ones): decoding is one ``int.from_bytes``
+    and a shift and mask per signal (a single's 32 bits then read as one), encoding the reverse, and
     :meth:`encode_many` packs whole arrays with numpy. It gives the same values
     as cantools (tests/test_dbc.py checks it on the shared vectors and on random
     frames); :func:`layout` returns None for a message it cannot serve.
@@ -136,13 +138,14 @@ class Layout:
         self.fields: list[tuple[str, int, int, bool, float, float]] = [
             (s.name, s.start, s.length, s.is_signed, float(s.scale), float(s.offset)) for s in msg.signals
         ]
+        self.floats = frozenset(s.name for s in msg.signals if s.is_float)  # IEEE singles (32 bits)
 
     @staticmethod
     def supports(msg: Any) -> bool:
         return (
             msg.length == 8
             and not msg.is_multiplexed()
-            and all(s.byte_order == "little_endian" and not s.is_float for s in msg.signals)
+            and all(s.byte_order == "little_endian" and (not s.is_float or s.length == 32) for s in msg.signals)
         )
 
     def decode(self, data: bytes) -> dict[str, float]:
@@ -152,6 +155,9 @@ class Layout:
         out = {}
         for name, start, length, signed, scale, offset in self.fields:
             raw = (v >> start) & ((1 << length) - 1)
+            if name in self.floats:
+                out[name] = struct.unpack("<f", raw.to_bytes(4, "little"))[0] * scale + offset
+                continue
             if signed and raw >> (length - 1):
                 raw -= 1 << length
             out[name] = raw * scale + offset
@@ -177,7 +183,12 @@ class Layout:
         for name, start, length, signed, scale, offset in self.fields:
             if names is not None and name not in names:
                 continue
-            raw = ((word >> np.uint64(start)) & np.uint64((1 << length) - 1)).astype(np.int64)
+            bits = (word >> np.uint64(start)) & np.uint64((1 << length) - 1)
+            if name in self.floats:
+                with np.errstate(invalid="ignore"):  # a signalling NaN's bits stay a NaN
+                    out[name] = bits.astype(np.uint32).view(np.float32).astype(np.float64) * scale + offset
+                continue
+            raw = bits.astype(np.int64)
             if signed:
                 raw = np.where(raw >> (length - 1) != 0, raw - (1 << length), raw)
             out[name] = (raw * scale + offset).astype(np.float64)
@@ -190,7 +201,10 @@ class Layout:
         for name, start, length, _signed, _scale, _offset in self.fields:
             if name == "CRC" and self.crc:
                 continue
-            raw = np.asarray(columns[name], dtype=np.int64) & ((1 << length) - 1)
+            if name in self.floats:
+                raw = np.asarray(columns[name], dtype=np.float32).view(np.uint32).astype(np.int64)
+            else:
+                raw = np.asarray(columns[name], dtype=np.int64) & ((1 << length) - 1)
             word |= raw.astype(np.uint64) << np.uint64(start)
         data = word.astype("<u8").view(np.uint8).reshape(n, 8).copy()
         if self.crc:

@@ -13,6 +13,9 @@ from __future__ import annotations
 
 import copy
 import ctypes
+import threading
+import zlib
+from concurrent.futures import Future, ThreadPoolExecutor
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -70,6 +73,62 @@ class ASCWriter(can.ASCWriter):
 
     def _format_header_datetime(self, dt: datetime) -> str:
         return dt.strftime(f"%a %b %d %H:%M:%S.{dt.microsecond // 1000:03d} %Y")
+
+
+class BLFWriter(can.BLFWriter):
+    """python-can's BLF writer whose containers are compressed on a thread of their own, written in order
+    (zlib lets go of the GIL: the run goes on on the other core meanwhile). :meth:`stop` waits for them."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._writer = ThreadPoolExecutor(1, thread_name_prefix="blf")
+        self._written: list[Future[None]] = []
+
+    def _flush(self) -> None:
+        if self.file.closed:
+            return
+        buffer = b"".join(self._buffer)
+        if not buffer:
+            return
+        chunk, tail = buffer[: self.max_container_size], buffer[self.max_container_size :]
+        self._buffer, self._buffer_size = [tail], len(tail)
+        self.uncompressed_size += blf.OBJ_HEADER_BASE_STRUCT.size + blf.LOG_CONTAINER_STRUCT.size + len(chunk)
+        pending = []
+        for f in self._written:
+            if f.done():
+                f.result()  # a write's error raised here
+            else:
+                pending.append(f)
+        self._written = [*pending, self._writer.submit(self._container, chunk)]
+
+    def _container(self, chunk: bytes) -> None:
+        """One LOG_CONTAINER, as python-can's _flush writes it."""
+        data = zlib.compress(chunk, self.compression_level) if self.compression_level else chunk
+        method = blf.ZLIB_DEFLATE if self.compression_level else blf.NO_COMPRESSION
+        size = blf.OBJ_HEADER_BASE_STRUCT.size + blf.LOG_CONTAINER_STRUCT.size + len(data)
+        self.file.write(
+            blf.OBJ_HEADER_BASE_STRUCT.pack(b"LOBJ", blf.OBJ_HEADER_BASE_STRUCT.size, 1, size, blf.LOG_CONTAINER)
+        )
+        self.file.write(blf.LOG_CONTAINER_STRUCT.pack(method, len(chunk)))
+        self.file.write(data)
+        self.file.write(b"\x00" * (size % 4))
+
+    def file_size(self) -> int:
+        self._drain()
+        return int(super().file_size())
+
+    def _drain(self) -> None:
+        for f in self._written:
+            f.result()  # in order; a write's error raised here
+        self._written = []
+
+    def stop(self) -> None:
+        try:
+            self._flush()
+            self._drain()
+        finally:
+            self._writer.shutdown(wait=True)
+        super().stop()  # its own flush finds nothing; then the header
 
 
 class MF4Writer(mf4.MF4Writer):
@@ -167,11 +226,14 @@ class Trace(can.Listener):
         self._log: Any = can.CanutilsLogWriter(path["log"], channel=channel) if "log" in path else _Nothing()
         self._asc: Any = ASCWriter(path["asc"]) if "asc" in path else _Nothing()
         # zlib level 1 (python-can's default is 6): a third of the time for a file 15 % larger
-        self._blf: Any = can.BLFWriter(path["blf"], compression_level=1) if "blf" in path else None
+        self._blf: Any = BLFWriter(path["blf"], compression_level=1) if "blf" in path else None
         self._mf4: Any = MF4Writer(path["mf4"], database=DBC_PATH, compression_level=1) if "mf4" in path else None
         self.frames = 0
         self._description = ""  # for the ASC file, with its first frame
         self._buf = np.empty(0, dtype=np.uint8)  # the lines of a block, printed by the bench's C
+        self._stopping: threading.Thread | None = None
+        self._closed = False
+        self._stop_error: BaseException | None = None
 
     def on_message_received(self, msg: can.Message) -> None:
         self.frames += 1
@@ -266,7 +328,29 @@ class Trace(can.Listener):
         """An event in the trace (the ASC file's comments)."""
         self._asc.log_event(text, t_s)
 
+    def stop_soon(self) -> None:
+        """Close the files on a thread of their own (the MF4 file is compressed and written at its close, a
+        second of a 3-hour run's, mostly in zlib, which lets go of the GIL); :meth:`stop` waits for it. No
+        frame may come after."""
+        if self._stopping is None and not self._closed:
+            self._stopping = threading.Thread(target=self._stop_writers, name="trace-stop")
+            self._stopping.start()
+
+    def _stop_writers(self) -> None:
+        try:
+            for w in (self._log, self._asc, self._blf, self._mf4):
+                if w is not None:
+                    w.stop()
+        except BaseException as exc:  # raised again by stop(), in the run's thread
+            self._stop_error = exc
+
     def stop(self) -> None:
-        for w in (self._log, self._asc, self._blf, self._mf4):
-            if w is not None:
-                w.stop()
+        """Close the files (or wait for :meth:`stop_soon` to have), whatever happened to the run."""
+        if self._stopping is not None:
+            self._stopping.join()
+        elif not self._closed:
+            self._stop_writers()
+        self._closed = True
+        if self._stop_error is not None:
+            error, self._stop_error = self._stop_error, None
+            raise error
