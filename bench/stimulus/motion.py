@@ -40,11 +40,18 @@ def _clock(
     return tm_s - reps * pattern_s, reps
 
 
-def _term_rate(term: SineTerm, pattern_s: float, tm_s: FloatArray) -> FloatArray:
-    tau, _ = _clock(term, pattern_s, tm_s)
+def _term_rate(term: SineTerm, tau: FloatArray, moving: npt.NDArray[np.bool_]) -> FloatArray:
+    """The term's rate at its clock's times ``tau`` (0 outside its window and before the motion starts):
+    A w cos(w tau + phi), made in one buffer (truth evaluates it at 16 times a sample)."""
     w = 2.0 * math.pi / term.period_s
-    on = (tau >= term.start_s) & (tau < term.end_s) & (tm_s >= 0.0)
-    return np.where(on, term.amplitude * w * np.cos(w * tau + term.phase_rad), 0.0)
+    on = moving & (tau >= term.start_s)
+    if math.isfinite(term.end_s):
+        on &= tau < term.end_s
+    rate = tau * w
+    rate += term.phase_rad
+    np.cos(rate, out=rate)
+    rate *= term.amplitude * w
+    return np.where(on, rate, 0.0)
 
 
 def _term_integral(term: SineTerm, pattern_s: float, tm_s: FloatArray) -> FloatArray:
@@ -117,12 +124,27 @@ def _sum_terms(scn: Scenario, t_s: FloatArray, each: Callable[[SineTerm, float, 
     return out
 
 
+def body_rate_by_axis(scn: Scenario, t_s: FloatArray) -> FloatArray:
+    """:func:`body_rate_rad_s` axis first, shape (3, *t_s.shape), each axis contiguous (truth's substeps).
+    The terms on one clock (the pattern's, or the mission's) share its times."""
+    t = np.asarray(t_s, dtype=np.float64)
+    tm = motion_time_s(scn, t)
+    moving = tm >= 0.0
+    out = np.zeros((3, *t.shape))
+    clocks: dict[bool, FloatArray] = {}
+    for term in scn.terms:
+        own = term.clock == "mission" or not math.isfinite(scn.pattern_s)
+        if own not in clocks:
+            clocks[own] = _clock(term, scn.pattern_s, tm)[0]
+        out[term.axis] += _term_rate(term, clocks[own], moving)
+    if scn.stops:
+        out[:, in_stop(scn, t)] = 0.0
+    return out
+
+
 def body_rate_rad_s(scn: Scenario, t_s: FloatArray) -> FloatArray:
     """Body rate relative to NAV at scenario times ``t_s`` (shape (n,)), shape (n, 3), rad/s."""
-    out = _sum_terms(scn, t_s, _term_rate)
-    if scn.stops:
-        out[in_stop(scn, np.asarray(t_s, dtype=np.float64))] = 0.0
-    return out
+    return np.ascontiguousarray(np.moveaxis(body_rate_by_axis(scn, t_s), 0, -1))
 
 
 def body_angle_rad(scn: Scenario, t_s: FloatArray) -> FloatArray:

@@ -177,13 +177,13 @@ def _sample_rotations(scn: Scenario, k0: int, k1: int, m: int) -> tuple[Quat, Qu
     c = math.sqrt(3.0) / 6.0
     s3 = math.sqrt(3.0) / 12.0 * h * h
     j = np.arange(k0 * m, k1 * m, dtype=np.float64).reshape(k1 - k0, m).T.copy()  # (m, samples): substep i
-    w1 = motion.body_rate_rad_s(scn, (j + 0.5 - c) * h)
-    w2 = motion.body_rate_rad_s(scn, (j + 0.5 + c) * h)
+    w1 = motion.body_rate_by_axis(scn, (j + 0.5 - c) * h)  # (3, m, samples)
+    w2 = motion.body_rate_by_axis(scn, (j + 0.5 + c) * h)
     del j
-    ph = [0.5 * h * (w1[..., i] + w2[..., i]) for i in range(3)]
-    ph[0] += s3 * (w1[..., 1] * w2[..., 2] - w1[..., 2] * w2[..., 1])
-    ph[1] += s3 * (w1[..., 2] * w2[..., 0] - w1[..., 0] * w2[..., 2])
-    ph[2] += s3 * (w1[..., 0] * w2[..., 1] - w1[..., 1] * w2[..., 0])
+    ph = [0.5 * h * (w1[i] + w2[i]) for i in range(3)]
+    ph[0] += s3 * (w1[1] * w2[2] - w1[2] * w2[1])
+    ph[1] += s3 * (w1[2] * w2[0] - w1[0] * w2[2])
+    ph[2] += s3 * (w1[0] * w2[1] - w1[1] * w2[0])
     del w1, w2
     ang = np.sqrt(ph[0] ** 2 + ph[1] ** 2 + ph[2] ** 2)
     small = ang < 1e-8
