@@ -63,3 +63,24 @@ def test_what_only_a_shell_exercises_is_exercised_by_the_test_it_names() -> None
         if not name:  # a C test: FILE NAME
             path, name = where.rpartition(": ")[2].split(" ")
         assert f"{name}(" in (ROOT / path).read_text(), (feature, where)
+
+
+def test_a_block_shows_what_its_frames_show_one_by_one() -> None:
+    """Frames with every mix of flags and modes in one block (and damaged ones with a value none of the good
+    ones has): the block shows the features its good frames show one at a time, no more."""
+    rng = np.random.default_rng(4)
+    flags = ("ATTITUDE_VALID", "BIAS_APPLIED", "CONFIG_ERROR", "NUMERIC_FAULT", "GAP_BEFORE")
+    good = []
+    for i in range(400):
+        s: dict[str, float] = {"HEADING": float(rng.uniform(0, 359)), "SEQUENCE_ECHO": i % 256}
+        s |= {"MODE": int(rng.integers(0, 3)), "ATTITUDE_COUNTER": i % 256}
+        s |= {f: int(rng.random() < 0.02) for f in flags}
+        good.append(("ATTITUDE", s))
+    bad = [("ATTITUDE", good[0][1] | {"MODE": 3, "NUMERIC_FAULT": 1})]
+    bulk, one = coverage.Coverage(), coverage.Coverage()
+    block = np.concatenate([_frames(*good[:200]), _frames(*bad, bad_crc=True), _frames(*good[200:])])
+    bulk.write_block(block)
+    for g in good:
+        one.write_block(_frames(g))
+    assert bulk.summary() == one.summary()
+    assert "ATTITUDE.MODE=STOP" not in bulk.summary() and "ATTITUDE.MODE=NAVIGATE" in bulk.summary()

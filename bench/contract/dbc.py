@@ -171,13 +171,7 @@ class Layout:
         with the mask."""
         data = np.ascontiguousarray(data, dtype=np.uint8).reshape(-1, 8)
         n = data.shape[0]
-        ok = np.ones(n, dtype=bool)
-        if self.crc:
-            crc = np.full(n, 0xFF, dtype=np.uint8)
-            table = np.asarray(_CRC_TABLE, dtype=np.uint8)
-            for i in range(7):
-                crc = table[crc ^ data[:, i]]
-            ok = (crc ^ 0xFF) == data[:, 7]
+        ok = self.crc_ok(data)
         word = data.view("<u8").reshape(n)
         out = {}
         for name, start, length, signed, scale, offset in self.fields:
@@ -193,6 +187,24 @@ class Layout:
                 raw = np.where(raw >> (length - 1) != 0, raw - (1 << length), raw)
             out[name] = (raw * scale + offset).astype(np.float64)
         return out, np.asarray(ok, dtype=np.bool_)
+
+    def crc_ok(self, data: npt.NDArray[np.uint8]) -> npt.NDArray[np.bool_]:
+        """Of (n, 8) payloads, those whose CRC holds (all, for a message without one)."""
+        if not self.crc:
+            return np.ones(data.shape[0], dtype=bool)
+        crc = np.full(data.shape[0], 0xFF, dtype=np.uint8)
+        table = np.asarray(_CRC_TABLE, dtype=np.uint8)
+        for i in range(7):
+            crc = table[crc ^ data[:, i]]
+        return np.asarray((crc ^ 0xFF) == data[:, 7], dtype=np.bool_)
+
+    def bits(self, names: Collection[str]) -> int:
+        """The payload's bits (a little-endian 64-bit word) that the signals ``names`` are read from."""
+        out = 0
+        for name, start, length, _signed, _scale, _offset in self.fields:
+            if name in names:
+                out |= ((1 << length) - 1) << start
+        return out
 
     def encode_many(self, columns: Mapping[str, npt.NDArray[Any]]) -> npt.NDArray[np.uint8]:
         """Pack raw integer columns (one per signal but CRC) into (n, 8) payloads, CRC sealed."""

@@ -125,11 +125,14 @@ class Coverage(can.Listener):
     def _observe(self, fid: int, data: np.ndarray[Any, Any], left: set[str]) -> None:
         msg = self._by_id[fid]
         lay = self._layouts[fid]
-        if lay is not None:  # only the signals the features still open are told from
-            cols, ok = lay.decode_many(data, {n for f in left for n in self._signal_of.get(f, ())})
-            cols = {k: v[ok] for k, v in cols.items()}
-            if not ok.any():
+        if lay is not None:  # only the signals the features still open are told from, of one frame of each of
+            # their values (what is seen is a set: the frames with the same bits there say the same)
+            wanted = {n for f in left for n in self._signal_of.get(f, ())}
+            data = data[lay.crc_ok(data)]
+            if not data.shape[0]:
                 return
+            word = data.view("<u8").reshape(-1) & np.uint64(lay.bits(wanted))
+            cols, _ = lay.decode_many(data[np.unique(word, return_index=True)[1]], wanted)
         else:  # multiplexed (ALIGN_ENTRY): few frames, cantools
             decoded: list[Any] = []
             for row in data:

@@ -31,6 +31,7 @@ TRUTH_COLOR = (40, 120, 220)
 UNIT_COLOR = (230, 110, 30)
 BATCH_SAMPLES = 50_000  # samples logged in one go at most ...
 BATCH_WALL_S = 0.5  # ... or what came in this much of the host's time
+BATCH_SHARE = 0.1  # ... and no sooner than the recording then takes this share of the loop's time
 SERIES_HZ = 10.0  # a recording's plots hold at most this many points per second (every sample is in STEM.npz)
 ATTITUDE_PER_SERIES = 5  # the 3D view's attitude, once every this many plotted points
 
@@ -71,6 +72,7 @@ class Recorder:
         self.every = max(1, round(1.0 / (SERIES_HZ * sample_period_s)))  # samples per plotted point
         self._done = 0  # samples [0, _done) are logged
         self._last_batch = time.monotonic()
+        self._batch_cost_s = 0.0  # what the last batch took to log (a slow host's batches come less often)
         self._events_logged = 0
         self._faults_logged = 0
         rec.send_blueprint(blueprint())
@@ -109,12 +111,15 @@ class Recorder:
     def keep_up(self, monitor: Monitor, upto: int) -> None:
         """Log what came since the last batch when a batch is worth it: every BATCH_SAMPLES samples, or
         after BATCH_WALL_S of the host's time (a live viewer stays current; a file is not one chunk per
-        100 samples, which costs more than the data)."""
+        100 samples, which costs more than the data), and on a host where a batch is slow to log (a VM
+        without KVM) no more often than keeps the recording to BATCH_SHARE of the loop."""
         now = time.monotonic()
-        if upto - self._done >= BATCH_SAMPLES or (now - self._last_batch >= BATCH_WALL_S and upto > self._done):
-            self._last_batch = now
+        wait_s = max(BATCH_WALL_S, self._batch_cost_s * (1.0 / BATCH_SHARE - 1.0))
+        if upto - self._done >= BATCH_SAMPLES or (now - self._last_batch >= wait_s and upto > self._done):
             self.log_samples(monitor, upto)
             self.rec.flush()
+            self._last_batch = time.monotonic()
+            self._batch_cost_s = self._last_batch - now
 
     def log_samples(self, monitor: Monitor, upto: int) -> None:
         """Log samples [done, upto) of ``monitor`` (only those with a reply, for the unit)."""
