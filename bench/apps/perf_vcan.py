@@ -114,6 +114,7 @@ def rows(channel: str, unit: Path, duration_s: float = 60.0, realtime_s: float =
         "lockstep_strict_ratio": strict["samples_per_s"] / raw_strict["samples_per_s"],
         "frame_by_frame_samples_per_s": frames["samples_per_s"],
         "lockstep_verdict": lockstep["summary"]["verdict"],
+        "lockstep_failures": lockstep["summary"].get("failures", []),
         "realtime_samples": s["samples"],
         "raw_realtime_send_jitter_p50_ms": raw_rt["send_jitter_p50_ms"],
         "raw_realtime_send_jitter_p99_ms": raw_rt["send_jitter_p99_ms"],
@@ -150,4 +151,5 @@ def table(r: dict[str, Any]) -> str:
         f"  p99 {r['raw_realtime_send_jitter_p99_ms']:.3f}  max {r['raw_realtime_send_jitter_max_ms']:.3f}"
         f"  late sends {r['raw_realtime_late_sends']}",
     ]
+    lines += [f"  lockstep run {r['lockstep_verdict']}: {why}" for why in r.get("lockstep_failures", [])[:5]]
     return "\n".join(lines)
