@@ -146,21 +146,36 @@ def build(work: Path) -> Path:
     return lib
 
 
-def measure(camp: campaign_mod.Campaign, work: Path) -> dict[str, FileCoverage]:
-    """Run ``camp`` against the core built with coverage; each source file's lines and branches."""
+def start(camp: campaign_mod.Campaign, work: Path) -> subprocess.Popen[str]:
+    """``camp`` against the core built with coverage, started in a process of its own (:func:`measure`
+    waits for it: ``bench mutate`` runs its reference campaign meanwhile)."""
     lib = build(work)
-    r = subprocess.run(
+    return subprocess.Popen(
         [sys.executable, "-c", _CHILD, str(lib), str(camp.path), "1" if camp.quick else "0"],
-        capture_output=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
         text=True,
         cwd=ROOT,
-        timeout=3600,
         env=os.environ | {"GCOV_PREFIX_STRIP": "0"},
     )
-    if r.returncode != 0:
-        raise BenchError(f"the campaign against the core with coverage failed: {r.stderr.strip()[-300:]}")
-    if r.stdout.strip():
-        raise BenchError(f"{camp.path}: cases not passed by the core with coverage: {r.stdout.strip()}")
+
+
+def measure(
+    camp: campaign_mod.Campaign, work: Path, started: subprocess.Popen[str] | None = None
+) -> dict[str, FileCoverage]:
+    """Run ``camp`` against the core built with coverage (or wait for the run :func:`start` began); each
+    source file's lines and branches."""
+    proc = started if started is not None else start(camp, work)
+    try:
+        stdout, stderr = proc.communicate(timeout=3600)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        raise BenchError("the campaign against the core with coverage took over an hour") from None
+    if proc.returncode != 0:
+        raise BenchError(f"the campaign against the core with coverage failed: {stderr.strip()[-300:]}")
+    if stdout.strip():
+        raise BenchError(f"{camp.path}: cases not passed by the core with coverage: {stdout.strip()}")
     out: dict[str, FileCoverage] = {}
     branches_from: dict[str, str] = {}  # a header's branches counted once, from the first unit that has it
     for unit in UNITS:

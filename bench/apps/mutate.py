@@ -446,11 +446,18 @@ def run(
             raise BenchError(f"--id {unknown[0]}: not among the {len(chosen)} mutants drawn with seeds {seeds}")
         chosen = [m for m in chosen if m.id in only]
     ref = objects(work)
-    base = check(camp, None, 3600.0)
-    if base["status"] != "survived":
-        raise BenchError(f"{camp.path}: the reference core does not pass the campaign ({base.get('why', base)})")
+    gcov = ccov.start(camp, work / "gcov")  # the two campaigns of the core, at once
+    try:
+        base = check(camp, None, 3600.0)
+        if base["status"] != "survived":
+            why = base.get("why", base)
+            raise BenchError(f"{camp.path}: the reference core does not pass the campaign ({why})")
+        lines = ccov.measure(camp, work / "gcov", gcov)
+    finally:
+        if gcov.poll() is None:
+            gcov.kill()
+            gcov.communicate()
     reference: dict[str, str] = base["digests"]
-    lines = ccov.measure(camp, work / "gcov")
     never = ccov.unexecuted(lines)
     timeout_s = TIMEOUT_FACTOR * base["wall_s"] + 30.0
     rows: list[dict[str, Any]] = []
