@@ -15,6 +15,7 @@ commands the unit to IDLE.
 
 from __future__ import annotations
 
+import concurrent.futures
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -121,9 +122,21 @@ class _Outputs:
         if opts.stem is None:
             return
         files = {"summary": str(opts.stem.with_suffix(".json")), "report": str(opts.stem.with_suffix(".md"))}
+        samples: concurrent.futures.Future[None] | None = None
+        writer = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="samples")
         if (self.rec is not None and opts.rrd) or opts.samples:
-            report.write_samples(opts.stem.with_suffix(".npz"), _sample_columns(monitor))
+            # on a thread of its own (its deflate lets go of the GIL) while the plot and reports are made
+            samples = writer.submit(report.write_samples, opts.stem.with_suffix(".npz"), _sample_columns(monitor))
             files["samples"] = str(opts.stem.with_suffix(".npz"))
+        try:
+            self._reports(opts, summary, scn, files)
+        finally:
+            writer.shutdown(wait=True)
+        if samples is not None:
+            samples.result()  # its error, if any, raised here
+
+    def _reports(self, opts: Options, summary: RunSummary, scn: scenario.Scenario, files: dict[str, str]) -> None:
+        assert opts.stem is not None
         if self.rec is not None and opts.rrd:
             files["recording"] = str(opts.stem.with_suffix(".rrd"))
         if self.trace is not None:
