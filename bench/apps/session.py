@@ -100,6 +100,18 @@ class _Outputs:
         if self.trace is not None:
             self.link.tracers.append(self.trace)
             self.link.annotators.append(self.trace.note)
+        self._writer: concurrent.futures.ThreadPoolExecutor | None = None
+        self._samples: concurrent.futures.Future[None] | None = None
+
+    def samples_soon(self, opts: Options, monitor: Monitor) -> None:
+        """STEM.npz begun on a thread of its own once every sample is in (its deflate lets go of the GIL):
+        written while the summary is made; :meth:`files` waits for it."""
+        if opts.stem is None or not ((self.rec is not None and opts.rrd) or opts.samples) or self._writer is not None:
+            return
+        self._writer = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="samples")
+        self._samples = self._writer.submit(
+            report.write_samples, opts.stem.with_suffix(".npz"), _sample_columns(monitor)
+        )
 
     def progress(self, monitor: Monitor, on_progress: Callable[[int], None] | None) -> Callable[[int], None]:
         """What the runner calls as samples go: the caller's progress, and the live recording kept up."""
@@ -122,18 +134,16 @@ class _Outputs:
         if opts.stem is None:
             return
         files = {"summary": str(opts.stem.with_suffix(".json")), "report": str(opts.stem.with_suffix(".md"))}
-        samples: concurrent.futures.Future[None] | None = None
-        writer = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="samples")
-        if (self.rec is not None and opts.rrd) or opts.samples:
-            # on a thread of its own (its deflate lets go of the GIL) while the plot and reports are made
-            samples = writer.submit(report.write_samples, opts.stem.with_suffix(".npz"), _sample_columns(monitor))
+        self.samples_soon(opts, monitor)  # (begun already, as the sample phase ended)
+        if self._samples is not None:
             files["samples"] = str(opts.stem.with_suffix(".npz"))
         try:
             self._reports(opts, summary, scn, files)
         finally:
-            writer.shutdown(wait=True)
-        if samples is not None:
-            samples.result()  # its error, if any, raised here
+            if self._writer is not None:
+                self._writer.shutdown(wait=True)
+        if self._samples is not None:
+            self._samples.result()  # its error, if any, raised here
 
     def _reports(self, opts: Options, summary: RunSummary, scn: scenario.Scenario, files: dict[str, str]) -> None:
         assert opts.stem is not None
@@ -291,6 +301,7 @@ def execute(
         _drive(runner, facts)
         if out.trace is not None:
             out.trace.stop_soon()  # no frame comes after: its files close while the summary is made
+        out.samples_soon(opts, monitor)  # nor a sample: STEM.npz too
         heap.trim()  # what the run's blocks left, before the summary's series
         facts.unit_exited = unit_alive is not None and not unit_alive()
         summary = summarize(
