@@ -21,6 +21,7 @@ from bench.errors import ScenarioError
 from bench.judge import coverage
 from bench.model import inputs
 from bench.paths import ROOT
+from bench.unit import transcript
 
 ACCEPTANCE = ROOT / "campaigns" / "acceptance.toml"
 
@@ -183,8 +184,11 @@ def test_the_mutation_machinery_kills_counts_and_scores(tmp_path: Path) -> None:
     drawn = mutate.draw(made, 5, 7)  # a mutant's draw is its own: others gone (an edit elsewhere) change nothing
     assert mutate.draw([m for m in made if m in drawn or int(m.id.rsplit(":", 1)[1], 16) % 3], 5, 7) == drawn
     ref = mutate.objects(tmp_path / "w")
-    base = mutate.check(camp, None, 600)
+    tr = tmp_path / "w" / "transcripts"
+    base = mutate.check(camp, None, 600, record=tr)
     assert base["status"] == "survived" and sorted(base["digests"]) == ["bias", "s4"]
+    assert sorted(p.stem for p in tr.glob("*.npz")) == ["bias", "s4"]
+    assert all(transcript.replay(transcript.load(p)) is None for p in tr.glob("*.npz"))  # the core answers alike
     src = "firmware_stub/src/hc_core.c"
     lines = (ROOT / src).read_text().splitlines()
     bias = next(i for i, x in enumerate(lines) if "s->bias_rad_s[i] = s->obs_angle_rad[i] / s->obs_time_s;" in x)
@@ -205,11 +209,12 @@ def test_the_mutation_machinery_kills_counts_and_scores(tmp_path: Path) -> None:
     ]
     assert "for (int i = 0; i < 3; i++)" in flines[raw]
     digests = base["digests"]
-    rows = [mutate._evaluate(camp, m, tmp_path / "w", ref, 600, digests) for m in mutants]
+    rows = [mutate._evaluate(camp, m, tmp_path / "w", ref, 600, digests, transcripts=tr) for m in mutants]
     tested = inputs.Mutant(id="firmware_stub/src/hc_frames.c:1:0123abcd", why="1 BAM", test="tests/t.py::test_x")
-    rows.append(mutate._evaluate(camp, replace(mutants[5], id="tested"), tmp_path / "w", ref, 600, digests, tested))
+    w = tmp_path / "w"
+    rows.append(mutate._evaluate(camp, replace(mutants[5], id="tested"), w, ref, 600, digests, tested, transcripts=tr))
     untested = tested.model_copy(update={"test": None})  # argued, its frames differ, no test: a survivor, and said so
-    rows.append(mutate._evaluate(camp, replace(mutants[5], id="untested"), tmp_path / "w", ref, 600, digests, untested))
+    rows.append(mutate._evaluate(camp, replace(mutants[5], id="untested"), w, ref, 600, digests, untested, None, tr))
     status = ["killed", "not_built", "equivalent", "killed", "equivalent", "survived", "equivalent", "survived"]
     assert [r["status"] for r in rows] == status
     assert [r.get("shown") for r in rows] == [None, None, "code", None, "frames", None, "argued", None]
@@ -222,8 +227,15 @@ def test_the_mutation_machinery_kills_counts_and_scores(tmp_path: Path) -> None:
     assert result["score"] == 2 / 4 and [s["id"] for s in result["survivors"]] == ["survives", "untested"]
     assert result["argued_but_differ"] == ["untested"]
     never: dict[tuple[str, int], str | None] = {(att, ortho + 1): None}  # never executed, no reason: survives
-    unrun = mutate._evaluate(camp, mutants[4], tmp_path / "w", ref, 600, digests, None, never)
+    unrun = mutate._evaluate(camp, mutants[4], tmp_path / "w", ref, 600, digests, None, never, tr)
     assert unrun["status"] == "survived" and unrun["unexecuted"] and unrun["wall_s"] < rows[4]["wall_s"]
+    # the replay stands for the run: the mutant that answers every call alike, and the one that does not,
+    # judged the same with the transcripts as by running every case in full
+    for m in (mutants[4], mutants[5], mutants[0]):
+        lib = mutate.build(m, tmp_path / "w", ref)
+        assert lib is not None
+        full, replayed = mutate.check(camp, lib, 600), mutate.check(camp, lib, 600, transcripts=tr)
+        assert {k: v for k, v in full.items() if k != "wall_s"} == {k: v for k, v in replayed.items() if k != "wall_s"}
     eq = write(tmp_path, '[[mutant]]\nid = "firmware_stub/src/hc_core.c:1:0123abcd"\nwhy = "the same"\n', "e.toml")
     assert {k: v.why for k, v in mutate.equivalents(eq).items()} == {
         "firmware_stub/src/hc_core.c:1:0123abcd": "the same"

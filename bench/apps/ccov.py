@@ -94,6 +94,14 @@ _CHILD = (
     "bad = [r.id for r in campaign.run(camp, None) if r.outcome != 'passed']\n"
     "print(','.join(bad))\n"
 )
+#: the same, from the campaign's transcripts (bench.unit.transcript): every call the reference core was given
+_REPLAY_CHILD = (
+    "import sys\n"
+    "from pathlib import Path\n"
+    "from bench.unit import core, transcript\n"
+    "core.use(Path(sys.argv[1]))\n"
+    "print(','.join(transcript.replay_all(Path(sys.argv[2]))))\n"
+)
 
 
 @dataclass
@@ -146,12 +154,16 @@ def build(work: Path) -> Path:
     return lib
 
 
-def start(camp: campaign_mod.Campaign, work: Path) -> subprocess.Popen[str]:
+def start(camp: campaign_mod.Campaign, work: Path, transcripts: Path | None = None) -> subprocess.Popen[str]:
     """``camp`` against the core built with coverage, started in a process of its own (:func:`measure`
-    waits for it: ``bench mutate`` runs its reference campaign meanwhile)."""
+    waits for it). ``transcripts``: the campaign's calls to the reference core given to it instead of
+    the campaign run again (``bench mutate``, which has just recorded them): the same calls, the same lines."""
     lib = build(work)
+    child = [_CHILD, str(lib), str(camp.path), "1" if camp.quick else "0"]
+    if transcripts is not None:
+        child = [_REPLAY_CHILD, str(lib), str(transcripts)]
     return subprocess.Popen(
-        [sys.executable, "-c", _CHILD, str(lib), str(camp.path), "1" if camp.quick else "0"],
+        [sys.executable, "-c", *child],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -175,7 +187,8 @@ def measure(
     if proc.returncode != 0:
         raise BenchError(f"the campaign against the core with coverage failed: {stderr.strip()[-300:]}")
     if stdout.strip():
-        raise BenchError(f"{camp.path}: cases not passed by the core with coverage: {stdout.strip()}")
+        bad = stdout.strip()
+        raise BenchError(f"{camp.path}: cases the core with coverage did not pass or answered otherwise: {bad}")
     out: dict[str, FileCoverage] = {}
     branches_from: dict[str, str] = {}  # a header's branches counted once, from the first unit that has it
     for unit in UNITS:

@@ -9,7 +9,10 @@ Words, said once here:
   mutant's draw depends on its own id alone (an edit elsewhere in the core, which adds or removes other
   mutants, leaves it drawn or not as it was): the score of a sample of mutants, each built as the
   in-process core (``HC_CORE_LIB``), the campaign then run against it in a process of its own (a
-  mutant may crash or loop) until its first case does not pass.
+  mutant may crash or loop) until its first case does not pass. A case is first replayed: the mutant
+  given every call the reference core was given in that case (its **transcript**, recorded in the
+  reference run: bench.unit.transcript); one it answers call for call as the core did is passed with the
+  core's frames (in-process the bench is a function of those answers alone), any other is run in full.
 * **killed**: a case did not earn its expected verdict (which case and why is kept); **survived**: every
   case passed and the unit's frames differ from the core's; **timeout**: not done within ``TIMEOUT_FACTOR``
   x the reference core's time (+ 30 s); **not built**: the compiler refused it; **equivalent**, shown, never
@@ -42,7 +45,7 @@ import sys
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -51,7 +54,7 @@ from bench.apps import ccov
 from bench.errors import BenchError
 from bench.model import files, inputs
 from bench.paths import BUILD, ROOT
-from bench.unit import core
+from bench.unit import core, transcript
 from bench.unit.direct import Loop, in_process
 
 FW = ROOT / "firmware_stub"
@@ -71,12 +74,10 @@ IGNORE = ROOT / "campaigns" / "mutation.ignore"
 #: at a write past a local array.
 CFLAGS_FILE = BUILD / "core_cflags.txt"
 SANITIZE = ("-O2", "-fPIC", "-fsanitize=undefined", "-fno-sanitize-recover=all", "-fstack-protector-all")
-#: A survivor is built again with its mutated units under AddressSanitizer too (bench.apps.mutate.check_asan).
+#: A survivor is built again with its mutated units under AddressSanitizer too and given every case's
+#: transcript (bench.apps.mutate.check_asan).
 ASAN = ("-fsanitize=address", "-fno-omit-frame-pointer")
 ASAN_EXIT = 86
-#: the cheapest cases the survivor runs again under ASan (every frame kind, each arithmetic and the faults:
-#: a memory error shows wherever its code runs, and ASan's process costs several times the fork's)
-ASAN_CASES = 16
 TIMEOUT_FACTOR = 5.0
 
 
@@ -238,10 +239,18 @@ def build(m: Mutant, work: Path, ref: dict[str, Path], extra: tuple[str, ...] = 
     return lib
 
 
-def check(camp: campaign_mod.Campaign, lib: Path | None, timeout_s: float) -> dict[str, Any]:
+def check(
+    camp: campaign_mod.Campaign,
+    lib: Path | None,
+    timeout_s: float,
+    *,
+    record: Path | None = None,
+    transcripts: Path | None = None,
+) -> dict[str, Any]:
     """The campaign against the core ``lib`` (None: the reference) in a child of this process (forked: the
-    bench's imports are not paid again), until its first case that does not pass. A child that crashes
-    (a mutant's segfault, the bench's exception) has killed the mutant; one past ``timeout_s`` is killed."""
+    bench's imports are not paid again), until its first case that does not pass (``record``,
+    ``transcripts``: :func:`first_not_passed`'s). A child that crashes (a mutant's segfault, the bench's
+    exception) has killed the mutant; one past ``timeout_s`` is killed."""
     t0 = time.perf_counter()
     r, w = os.pipe()
     pid = os.fork()
@@ -251,7 +260,7 @@ def check(camp: campaign_mod.Campaign, lib: Path | None, timeout_s: float) -> di
         try:
             if lib is not None:
                 core.use(lib)
-            data = json.dumps(first_not_passed(camp))
+            data = json.dumps(first_not_passed(camp, record=record, transcripts=transcripts))
         except BaseException as exc:  # everything: the parent reads the child's end as the mutant's doing
             data, code = json.dumps({"case": "(the run crashed)", "why": f"{type(exc).__name__}: {exc}"[:300]}), 0
         os.write(w, data.encode())
@@ -288,29 +297,26 @@ def asan_runtime() -> str | None:
 
 
 _ASAN_CHILD = (
-    "import json, sys\n"
+    "import sys\n"
     "from pathlib import Path\n"
-    "from bench.apps import campaign, mutate\n"
-    "from bench.unit import core\n"
+    "from bench.unit import core, transcript\n"
     "core.use(Path(sys.argv[1]))\n"
-    "camp = campaign.load(sys.argv[2], quick=sys.argv[3] == '1', only=tuple(sys.argv[4].split(',')))\n"
-    "print(json.dumps(mutate.first_not_passed(camp)))\n"
+    "print(','.join(transcript.replay_all(Path(sys.argv[2]))))\n"
 )
 
 
-def check_asan(camp: campaign_mod.Campaign, lib: Path, timeout_s: float) -> dict[str, Any]:
+def check_asan(lib: Path, transcripts: Path, timeout_s: float) -> dict[str, Any]:
     """A survivor again with its mutated units under AddressSanitizer: in a new Python process with ASan's
-    runtime preloaded (a fork of this one has none), the campaign's cheapest :data:`ASAN_CASES` cases
-    until the first not passed. An
-    out-of-bounds access that changes nothing the campaign sees is still the mutant's bug, as the fuzz
-    targets' ASan would have it."""
+    runtime preloaded (a fork of this one has none), every case's transcript given to it in full (each
+    call the reference core was given in the campaign; bench.unit.transcript). An out-of-bounds access
+    that changes nothing the campaign sees is still the mutant's bug, as the fuzz targets' ASan would
+    have it."""
     t0 = time.perf_counter()
     runtime = asan_runtime()
     if runtime is None:
         return {"status": "survived", "wall_s": 0.0}
     env = os.environ | {"LD_PRELOAD": runtime, "ASAN_OPTIONS": f"detect_leaks=0:exitcode={ASAN_EXIT}"}
-    ids = ",".join(c.id for c in sorted(camp.cases, key=lambda c: _cost(camp, c))[:ASAN_CASES])
-    args = [sys.executable, "-c", _ASAN_CHILD, str(lib), str(camp.path), "1" if camp.quick else "0", ids]
+    args = [sys.executable, "-c", _ASAN_CHILD, str(lib), str(transcripts)]
     try:
         r = subprocess.run(args, capture_output=True, text=True, timeout=timeout_s + 60.0, env=env, cwd=ROOT)
     except subprocess.TimeoutExpired:
@@ -319,13 +325,10 @@ def check_asan(camp: campaign_mod.Campaign, lib: Path, timeout_s: float) -> dict
     report = next((line for line in r.stderr.splitlines() if "ERROR: AddressSanitizer" in line), "")
     if r.returncode == ASAN_EXIT or report:
         return {"status": "killed", "killed_by": "(AddressSanitizer)", "why": report.strip()[:300], "wall_s": wall}
-    if r.returncode != 0 or not r.stdout.strip():
+    if r.returncode != 0:
         why = (r.stderr.strip().splitlines() or ["no output"])[-1][:300]
         return {"status": "killed", "killed_by": "(the core crashed)", "why": why, "wall_s": wall}
-    res = json.loads(r.stdout.strip().splitlines()[-1])
-    if res["case"] is None:
-        return {"status": "survived", "wall_s": wall}
-    return {"status": "killed", "killed_by": res["case"], "why": res["why"], "wall_s": wall}
+    return {"status": "survived", "wall_s": wall}
 
 
 def _cost(camp: campaign_mod.Campaign, case: campaign_mod.Case) -> float:
@@ -334,24 +337,55 @@ def _cost(camp: campaign_mod.Campaign, case: campaign_mod.Case) -> float:
     return scn.n_samples + 40.0 * scn.n_samples * scn.sample_period_s
 
 
-def first_not_passed(camp: campaign_mod.Campaign) -> dict[str, Any]:
+def first_not_passed(
+    camp: campaign_mod.Campaign, *, record: Path | None = None, transcripts: Path | None = None
+) -> dict[str, Any]:
     """The cheapest cases first (most mutants die in the first few), until one does not pass; with every case
-    passed, the hash of each one's emitted frames (``digests``: case id -> hex)."""
-    camp = replace(camp, cases=tuple(sorted(camp.cases, key=lambda c: _cost(camp, c))))
-    hashes: list[Any] = []
-
-    @contextmanager
-    def tapped() -> Iterator[Loop]:
-        hashes.append(hashlib.blake2b(digest_size=16))
-        with in_process(hashes[-1]) as loop:
-            yield loop
-
+    passed, the hash of each one's emitted frames (``digests``: case id -> hex). ``record``: each case's
+    transcript written there (the reference core's run); ``transcripts``: a case whose transcript the core
+    now loaded answers call for call as recorded has the recorded run's frames and verdict
+    (bench.unit.transcript), and only the others are run."""
     digests: dict[str, str] = {}
-    for r in campaign_mod.run(camp, None, loop=tapped, stop_at_first=True):
+    for case in sorted(camp.cases, key=lambda c: _cost(camp, c)):
+        if transcripts is not None:
+            given = _transcript(transcripts, case.id)
+            if transcript.replay(given) is None:
+                digests[case.id] = given.emitted
+                continue
+        h = hashlib.blake2b(digest_size=16)
+        tr = transcript.Transcript() if record is not None else None
+
+        @contextmanager
+        def tapped(h: Any = h, tr: transcript.Transcript | None = tr) -> Iterator[Loop]:
+            with in_process(h, tr) as loop:
+                yield loop
+
+        r = campaign_mod.run_case(camp, case, None, loop=tapped)
         if r.outcome != "passed":
             return {"case": r.id, "why": r.message[:300]}
-        digests[r.id] = hashes[len(digests)].hexdigest()
+        digests[case.id] = h.hexdigest()
+        if record is not None and tr is not None:
+            tr.emitted = digests[case.id]
+            record.mkdir(parents=True, exist_ok=True)
+            tr.save(transcript.path_for(record, case.id))
     return {"case": None, "why": "", "digests": digests}
+
+
+_loaded: dict[Path, transcript.Transcript] = {}
+
+
+def _transcript(folder: Path, case_id: str) -> transcript.Transcript:
+    """A case's transcript, read once per process (a worker's forks share what it read)."""
+    path = transcript.path_for(folder, case_id)
+    if path not in _loaded:
+        _loaded[path] = transcript.load(path)
+    return _loaded[path]
+
+
+def preload(camp: campaign_mod.Campaign, folder: Path) -> None:
+    """Every case's transcript read into this process before it forks a mutant's check."""
+    for case in camp.cases:
+        _transcript(folder, case.id)
 
 
 def differs(digests: dict[str, str], reference: dict[str, str]) -> str | None:
@@ -380,6 +414,7 @@ def _evaluate(
     reference: dict[str, str] | None = None,
     argued: inputs.Mutant | None = None,
     unexecuted: dict[tuple[str, int], str | None] | None = None,
+    transcripts: Path | None = None,
 ) -> dict[str, Any]:
     """One mutant's row: its status and why. ``reference``: the core's digests per case (None: frames not
     compared); ``argued``: its entry in the equivalence file; ``unexecuted``: the lines the campaign never
@@ -400,13 +435,15 @@ def _evaluate(
         reason = unexecuted[(m.file, m.line)]
         status = {"status": "unreached", "why": reason} if reason else {"status": "survived"}
         return row | status | {"unexecuted": True, "wall_s": time.perf_counter() - t0}
-    res = check(camp, lib, timeout_s)
+    if transcripts is not None:
+        preload(camp, transcripts)
+    res = check(camp, lib, timeout_s, transcripts=transcripts)
     shutil.rmtree(lib.parent, ignore_errors=True)
     digests = res.pop("digests", {})
     if res["status"] == "survived":  # and again with ASan: a memory error the campaign cannot see
         lib = build(m, work, ref, ASAN)
-        if lib is not None:
-            res = check_asan(camp, lib, timeout_s)
+        if lib is not None and transcripts is not None:
+            res = check_asan(lib, transcripts, timeout_s)
             shutil.rmtree(lib.parent, ignore_errors=True)
     if res["status"] == "survived" and reference is not None:
         case = differs(digests, reference)
@@ -446,12 +483,14 @@ def run(
             raise BenchError(f"--id {unknown[0]}: not among the {len(chosen)} mutants drawn with seeds {seeds}")
         chosen = [m for m in chosen if m.id in only]
     ref = objects(work)
-    gcov = ccov.start(camp, work / "gcov")  # the two campaigns of the core, at once
+    transcripts = work / "transcripts"  # every call the campaign makes to the core, case by case
+    shutil.rmtree(transcripts, ignore_errors=True)
+    base = check(camp, None, 3600.0, record=transcripts)
+    if base["status"] != "survived":
+        why = base.get("why", base)
+        raise BenchError(f"{camp.path}: the reference core does not pass the campaign ({why})")
+    gcov = ccov.start(camp, work / "gcov", transcripts)  # the lines those calls execute
     try:
-        base = check(camp, None, 3600.0)
-        if base["status"] != "survived":
-            why = base.get("why", base)
-            raise BenchError(f"{camp.path}: the reference core does not pass the campaign ({why})")
         lines = ccov.measure(camp, work / "gcov", gcov)
     finally:
         if gcov.poll() is None:
@@ -470,7 +509,7 @@ def run(
         client = connect(None, workers, None)
         try:
             futs = [
-                client.submit(_evaluate, camp, m, work, ref, timeout_s, reference, a, never, pure=False)
+                client.submit(_evaluate, camp, m, work, ref, timeout_s, reference, a, never, transcripts, pure=False)
                 for m, a in args
             ]
             for fut in as_completed(futs):  # type: ignore[no-untyped-call]
@@ -482,7 +521,7 @@ def run(
             client.cluster.close()
     else:
         for m, a in args:
-            rows.append(_evaluate(camp, m, work, ref, timeout_s, reference, a, never))
+            rows.append(_evaluate(camp, m, work, ref, timeout_s, reference, a, never, transcripts))
             if on_done is not None:
                 on_done(len(rows), len(chosen), rows[-1])
     by_id = {r["id"]: r for r in rows}

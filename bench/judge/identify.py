@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from bench.stimulus.truth import euler_matrix, prefix_product, quat_to_mat, rotvec_to_quat
-from bench.units import EARTH_RATE_RAD_S
+from bench.units import EARTH_RATE_RAD_S, FloatArray
 
 if TYPE_CHECKING:
     from bench.judge.monitor import Monitor
@@ -161,7 +161,8 @@ class Model:
         bias = np.array([self.get(f"bias_{a.lower()}") for a in AXES]) * period_s
         stop = np.array([self.get(f"stop_bias_{a.lower()}") for a in AXES]) * period_s
         nav = navigating[:, None]
-        return np.where(nav, d @ e.T + bias, stop)
+        out: FloatArray = np.where(nav, d @ e.T + bias, stop)
+        return out
 
 
 def observed_bias(monitor: Monitor) -> np.ndarray:

@@ -38,6 +38,7 @@ from bench.loop.exchange import (
 from bench.loop.watchdog import SimWatchdog
 from bench.unit import core
 from bench.unit.core import Core
+from bench.unit.transcript import Transcript
 
 
 def _now_us() -> int:
@@ -102,10 +103,14 @@ class DirectBus(can.BusABC):
     which makes long studies fast and repeatable.
     """
 
-    def __init__(self, channel: str = "direct", clock: SimClock | None = None) -> None:
+    def __init__(
+        self, channel: str = "direct", clock: SimClock | None = None, transcript: Transcript | None = None
+    ) -> None:
         super().__init__(channel=channel)
         self.clock = clock if clock is not None else SimClock()
-        self.core = Core(self.clock.now_us())
+        #: every call made to the core and its answer (None: not kept): bench mutate's replay of a case
+        self.transcript = transcript
+        self.core = self._new_core()
         self._polled_us = self.clock.now_us()  # the unit's own clock, polled to here
         self._queue: deque[can.Message] = deque()
         self.channel_info = "C core in-process (direct)"
@@ -117,6 +122,12 @@ class DirectBus(can.BusABC):
         #: every frame the unit emits, in order, with the unit's time of it, hashed (None: not kept); bench
         #: mutate's trace identity: two cores whose runs hash the same emitted the same frames at the same times
         self.emitted: hashlib._Hash | None = None
+
+    def _new_core(self) -> Core:
+        now_us = self.clock.now_us()
+        if self.transcript is not None:
+            self.transcript.new(now_us)
+        return Core(now_us)
 
     def freeze(self, before_sample: int, seconds: float, *, bench: bool, unit: bool) -> None:
         """Before sample ``before_sample`` goes, ``seconds`` pass with the bench, the unit or both frozen (as
@@ -150,15 +161,25 @@ class DirectBus(can.BusABC):
         periodic frames coming on its own clock while the bench pauses or sleeps), then at ``now_us``."""
         t = self._polled_us + POLL_STEP_US
         while t < now_us:
-            self._push(self.core.poll(t), self.clock.epoch_s + t / 1e6)
+            self._push(self._polled(t), self.clock.epoch_s + t / 1e6)
             t += POLL_STEP_US
-        self._push(self.core.poll(now_us))
+        self._push(self._polled(now_us))
         self._polled_us = max(self._polled_us, now_us)
+
+    def _polled(self, now_us: int) -> list[tuple[int, bytes]]:
+        out = self.core.poll(now_us)
+        if self.transcript is not None:
+            self.transcript.poll(now_us, out)
+        return out
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         now_us = self.clock.now_us()
         self._poll(now_us)  # what fell due before this frame
-        self._push(self.core.handle_frame(now_us, core.frame_key(msg), bytes(msg.data)))
+        key, data = core.frame_key(msg), bytes(msg.data)
+        out = self.core.handle_frame(now_us, key, data)
+        if self.transcript is not None:
+            self.transcript.frame(now_us, key, data, out)
+        self._push(out)
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         """The next reply; with none queued, ``timeout`` passes on the simulated clock (python-can's own
@@ -203,7 +224,10 @@ class DirectBus(can.BusABC):
         n = payloads.shape[0]
         t_s = np.maximum.accumulate(np.maximum(due_s + np.arange(n) * period_s, self.clock.now()))
         now_us = np.round(t_s * 1e6).astype(np.int64)
-        tx, src, done = self.core.handle_frames(now_us, np.full(n, self.sample_id, dtype=np.uint32), payloads)
+        ids = np.full(n, self.sample_id, dtype=np.uint32)
+        tx, src, done = self.core.handle_frames(now_us, ids, payloads)
+        if self.transcript is not None:
+            self.transcript.frames(now_us, ids, payloads, (tx, src, done))
         if done < n:  # a core that keeps its batch call's contract cannot: the unit's fault, said as such
             raise UnitError(f"the core took {done} of {n} frames in one batch call (hc_handle_frames)")
         if src.shape[0] and (int(src.max()) >= n or bool(np.any(np.diff(src.astype(np.int64)) < 0))):
@@ -237,7 +261,7 @@ class DirectBus(can.BusABC):
 
     def restart(self) -> None:
         """Power-cycle the unit: a new core, in IDLE, saying RESTARTED."""
-        self.core = Core(self.clock.now_us())
+        self.core = self._new_core()
         self._polled_us = self.clock.now_us()
 
     def shutdown(self) -> None:
@@ -250,10 +274,10 @@ Loop = tuple[can.BusABC, Clock, Callable[[], None] | None, Callable[[], bool] | 
 
 
 @contextmanager
-def in_process(emitted: hashlib._Hash | None = None) -> Iterator[Loop]:
+def in_process(emitted: hashlib._Hash | None = None, transcript: Transcript | None = None) -> Iterator[Loop]:
     """The C core in-process behind a :class:`DirectBus`, on its simulated clock; ``emitted``: the hash its
-    emitted frames go into (:attr:`DirectBus.emitted`)."""
-    direct = DirectBus()
+    emitted frames go into (:attr:`DirectBus.emitted`); ``transcript``: where its calls to the core go."""
+    direct = DirectBus(transcript=transcript)
     direct.emitted = emitted
     try:
         yield direct, direct.clock, direct.restart, None
