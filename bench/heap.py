@@ -2,8 +2,11 @@
 
 glibc raises its mmap threshold to the size of each large block freed (up to 32 MB); after that a long
 run's many-megabyte temporaries (the stimulus's chunks, the summary's series) come from the heap and stay
-in the process when freed. ``trim()`` hands them back (``malloc_trim``): a 3-hour run peaks under 300 MB
-instead of 340. Fixing the threshold instead (``mallopt``) costs a third of the lockstep speed in the VM.
+in the process when freed. ``trim()`` hands them back (``malloc_trim``). Fixing the threshold for the
+whole run (``mallopt``) costs a third of the lockstep speed in the VM; fixed once the samples are all in
+(:func:`large_blocks_mapped`), for the summary and the files, each large temporary is a mapping of its
+own, handed back as it is freed: the summary's peak is then what it holds at once, not the sum of what it
+held (a 3-hour run's peak 17 MB lower).
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ def _libc() -> ctypes.CDLL | None:
     try:
         lib = ctypes.CDLL(name)
         lib.malloc_trim.argtypes = [ctypes.c_size_t]
+        lib.mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
         return lib
     except (OSError, AttributeError):  # not glibc
         return None
@@ -33,3 +37,26 @@ def trim() -> None:
     if lib is not None:
         with contextlib.suppress(OSError):
             lib.malloc_trim(0)
+
+
+M_MMAP_THRESHOLD = -3  # glibc's mallopt parameter
+MAPPED_FROM_BYTES = 1 << 20  # blocks this large and larger each mapped of their own ...
+POOLED_UP_TO_BYTES = 32 << 20  # ... until the next run, whose blocks up to glibc's own ceiling come from the heap
+
+
+def _mmap_threshold(size: int) -> None:
+    lib = _libc()
+    if lib is not None:
+        with contextlib.suppress(OSError):
+            lib.mallopt(M_MMAP_THRESHOLD, size)
+
+
+def large_blocks_mapped() -> None:
+    """From now on every block of MAPPED_FROM_BYTES or more is mapped of its own, and unmapped when freed."""
+    _mmap_threshold(MAPPED_FROM_BYTES)
+
+
+def large_blocks_pooled() -> None:
+    """Blocks up to POOLED_UP_TO_BYTES from the heap again (where glibc's threshold rises to in a long run:
+    the next run in this process, a campaign's, loops as fast as the first)."""
+    _mmap_threshold(POOLED_UP_TO_BYTES)

@@ -47,3 +47,14 @@ def test_the_deviation_is_of_the_longest_stretch_of_replies_within_the_mask() ->
     assert a["tilt_deg_h"] == pytest.approx([x * 3600.0 for x in want[1]], rel=1e-12)
     assert allan.longest_run(np.array([True, False, True, True, False])) == (2, 4)
     assert allan.longest_run(np.zeros(4, dtype=bool)) == (0, 0)
+
+
+@pytest.mark.parametrize("chunk", [1, 7, 1 << 16])
+def test_the_heading_error_unwrapped_a_chunk_at_a_time_is_numpys_unwrap_bit_for_bit(chunk: int) -> None:
+    rng = np.random.default_rng(chunk)
+    walk = np.cumsum(rng.normal(scale=90.0, size=20_000))  # many wraps
+    wrapped = (walk + 180.0) % 360.0 - 180.0
+    wrapped[100:110] = [170.0, -10.0, 170.0, -190.0, 170.0, 350.0, -10.0, 170.0, -10.0, 0.0]  # jumps of exactly 180
+    got = allan.unwrap_deg(wrapped, chunk=chunk)
+    assert np.array_equal(got, np.unwrap(wrapped, period=360.0))
+    assert allan.unwrap_deg(np.empty(0)).shape == (0,) and allan.unwrap_deg(np.array([5.0])).tolist() == [5.0]

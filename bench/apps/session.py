@@ -303,6 +303,7 @@ def execute(
             out.trace.stop_soon()  # no frame comes after: its files close while the summary is made
         out.samples_soon(opts, monitor)  # nor a sample: STEM.npz too
         heap.trim()  # what the run's blocks left, before the summary's series
+        heap.large_blocks_mapped()  # and the summary's, each handed back as it goes
         facts.unit_exited = unit_alive is not None and not unit_alive()
         summary = summarize(
             monitor,
@@ -322,6 +323,7 @@ def execute(
             report.write_json(opts.stem.with_suffix(".manifest.json"), manifest | facts_of_time(facts) | ended)
     heap.trim()  # the summary's series
     out.files(opts, monitor, summary, scn)
+    heap.large_blocks_pooled()
     if inspect is not None:
         inspect(monitor)
     return summary

@@ -43,6 +43,28 @@ def oadev(phase: Any, rate_hz: float) -> tuple[list[float], list[float]]:
     return taus, devs
 
 
+def unwrap_deg(angle_deg: Any, chunk: int = CHUNK) -> Any:
+    """``numpy.unwrap(angle_deg, period=360)`` (the same numbers, bit for bit, which tests/test_allan.py holds
+    it to) a chunk at a time: numpy's makes five full-length temporaries, 43 MB for a 3-hour run's errors."""
+    x = np.asarray(angle_deg, dtype=np.float64)
+    out = np.empty_like(x)
+    if x.shape[0] == 0:
+        return out
+    out[0] = x[0]
+    carry = 0.0  # the correction summed so far
+    for i in range(1, x.shape[0], chunk):
+        j = min(i + chunk, x.shape[0])
+        dd = x[i:j] - x[i - 1 : j - 1]
+        ddmod = np.mod(dd + 180.0, 360.0) - 180.0
+        ddmod[(ddmod == -180.0) & (dd > 0)] = 180.0
+        correct = ddmod - dd
+        correct[np.abs(dd) < 180.0] = 0.0
+        summed = np.cumsum(np.concatenate(([carry], correct)))[1:]  # in one sequence, as numpy's cumsum
+        carry = float(summed[-1])
+        np.add(x[i:j], summed, out=out[i:j])
+    return out
+
+
 def longest_run(ok: Any) -> tuple[int, int]:
     """[first, last + 1) of the longest stretch of True in ``ok`` (the first of equals); (0, 0) if none."""
     edges = np.flatnonzero(np.diff(np.concatenate(([0], np.asarray(ok, dtype=np.int8), [0]))))
@@ -69,7 +91,7 @@ def allan(
         return {}
     rate = 1.0 / period_s
     out: dict[str, Any] = {"samples": k1 - k0, "from_s": float(t_s[k0]), "to_s": float(t_s[k1 - 1])}
-    heading = np.unwrap(np.asarray(heading_error_deg[k0:k1], dtype=np.float64), period=360.0)
+    heading = unwrap_deg(heading_error_deg[k0:k1])
     for name, data in (("heading", heading), ("tilt", np.asarray(tilt_error_deg[k0:k1], dtype=np.float64))):
         taus, adev = oadev(data, rate)
         out["tau_s"] = taus

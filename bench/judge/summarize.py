@@ -39,12 +39,16 @@ def _pct(values: Any, q: float) -> float:
 def service_ms(monitor: Monitor, replied: Any) -> Any:
     """Lockstep: how long the unit took over each sample, ms: its reply less the later of the sample's
     send and the previous reply (before that the unit was still busy with the sample before)."""
-    reply = np.where(replied, monitor.reply_wall_s, np.nan)
     k = np.flatnonzero(replied)
     if k.size < 2:
         return np.empty(0)
-    free_from = np.maximum(monitor.sent_wall_s[k[1:]], reply[k[:-1]])
-    return (reply[k[1:]] - free_from) * 1e3
+    reply = monitor.reply_wall_s[k]
+    out = monitor.sent_wall_s[k[1:]]  # made in place from here: a 3-hour run's series are 8.6 MB each
+    del k
+    np.maximum(out, reply[:-1], out=out)  # free from
+    np.subtract(reply[1:], out, out=out)
+    out *= 1e3
+    return out
 
 
 def stalls(monitor: Monitor, sent: Any, phases: list[tuple[str, int, int]], period_s: float) -> list[dict[str, float]]:
@@ -69,6 +73,12 @@ def _with_sample_rate_load(bus: dict[str, Any], simulated_s: float) -> dict[str,
     return bus | {"bus_load_pct_at_sample_rate": 100.0 * bus["bus_bits"] / simulated_s / bus["bus_bitrate_bps"]}
 
 
+def _nanmax_abs(values: Any, where: Mask) -> float:
+    """max |values[where]|, NaN ignored (its one copy made absolute in place)."""
+    v = values[where]
+    return float(np.nanmax(np.abs(v, out=v)))
+
+
 def _errors(monitor: Monitor, replied: Mask, nav: Mask) -> dict[str, Any]:
     """The attitude errors: over every reply (ALIGN holds the entry), drift over NAVIGATE's."""
     # (a 3-hour run's series are 8.6 MB each: only those needed, made a chunk at a time)
@@ -82,7 +92,7 @@ def _errors(monitor: Monitor, replied: Mask, nav: Mask) -> dict[str, Any]:
     return {
         "allan": allan.allan(e["t_s"], he, te, scn.lsb_deg, scn.sample_period_s, within=nav),
         "final_heading_error_deg": float(he[last]) if last >= 0 else math.nan,
-        "max_abs_heading_error_deg": float(np.nanmax(np.abs(he[replied]))) if nav.any() else math.nan,
+        "max_abs_heading_error_deg": _nanmax_abs(he, replied) if nav.any() else math.nan,
         "final_tilt_error_deg": float(te[last]) if last >= 0 else math.nan,
         "max_tilt_error_deg": float(np.nanmax(te[replied])) if nav.any() else math.nan,
         "drift_deg_h": drift,
@@ -168,7 +178,9 @@ def _reordered(monitor: Monitor, sent: Mask, replied: Mask) -> list[int]:
 def _timing(monitor: Monitor, replied: Mask, facts: RunFacts) -> dict[str, Any]:
     """Latency and service time of the replies, and how the run itself went (pacing, speed, the bench)."""
     timed = replied & np.isfinite(monitor.reply_wall_s)
-    lat = (monitor.reply_wall_s[timed] - monitor.sent_wall_s[timed]) * 1e3
+    lat = monitor.reply_wall_s[timed]
+    lat -= monitor.sent_wall_s[timed]
+    lat *= 1e3
     dev = np.abs(np.asarray(facts.send_interval_s) - facts.sample_period_s) * 1e3
     n = monitor.stim.n + 1
     return {
