@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import can
 import numpy as np
@@ -15,6 +16,7 @@ from bench.contract.names import MODE
 from bench.errors import UnitError
 from bench.judge.monitor import Monitor
 from bench.judge.summarize import summarize
+from bench.judge.verdict import EXIT_CODES, Outcome
 from bench.loop.clock import Clock, SimClock, WallClock
 from bench.loop.link import CanLink
 from bench.loop.runner import Runner
@@ -155,3 +157,35 @@ def test_unit_not_set_up_for_the_scenario_is_refused() -> None:
     with pytest.raises(UnitError, match=r"not set up for this scenario: ALGORITHM 1\.0 \(want 2\)"):
         Runner(stim, link, Monitor(stim), bus.clock).run()
     assert link.sent["INTEG_COUNTS"] == 0  # refused before any sample was sent
+
+
+def test_a_run_asked_to_stop_stops_as_when_interrupted_its_files_whole(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """SIGTERM (a CI job cancelled, ``timeout``) mid-run: the summary says so and every trace reads back whole,
+    as with Ctrl-C (before, the process died with its BLF unfinished and a campaign's Dask workers running on).
+    The signal comes from the run itself, at its 20th block: no waiting on the host's clock."""
+    import os
+    import signal
+
+    blocks = [0]
+    handle = Monitor.handle_block
+
+    def handle_block(self: Monitor, frames: Any, decoded: Any) -> None:
+        handle(self, frames, decoded)
+        blocks[0] += 1
+        if blocks[0] == 20:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    monkeypatch.setattr(Monitor, "handle_block", handle_block)
+    before = signal.getsignal(signal.SIGTERM)
+    stem = tmp_path / "run"
+    args = ["run", str(SCENARIOS / "section4.toml"), "--in-process", "--duration-s", "600", "--trace", "--no-rrd"]
+    rc = cli.main([*args, "--stem", str(stem)])
+    assert signal.getsignal(signal.SIGTERM) == before  # the command's handler is its own
+    s = json.loads(stem.with_suffix(".json").read_text())
+    assert s["aborted"] == "interrupted by the operator" and 0 < s["frames_sent"] < s["samples"]
+    assert s["verdict"] == "inconclusive" and rc == EXIT_CODES[Outcome.INCONCLUSIVE]  # as a run stopped by Ctrl-C
+    blf = sum(1 for _ in can.BLFReader(str(stem.with_suffix(".blf"))))
+    log = sum(1 for _ in can.LogReader(str(stem.with_suffix(".log"))))
+    assert blf == log > s["frames_sent"]

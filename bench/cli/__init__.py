@@ -20,7 +20,9 @@ failed); 2 a refused command line or input: one ``error: ...`` line before anyth
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 
 from bench.cli import campaign, perf, replay, review, run, schema, search, study, vectors
 from bench.errors import BenchError, LinkError
@@ -36,9 +38,26 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def _terminated(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt  # SIGTERM (a CI job cancelled, ``timeout``, kill) ends a command as Ctrl-C does
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)  # the command as given (a campaign records it)
+    # asked to stop, a command stops as when interrupted: a run's files closed and its summary written, a
+    # campaign's or a mutation score's Dask workers shut down (killed outright they went on computing)
+    before = (
+        signal.signal(signal.SIGTERM, _terminated) if threading.current_thread() is threading.main_thread() else None
+    )
+    try:
+        return _main(args)
+    finally:
+        if before is not None:
+            signal.signal(signal.SIGTERM, before)
+
+
+def _main(args: argparse.Namespace) -> int:
     try:
         return int(args.func(args))
     except LinkError as exc:  # the bus or the link failed before a run could begin
