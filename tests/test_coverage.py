@@ -57,6 +57,20 @@ def test_a_frame_shows_its_features_and_a_damaged_one_nothing() -> None:
     assert "**none**" in coverage.markdown(tab)
 
 
+def test_a_damaged_frame_hides_not_a_good_one_with_the_same_bits() -> None:
+    """In one block: a damaged frame first, then a good one with the same open signals (the good one's
+    features are seen), and a value only a damaged frame carries (not seen)."""
+    cfg = {"SAMPLE_PERIOD": 10000, "INTEG_LSB": 0.06, "ALGORITHM": 2, "ARITHMETIC": 3, "COUNT_CORRECTION": 1}
+    cfg |= {"ROUNDING": 0, "ORTHONORMALIZE": 0, "UPDATE_DIVIDER": 2}
+    bad = _frames(("HC_CONFIG", cfg), ("HC_CONFIG", cfg | {"ORTHONORMALIZE": 1}), bad_crc=True)
+    good = _frames(("HC_CONFIG", cfg | {"SAMPLE_PERIOD": 20000}))
+    cov = coverage.Coverage()
+    cov.write_block(np.concatenate((bad, good)))
+    seen = set(cov.summary())
+    assert {"frame HC_CONFIG", "HC_CONFIG.ROUNDING=TRUNCATE", "HC_CONFIG.UPDATE_DIVIDER>1"} <= seen
+    assert "HC_CONFIG.ORTHONORMALIZE=1" not in seen
+
+
 def test_what_only_a_shell_exercises_is_exercised_by_the_test_it_names() -> None:
     for feature, where in coverage.BY_THE_SHELL.items():
         path, _, name = where.rpartition(": ")[2].partition("::")

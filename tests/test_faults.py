@@ -4,6 +4,7 @@ injected it, logged in the trace and the summary; lost frames lose no angle."""
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 
 import can
@@ -14,6 +15,8 @@ from bench.errors import ScenarioError
 from bench.judge.summary import RunSummary
 from bench.model import faults
 from bench.paths import SCENARIOS
+from bench.loop.clock import SimClock
+from bench.loop.unit_status import UnitStatus
 from bench.unit.direct import DirectBus
 from conftest import execute, load_scenario
 
@@ -142,3 +145,42 @@ def test_a_silence_costs_any_unit_its_path_and_the_limits_say_how_much(tmp_path:
     assert judged["max_heading_error_deg"]["limit"] == pytest.approx(0.1 + heading)
     assert "the lost samples' path costs" in judged["max_tilt_error_deg"]["note"]
     assert s.max_abs_heading_error_deg > 0.1  # past the plain limit: the gap's cost is real
+
+
+@pytest.mark.parametrize("plan", ["none", "restart", "corrupt", "reset_counters", "config"])
+def test_health_frames_taken_at_once_are_taken_as_one_by_one(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, plan: str
+) -> None:
+    """A block's HC_HEALTH frames taken at once (UnitStatus.health_at_once) leave the unit's status, the
+    det(C) series and the summary as taking each in turn does, through a restart, a mode change, counters
+    reset and a configuration."""
+    scn = load_scenario("section4", duration_s=10.0)
+    fault = faults.FaultPlan() if plan == "none" else event(plan, at_s=5.0, count=3)
+    taken: list[bool] = []
+    at_once = UnitStatus.health_at_once
+
+    def counted(self: UnitStatus, *args: object) -> bool:
+        taken.append(at_once(self, *args))  # type: ignore[arg-type]
+        return taken[-1]
+
+    def once(label: str) -> tuple[dict[str, object], dict[str, object], list[list[float]]]:
+        got: dict[str, object] = {}
+        opts = session.Options(stem=tmp_path / label, channel="test", rrd=False, trace=False)
+
+        def keep(m: object) -> None:
+            got["unit"] = dataclasses.asdict(m.unit)  # type: ignore[attr-defined]
+            got["det"] = m.det_series.tolist()  # type: ignore[attr-defined]
+
+        s = execute(scn, DirectBus(clock=SimClock(epoch_s=1.8e9)), opts, faults=fault, inspect=keep)
+        d = s.to_dict()
+        for key in ("wall_s", "throughput_samples_s", "phase_samples_s", "files"):
+            d.pop(key, None)
+        return d, got["unit"], got["det"]  # type: ignore[return-value]
+
+    monkeypatch.setattr(UnitStatus, "health_at_once", counted)
+    bulk = once("bulk")
+    assert any(taken) and len(bulk[2]) > 50  # the path was taken, on most blocks
+    monkeypatch.setattr(UnitStatus, "health_at_once", lambda self, *args: False)
+    single = once("single")
+    for a, b in zip(bulk, single, strict=True):  # (as JSON: a NaN is equal to itself there)
+        assert json.dumps(a, sort_keys=True, default=str) == json.dumps(b, sort_keys=True, default=str)

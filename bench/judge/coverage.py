@@ -114,13 +114,14 @@ class Coverage(can.Listener):
         if frames.shape[0] == 0:
             return
         ids = frames["can_id"].astype(np.int64)
+        eight = frames["dlc"] == 8
         for fid in np.unique(ids).tolist():
             left = self._open.get(int(fid))
             if not left:
                 continue
-            rows = frames[(ids == fid) & (frames["dlc"] == 8)]
+            rows = np.flatnonzero((ids == fid) & eight)
             if rows.shape[0]:
-                self._observe(int(fid), np.ascontiguousarray(rows["data"]).reshape(-1, 8), left)
+                self._observe(int(fid), np.ascontiguousarray(frames["data"][rows]).reshape(-1, 8), left)
 
     def _observe(self, fid: int, data: np.ndarray[Any, Any], left: set[str]) -> None:
         msg = self._by_id[fid]
@@ -128,11 +129,10 @@ class Coverage(can.Listener):
         if lay is not None:  # only the signals the features still open are told from, of one frame of each of
             # their values (what is seen is a set: the frames with the same bits there say the same)
             wanted = {n for f in left for n in self._signal_of.get(f, ())}
-            data = data[lay.crc_ok(data)]
-            if not data.shape[0]:
+            reps = _one_good_of_each(lay, data, data.view("<u8").reshape(-1) & np.uint64(lay.bits(wanted)))
+            if not reps.shape[0]:
                 return
-            word = data.view("<u8").reshape(-1) & np.uint64(lay.bits(wanted))
-            cols, _ = lay.decode_many(data[np.unique(word, return_index=True)[1]], wanted)
+            cols, _ = lay.decode_many(data[reps], wanted)
         else:  # multiplexed (ALIGN_ENTRY): few frames, cantools
             decoded: list[Any] = []
             for row in data:
@@ -205,3 +205,16 @@ def table(
             if f in out:
                 out[f].append(case)
     return out
+
+
+def _one_good_of_each(lay: Any, data: np.ndarray[Any, Any], word: np.ndarray[Any, Any]) -> np.ndarray[Any, Any]:
+    """Rows of ``data``, one of each distinct ``word`` among those whose CRC holds: the first row of each word
+    where its CRC holds (nearly always), else the first of that word's rows whose CRC does. The CRC is
+    computed on those first rows alone, not on every frame of the block."""
+    uniq, first = np.unique(word, return_index=True)
+    ok = lay.crc_ok(data[first])
+    if ok.all():
+        return first
+    rows = np.flatnonzero(np.isin(word, uniq[~ok]))
+    rows = rows[lay.crc_ok(data[rows])]
+    return np.concatenate((first[ok], rows[np.unique(word[rows], return_index=True)[1]]))

@@ -79,16 +79,21 @@ def reported_tilt_error_deg(mats: FloatArray, truth_down_b: FloatArray) -> Float
     return tilt_error_deg(pitch, roll, truth_down_b)
 
 
-def slope(x: Any, y: Any, mask: Any, chunk: int = 1 << 16) -> float:
-    """Least-squares slope of y on x over ``mask`` (np.polyfit's degree 1), a chunk at a time. Sums are
-    numpy's pairwise ones, not BLAS's (whose threads would make the last bits depend on the process): a
-    sweep's mission (bench.apps.sweep) calls this on the same arrays and gets the same bits."""
+def slope(x: Any, y: Any, mask: Any, chunk: int = 1 << 16, x_per: float = 1.0) -> float:
+    """Least-squares slope of y on x / ``x_per`` over ``mask`` (np.polyfit's degree 1), a chunk at a time
+    (x divided a chunk at a time too). Sums are numpy's pairwise ones, not BLAS's (whose threads would make
+    the last bits depend on the process): a sweep's mission (bench.apps.sweep) calls this on the same arrays
+    and gets the same bits."""
+
+    def xs(i: int) -> Any:
+        return x[i : i + chunk] / x_per if x_per != 1.0 else x[i : i + chunk]
+
     n = int(np.count_nonzero(mask))
-    x_mean = sum(float(x[i : i + chunk][mask[i : i + chunk]].sum()) for i in range(0, len(x), chunk)) / n
+    x_mean = sum(float(xs(i)[mask[i : i + chunk]].sum()) for i in range(0, len(x), chunk)) / n
     sxy = sxx = 0.0
     for i in range(0, len(x), chunk):
         m = mask[i : i + chunk]
-        dx = x[i : i + chunk][m] - x_mean
+        dx = xs(i)[m] - x_mean
         sxy += float((dx * y[i : i + chunk][m]).sum())
         sxx += float((dx * dx).sum())
     return sxy / sxx

@@ -55,7 +55,8 @@ class Monitor:
         self._last_attitude_k = -1
         self.unit = UnitStatus()
         self.events: list[tuple[float, str]] = []  # (frame time, text)
-        self.det_series: list[tuple[int, float]] = []  # (last sample sent, det(C) - 1) per HC_HEALTH
+        self._det = np.empty((1024, 2))  # (last sample sent, det(C) - 1) per HC_HEALTH: see det_series
+        self._n_det = 0
         self.faults: list[tuple[int, str]] = []  # (sample, what the bench injected)
         self.unit_last_rx_s = math.nan  # the frame time of the unit's newest frame (any of its frames)
         self.silences: list[tuple[float, float]] = []  # (from, to): frame times with nothing from the unit between
@@ -65,6 +66,12 @@ class Monitor:
     @property
     def last_reply(self) -> int:
         return self._last_reply
+
+    @property
+    def det_series(self) -> FloatArray:
+        """(n, 2): the last sample sent before each HC_HEALTH and its det(C) - 1 (a 3-hour run has 108,000: as
+        a list of tuples they were 14 MB)."""
+        return self._det[: self._n_det]
 
     def note_sent(self, k: int, t_s: float) -> None:
         self.sent_wall_s[k] = t_s
@@ -99,7 +106,17 @@ class Monitor:
             if text == "the unit restarted" and self.restart_sample is None:
                 self.restart_sample = self.last_sent  # the sample sent before the heartbeat that said so
         if d.name == "HC_HEALTH":
-            self.det_series.append((self.last_sent, d.signals["DET_MINUS_ONE"]))
+            self._det_rows(np.array([self.last_sent]), np.array([d.signals["DET_MINUS_ONE"]]))
+
+    def _det_rows(self, last_sent: Any, det_minus_one: Any) -> None:
+        n = self._n_det + len(last_sent)
+        if n > self._det.shape[0]:
+            grown = np.empty((max(n, 2 * self._det.shape[0]), 2))
+            grown[: self._n_det] = self._det[: self._n_det]
+            self._det = grown
+        self._det[self._n_det : n, 0] = last_sent
+        self._det[self._n_det : n, 1] = det_minus_one
+        self._n_det = n
 
     def handle_block(self, frames: Frames, decoded: dict[str, DecodedRows]) -> None:
         """A block of records (bench.loop.exchange; one frame of the procedure is a block of one) and its
@@ -130,6 +147,12 @@ class Monitor:
         for name in [n for n in mine if n in PLAIN]:
             self.unit.handle_plain(name, frames["t_s"][decoded[name].rows], decoded[name].signals)
         mine = [n for n in mine if n not in PLAIN]
+        if "HC_HEALTH" in mine:  # the many HC_HEALTH (one a sample period) at once where that changes nothing
+            health = decoded["HC_HEALTH"]
+            hb = decoded["HC_HEARTBEAT"].signals if "HC_HEARTBEAT" in decoded else None
+            if self.unit.health_at_once(frames["t_s"][health.rows], health.signals, hb):
+                self._det_rows(last_sent_row[health.rows], health.signals["DET_MINUS_ONE"])
+                mine.remove("HC_HEALTH")
         rows = {name: decoded[name].rows.tolist() for name in mine}
         columns = {name: [(n, v.tolist()) for n, v in decoded[name].signals.items()] for name in mine}
         status = sorted((r, name, i) for name in mine for i, r in enumerate(rows[name]))

@@ -51,17 +51,24 @@ def service_ms(monitor: Monitor, replied: Any) -> Any:
     return out
 
 
-def stalls(monitor: Monitor, sent: Any, phases: list[tuple[str, int, int]], period_s: float) -> list[dict[str, float]]:
+def stalls(
+    monitor: Monitor, sent: Any, phases: list[tuple[str, int, int]], period_s: float, chunk: int = 1 << 16
+) -> list[dict[str, float]]:
     """The bench's own pauses within a phase, past the contract's silence bound: a unit on the sample
     clock reads each as 256 lost samples. Each with the sample after it and its length, s."""
     out: list[dict[str, float]] = []
     for _, k0, k1 in phases:
-        k = k0 + np.flatnonzero(sent[k0 : k1 + 1])
-        if k.size < 2:
-            continue
-        t = monitor.sent_wall_s[k]
-        over = (np.diff(t) / period_s - np.diff(k)) >= SILENCE_BOUND_PERIODS
-        out += [{"before_sample": int(k[i + 1]), "pause_s": float(t[i + 1] - t[i])} for i in np.flatnonzero(over)]
+        last: tuple[Any, Any] | None = None  # the chunk before's last sample sent and its time
+        for a in range(k0, k1 + 1, chunk):  # (a 3-hour run's series at once would be six of 8.6 MB)
+            k = a + np.flatnonzero(sent[a : min(a + chunk, k1 + 1)])
+            if not k.size:
+                continue
+            t = monitor.sent_wall_s[k]
+            if last is not None:
+                k, t = np.concatenate((last[0], k)), np.concatenate((last[1], t))
+            last = k[-1:], t[-1:]
+            over = (np.diff(t) / period_s - np.diff(k)) >= SILENCE_BOUND_PERIODS
+            out += [{"before_sample": int(k[i + 1]), "pause_s": float(t[i + 1] - t[i])} for i in np.flatnonzero(over)]
     return out
 
 
@@ -87,7 +94,7 @@ def _errors(monitor: Monitor, replied: Mask, nav: Mask) -> dict[str, Any]:
     last = int(np.flatnonzero(replied)[-1]) if replied.any() else -1
     drift = math.nan
     if nav.sum() >= 2:  # least-squares slope, deg/h (np.polyfit's, without its n x 2 matrix)
-        drift = slope(e["t_s"] / 3600.0, he, nav)
+        drift = slope(e["t_s"], he, nav, x_per=3600.0)
     scn = monitor.stim.scenario
     return {
         "allan": allan.allan(e["t_s"], he, te, scn.lsb_deg, scn.sample_period_s, within=nav),

@@ -153,21 +153,7 @@ class UnitStatus:
         which an event or another frame's handling depends on."""
         if t_s.size == 0:
             return
-        last = self._last_t_s.get(name)
-        t = np.concatenate(([last], t_s)) if last is not None else t_s
-        self.cadence[name] = self.cadence.get(name, 0) + int(t_s.size)
-        if t.size > 1:
-            gaps = np.diff(t)
-            self.longest_gap_s[name] = max(self.longest_gap_s.get(name, 0.0), float(gaps.max()))
-            kept = self.gaps.setdefault(name, [])
-            for i in np.flatnonzero(gaps > GAP_KEPT_S)[: max(MAX_GAPS_KEPT - len(kept), 0)]:
-                kept.append((float(t[i]), float(t[i + 1])))
-        self._last_t_s[name] = float(t_s[-1])
-        first, end = self.status_span_t_s
-        self.status_span_t_s = (
-            float(t_s[0]) if math.isnan(first) else first,
-            float(t_s[-1]) if math.isnan(end) else max(end, float(t_s[-1])),
-        )
+        self._cadence_many(name, t_s)
         s = {k: float(v[-1]) for k, v in signals.items()}
         if name == "HC_BIAS":
             self.bias_deg_h = (s["BIAS_X"], s["BIAS_Y"], s["BIAS_Z"])
@@ -255,6 +241,88 @@ class UnitStatus:
             events.append("the unit's fixed-point arithmetic saturated")
         self.saturated = self.saturated or bool(s.get("SATURATED"))
         return events + self._set_mode(int(s["MODE"]), "HC_HEARTBEAT")
+
+    def _cadence_many(self, name: str, t_s: npt.NDArray[np.float64]) -> None:
+        """What :meth:`handle` counts of each of a block's frames ``name`` (in time order): cadence, gaps, the
+        status frames' span."""
+        last = self._last_t_s.get(name)
+        t = np.concatenate(([last], t_s)) if last is not None else t_s
+        self.cadence[name] = self.cadence.get(name, 0) + int(t_s.size)
+        if t.size > 1:
+            gaps = np.diff(t)
+            self.longest_gap_s[name] = max(self.longest_gap_s.get(name, 0.0), float(gaps.max()))
+            kept = self.gaps.setdefault(name, [])
+            for i in np.flatnonzero(gaps > GAP_KEPT_S)[: max(MAX_GAPS_KEPT - len(kept), 0)]:
+                kept.append((float(t[i]), float(t[i + 1])))
+        self._last_t_s[name] = float(t_s[-1])
+        first, end = self.status_span_t_s
+        self.status_span_t_s = (
+            float(t_s[0]) if math.isnan(first) else first,
+            float(t_s[-1]) if math.isnan(end) else max(end, float(t_s[-1])),
+        )
+
+    def health_at_once(
+        self,
+        t_s: npt.NDArray[np.float64],
+        signals: Mapping[str, npt.NDArray[np.float64]],
+        heartbeat: Mapping[str, npt.NDArray[np.float64]] | None,
+    ) -> bool:
+        """A block's HC_HEALTH frames (in time order) taken at once, where that is what :meth:`handle` taking
+        them one by one would do: each says the mode the unit is in (and the one asked for, if any), as do
+        the block's heartbeats (``heartbeat``: their signals), none of which says a restart, so that no frame
+        changes the mode, conflicts or makes an event whatever their order; and their rolling counter counts
+        by one. False (nothing taken): the caller takes them one by one."""
+        mode = signals["MODE"]
+        if (
+            self.mode is None
+            or (self._requested is not None and self.mode != self._requested)
+            or not bool(np.all(mode == self.mode))
+        ):
+            return False
+        if heartbeat is not None and heartbeat["MODE"].size:
+            up = np.concatenate(([self.uptime_ms], heartbeat["UPTIME"]))
+            if (
+                not self.heartbeats
+                or not bool(np.all(heartbeat["MODE"] == self.mode))
+                or not bool(np.all(heartbeat["RESTARTED"].astype(bool) == bool(self.restarted)))
+                or bool(np.any(np.diff(up) < 0))
+            ):
+                return False
+        v = signals["HEALTH_COUNTER"].astype(np.int64)
+        last = self._rolling.get("HC_HEALTH")
+        if (v.size > 1 and bool(np.any(np.diff(v) % 256 != 1))) or (last is not None and (int(v[0]) - last) % 256 != 1):
+            return False  # (its skips said in order with the other frames')
+        self._rolling["HC_HEALTH"] = int(v[-1])
+        self._cadence_many("HC_HEALTH", t_s)
+        det, ortho = signals["DET_MINUS_ONE"], signals["ORTHO_ERROR"]
+        self.det_minus_one, self.ortho_error = float(det[-1]), float(ortho[-1])
+        if self.commands:
+            self._health_many(det, ortho)
+        self.bias_state = int(signals["BIAS_STATE"][-1])
+        self._taken = self._taken or self._requested is not None
+        self.mode_updates += int(t_s.size)
+        return True
+
+    def _health_many(self, det: npt.NDArray[np.float64], ortho: npt.NDArray[np.float64]) -> None:
+        """:meth:`_health` of each, in order: the running maxima, and the first of the least consistent."""
+        fin = np.isfinite(det) & np.isfinite(ortho)
+        d, o = det[fin], ortho[fin]
+        if not d.size:
+            return
+        self._health(float(d[0]), float(o[0]))  # (the maxima's NaN start, and the worst's, as one by one)
+        d, o = d[1:], o[1:]
+        if not d.size:
+            return
+        top_o, top_d = float(o.max()), float(np.abs(d).max())
+        self.ortho_error_max = max(self.ortho_error_max, top_o)
+        self.det_minus_one_max = max(self.det_minus_one_max, top_d)
+        can = o < ORTHO_SATURATED
+        if can.any():
+            score = np.where(can, np.abs(d) / 2 - o, -np.inf)
+            i = int(np.argmax(score))
+            worst_det, worst_ortho = self.health_worst
+            if not float(score[i]) <= abs(worst_det) / 2 - worst_ortho:
+                self.health_worst = (float(d[i]), float(o[i]))
 
     def check_rolling_many(self, name: str, signal: str, values: npt.NDArray[np.float64]) -> None:
         """A block of one frame's rolling counter (ATTITUDE's, many a block), checked as the status frames' are."""

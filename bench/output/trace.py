@@ -131,6 +131,9 @@ class BLFWriter(can.BLFWriter):
         super().stop()  # its own flush finds nothing; then the header
 
 
+MF4_EXTEND_ROWS = 1 << 15  # data frames gathered before they are appended to the MF4 file
+
+
 class MF4Writer(mf4.MF4Writer):
     """python-can's MF4 writer, taking data frames a block at a time (its own appends each frame alone:
     tens of microseconds a frame). Frames one by one are gathered and appended a thousand at a time."""
@@ -138,10 +141,13 @@ class MF4Writer(mf4.MF4Writer):
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self._pending: list[can.Message] = []
+        self._rows: list[tuple[np.ndarray, np.ndarray]] = []  # blocks not yet appended: (t - start, rows)
+        self._n_rows = 0
 
     def on_message_received(self, msg: can.Message) -> None:
         if msg.is_remote_frame or msg.is_error_frame or msg.is_fd or msg.is_extended_id or msg.dlc != 8:
             self._flush()  # in order: what is gathered first
+            self._extend()
             super().on_message_received(msg)
             return
         self._pending.append(msg)
@@ -173,10 +179,25 @@ class MF4Writer(mf4.MF4Writer):
         rows["CAN_DataFrame.DataBytes"][:, :8] = data
         rows["CAN_DataFrame.Dir"] = np.where(rx, 0, 1)
         self.last_timestamp = max(self.last_timestamp, float(t_s.max()))  # as python-can's, one by one
-        self._mdf.extend(0, [(t_s - self._start_time, None), (rows, None)])
+        self._rows.append((t_s - self._start_time, rows))
+        self._n_rows += rows.shape[0]
+        if self._n_rows >= MF4_EXTEND_ROWS:
+            self._extend()
+
+    def _extend(self) -> None:
+        """The blocks gathered, appended as one (asammdf compresses each append into a block of its own and
+        the file's save reads them all again: a 3-hour run's 1,000 blocks of 3,000 frames cost a tenth of
+        the run's intake)."""
+        if not self._rows:
+            return
+        pieces, self._rows, self._n_rows = self._rows, [], 0
+        t = np.concatenate([p[0] for p in pieces]) if len(pieces) > 1 else pieces[0][0]
+        rows = np.concatenate([p[1] for p in pieces]) if len(pieces) > 1 else pieces[0][1]
+        self._mdf.extend(0, [(t, None), (rows, None)])
 
     def stop(self) -> None:
         self._flush()
+        self._extend()
         super().stop()
 
 
