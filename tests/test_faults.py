@@ -13,10 +13,10 @@ import pytest
 from bench.apps import session
 from bench.errors import ScenarioError
 from bench.judge.summary import RunSummary
-from bench.model import faults
-from bench.paths import SCENARIOS
 from bench.loop.clock import SimClock
 from bench.loop.unit_status import UnitStatus
+from bench.model import faults
+from bench.paths import SCENARIOS
 from bench.unit.direct import DirectBus
 from conftest import execute, load_scenario
 
