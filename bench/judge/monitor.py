@@ -156,11 +156,12 @@ class Monitor:
         rows = {name: decoded[name].rows.tolist() for name in mine}
         columns = {name: [(n, v.tolist()) for n, v in decoded[name].signals.items()] for name in mine}
         status = sorted((r, name, i) for name in mine for i, r in enumerate(rows[name]))
-        t_s, sent = frames["t_s"].tolist(), last_sent_row.tolist()
+        at = [r for r, _, _ in status]  # (the block's rows are thousands; its status frames a few dozen)
+        t_s, sent = frames["t_s"][at].tolist(), last_sent_row[at].tolist()
         keep = self.last_sent
-        for r, name, i in status:
-            self.last_sent = int(sent[r])
-            self._status(Decoded(name, {n: v[i] for n, v in columns[name]}, t_s[r]))
+        for j, (_, name, i) in enumerate(status):
+            self.last_sent = int(sent[j])
+            self._status(Decoded(name, {n: v[i] for n, v in columns[name]}, t_s[j]))
         self.last_sent = keep
 
     def _heard(self, frames: Frames, decoded: dict[str, DecodedRows]) -> None:

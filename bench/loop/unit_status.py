@@ -65,6 +65,17 @@ MAX_GAPS_KEPT = 10000  # per frame: past that only the longest interval is kept
 MAX_HEARTBEATS_KEPT = 200_000  # (bench time, UPTIME) pairs: a 27-hour run's at 2 Hz
 
 
+def _bounds(name: str, present: tuple[str, ...]) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """The ranges of ``name``'s signals ``present``, with their slack, as columns (k, 1)."""
+    got = {sig: (lo, hi) for sig, lo, hi in RANGES[name]}
+    lo = np.array([got[s][0] - RANGE_SLACK * abs(got[s][0]) for s in present])[:, None]
+    hi = np.array([got[s][1] + RANGE_SLACK * abs(got[s][1]) for s in present])[:, None]
+    return lo, hi
+
+
+_BOUNDS: dict[tuple[str, tuple[str, ...]], tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]] = {}
+
+
 @dataclass
 class UnitStatus:
     heartbeats: int = 0
@@ -136,6 +147,15 @@ class UnitStatus:
         """A block of one status frame's signals (decoded columns) held to the DBC's ranges, the first few
         outside kept in the block's order (:meth:`handle` takes the frames one by one after)."""
         if len(self.out_of_range) >= MAX_OUT_OF_RANGE:
+            return
+        present = tuple(sig for sig, _, _ in RANGES.get(name, ()) if sig in signals)
+        if not present:
+            return
+        lo_hi = _BOUNDS.get((name, present))
+        if lo_hi is None:
+            lo_hi = _BOUNDS[(name, present)] = _bounds(name, present)
+        stacked = np.stack([signals[sig] for sig in present])
+        if bool(np.all((lo_hi[0] <= stacked) & (stacked <= lo_hi[1]))):  # nearly always: no signal looked at
             return
         bad: list[tuple[int, str]] = []
         for sig, lo, hi in RANGES.get(name, ()):
