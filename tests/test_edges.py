@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import can
+import numpy as np
 import pytest
 
 from bench.apps import replay as replay_mod
@@ -198,6 +199,52 @@ def test_replay_of_a_run_with_faults_gives_its_summary(tmp_path: Path, kind: str
     again = replay_mod.replay(stem.with_suffix(".log"))
     assert again.verdict == "pass", again.failures  # the unit's counters show what the plan caused
     assert again.differences(json.loads(stem.with_suffix(".json").read_text())) == []
+
+
+def test_mf4_keeps_every_kind_of_frame_in_order(tmp_path: Path) -> None:
+    """The MF4 trace's classic group (8 bytes wide) and python-can's own (CAN FD's 64, error and remote
+    frames): python-can's reader gives back each frame as written, in time order, whatever its kind."""
+    from bench.output.trace import MF4Writer
+    from bench.paths import DBC_PATH
+
+    t0 = 1.8e9
+    kinds = [
+        can.Message(
+            timestamp=t0 + 0.001, arbitration_id=0x100, is_extended_id=False, data=bytes(range(8)), is_rx=False
+        ),
+        can.Message(timestamp=t0 + 0.002, arbitration_id=0x101, is_extended_id=False, data=b"\x01\x02\x03"),
+        can.Message(timestamp=t0 + 0.003, arbitration_id=0x1ABCDE, is_extended_id=True, data=b"\xff" * 8),
+        can.Message(timestamp=t0 + 0.004, arbitration_id=0x102, is_extended_id=False, is_remote_frame=True, dlc=4),
+        can.Message(timestamp=t0 + 0.005, is_error_frame=True, arbitration_id=0x4, is_extended_id=False, data=bytes(8)),
+        can.Message(
+            timestamp=t0 + 0.006, arbitration_id=0x103, is_extended_id=False, is_fd=True, data=bytes(range(12))
+        ),
+        can.Message(timestamp=t0 + 0.007, arbitration_id=0x104, is_extended_id=False, data=b""),
+    ]
+    w = MF4Writer(str(tmp_path / "t.mf4"), database=DBC_PATH, compression_level=1)
+    w.write_block(
+        np.array([t0]), np.array([0x200], dtype=np.uint32), np.array([True]), np.arange(8, dtype=np.uint8)[None], 0
+    )
+    for m in kinds:
+        w.on_message_received(m)
+    w.stop()
+    back = list(can.MF4Reader(str(tmp_path / "t.mf4")))
+
+    def key(m: can.Message) -> tuple[Any, ...]:
+        data = b"" if m.is_remote_frame else bytes(m.data)
+        return (
+            round(m.timestamp, 6),
+            m.arbitration_id,
+            m.is_extended_id,
+            m.is_remote_frame,
+            m.is_error_frame,
+            m.is_fd,
+            data,
+        )
+
+    want = [can.Message(timestamp=t0, arbitration_id=0x200, is_extended_id=False, data=bytes(range(8))), *kinds]
+    assert [key(m) for m in back] == [key(m) for m in want]
+    assert [m.is_rx for m in back[:2]] == [True, False]
 
 
 def test_a_traced_run_writes_an_mf4_that_asammdf_decodes_with_the_dbc(tmp_path: Path) -> None:

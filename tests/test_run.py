@@ -124,6 +124,30 @@ def test_cli_run_writes_recording_and_summary(tmp_path: Path, capsys: pytest.Cap
     _ = viz  # entity names are owned by bench.output.viz
 
 
+def test_samples_written_a_chunk_at_a_time_are_the_series_whole(tmp_path: Path) -> None:
+    """STEM.npz's columns given as Parts (a chunk at a time) load as the arrays whole; a series whose parts
+    come short of its length is refused, naming the file and column."""
+    from bench.output import report
+
+    rng = np.random.default_rng(3)
+    series = rng.normal(size=1000)
+    series[rng.integers(0, 1000, 50)] = np.nan
+    report.write_samples(
+        tmp_path / "s.npz",
+        {
+            "mode": lambda: np.arange(1000, dtype=np.int16),
+            "whole": lambda: series,
+            "parts": lambda: report.Parts(1000, (series[i : i + 64] for i in range(0, 1000, 64))),
+        },
+    )
+    got = np.load(tmp_path / "s.npz")
+    assert got["mode"].dtype == np.int16 and np.array_equal(got["mode"], np.arange(1000))
+    assert got["parts"].dtype == np.float64 and np.array_equal(got["parts"], series, equal_nan=True)
+    assert np.array_equal(got["whole"], got["parts"], equal_nan=True)
+    with pytest.raises(ValueError, match=r"short\.npz: column x: 999 values, not 1000"):
+        report.write_samples(tmp_path / "short.npz", {"x": lambda: report.Parts(1000, iter([series[:999]]))})
+
+
 def test_cli_rejects_bad_scenario_before_sending(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text('name = "x"\n[mission]\nduration_s = -1\n')

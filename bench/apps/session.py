@@ -371,7 +371,7 @@ def _sample_columns(monitor: Monitor) -> dict[str, Callable[[], Any]]:
     """The columns of STEM.npz, each made when it is written (bench.output.report.write_samples)."""
 
     def series(name: str) -> Callable[[], Any]:
-        return lambda: monitor.column(name)
+        return lambda: report.Parts(monitor.stim.n + 1, monitor.column_parts(name))
 
     return {"mode": lambda: monitor.mode, "flags": lambda: monitor.flags} | {n: series(n) for n in monitor.COLUMNS}
 

@@ -17,6 +17,7 @@ which has its own reply already or is too old.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -274,11 +275,21 @@ class Monitor:
         errors all at once would hold a dozen full-length arrays)."""
         if name == "t_s":
             return self.stim.truth.t_s
-        n1 = self.stim.n + 1
-        out = np.empty(n1)
-        for k0 in range(0, n1, chunk):
-            out[k0 : k0 + chunk] = self.errors(k0, min(k0 + chunk, n1), (name,))[name]
+        out = np.empty(self.stim.n + 1)
+        for k0, part in zip(range(0, out.shape[0], chunk), self.column_parts(name, chunk), strict=False):
+            out[k0 : k0 + part.shape[0]] = part
         return out
+
+    def column_parts(self, name: str, chunk: int = 1 << 16) -> Iterator[FloatArray]:
+        """:meth:`column` a chunk at a time, in order: a writer of the series holds one chunk, not 8.6 MB of
+        a 3-hour run (the summary and STEM.npz each make the errors: kept for both, they were held through
+        the files' writing, the run's peak 8 MB higher)."""
+        if name == "t_s":
+            yield self.stim.truth.t_s
+            return
+        n1 = self.stim.n + 1
+        for k0 in range(0, n1, chunk):
+            yield self.errors(k0, min(k0 + chunk, n1), (name,))[name]
 
     def angles_deg(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         return self.heading_deg, self.pitch_deg, self.roll_deg

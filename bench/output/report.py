@@ -9,9 +9,9 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from bench.judge import allan
 from bench.judge.summary import RunSummary
@@ -202,11 +202,18 @@ def write_allan_png(path: Path, a: dict[str, Any], title: str) -> None:
     plt.close(fig)
 
 
+class Parts(NamedTuple):
+    """A float64 series of ``length`` given a chunk at a time, in order (written without being made whole)."""
+
+    length: int
+    parts: Iterator[Any]
+
+
 def write_samples(path: Path, columns: Mapping[str, Callable[[], Any]]) -> None:
     """Every sample of the run, column by column (``numpy.load``; the layout of ``numpy.savez_compressed``):
     the monitor's series (deg, ms; NaN where no reply), the unit's mode and flags. Each column is made and
-    written in turn, so a 3-hour run holds one at a time. The recording's plots are decimated; this file
-    is not."""
+    written in turn, an array or :class:`Parts` a chunk at a time, so a 3-hour run holds a chunk of one
+    (the bytes of ``numpy.lib.format.write_array``'s). The recording's plots are decimated; this file is not."""
     import zipfile
 
     import numpy as np
@@ -215,4 +222,15 @@ def write_samples(path: Path, columns: Mapping[str, Callable[[], Any]]) -> None:
     with zipfile.ZipFile(path, mode="w", compression=zipfile.ZIP_DEFLATED, compresslevel=1, allowZip64=True) as zf:
         for name, make in columns.items():
             with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
-                np.lib.format.write_array(f, np.asarray(make()), allow_pickle=False)
+                made = make()
+                if not isinstance(made, Parts):
+                    np.lib.format.write_array(f, np.asarray(made), allow_pickle=False)
+                    continue
+                header = {"descr": np.lib.format.dtype_to_descr(np.dtype(np.float64)), "fortran_order": False}
+                np.lib.format.write_array_header_1_0(f, header | {"shape": (made.length,)})
+                written = 0
+                for part in made.parts:
+                    f.write(np.ascontiguousarray(part, dtype=np.float64).tobytes())
+                    written += part.shape[0]
+                if written != made.length:
+                    raise ValueError(f"{path}: column {name}: {written} values, not {made.length}")

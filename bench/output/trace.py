@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import copy
 import ctypes
+import hashlib
 import threading
 import zlib
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -24,6 +25,9 @@ import can
 import can.io.blf as blf
 import can.io.mf4 as mf4
 import numpy as np
+from asammdf import Signal
+from asammdf.blocks.v4_blocks import SourceInformation
+from asammdf.blocks.v4_constants import BUS_TYPE_CAN, SOURCE_BUS
 from can.util import channel2int
 
 from bench.errors import LinkError
@@ -133,19 +137,53 @@ class BLFWriter(can.BLFWriter):
 
 MF4_EXTEND_ROWS = 1 << 15  # data frames gathered before they are appended to the MF4 file
 
+#: A classic frame's record: python-can's CAN_DataFrame channels with 8 data bytes, not CAN FD's 64 (a
+#: record of 20 bytes, not 76: a 3-hour run's 5.4 million frames are 110 MB to append and compress, not 410)
+CLASSIC_DTYPE = np.dtype(
+    [
+        ("CAN_DataFrame.BusChannel", "<u1"),
+        ("CAN_DataFrame.ID", "<u4"),
+        ("CAN_DataFrame.IDE", "<u1"),
+        ("CAN_DataFrame.DLC", "<u1"),
+        ("CAN_DataFrame.DataLength", "<u1"),
+        ("CAN_DataFrame.DataBytes", "(8,)u1"),
+        ("CAN_DataFrame.Dir", "<u1"),
+        ("CAN_DataFrame.EDL", "<u1"),
+        ("CAN_DataFrame.BRS", "<u1"),
+        ("CAN_DataFrame.ESI", "<u1"),
+    ]
+)
+CLASSIC_GROUP = 3  # after python-can's data (CAN FD's width), error and remote frame groups
+
 
 class MF4Writer(mf4.MF4Writer):
     """python-can's MF4 writer, taking data frames a block at a time (its own appends each frame alone:
-    tens of microseconds a frame). Frames one by one are gathered and appended a thousand at a time."""
+    tens of microseconds a frame), classic frames in a bus-logging group of their own, 8 bytes wide
+    (:data:`CLASSIC_DTYPE`): CAN FD frames go to python-can's 64-byte group, error and remote frames to
+    its own. python-can's MF4Reader and asammdf's bus-logging decode read every group. Frames one by one
+    are gathered and appended a thousand at a time."""
 
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
+    def __init__(self, file: str, database: str | Path | None = None, compression_level: int = 2) -> None:
+        super().__init__(file, database=database, compression_level=compression_level)
+        attachment = None  # as python-can's groups have it
+        if database is not None and Path(database).exists():
+            dbc_bytes = Path(database).read_bytes()
+            attachment = (dbc_bytes, Path(Path(database).resolve().name), hashlib.md5(dbc_bytes).digest())
+        self._mdf.append(
+            Signal(
+                name="CAN_DataFrame",
+                samples=np.array([], dtype=CLASSIC_DTYPE),
+                timestamps=np.array([], dtype="<f8"),
+                attachment=attachment,
+                source=SourceInformation(source_type=SOURCE_BUS, bus_type=BUS_TYPE_CAN),
+            )
+        )
         self._pending: list[can.Message] = []
         self._rows: list[tuple[np.ndarray, np.ndarray]] = []  # blocks not yet appended: (t - start, rows)
         self._n_rows = 0
 
     def on_message_received(self, msg: can.Message) -> None:
-        if msg.is_remote_frame or msg.is_error_frame or msg.is_fd or msg.is_extended_id or msg.dlc != 8:
+        if msg.is_remote_frame or msg.is_error_frame or msg.is_fd or len(msg.data) > 8:
             self._flush()  # in order: what is gathered first
             self._extend()
             super().on_message_received(msg)
@@ -159,24 +197,34 @@ class MF4Writer(mf4.MF4Writer):
             return
         msgs, self._pending = self._pending, []
         ch = channel2int(msgs[0].channel)
-        data = np.frombuffer(b"".join(bytes(m.data) for m in msgs), dtype=np.uint8).reshape(-1, 8)
-        self.write_block(
+        data = np.zeros((len(msgs), 8), dtype=np.uint8)
+        for i, m in enumerate(msgs):
+            data[i, : len(m.data)] = bytearray(m.data)
+        self._append(
             np.array([m.timestamp for m in msgs], dtype=np.float64),
             np.array([m.arbitration_id for m in msgs], dtype=np.uint32),
             np.array([m.is_rx for m in msgs], dtype=bool),
             data,
             0 if ch is None else ch,
+            np.array([len(m.data) for m in msgs], dtype=np.uint8),
+            np.array([m.dlc for m in msgs], dtype=np.uint8),
+            np.array([m.is_extended_id for m in msgs], dtype=np.uint8),
         )
 
     def write_block(self, t_s: np.ndarray, can_id: np.ndarray, rx: np.ndarray, data: np.ndarray, ch: int) -> None:
+        """Classic standard frames of 8 bytes (the common run of the exchange's records)."""
         if self._pending:
             self._flush()
-        rows = np.zeros(t_s.shape[0], dtype=mf4.STD_DTYPE)
+        self._append(t_s, can_id, rx, data, ch, 8, 8, 0)
+
+    def _append(self, t_s: Any, can_id: Any, rx: Any, data: Any, ch: int, length: Any, dlc: Any, ide: Any) -> None:
+        rows = np.zeros(t_s.shape[0], dtype=CLASSIC_DTYPE)
         rows["CAN_DataFrame.BusChannel"] = ch
         rows["CAN_DataFrame.ID"] = can_id
-        rows["CAN_DataFrame.DLC"] = 8
-        rows["CAN_DataFrame.DataLength"] = 8
-        rows["CAN_DataFrame.DataBytes"][:, :8] = data
+        rows["CAN_DataFrame.IDE"] = ide
+        rows["CAN_DataFrame.DLC"] = dlc
+        rows["CAN_DataFrame.DataLength"] = length
+        rows["CAN_DataFrame.DataBytes"] = data
         rows["CAN_DataFrame.Dir"] = np.where(rx, 0, 1)
         self.last_timestamp = max(self.last_timestamp, float(t_s.max()))  # as python-can's, one by one
         self._rows.append((t_s - self._start_time, rows))
@@ -193,7 +241,7 @@ class MF4Writer(mf4.MF4Writer):
         pieces, self._rows, self._n_rows = self._rows, [], 0
         t = np.concatenate([p[0] for p in pieces]) if len(pieces) > 1 else pieces[0][0]
         rows = np.concatenate([p[1] for p in pieces]) if len(pieces) > 1 else pieces[0][1]
-        self._mdf.extend(0, [(t, None), (rows, None)])
+        self._mdf.extend(CLASSIC_GROUP, [(t, None), (rows, None)])
 
     def stop(self) -> None:
         self._flush()
