@@ -148,20 +148,24 @@ def test_a_silence_costs_any_unit_its_path_and_the_limits_say_how_much(tmp_path:
 
 
 @pytest.mark.parametrize("plan", ["none", "restart", "corrupt", "reset_counters", "config"])
-def test_health_frames_taken_at_once_are_taken_as_one_by_one(
+def test_status_frames_taken_at_once_are_taken_as_one_by_one(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, plan: str
 ) -> None:
-    """A block's HC_HEALTH frames taken at once (UnitStatus.health_at_once) leave the unit's status, the
-    det(C) series and the summary as taking each in turn does, through a restart, a mode change, counters
-    reset and a configuration."""
+    """A block's HC_HEALTH and HC_COUNTERS frames taken at once (UnitStatus.health_at_once, counters_at_once)
+    leave the unit's status, the det(C) series and the summary as taking each in turn does, through a
+    restart, a mode change, counters reset and a configuration."""
     scn = load_scenario("section4", duration_s=10.0)
     fault = faults.FaultPlan() if plan == "none" else event(plan, at_s=5.0, count=3)
-    taken: list[bool] = []
-    at_once = UnitStatus.health_at_once
+    taken: dict[str, list[bool]] = {"health_at_once": [], "counters_at_once": []}
 
-    def counted(self: UnitStatus, *args: object) -> bool:
-        taken.append(at_once(self, *args))  # type: ignore[arg-type]
-        return taken[-1]
+    def counted(name: str) -> object:
+        at_once = getattr(UnitStatus, name)
+
+        def call(self: UnitStatus, *args: object) -> bool:
+            taken[name].append(at_once(self, *args))
+            return taken[name][-1]
+
+        return call
 
     def once(label: str) -> tuple[dict[str, object], dict[str, object], list[list[float]]]:
         got: dict[str, object] = {}
@@ -177,10 +181,12 @@ def test_health_frames_taken_at_once_are_taken_as_one_by_one(
             d.pop(key, None)
         return d, got["unit"], got["det"]  # type: ignore[return-value]
 
-    monkeypatch.setattr(UnitStatus, "health_at_once", counted)
+    for name in taken:
+        monkeypatch.setattr(UnitStatus, name, counted(name))
     bulk = once("bulk")
-    assert any(taken) and len(bulk[2]) > 50  # the path was taken, on most blocks
-    monkeypatch.setattr(UnitStatus, "health_at_once", lambda self, *args: False)
+    assert all(any(t) for t in taken.values()) and len(bulk[2]) > 50  # the paths were taken, on most blocks
+    for name in taken:
+        monkeypatch.setattr(UnitStatus, name, lambda self, *args: False)
     single = once("single")
     for a, b in zip(bulk, single, strict=True):  # (as JSON: a NaN is equal to itself there)
         assert json.dumps(a, sort_keys=True, default=str) == json.dumps(b, sort_keys=True, default=str)

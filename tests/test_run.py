@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -125,8 +126,8 @@ def test_cli_run_writes_recording_and_summary(tmp_path: Path, capsys: pytest.Cap
 
 
 def test_samples_written_a_chunk_at_a_time_are_the_series_whole(tmp_path: Path) -> None:
-    """STEM.npz's columns given as Parts (a chunk at a time) load as the arrays whole; a series whose parts
-    come short of its length is refused, naming the file and column."""
+    """STEM.npz's columns given as Parts (a chunk at a time) load as the arrays whole, those deflate would not
+    shrink stored; a series whose parts come short of its length is refused, naming the file and column."""
     from bench.output import report
 
     rng = np.random.default_rng(3)
@@ -144,6 +145,9 @@ def test_samples_written_a_chunk_at_a_time_are_the_series_whole(tmp_path: Path) 
     assert got["mode"].dtype == np.int16 and np.array_equal(got["mode"], np.arange(1000))
     assert got["parts"].dtype == np.float64 and np.array_equal(got["parts"], series, equal_nan=True)
     assert np.array_equal(got["whole"], got["parts"], equal_nan=True)
+    kinds = {i.filename: i.compress_type for i in zipfile.ZipFile(tmp_path / "s.npz").infolist()}
+    # noise's mantissas do not deflate: stored; a counting column does
+    assert kinds == {"mode.npy": zipfile.ZIP_DEFLATED, "whole.npy": zipfile.ZIP_STORED, "parts.npy": zipfile.ZIP_STORED}
     with pytest.raises(ValueError, match=r"short\.npz: column x: 999 values, not 1000"):
         report.write_samples(tmp_path / "short.npz", {"x": lambda: report.Parts(1000, iter([series[:999]]))})
 

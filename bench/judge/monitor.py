@@ -154,6 +154,10 @@ class Monitor:
             if self.unit.health_at_once(frames["t_s"][health.rows], health.signals, hb):
                 self._det_rows(last_sent_row[health.rows], health.signals["DET_MINUS_ONE"])
                 mine.remove("HC_HEALTH")
+        if "HC_COUNTERS" in mine:  # a round of them a second, one counter a frame: likewise
+            counters = decoded["HC_COUNTERS"]
+            if self.unit.counters_at_once(frames["t_s"][counters.rows], counters.signals):
+                mine.remove("HC_COUNTERS")
         rows = {name: decoded[name].rows.tolist() for name in mine}
         columns = {name: [(n, v.tolist()) for n, v in decoded[name].signals.items()] for name in mine}
         status = sorted((r, name, i) for name in mine for i, r in enumerate(rows[name]))

@@ -275,6 +275,10 @@ class UnitStatus:
             for i in np.flatnonzero(gaps > GAP_KEPT_S)[: max(MAX_GAPS_KEPT - len(kept), 0)]:
                 kept.append((float(t[i]), float(t[i + 1])))
         self._last_t_s[name] = float(t_s[-1])
+        self._span_many(t_s)
+
+    def _span_many(self, t_s: npt.NDArray[np.float64]) -> None:
+        """The status frames' span, with a block of them (in time order)."""
         first, end = self.status_span_t_s
         self.status_span_t_s = (
             float(t_s[0]) if math.isnan(first) else first,
@@ -321,6 +325,31 @@ class UnitStatus:
         self.bias_state = int(signals["BIAS_STATE"][-1])
         self._taken = self._taken or self._requested is not None
         self.mode_updates += int(t_s.size)
+        return True
+
+    def counters_at_once(self, t_s: npt.NDArray[np.float64], signals: Mapping[str, npt.NDArray[np.float64]]) -> bool:
+        """A block's HC_COUNTERS frames (in time order; a round of them a second, each frame one counter) taken
+        at once, where that is what :meth:`handle` taking them one by one would do: their rolling counter
+        counts by one (a skip is said in order with the other frames') and the block does not end the first
+        round, the one the run's baseline is taken from. False (nothing taken): the caller takes them one by
+        one."""
+        cid = signals["COUNTER_ID"].astype(np.int64)
+        ends_round = cid == _LAST_COUNTER
+        if self.baseline is None and self.commands and bool(ends_round.any()):
+            return False
+        v = signals["COUNTERS_COUNTER"].astype(np.int64)
+        last = self._rolling.get("HC_COUNTERS")
+        if (v.size > 1 and bool(np.any(np.diff(v) % 256 != 1))) or (last is not None and (int(v[0]) - last) % 256 != 1):
+            return False
+        self._rolling["HC_COUNTERS"] = int(v[-1])
+        self._span_many(t_s)
+        self.counter_frames += int(cid.size)
+        for c, value in zip(cid.tolist(), signals["COUNTER_VALUE"].astype(np.int64).tolist(), strict=True):
+            self.counters[_COUNTER_NAMES.get(c) or COUNTER.name(c).lower()] = value
+        rounds = np.flatnonzero(ends_round)
+        if rounds.size:
+            self.counter_rounds += int(rounds.size)
+            self.counters_t_s = float(t_s[rounds[-1]])
         return True
 
     def _health_many(self, det: npt.NDArray[np.float64], ortho: npt.NDArray[np.float64]) -> None:

@@ -209,28 +209,46 @@ class Parts(NamedTuple):
     parts: Iterator[Any]
 
 
+#: A column whose first chunk deflates to more than this share of itself is stored (a series of noise's
+#: mantissas: a 3-hour run's tilt errors 8.2 of 8.6 MB, a quarter of a second's deflate each)
+STORED_ABOVE = 0.9
+
+
 def write_samples(path: Path, columns: Mapping[str, Callable[[], Any]]) -> None:
-    """Every sample of the run, column by column (``numpy.load``; the layout of ``numpy.savez_compressed``):
-    the monitor's series (deg, ms; NaN where no reply), the unit's mode and flags. Each column is made and
-    written in turn, an array or :class:`Parts` a chunk at a time, so a 3-hour run holds a chunk of one
-    (the bytes of ``numpy.lib.format.write_array``'s). The recording's plots are decimated; this file is not."""
+    """Every sample of the run, column by column (``numpy.load``; the layout of ``numpy.savez_compressed``,
+    but for the columns deflate would not shrink, stored: :data:`STORED_ABOVE`): the monitor's series (deg,
+    ms; NaN where no reply), the unit's mode and flags. Each column is made and written in turn, an array
+    or :class:`Parts` a chunk at a time, so a 3-hour run holds a chunk of one (the bytes of
+    ``numpy.lib.format.write_array``'s). The recording's plots are decimated; this file is not."""
+    import itertools
     import zipfile
+    import zlib
 
     import numpy as np
+
+    def member(zf: zipfile.ZipFile, name: str, first: bytes) -> str:
+        """The member's name, the file set to deflate it or, if its first chunk does not shrink, store it."""
+        small = not first or len(zlib.compress(first, 1)) <= STORED_ABOVE * len(first)
+        zf.compression = zipfile.ZIP_DEFLATED if small else zipfile.ZIP_STORED
+        return f"{name}.npy"
 
     path.parent.mkdir(parents=True, exist_ok=True)
     with zipfile.ZipFile(path, mode="w", compression=zipfile.ZIP_DEFLATED, compresslevel=1, allowZip64=True) as zf:
         for name, make in columns.items():
-            with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
-                made = make()
-                if not isinstance(made, Parts):
-                    np.lib.format.write_array(f, np.asarray(made), allow_pickle=False)
-                    continue
+            made = make()
+            if not isinstance(made, Parts):
+                array = np.asarray(made)
+                with zf.open(member(zf, name, array.reshape(-1)[: 1 << 16].tobytes()), "w", force_zip64=True) as f:
+                    np.lib.format.write_array(f, array, allow_pickle=False)
+                continue
+            parts = iter(made.parts)
+            first = [np.ascontiguousarray(p, dtype=np.float64) for p in itertools.islice(parts, 1)]
+            with zf.open(member(zf, name, first[0].tobytes() if first else b""), "w", force_zip64=True) as f:
                 header = {"descr": np.lib.format.dtype_to_descr(np.dtype(np.float64)), "fortran_order": False}
                 np.lib.format.write_array_header_1_0(f, header | {"shape": (made.length,)})
                 written = 0
-                for part in made.parts:
+                for part in itertools.chain(first, parts):
                     f.write(np.ascontiguousarray(part, dtype=np.float64).tobytes())
                     written += part.shape[0]
-                if written != made.length:
-                    raise ValueError(f"{path}: column {name}: {written} values, not {made.length}")
+            if written != made.length:
+                raise ValueError(f"{path}: column {name}: {written} values, not {made.length}")
