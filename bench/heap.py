@@ -7,6 +7,12 @@ whole run (``mallopt``) costs a third of the lockstep speed in the VM; fixed onc
 (:func:`large_blocks_mapped`), for the summary and the files, each large temporary is a mapping of its
 own, handed back as it is freed: the summary's peak is then what it holds at once, not the sum of what it
 held (a 3-hour run's peak 17 MB lower).
+
+Between the stages, the heap's free top is kept (:func:`large_blocks_pooled`, ``M_TRIM_THRESHOLD``), not
+handed back at each free: glibc's own trim threshold (twice its mmap threshold, and 128 kB once that is
+fixed) gave the top of the heap back after each chunk and faulted it in again for the next, 370,000 page
+faults for a 3-hour run's stimulus, 40 % of its time (550,000 in a campaign's second run), against 7,000
+kept. ``trim()`` at the stages' ends hands it back.
 """
 
 from __future__ import annotations
@@ -39,16 +45,22 @@ def trim() -> None:
             lib.malloc_trim(0)
 
 
-M_MMAP_THRESHOLD = -3  # glibc's mallopt parameter
+M_TRIM_THRESHOLD = -1  # glibc's mallopt parameters
+M_MMAP_THRESHOLD = -3
+KEPT_FREE_BYTES = 256 << 20  # the heap's free top kept this large (trim() hands it back)
 MAPPED_FROM_BYTES = 1 << 20  # blocks this large and larger each mapped of their own ...
 POOLED_UP_TO_BYTES = 32 << 20  # ... until the next run, whose blocks up to glibc's own ceiling come from the heap
 
 
-def _mmap_threshold(size: int) -> None:
+def _mallopt(param: int, size: int) -> None:
     lib = _libc()
     if lib is not None:
         with contextlib.suppress(OSError):
-            lib.mallopt(M_MMAP_THRESHOLD, size)
+            lib.mallopt(param, size)
+
+
+def _mmap_threshold(size: int) -> None:
+    _mallopt(M_MMAP_THRESHOLD, size)
 
 
 def large_blocks_mapped() -> None:
@@ -58,5 +70,6 @@ def large_blocks_mapped() -> None:
 
 def large_blocks_pooled() -> None:
     """Blocks up to POOLED_UP_TO_BYTES from the heap again (where glibc's threshold rises to in a long run:
-    the next run in this process, a campaign's, loops as fast as the first)."""
+    the next run in this process, a campaign's, loops as fast as the first), the heap's free top kept."""
     _mmap_threshold(POOLED_UP_TO_BYTES)
+    _mallopt(M_TRIM_THRESHOLD, KEPT_FREE_BYTES)

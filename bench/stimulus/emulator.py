@@ -61,6 +61,7 @@ class Stimulus:
 def stimulus(scn: Scenario, *, increments: bool = True) -> Stimulus:
     """The scenario's stimulus. ``increments=False``: without the truth's increments (a run over a bus
     needs the readings and the attitude only; a 3-hour run's increments are 26 MB)."""
+    heap.large_blocks_pooled()  # the chunks' temporaries from the heap, its top kept from chunk to chunk
     tr = truth.propagate(scn)
     readings = integrator.readings_for(scn, tr)
     if not increments:
