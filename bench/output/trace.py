@@ -1,6 +1,7 @@
 """The trace of a run: every frame both ways, as a candump log (``STEM.log``), Vector ASC (``STEM.asc``),
 BLF (``STEM.blf``) and ASAM MDF4 (``STEM.mf4``: the bus-logging groups of python-can's MF4Writer on
-asammdf, with ``dbc/heading.dbc`` attached, so asammdf and CANape decode its signals), all on the one
+asammdf and one of classic frames 8 bytes wide, with ``dbc/heading.dbc`` attached, so asammdf and CANape
+decode its signals), all on the one
 channel name of the bus the run opened, so that can-utils (``canplayer -I STEM.log``, ``log2asc``) and
 python-can's tools replay them as they are.
 
