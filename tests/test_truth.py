@@ -145,3 +145,18 @@ def test_rate_table_angles_cannot_jump(tmp_path: object) -> None:
     )
     with pytest.raises(ScenarioError, match=r"motion.gimbal\[0\]: a gimbal angle cannot jump"):
         scenario.load(p)
+
+
+def test_rows_of_the_matrix_are_those_of_the_whole_matrix_bit_for_bit() -> None:
+    """quat_to_mat_rows (the errors' heading and vertical, without the rest of the matrix) gives the very
+    numbers of quat_to_mat's rows."""
+    rng = np.random.default_rng(5)
+    q = rng.normal(size=(1000, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    whole = truth.quat_to_mat(q)
+    for rows in ((0, 1), (2,), (0, 1, 2), (1,)):
+        assert np.array_equal(truth.quat_to_mat_rows(q, rows), whole[:, rows, :])
+    tr = truth.Truth(t_s=np.zeros(1000), increment_rad=np.empty((0, 3)), quat_nb=q)
+    held = truth.Truth(t_s=np.zeros(1000), increment_rad=np.empty((0, 3)), mats=whole)
+    sl = slice(10, 500)
+    assert np.array_equal(tr.mat_nb_rows_at(sl, (2,)), held.mat_nb_rows_at(sl, (2,)))

@@ -42,7 +42,12 @@ def angles_deg(mat_nb: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
 
 def tilt_deg(mat_nb: FloatArray) -> FloatArray:
     """The angle between body Z and NAV down."""
-    return np.degrees(np.arccos(np.clip(mat_nb[..., 2, 2], -1.0, 1.0)))
+    return tilt_deg_of_down(mat_nb[..., 2, :])
+
+
+def tilt_deg_of_down(down_b: FloatArray) -> FloatArray:
+    """:func:`tilt_deg` of NAV down in body axes (the third row of mat_nb, (..., 3))."""
+    return np.degrees(np.arccos(np.clip(down_b[..., 2], -1.0, 1.0)))
 
 
 def heading_error_deg(unit_heading_deg: npt.ArrayLike, truth_heading_deg: npt.ArrayLike) -> FloatArray:

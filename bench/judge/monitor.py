@@ -237,9 +237,12 @@ class Monitor:
         ``names`` (default :data:`COLUMNS`), each made only where asked for."""
         sl = slice(k0, k1)
         want = self.COLUMNS if names is None else names
-        empty = np.empty((0, 3, 3))
-        mat = self.stim.truth.mat_nb_at(sl) if not set(want) <= _WITHOUT_TRUTH else empty
-        truth_heading = measure.heading_deg(mat) if {"truth_heading_deg", "heading_error_deg"} & set(want) else empty
+        truth = self.stim.truth  # of the true matrix only the rows asked for: two for the heading, one the vertical
+        truth_heading = down = np.empty(0)
+        if {"truth_heading_deg", "heading_error_deg"} & set(want):
+            truth_heading = measure.heading_deg(truth.mat_nb_rows_at(sl, (0, 1)))
+        if {"truth_tilt_deg", "tilt_error_deg"} & set(want):
+            down = truth.mat_nb_rows_at(sl, (2,))[:, 0, :]
         out: dict[str, FloatArray] = {}
         for name in want:
             if name == "t_s":
@@ -251,12 +254,12 @@ class Monitor:
             elif name == "heading_error_deg":
                 out[name] = measure.heading_error_deg(self.heading_deg[sl], truth_heading)
             elif name == "truth_tilt_deg":
-                out[name] = measure.tilt_deg(mat)
+                out[name] = measure.tilt_deg_of_down(down)
             elif name == "unit_tilt_deg":
                 unit_down = measure.down_b(self.pitch_deg[sl], self.roll_deg[sl])
-                out[name] = np.degrees(np.arccos(np.clip(unit_down[:, 2], -1.0, 1.0)))
+                out[name] = measure.tilt_deg_of_down(unit_down)
             elif name == "tilt_error_deg":
-                out[name] = measure.tilt_error_deg(self.pitch_deg[sl], self.roll_deg[sl], mat[:, 2, :])
+                out[name] = measure.tilt_error_deg(self.pitch_deg[sl], self.roll_deg[sl], down)
             elif name == "latency_ms":
                 out[name] = (self.reply_wall_s[sl] - self.sent_wall_s[sl]) * 1e3
             else:
@@ -297,10 +300,6 @@ class Monitor:
 
     def angles_deg(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         return self.heading_deg, self.pitch_deg, self.roll_deg
-
-
-#: The series of :meth:`Monitor.errors` made without the true matrix.
-_WITHOUT_TRUTH = frozenset({"t_s", "unit_heading_deg", "unit_tilt_deg", "latency_ms"})
 
 
 def _first_of_each(k: npt.NDArray[np.int64]) -> npt.NDArray[np.bool_]:

@@ -69,6 +69,27 @@ def quat_to_mat(q: FloatArray) -> FloatArray:
     return m
 
 
+def quat_to_mat_rows(q: FloatArray, rows: tuple[int, ...]) -> FloatArray:
+    """Rows ``rows`` of :func:`quat_to_mat` (..., len(rows), 3), the same numbers, the others not made (the
+    heading needs the first two, the vertical the third)."""
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    m = np.empty((*q.shape[:-1], len(rows), 3))
+    for i, row in enumerate(rows):
+        if row == 0:
+            m[..., i, 0] = 1 - 2 * (y * y + z * z)
+            m[..., i, 1] = 2 * (x * y - w * z)
+            m[..., i, 2] = 2 * (x * z + w * y)
+        elif row == 1:
+            m[..., i, 0] = 2 * (x * y + w * z)
+            m[..., i, 1] = 1 - 2 * (x * x + z * z)
+            m[..., i, 2] = 2 * (y * z - w * x)
+        else:
+            m[..., i, 0] = 2 * (x * z - w * y)
+            m[..., i, 1] = 2 * (y * z + w * x)
+            m[..., i, 2] = 1 - 2 * (x * x + y * y)
+    return m
+
+
 def euler_to_quat(heading_rad: float, pitch_rad: float, roll_rad: float) -> FloatArray:
     """Body -> NAV quaternion of C = Rz(heading) Ry(pitch) Rx(roll)."""
 
@@ -128,6 +149,13 @@ class Truth:
             return self.mats[index]
         assert self.quat_nb is not None
         return quat_to_mat(self.quat_nb[index])
+
+    def mat_nb_rows_at(self, index: slice | npt.NDArray[np.intp], rows: tuple[int, ...]) -> FloatArray:
+        """mat_nb[index][:, rows] (..., len(rows), 3) without making the other rows."""
+        if self.mats is not None:
+            return self.mats[index][..., rows, :]
+        assert self.quat_nb is not None
+        return quat_to_mat_rows(self.quat_nb[index], rows)
 
     @property
     def heading_rad(self) -> FloatArray:
