@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -256,51 +255,26 @@ def propagate(scn: Scenario, n_samples: int | None = None) -> Truth:
     )
     quats[0] = q_prev
     # In chunks of samples (a long run's memory stays that of a chunk): the chunk's rotations by the
-    # parallel prefix product, carried on from the attitude the chunk before ended at. The next chunk's
-    # sample rotations (independent of the attitude, two thirds of the time, numpy's ufuncs without the
-    # GIL) are made on a thread beside it.
-    chunks = [(k0, min(k0 + CHUNK_SAMPLES, n)) for k0 in range(0, n, CHUNK_SAMPLES)]
-    with ThreadPoolExecutor(1, thread_name_prefix="truth") as ahead:
-        rotations = ahead.submit(_sample_rotations, scn, *chunks[0], m) if chunks else None
-        for i, (k0, k1) in enumerate(chunks):
-            assert rotations is not None
-            part, mid = rotations.result()
-            if i + 1 < len(chunks):
-                rotations = ahead.submit(_sample_rotations, scn, *chunks[i + 1], m)
-            q_prev = _chunk(scn, k0, k1, part, mid, q_prev, omega_n, t, quats, increment)
+    # parallel prefix product, carried on from the attitude the chunk before ended at.
+    for k0 in range(0, n, CHUNK_SAMPLES):
+        k1 = min(k0 + CHUNK_SAMPLES, n)
+        part, mid = _sample_rotations(scn, k0, k1, m)
+        carry: Quat = (q_prev[0:1], q_prev[1:2], q_prev[2:3], q_prev[3:4])
+        ends = _qmul_soa(carry, _prefix_soa(part))
+        norm = np.sqrt(ends[0] ** 2 + ends[1] ** 2 + ends[2] ** 2 + ends[3] ** 2)
+        q = np.stack([c_ / norm for c_ in ends], axis=1)  # samples k0+1 .. k1
+        del ends, norm, part
+        quats[k0 + 1 : k1 + 1] = q
+        first = np.vstack((q_prev[None, :], q[:-1]))  # the attitude each sample starts from
+        starts: Quat = (first[:, 0], first[:, 1], first[:, 2], first[:, 3])
+        e0 = _rotate_inverse_soa(starts, omega_n)
+        em = _rotate_inverse_soa(_qmul_soa(starts, mid), omega_n)
+        e1 = _rotate_inverse_soa((q[:, 0], q[:, 1], q[:, 2], q[:, 3]), omega_n)
+        increment[k0:k1] = np.diff(motion.body_angle_rad(scn, t[k0 : k1 + 1]), axis=0)
+        for i in range(3):
+            increment[k0:k1, i] += period / 6.0 * (e0[i] + 4.0 * em[i] + e1[i])
+        q_prev = q[-1].copy()
     return Truth(t_s=t, increment_rad=increment, quat_nb=quats)
-
-
-def _chunk(
-    scn: Scenario,
-    k0: int,
-    k1: int,
-    part: Quat,
-    mid: Quat,
-    q_prev: FloatArray,
-    omega_n: FloatArray,
-    t: FloatArray,
-    quats: FloatArray,
-    increment: FloatArray,
-) -> FloatArray:
-    """Samples k0+1 .. k1's attitudes into ``quats`` and k0 .. k1-1's increments into ``increment``, from the
-    attitude ``q_prev`` sample k0 ended at and the chunk's sample rotations; returns sample k1's attitude."""
-    period = scn.sample_period_s
-    carry: Quat = (q_prev[0:1], q_prev[1:2], q_prev[2:3], q_prev[3:4])
-    ends = _qmul_soa(carry, _prefix_soa(part))
-    norm = np.sqrt(ends[0] ** 2 + ends[1] ** 2 + ends[2] ** 2 + ends[3] ** 2)
-    q = np.stack([c_ / norm for c_ in ends], axis=1)  # samples k0+1 .. k1
-    del ends, norm
-    quats[k0 + 1 : k1 + 1] = q
-    first = np.vstack((q_prev[None, :], q[:-1]))  # the attitude each sample starts from
-    starts: Quat = (first[:, 0], first[:, 1], first[:, 2], first[:, 3])
-    e0 = _rotate_inverse_soa(starts, omega_n)
-    em = _rotate_inverse_soa(_qmul_soa(starts, mid), omega_n)
-    e1 = _rotate_inverse_soa((q[:, 0], q[:, 1], q[:, 2], q[:, 3]), omega_n)
-    increment[k0:k1] = np.diff(motion.body_angle_rad(scn, t[k0 : k1 + 1]), axis=0)
-    for i in range(3):
-        increment[k0:k1, i] += period / 6.0 * (e0[i] + 4.0 * em[i] + e1[i])
-    return np.asarray(q[-1].copy())
 
 
 def quantized_steps(target_rad: FloatArray, min_step_rad: float) -> FloatArray:
