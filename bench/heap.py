@@ -1,18 +1,14 @@
 """Giving freed memory back to the system between the stages of a long run (glibc only; a no-op elsewhere).
 
-glibc raises its mmap threshold to the size of each large block freed (up to 32 MB); after that a long
-run's many-megabyte temporaries (the stimulus's chunks, the summary's series) come from the heap and stay
-in the process when freed. ``trim()`` hands them back (``malloc_trim``). Fixing the threshold for the
-whole run (``mallopt``) costs a third of the lockstep speed in the VM; fixed once the samples are all in
+From the stimulus on (:func:`large_blocks_pooled`), blocks up to 32 MB come from the heap and its free top
+is kept (``M_TRIM_THRESHOLD``), not handed back at each free: glibc's own trim threshold (twice its mmap
+threshold, and 128 kB once that is fixed) gave the top of the heap back after each chunk and faulted it
+in again for the next, 370,000 page faults for a 3-hour run's stimulus, 40 % of its time (550,000 with the
+mmap threshold fixed alone, which once cost a third of the lockstep speed in the VM), against 7,000 kept.
+``trim()`` (``malloc_trim``) hands it back at the stages' ends. Once the samples are all in
 (:func:`large_blocks_mapped`), for the summary and the files, each large temporary is a mapping of its
 own, handed back as it is freed: the summary's peak is then what it holds at once, not the sum of what it
 held (a 3-hour run's peak 17 MB lower).
-
-Between the stages, the heap's free top is kept (:func:`large_blocks_pooled`, ``M_TRIM_THRESHOLD``), not
-handed back at each free: glibc's own trim threshold (twice its mmap threshold, and 128 kB once that is
-fixed) gave the top of the heap back after each chunk and faulted it in again for the next, 370,000 page
-faults for a 3-hour run's stimulus, 40 % of its time (550,000 in a campaign's second run), against 7,000
-kept. ``trim()`` at the stages' ends hands it back.
 """
 
 from __future__ import annotations
