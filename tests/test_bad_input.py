@@ -204,6 +204,7 @@ BAD_OPTIONS: list[tuple[str, list[str], str]] = [
     ("review-missing", ["review", "/nonexistent.rrd"], "no such recording"),
     ("replay-missing", ["replay", "/nonexistent.log"], "no such trace"),
     ("perf-what", ["perf", "everything"], "argument what"),
+    ("perf-repeat", ["perf", "goals", "--repeat", "0"], "argument --repeat: expected a whole number in [1, 20]"),
     ("unknown-command", ["fly"], "invalid choice"),
 ]
 

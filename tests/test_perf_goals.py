@@ -14,6 +14,7 @@ from test_bad_input import refused, run_cli
 
 from bench import cli
 from bench.apps import perf_goals
+from bench.errors import BenchError
 
 
 def test_a_figure_says_whether_it_meets_its_goal_either_way() -> None:
@@ -58,3 +59,17 @@ def test_compare_prints_both_and_says_which_way(tmp_path: Path, capsys: pytest.C
     refused(code, err, "old.json: expected")
     code, err = run_cli(["perf", "compare", str(new)], capsys)
     refused(code, err, "expected OLD.json NEW.json")
+
+
+def test_each_figure_is_the_median_of_its_runs_every_run_noted(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The host's speed moves within minutes: a figure is the median of ``repeat`` runs, each one's value in
+    its note; a run that fails stops the measurement."""
+    times = iter([(16.0, 350.0, 0), (11.0, 349.0, 0), (13.0, 352.0, 0), (40.0, 300.0, 0), (30.0, 300.0, 0)])
+    monkeypatch.setattr(perf_goals, "_timed", lambda argv: next(times))
+    monkeypatch.setattr(perf_goals, "RUNS", Path("/nonexistent"))
+    rows = {r["name"]: r for r in perf_goals.measure(repeat=3, campaign=False)}
+    assert rows["run_3h_traced_wall_s"]["value"] == 13.0 and rows["run_3h_traced_peak_mb"]["value"] == 350.0
+    assert "median of 3: 16, 11, 13 s" in rows["run_3h_traced_wall_s"]["note"]
+    monkeypatch.setattr(perf_goals, "_timed", lambda argv: (1.0, 1.0, 2))
+    with pytest.raises(BenchError, match="the 3-hour run ended with status 2"):
+        perf_goals.measure(repeat=3, campaign=False)

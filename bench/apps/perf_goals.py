@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -58,6 +59,10 @@ def _timed(argv: list[str], poll_s: float = 0.05) -> tuple[float, float, int]:
     return time.perf_counter() - t0, peak / 1024.0, int(proc.returncode)
 
 
+def _runs(note: str, values: list[float], unit: str) -> str:
+    return f"{note}; median of {len(values)}: " + ", ".join(f"{v:.4g}" for v in values) + f" {unit}"
+
+
 def figure(name: str, value: float, note: str = "") -> dict[str, Any]:
     unit, goal, better = GOALS[name]
     ratio = value / goal if math.isfinite(value) else math.nan
@@ -74,21 +79,31 @@ def figure(name: str, value: float, note: str = "") -> dict[str, Any]:
     }
 
 
-def measure(work: Path | None = None, *, campaign: bool = True) -> list[dict[str, Any]]:
-    """The figures measured now (the vcan and mutation ones read from what ``make bench`` wrote before)."""
+def measure(work: Path | None = None, *, campaign: bool = True, repeat: int = 3) -> list[dict[str, Any]]:
+    """The figures measured now, each the median of ``repeat`` runs (the host's speed moves by half within
+    minutes; every run's value is in the note); the vcan and mutation ones read from what ``make bench``
+    wrote before."""
     bench = [sys.executable, "-m", "bench.cli"]
     out: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory(dir=work) as tmp:
         run = [*bench, "run", str(SCENARIOS / "section4.toml"), "--in-process", "--duration-s", "10800", "--trace"]
         run += ["--stem", f"{tmp}/run3h", "--limit", "max_heading_error_deg=1", "--limit", "max_tilt_error_deg=1"]
-        wall, peak, code = _timed(run)
+        walls, peaks = [], []
+        for _ in range(repeat):
+            wall, peak, code = _timed(run)
+            if code != 0:
+                raise BenchError(f"the 3-hour run ended with status {code}")
+            walls.append(wall)
+            peaks.append(peak)
         note = "bench run --in-process --duration-s 10800 --trace (the recording on)"
-        out += [figure("run_3h_traced_wall_s", wall, note), figure("run_3h_traced_peak_mb", peak, note)]
-        if code != 0:
-            raise BenchError(f"the 3-hour run ended with status {code}")
+        out += [
+            figure("run_3h_traced_wall_s", statistics.median(walls), _runs(note, walls, "s")),
+            figure("run_3h_traced_peak_mb", statistics.median(peaks), _runs(note, peaks, "MB")),
+        ]
         if campaign:
-            wall, _, code = _timed([*bench, "campaign", "--out", f"{tmp}/campaign"])
-            out.append(figure("campaign_full_wall_s", wall, "bench campaign (in-process, BLF and MF4 traces)"))
+            walls = [_timed([*bench, "campaign", "--out", f"{tmp}/campaign"])[0] for _ in range(repeat)]
+            note = "bench campaign (in-process, BLF and MF4 traces)"
+            out.append(figure("campaign_full_wall_s", statistics.median(walls), _runs(note, walls, "s")))
     mutation = RUNS / "mutation.json"
     if mutation.is_file():
         m = json.loads(mutation.read_text())

@@ -2,7 +2,8 @@
 ``bench perf vcan [--channel vcan0] [--unit build/hc_unit]``: the speed over a SocketCAN bus (in the VM);
 ``bench perf sweep [--missions N] [--no-goals]``: the Monte Carlo sweep on Dask, 1 worker against 2;
 ``bench perf pil``: instructions and cycles of one update on Cortex-M0+, M3 and M4F (build/perf_*.elf);
-``bench perf goals [--json runs/bench.json]``: the figures users wait on beside their goals;
+``bench perf goals [--json runs/bench.json] [--repeat N]``: the figures users wait on beside their goals, each the
+median of N runs;
 ``bench perf compare OLD.json NEW.json``: two of those, figure by figure."""
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ def perf(args: argparse.Namespace) -> int:
     if args.what == "goals":
         from bench.apps import perf_goals
 
-        rows = perf_goals.measure(campaign=not args.no_campaign)
+        rows = perf_goals.measure(campaign=not args.no_campaign, repeat=args.repeat)
         print(perf_goals.table(rows))
         if args.json:
             report.write_json(Path(args.json), {"created": time.strftime("%FT%T%z"), "figures": rows})
@@ -78,6 +79,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     f.add_argument("files", nargs="*", metavar="OLD.json NEW.json", help="compare: two bench perf goals files")
     f.add_argument("--json", type=checks.writable_file, default=None)
     f.add_argument("--no-campaign", action="store_true", help="goals: leave the full campaign out")
+    f.add_argument("--repeat", type=checks.whole(1, 20), default=3, help="goals: runs of each figure, the median kept")
     f.add_argument("--channel", default="vcan0", help="vcan: the SocketCAN channel (default vcan0)")
     f.add_argument("--unit", default=str(BUILD / "hc_unit"), help="vcan: the unit binary (default build/hc_unit)")
     f.add_argument("--duration-s", type=checks.number(1.0, 3600.0), default=60.0, help="vcan: lockstep runs' length")
