@@ -5,6 +5,7 @@ process); the same over vcan is tests/test_hil_vcan.py."""
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import os
@@ -58,6 +59,19 @@ def test_a_stall_of_the_bench_alone_passes_its_frames_stamped_on_time(tmp_path: 
     assert s.verdict == "pass", (s.failures, s.inconclusive)
     assert s.bench_watchdog["count"] == 1
     assert s.longest_gap_s["HC_HEALTH"] < 0.2  # the unit's periodic frames kept coming through the stall
+    line = next(x for x in report.text(s).splitlines() if x.startswith("  unit clock"))
+    m = re.fullmatch(r"  unit clock      simulated, rate 1\.0000\d against the bus's time over (\d+\.\d) s", line)
+    assert m and 30.0 <= float(m[1]) <= 30.0 + FREEZE_S, line  # the 30 s run, and its frozen 3 s
+    # a lockstep run over a bus that took 2 s of wall time: too short a clock to measure, and said why
+    short = dataclasses.replace(s, unit_clock=clocks.clock([500.0, 2494.0], [100.0, 101.994], "own"))
+    assert "  unit clock      its own, rate not measured: 2.0 s between its first and last heartbeat (10 s needed)" in (
+        report.text(short)
+    )
+    # read back from the summary's JSON, where NaN is null
+    read_back = dataclasses.replace(s, unit_clock=json.loads(json.dumps(short.unit_clock).replace("NaN", "null")))
+    assert report.text(read_back) == report.text(short)
+    none = dataclasses.replace(s, unit_clock=clocks.clock([], [], "own"))
+    assert "  unit clock      its own, rate not measured (fewer than two heartbeats)" in report.text(none)
 
 
 def test_the_replay_judges_the_stall_as_the_run_did(tmp_path: Path) -> None:

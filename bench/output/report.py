@@ -13,7 +13,7 @@ from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from bench.judge import allan
+from bench.judge import allan, clocks
 from bench.judge.summary import RunSummary
 from bench.model.limits import Limits
 
@@ -135,13 +135,25 @@ def _watchdog_line(s: RunSummary) -> str:
     )
 
 
+def _finite(x: Any) -> bool:
+    """A number and finite (a summary read back from JSON has null where it had NaN)."""
+    return isinstance(x, (int, float)) and math.isfinite(x)
+
+
 def _clock_line(s: RunSummary) -> str:
     c = s.unit_clock
     if not c:
         return "  unit clock      -"
-    rate = f"rate {c['rate']:.5f} against the bus's time" if math.isfinite(c.get("rate", math.nan)) else "rate -"
     domain = {"own": "its own", "emulated": "emulated (QEMU): not the unit's", "simulated": "simulated"}
-    return f"  unit clock      {domain.get(c['domain'], c['domain'])}, {rate} over {c['elapsed_s']:.1f} s"
+    head = f"  unit clock      {domain.get(c['domain'], c['domain'])}"
+    if not _finite(c.get("elapsed_s")):
+        return f"{head}, rate not measured (fewer than two heartbeats)"
+    if not _finite(c.get("rate")):
+        return (
+            f"{head}, rate not measured: {c['elapsed_s']:.1f} s between its first and last heartbeat "
+            f"({clocks.CLOCK_MIN_S:g} s needed)"
+        )
+    return f"{head}, rate {c['rate']:.5f} against the bus's time over {c['elapsed_s']:.1f} s"
 
 
 def markdown(s: RunSummary, lim: Limits) -> str:
