@@ -17,6 +17,7 @@ import pytest
 from bench.apps import replay, session
 from bench.judge import clocks
 from bench.judge.summary import RunSummary
+from bench.loop.runner import Runner
 from bench.loop.unit_status import UnitStatus
 from bench.loop.watchdog import HostWatchdog, Record, Stall, UnitWaits, merged, overlap_s, within
 from bench.output import report
@@ -72,6 +73,36 @@ def test_a_stall_of_the_bench_alone_passes_its_frames_stamped_on_time(tmp_path: 
     assert report.text(read_back) == report.text(short)
     none = dataclasses.replace(s, unit_clock=clocks.clock([], [], "own"))
     assert "  unit clock      its own, rate not measured (fewer than two heartbeats)" in report.text(none)
+
+
+def test_frames_set_aside_before_a_check_keep_the_unit_s_cadence(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """What was on the bus before HC_CONFIG is set aside (the configuration's drain: nothing sent before may
+    answer it), here 30 s of the unit's frames that piled up while the bench was busy, awake (a loaded
+    host's VM took 48 s so): they came on time, so no gap, no silence, no slow cadence of the unit's."""
+    scn = load_scenario("section4", duration_s=30.0)
+    bus = DirectBus()
+    configure, drain = Runner.configure, Runner.drain
+    drained: list[int] = []
+
+    def busy_then_configure(self: Runner) -> None:
+        bus.clock.sleep(30.0)  # the bench busy, not stalled: its watchdog sees nothing
+        configure(self)
+
+    def counted_drain(self: Runner) -> int:
+        drained.append(drain(self))
+        return drained[-1]
+
+    monkeypatch.setattr(Runner, "configure", busy_then_configure)
+    monkeypatch.setattr(Runner, "drain", counted_drain)
+    s = execute(scn, bus, session.Options(stem=tmp_path / "run", channel="test", rrd=False))
+    assert max(drained) > 1400  # 30 s of the unit's 51 status frames a second, set aside
+    assert s.verdict == "pass", (s.failures, s.inconclusive)
+    assert s.bench_watchdog["count"] == 0 and not s.unit_silences
+    assert s.longest_gap_s["HC_HEALTH"] < 0.11 and s.longest_gap_s["HC_HEARTBEAT"] < 0.51  # as sent: 100, 500 ms
+    assert s.cadence_ms["HC_HEALTH"] == pytest.approx(100.0, rel=0.01)
+    assert s.cadence_ms["HC_COUNTERS"] == pytest.approx(1000.0, rel=0.05)
 
 
 def test_the_replay_judges_the_stall_as_the_run_did(tmp_path: Path) -> None:

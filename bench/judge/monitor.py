@@ -169,6 +169,15 @@ class Monitor:
             self._status(Decoded(name, {n: v[i] for n, v in columns[name]}, t_s[j]))
         self.last_sent = keep
 
+    def set_aside(self, frames: Frames, decoded: dict[str, DecodedRows]) -> None:
+        """A block the bench took without looking (set aside before a check, so that nothing on the bus before
+        it may satisfy it): the unit was heard, and its periodic frames came when they came (their cadence and
+        gaps are the unit's, however long the bench took to drain them); nothing they say is taken."""
+        self._heard(frames, decoded)
+        times = {name: frames["t_s"][d.rows] for name, d in decoded.items() if name in STATUS_FRAMES}
+        ids = decoded["HC_COUNTERS"].signals["COUNTER_ID"] if "HC_COUNTERS" in decoded else None
+        self.unit.note_set_aside(times, ids)
+
     def _heard(self, frames: Frames, decoded: dict[str, DecodedRows]) -> None:
         """When the unit was heard: the intervals past SILENCE_KEPT_S with no frame of its between."""
         rows = [rs for rs, _ in decoded.values()]

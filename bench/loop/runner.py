@@ -134,14 +134,16 @@ class Runner:
         return n
 
     def drain(self) -> int:
-        """Take every frame already waiting (into the trace, not the replies): nothing that was on the bus
-        before a check may satisfy it. Returns how many there were."""
+        """Take every frame already waiting (into the trace, and into the replies only as frames heard when
+        they came): nothing that was on the bus before a check may satisfy it, and a bench slower than the
+        unit's frames for a while (a loaded host's VM) still hears the unit's cadence through them. Returns
+        how many there were."""
         n = 0
         while (got := self.link.recv(0.0)) is not None:
             n += got[0].shape[0]
             self._flooding(n)
-        if n:
-            self.replies.unit.note_set_aside()
+            self._heard(self.clock.now())
+            self.replies.set_aside(*got)
         return n
 
     def take_waiting(self) -> None:

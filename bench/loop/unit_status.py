@@ -132,9 +132,23 @@ class UnitStatus:
     def note_config(self) -> None:
         self.configs += 1
 
-    def note_set_aside(self) -> None:
-        """The bench took frames without looking (set aside before a check): the rolling counters' next
-        values are not the last ones' successors."""
+    def note_set_aside(
+        self, t_s: Mapping[str, npt.NDArray[np.float64]], counter_ids: npt.NDArray[np.float64] | None = None
+    ) -> None:
+        """Status frames the bench took without looking (set aside before a check), by name, their times (in
+        order) and HC_COUNTERS' ids: they count for the cadence, the gaps and the span as :meth:`handle`
+        counts them; what they say is not taken, so the rolling counters' next values are not the last
+        ones' successors."""
+        for name, t in t_s.items():
+            if t.size == 0:
+                continue
+            if name in CADENCED:
+                self._cadence_many(name, t)
+            else:
+                self._span_many(t)
+            if name == "HC_COUNTERS" and counter_ids is not None:
+                self.counter_frames += int(counter_ids.size)
+                self.counter_rounds += int(np.count_nonzero(counter_ids == _LAST_COUNTER))
         self._rolling.clear()
 
     def run_counters(self) -> dict[str, int]:
