@@ -12,15 +12,22 @@ import os
 import re
 from pathlib import Path
 
+import can
 import pytest
 
 from bench.apps import replay, session
+from bench.errors import UnitError
 from bench.judge import clocks
+from bench.judge.monitor import Monitor
 from bench.judge.summary import RunSummary
+from bench.loop.clock import SimClock
+from bench.loop.exchange import MAX_WAITING_FRAMES
+from bench.loop.link import CanLink
 from bench.loop.runner import Runner
 from bench.loop.unit_status import UnitStatus
 from bench.loop.watchdog import HostWatchdog, Record, Stall, UnitWaits, merged, overlap_s, within
 from bench.output import report
+from bench.stimulus import emulator
 from bench.unit.direct import DirectBus
 from conftest import execute, load_scenario
 
@@ -205,3 +212,99 @@ def test_a_unit_process_that_waited_for_a_cpu_is_the_machines_not_the_units() ->
     assert fail and fail[0].startswith("the unit was silent 2.4 s")
     rec = Record.from_dict({"source": "host", "stalls": [[1.0, 2.0]], "unit_waits": [[30.0, 32.2]]})
     assert [x.what for x in rec.judged()] == ["bench", "unit"]
+
+
+class TalkingBus:
+    """A bus the unit keeps talking on while the bench reads: each read brings the unit's next heartbeat,
+    ``period_s`` after the last (stamped by the unit's side), on top of ``backlog`` frames already waiting."""
+
+    channel_info = "talking"
+
+    def __init__(self, clock: SimClock, period_s: float, backlog: list[float], talk: bool = True) -> None:
+        self.clock, self.period_s, self.talk = clock, period_s, talk
+        self._link = CanLink(None)
+        self.waiting = [self._heartbeat(t) for t in backlog]
+        self._next_s = backlog[-1] + period_s if backlog else clock.wall()
+        self.reads = 0
+
+    def _heartbeat(self, t_s: float) -> can.Message:
+        self._beats = getattr(self, "_beats", 0) + 1
+        signals = {"UPTIME": round((t_s - 900.0) * 1000), "HEARTBEAT_COUNTER": self._beats % 256}
+        frame = self._link.frame("HC_HEARTBEAT", MODE=0, RESTARTED=0, SATURATED=0, PROTOCOL_VERSION=2, **signals)
+        frame.timestamp = t_s
+        return frame
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """The next frame the unit had sent by now (waiting ``timeout`` on the simulated clock for one)."""
+        self.reads += 1
+        if self.waiting and self.waiting[0].timestamp > self.clock.wall():
+            self.clock.sleep(timeout or 0.0)
+            if self.waiting[0].timestamp > self.clock.wall():
+                return None
+        if self.talk:  # the unit said one more while the bench read
+            self.waiting.append(self._heartbeat(self._next_s))
+            self._next_s += self.period_s
+            self.clock.catch_up(self._next_s - self.clock.epoch_s)
+        return self.waiting.pop(0) if self.waiting else None
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        pass
+
+
+def _runner(bus: TalkingBus, clock: SimClock) -> tuple[Runner, Monitor]:
+    stim = emulator.stimulus(load_scenario("section4", duration_s=1.0), increments=False)
+    monitor = Monitor(stim)
+    return Runner(stim, CanLink(bus, clock), monitor, clock), monitor  # type: ignore[arg-type]
+
+
+def test_a_drain_ends_at_what_was_waiting_when_it_began_however_the_unit_keeps_talking() -> None:
+    """A bench slower than the unit's frames (each read here lets the unit say one more) once drained until
+    the socket was empty: 285 s on a loaded host's VM, then "the unit floods the bus" past 20,000 frames. It
+    now sets aside what was stamped before it began; the first frame after is the next read's."""
+    clock = SimClock(epoch_s=1000.0)
+    clock.sleep(39.999)
+    backlog = [1000.0 + 0.002 * i for i in range(20_000)]  # 40 s of frames at 500 a second, waiting
+    bus = TalkingBus(clock, 0.002, backlog)
+    runner, monitor = _runner(bus, clock)
+    assert runner.drain() == 20_000  # the backlog, however many: no flood
+    assert runner.link.holds_frame and monitor.unit.heartbeats == 0  # set aside, none taken
+    runner.pump(0.0)  # what came after the drain began is read, and taken
+    assert monitor.unit.heartbeats > 0
+
+
+def test_frames_more_than_the_limit_within_one_second_are_a_flood() -> None:
+    clock = SimClock(epoch_s=1000.0)
+    clock.sleep(2.0)
+    bus = TalkingBus(clock, 0.0, [1000.0 + 1e-5 * i for i in range(MAX_WAITING_FRAMES + 10)], talk=False)
+    runner, _ = _runner(bus, clock)
+    with pytest.raises(UnitError, match="floods the bus"):
+        runner.drain()
+
+
+def test_a_wait_whose_deadline_passed_while_the_bench_was_not_scheduled_reads_what_came_in_time() -> None:
+    """The answer came 0.2 s into a 2 s wait; the bench was not run until 5 s later: the unit answered in time."""
+    clock = SimClock(epoch_s=1000.0)
+    bus = TalkingBus(clock, 0.0, [], talk=False)
+    runner, monitor = _runner(bus, clock)
+
+    def late_bench() -> bool:
+        if clock.now() < 5.0:  # the first look at the answer is 5 s late; it was stamped at 0.2 s
+            clock.sleep(5.0)
+            bus.waiting.append(bus._heartbeat(1000.2))
+        return monitor.unit.heartbeats > 0
+
+    assert runner.wait_for(late_bench, 2.0)
+    # one stamped 0.5 s after its deadline does not answer it, though the late bench sees it there; it is
+    # read by what comes next
+    beats, t0 = monitor.unit.heartbeats, clock.wall()
+    bus.waiting.append(bus._heartbeat(t0 + 2.5))
+
+    def later_bench() -> bool:
+        if clock.wall() < t0 + 3.0:
+            clock.sleep(3.0)
+        return monitor.unit.heartbeats > beats
+
+    assert not runner.wait_for(later_bench, 2.0)
+    assert runner.link.holds_frame
+    runner.pump(0.0)
+    assert monitor.unit.heartbeats == beats + 1

@@ -83,7 +83,7 @@ class FrameExchange:
 
     # ------------------------------------------------------------- frames
     def _recv(self, timeout_s: float) -> bool:
-        frame = self.link.bus.recv(max(0.0, timeout_s))
+        frame = self.link.recv_frame(max(0.0, timeout_s))
         if frame is None:
             return False
         now = self.clock.now()

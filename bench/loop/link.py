@@ -71,6 +71,7 @@ class CanLink:
         self.annotators: list[Callable[[str, float], None]] = []  # take events for the trace
         self._last_t_s = 0.0
         self.stalls = 0  # sends the link refused at first and took within STALL_BOUND_S
+        self._held: can.Message | None = None  # read past a recv's ``until_s``: the next recv's first
 
     def stamp(self, t_s: float) -> float:
         """The timestamp a frame is traced and judged with: to the microsecond of a candump log, never
@@ -142,17 +143,36 @@ class CanLink:
         for annotate in self.annotators:
             annotate(text, t)
 
-    def recv(self, timeout: float) -> tuple[Frames, dict[str, DecodedRows]] | None:
+    def recv(self, timeout: float, until_s: float | None = None) -> tuple[Frames, dict[str, DecodedRows]] | None:
         """The next frame, and up to :data:`RECV_BATCH` more that are already waiting, as one block, taken
-        (:meth:`take`: stamped, traced, counted, decoded); None if none came within ``timeout`` s."""
-        frame = self.bus.recv(timeout)
+        (:meth:`take`: stamped, traced, counted, decoded); None if none came within ``timeout`` s.
+        ``until_s``: only frames the interface stamped at or before it (epoch s); the first one after is
+        kept for the next call (None, and no wait, if it is the next frame)."""
+        frame = self.recv_frame(timeout)
         if frame is None:
+            return None
+        if until_s is not None and frame.timestamp > until_s:
+            self._held = frame
             return None
         rows = [message_record(frame, float(frame.timestamp), rx=True)]
         while len(rows) < RECV_BATCH and (more := self.bus.recv(0.0)) is not None:
+            if until_s is not None and more.timestamp > until_s:
+                self._held = more
+                break
             rows.append(message_record(more, float(more.timestamp), rx=True))
         frames = records(rows)
         return frames, self.take(frames)
+
+    def recv_frame(self, timeout: float) -> can.Message | None:
+        """The next frame as python-can gives it (one a bounded :meth:`recv` read past first), not taken."""
+        frame, self._held = self._held, None
+        return frame if frame is not None else self.bus.recv(timeout)
+
+    @property
+    def holds_frame(self) -> bool:
+        """A frame read past a bounded :meth:`recv` waits in the link (an exchange that reads the socket itself
+        must come after it)."""
+        return self._held is not None
 
     # ------------------------------------------------------------- blocks (bench.loop.exchange)
     def take(self, frames: Frames) -> dict[str, DecodedRows]:

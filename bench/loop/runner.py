@@ -31,6 +31,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import can
 
@@ -56,6 +57,22 @@ class Timeouts:
     ack_s: float = 2.0  # for a command's or a configuration's answer
     reply_s: float = 1.0  # lockstep: for the reply to a sample
     silence_s: float = 2.0  # supervision: the unit says nothing this long
+
+
+class _FloodCheck:
+    """Frames read from a backlog, judged by their stamps: more than :data:`MAX_WAITING_FRAMES` stamped within one
+    second of each other is a unit flooding the bus; the same number over minutes is a bench that was slow."""
+
+    def __init__(self) -> None:
+        self._from_s = -math.inf
+        self._n = 0
+
+    def add(self, t_s: Any) -> None:
+        if float(t_s[-1]) - self._from_s > 1.0:
+            self._from_s, self._n = float(t_s[0]), 0
+        self._n += int(t_s.shape[0])
+        if self._n > MAX_WAITING_FRAMES:
+            raise UnitError(f"the unit floods the bus: more than {MAX_WAITING_FRAMES} frames within 1 s")
 
 
 class Runner:
@@ -123,8 +140,9 @@ class Runner:
         """Receive what comes (waiting up to ``timeout_s`` for the first frame) into the replies; returns
         how many frames came."""
         got = self.link.recv(max(0.0, timeout_s))
-        if got is None:
-            return 0
+        return 0 if got is None else self._handle(got)
+
+    def _handle(self, got: tuple[Any, Any]) -> int:
         n = int(got[0].shape[0])
         now = self.clock.now()
         self._same_time_rx = self._same_time_rx + n if now == self._last_rx else 0
@@ -136,22 +154,31 @@ class Runner:
     def drain(self) -> int:
         """Take every frame already waiting (into the trace, and into the replies only as frames heard when
         they came): nothing that was on the bus before a check may satisfy it, and a bench slower than the
-        unit's frames for a while (a loaded host's VM) still hears the unit's cadence through them. Returns
-        how many there were."""
+        unit's frames for a while (a loaded host's VM) still hears the unit's cadence through them. Only
+        frames the interface stamped before the drain began: a unit that keeps talking while a slow bench
+        drains ends it (the rest are read by what comes next); a backlog is no flood, more than
+        :data:`MAX_WAITING_FRAMES` stamped within one second is. Returns how many there were."""
         n = 0
-        while (got := self.link.recv(0.0)) is not None:
+        until_s = self.clock.wall()
+        flood = _FloodCheck()
+        while (got := self.link.recv(0.0, until_s)) is not None:
             n += got[0].shape[0]
-            self._flooding(n)
+            flood.add(got[0]["t_s"])
             self._heard(self.clock.now())
             self.replies.set_aside(*got)
         return n
 
     def take_waiting(self) -> None:
-        """Take (into the replies) every frame already waiting."""
-        n = 0
-        while got := self.pump(0.0):
-            n += got
-            self._flooding(n)
+        """Take (into the replies) every frame already waiting: those stamped before now, and the block the
+        first after them begins (a unit that keeps talking does not keep the bench here; nothing is left in
+        the link for an exchange that reads the socket itself)."""
+        until_s = self.clock.wall()
+        flood = _FloodCheck()
+        while (got := self.link.recv(0.0, until_s)) is not None:
+            flood.add(got[0]["t_s"])
+            self._handle(got)
+        if self.link.holds_frame:
+            self.pump(0.0)
 
     def _heard(self, now: float) -> None:
         self._last_rx = now
@@ -174,13 +201,31 @@ class Runner:
             self.pump(left)
 
     def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
+        """Receive until ``predicate`` holds or ``timeout_s`` has passed in the time the bench was awake (its
+        own stalls, as its watchdog saw them, are not the unit's). At the deadline the frames stamped before it
+        that the bench has not yet read are read and judged: a bench that was not scheduled reads late what
+        came in time."""
         deadline = self.clock.now() + timeout_s
+        wall_deadline = self.clock.wall() + timeout_s
+        stalled0 = self._stalled()
         while not predicate():
-            left = deadline - self.clock.now()
+            stalled = self._stalled() - stalled0
+            left = deadline + stalled - self.clock.now()
             if left <= 0:
-                return False
+                return self._judged_at(predicate, wall_deadline + stalled)
             self.pump(min(left, 0.05))
         return True
+
+    def _stalled(self) -> float:
+        return self.watchdog.stalled_s() if self.watchdog is not None else 0.0
+
+    def _judged_at(self, predicate: Callable[[], bool], until_s: float) -> bool:
+        """``predicate`` once every frame stamped at or before ``until_s`` (epoch s) has been read."""
+        flood = _FloodCheck()
+        while not predicate() and (got := self.link.recv(0.0, until_s)) is not None:
+            flood.add(got[0]["t_s"])
+            self._handle(got)
+        return predicate()
 
     # ------------------------------------------------------------- commands
     def _send_command(self, mode: int, bias_estimation: int) -> None:
