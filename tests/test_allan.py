@@ -57,4 +57,6 @@ def test_the_heading_error_unwrapped_a_chunk_at_a_time_is_numpys_unwrap_bit_for_
     wrapped[100:110] = [170.0, -10.0, 170.0, -190.0, 170.0, 350.0, -10.0, 170.0, -10.0, 0.0]  # jumps of exactly 180
     got = allan.unwrap_deg(wrapped, chunk=chunk)
     assert np.array_equal(got, np.unwrap(wrapped, period=360.0))
+    again = wrapped.copy()  # the summary's: written over the series it was given
+    assert allan.unwrap_deg(again, chunk=chunk, in_place=True) is again and np.array_equal(again, got)
     assert allan.unwrap_deg(np.empty(0)).shape == (0,) and allan.unwrap_deg(np.array([5.0])).tolist() == [5.0]

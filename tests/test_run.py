@@ -16,7 +16,7 @@ from bench import cli
 from bench.contract.names import MODE
 from bench.errors import UnitError
 from bench.judge.monitor import Monitor
-from bench.judge.summarize import summarize
+from bench.judge.summarize import latency_ms, service_ms, summarize
 from bench.judge.verdict import EXIT_CODES, Outcome
 from bench.loop.clock import Clock, SimClock, WallClock
 from bench.loop.link import CanLink
@@ -217,3 +217,24 @@ def test_a_run_asked_to_stop_stops_as_when_interrupted_its_files_whole(
     blf = sum(1 for _ in can.BLFReader(str(stem.with_suffix(".blf"))))
     log = sum(1 for _ in can.LogReader(str(stem.with_suffix(".log"))))
     assert blf == log > s["frames_sent"]
+
+
+@pytest.mark.parametrize("chunk", [1, 7, 64, 1 << 16])
+def test_latency_and_service_made_a_chunk_at_a_time_are_the_whole_array_s_numbers(chunk: int) -> None:
+    """The 3-hour run's latency and service series are made a chunk at a time (not three full-length copies):
+    the same numbers, bit for bit, as the whole arrays' arithmetic, with gaps and chunks without a reply."""
+    stim = emulator.stimulus(load_scenario("section4", duration_s=2.0), increments=False)
+    mon = Monitor(stim)
+    rng = np.random.default_rng(7)
+    n1 = stim.n + 1
+    mon.sent_wall_s[:] = 1000.0 + np.arange(n1) * 0.01 + rng.uniform(0.0, 2e-3, n1)
+    mon.reply_wall_s[:] = mon.sent_wall_s + rng.uniform(1e-4, 3e-2, n1)
+    timed = rng.random(n1) < 0.9
+    timed[20:200] = False  # whole chunks of the smaller sizes without a reply
+    k = np.flatnonzero(timed)
+    whole_latency = (mon.reply_wall_s[timed] - mon.sent_wall_s[timed]) * 1e3
+    free_from = np.maximum(mon.sent_wall_s[k[1:]], mon.reply_wall_s[k[:-1]])
+    whole_service = (mon.reply_wall_s[k[1:]] - free_from) * 1e3
+    assert np.array_equal(latency_ms(mon, timed, chunk), whole_latency)
+    assert np.array_equal(service_ms(mon, timed, chunk), whole_service)
+    assert service_ms(mon, np.zeros(n1, dtype=bool), chunk).shape == (0,)

@@ -43,18 +43,22 @@ def oadev(phase: Any, rate_hz: float) -> tuple[list[float], list[float]]:
     return taus, devs
 
 
-def unwrap_deg(angle_deg: Any, chunk: int = CHUNK) -> Any:
+def unwrap_deg(angle_deg: Any, chunk: int = CHUNK, *, in_place: bool = False) -> Any:
     """``numpy.unwrap(angle_deg, period=360)`` (the same numbers, bit for bit, which tests/test_allan.py holds
-    it to) a chunk at a time: numpy's makes five full-length temporaries, 43 MB for a 3-hour run's errors."""
+    it to) a chunk at a time: numpy's makes five full-length temporaries, 43 MB for a 3-hour run's errors.
+    ``in_place``: written over ``angle_deg`` (a float64 array), 8.6 MB fewer."""
     x = np.asarray(angle_deg, dtype=np.float64)
-    out = np.empty_like(x)
+    out = x if in_place else np.empty_like(x)
     if x.shape[0] == 0:
         return out
     out[0] = x[0]
     carry = 0.0  # the correction summed so far
+    before = float(x[0])  # the angle before the chunk's first, as given
     for i in range(1, x.shape[0], chunk):
         j = min(i + chunk, x.shape[0])
-        dd = x[i:j] - x[i - 1 : j - 1]
+        dd = np.diff(x[i - 1 : j])
+        dd[0] = x[i] - before
+        before = float(x[j - 1])
         ddmod = np.mod(dd + 180.0, 360.0) - 180.0
         ddmod[(ddmod == -180.0) & (dd > 0)] = 180.0
         correct = ddmod - dd
@@ -76,12 +80,19 @@ def longest_run(ok: Any) -> tuple[int, int]:
 
 
 def allan(
-    t_s: Any, heading_error_deg: Any, tilt_error_deg: Any, lsb_deg: float, period_s: float, within: Any = None
+    t_s: Any,
+    heading_error_deg: Any,
+    tilt_error_deg: Any,
+    lsb_deg: float,
+    period_s: float,
+    within: Any = None,
+    *,
+    consume: bool = False,
 ) -> dict[str, Any]:
     """{tau_s, heading_deg_h, tilt_deg_h, floor_deg_h} over the longest stretch of consecutive replies
     (``t_s`` their scenario times; only samples where ``within`` is True, if given); {} with fewer than
     MIN_SAMPLES. The stretch is taken as a slice: nothing of a 3-hour run is copied but the heading
-    error unwrapped."""
+    error unwrapped (``consume``: unwrapped in place, the caller's series left unwrapped over the stretch)."""
     ok = np.isfinite(heading_error_deg) & np.isfinite(tilt_error_deg)
     if within is not None:
         ok &= within
@@ -91,7 +102,7 @@ def allan(
         return {}
     rate = 1.0 / period_s
     out: dict[str, Any] = {"samples": k1 - k0, "from_s": float(t_s[k0]), "to_s": float(t_s[k1 - 1])}
-    heading = unwrap_deg(heading_error_deg[k0:k1])
+    heading = unwrap_deg(heading_error_deg[k0:k1], in_place=consume)
     for name, data in (("heading", heading), ("tilt", np.asarray(tilt_error_deg[k0:k1], dtype=np.float64))):
         taus, adev = oadev(data, rate)
         out["tau_s"] = taus

@@ -36,17 +36,46 @@ def _pct(values: Any, q: float) -> float:
     return float(np.percentile(values, q)) if len(values) else math.nan
 
 
-def service_ms(monitor: Monitor, replied: Any) -> Any:
+CHUNK = 1 << 16  # samples a series is made of at a time (a 3-hour run's are 8.6 MB each)
+
+
+def latency_ms(monitor: Monitor, timed: Any, chunk: int = CHUNK) -> Any:
+    """reply - send of the samples ``timed``, ms: the one array, its chunks made in place."""
+    out = np.empty(int(np.count_nonzero(timed)))
+    at = 0
+    for a in range(0, timed.shape[0], chunk):
+        m = timed[a : a + chunk]
+        d = monitor.reply_wall_s[a : a + chunk][m]
+        d -= monitor.sent_wall_s[a : a + chunk][m]
+        out[at : at + d.shape[0]] = d
+        at += d.shape[0]
+    out *= 1e3
+    return out
+
+
+def service_ms(monitor: Monitor, replied: Any, chunk: int = CHUNK) -> Any:
     """Lockstep: how long the unit took over each sample, ms: its reply less the later of the sample's
-    send and the previous reply (before that the unit was still busy with the sample before)."""
-    k = np.flatnonzero(replied)
-    if k.size < 2:
+    send and the previous reply (before that the unit was still busy with the sample before). Made a
+    chunk at a time into the one array."""
+    n = int(np.count_nonzero(replied))
+    if n < 2:
         return np.empty(0)
-    reply = monitor.reply_wall_s[k]
-    out = monitor.sent_wall_s[k[1:]]  # made in place from here: a 3-hour run's series are 8.6 MB each
-    del k
-    np.maximum(out, reply[:-1], out=out)  # free from
-    np.subtract(reply[1:], out, out=out)
+    out = np.empty(n - 1)
+    at, before = 0, None  # the reply before the chunk's first (none before the first reply)
+    for a in range(0, replied.shape[0], chunk):
+        m = replied[a : a + chunk]
+        reply = monitor.reply_wall_s[a : a + chunk][m]
+        if reply.shape[0] == 0:
+            continue
+        sent = monitor.sent_wall_s[a : a + chunk][m]
+        if before is None:
+            sent, prev, later = sent[1:], reply[:-1], reply[1:]
+        else:
+            prev, later = np.concatenate(([before], reply[:-1])), reply
+        np.maximum(sent, prev, out=sent)  # free from
+        np.subtract(later, sent, out=out[at : at + sent.shape[0]])
+        at += sent.shape[0]
+        before = float(reply[-1])
     out *= 1e3
     return out
 
@@ -80,15 +109,21 @@ def _with_sample_rate_load(bus: dict[str, Any], simulated_s: float) -> dict[str,
     return bus | {"bus_load_pct_at_sample_rate": 100.0 * bus["bus_bits"] / simulated_s / bus["bus_bitrate_bps"]}
 
 
-def _nanmax_abs(values: Any, where: Mask) -> float:
-    """max |values[where]|, NaN ignored (its one copy made absolute in place)."""
-    v = values[where]
-    return float(np.nanmax(np.abs(v, out=v)))
+def _nanmax(values: Any, where: Mask, absolute: bool = False, chunk: int = CHUNK) -> float:
+    """max (|values| with ``absolute``) over ``where``, NaN ignored (NaN if nothing is left), a chunk at a time."""
+    best = -math.inf
+    for a in range(0, values.shape[0], chunk):
+        v = values[a : a + chunk][where[a : a + chunk]]
+        if absolute:
+            np.abs(v, out=v)
+        best = max(best, float(np.fmax.reduce(v, initial=-math.inf)))
+    return best if best > -math.inf else math.nan
 
 
 def _errors(monitor: Monitor, replied: Mask, nav: Mask) -> dict[str, Any]:
     """The attitude errors: over every reply (ALIGN holds the entry), drift over NAVIGATE's."""
-    # (a 3-hour run's series are 8.6 MB each: only those needed, made a chunk at a time)
+    # (a 3-hour run's series are 8.6 MB each: only those needed, made a chunk at a time; the Allan deviation
+    # last, unwrapping the heading error in place)
     e = {name: monitor.column(name) for name in ("t_s", "heading_error_deg", "tilt_error_deg")}
     he, te = e["heading_error_deg"], e["tilt_error_deg"]
     last = int(np.flatnonzero(replied)[-1]) if replied.any() else -1
@@ -96,14 +131,15 @@ def _errors(monitor: Monitor, replied: Mask, nav: Mask) -> dict[str, Any]:
     if nav.sum() >= 2:  # least-squares slope, deg/h (np.polyfit's, without its n x 2 matrix)
         drift = slope(e["t_s"], he, nav, x_per=3600.0)
     scn = monitor.stim.scenario
-    return {
-        "allan": allan.allan(e["t_s"], he, te, scn.lsb_deg, scn.sample_period_s, within=nav),
+    out = {
         "final_heading_error_deg": float(he[last]) if last >= 0 else math.nan,
-        "max_abs_heading_error_deg": _nanmax_abs(he, replied) if nav.any() else math.nan,
+        "max_abs_heading_error_deg": _nanmax(he, replied, absolute=True) if nav.any() else math.nan,
         "final_tilt_error_deg": float(te[last]) if last >= 0 else math.nan,
-        "max_tilt_error_deg": float(np.nanmax(te[replied])) if nav.any() else math.nan,
+        "max_tilt_error_deg": _nanmax(te, replied) if nav.any() else math.nan,
         "drift_deg_h": drift,
     }
+    a = allan.allan(e["t_s"], he, te, scn.lsb_deg, scn.sample_period_s, within=nav, consume=True)
+    return {"allan": a} | out
 
 
 def _unit(u: UnitStatus, stalls: list[Stall], domain: str, max_clock_error_pct: float) -> dict[str, Any]:
@@ -185,9 +221,7 @@ def _reordered(monitor: Monitor, sent: Mask, replied: Mask) -> list[int]:
 def _timing(monitor: Monitor, replied: Mask, facts: RunFacts) -> dict[str, Any]:
     """Latency and service time of the replies, and how the run itself went (pacing, speed, the bench)."""
     timed = replied & np.isfinite(monitor.reply_wall_s)
-    lat = monitor.reply_wall_s[timed]
-    lat -= monitor.sent_wall_s[timed]
-    lat *= 1e3
+    lat = latency_ms(monitor, timed)
     dev = np.abs(np.asarray(facts.send_interval_s) - facts.sample_period_s) * 1e3
     n = monitor.stim.n + 1
     return {
