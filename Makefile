@@ -35,16 +35,22 @@ CORE_HDR := $(FW)/include/hc_core.h $(wildcard $(FW)/src/*.h) $(FW)/src/hc_att_r
 # clang's UBSan, with what gcc's lacks (float-cast-overflow): the tests and the fuzzer run under it
 CLANG_UB := -fsanitize=undefined,float-cast-overflow,integer-divide-by-zero -fno-sanitize-recover=all
 
-.PHONY: all gen run campaign mutation test test-c test-py test-web test-vcan test-target test-pil pil lint bench deps vcan vectors contract-doc schemas clean fuzz fuzz-short
+.PHONY: all lock gen run campaign mutation test test-c test-py test-web test-vcan test-target test-pil pil lint bench deps vcan vectors contract-doc schemas clean fuzz fuzz-short
 
 all: $(BUILD)/hc_unit $(BUILD)/libhc_core.so $(BUILD)/libhcx.so $(BUILD)/hcx_raw $(BUILD)/libhcs.so $(BUILD)/core_cflags.txt
 
 # ---------------------------------------------------------------- set-up
-$(VENV)/.stamp: pyproject.toml
+$(VENV)/.stamp: pyproject.toml constraints.txt
 	$(PY) -m venv $(VENV)
 	$(VENV)/bin/pip install -q --upgrade pip
-	$(VENV)/bin/pip install -q -e '.[dev]'
+	$(VENV)/bin/pip install -q -c constraints.txt -e '.[dev]'
 	touch $@
+
+# the environment's versions, written down for the next fresh machine (after a change of pyproject.toml's
+# dependencies has passed make test)
+lock: $(VENV)/.stamp
+	{ sed -n '1,2p' constraints.txt; $(VENV)/bin/pip freeze --exclude-editable; } > constraints.txt.new
+	mv constraints.txt.new constraints.txt
 
 # Debian packages (installed when root): clang-format for the C format check, can-utils (the vcan tests
 # replay the bench's traces with canplayer and convert them with log2asc), chromium (the review's web
