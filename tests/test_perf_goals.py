@@ -73,3 +73,40 @@ def test_each_figure_is_the_median_of_its_runs_every_run_noted(monkeypatch: pyte
     monkeypatch.setattr(perf_goals, "_timed", lambda argv: (1.0, 1.0, 2))
     with pytest.raises(BenchError, match="the 3-hour run ended with status 2"):
         perf_goals.measure(repeat=3, campaign=False)
+
+
+def test_the_vcan_ratios_are_the_medians_of_pairs_measured_one_after_the_other(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """bench perf vcan: raw and bench alternate, each ratio is of a pair (the VM's speed moves within minutes:
+    here the host halves its speed after the first pair, the ratio stays), every pair's values kept."""
+    from bench.apps import perf_vcan
+
+    order: list[str] = []
+    speeds = iter([10_000.0, 5_000.0, 5_000.0, 12_000.0, 6_000.0, 6_000.0])  # raw w16 x3, then one in flight x3
+    host = {"raw": 1.0}  # the host's speed as the last raw run found it
+    jitter = {f"send_jitter_{q}_ms": 0.0 for q in ("p50", "p99", "max")}
+
+    def raw(channel: str, unit: Path, stim: object, window: int, work: Path) -> dict[str, object]:
+        order.append(f"raw{window}")
+        if window == 0:  # the real-time sender
+            return {"samples_per_s": 100.0, "late": 0, **jitter}
+        host["raw"] = next(speeds)
+        return {"samples_per_s": host["raw"]}
+
+    def bench(
+        channel: str, unit: Path, scn: object, work: Path, stim: object = None, **kw: object
+    ) -> dict[str, object]:
+        order.append(f"bench{kw.get('window', '')}")
+        share = {16: 0.4, 1: 0.6}.get(int(str(kw.get("window", 0))), 0.5)
+        summary = {"verdict": "pass", "samples": 3000, "late_sends": 0, "latency_ms": {"p50": 0.1, "p99": 0.2}}
+        summary["send_jitter_ms"] = {"p50": 0.0, "p99": 0.0, "max": 0.0}
+        return {"samples_per_s": share * host["raw"], "summary": summary}
+
+    monkeypatch.setattr(perf_vcan, "_raw", raw)
+    monkeypatch.setattr(perf_vcan, "_bench", bench)
+    r = perf_vcan.rows("vcan0", Path("hc_unit"), duration_s=2.0, realtime_s=1.0, repeat=3)
+    assert order[:12] == ["raw16", "bench16"] * 3 + ["raw1", "bench1"] * 3
+    assert r["lockstep_ratio"] == pytest.approx(0.4) and r["lockstep_strict_ratio"] == pytest.approx(0.6)
+    assert r["raw_samples_per_s"] == 5_000.0 and r["pairs"]["raw_samples_per_s"] == [10_000.0, 5_000.0, 5_000.0]
+    assert "each pair (bench/raw, one after the other): 4000/10000 = 40.0%" in perf_vcan.table(r)

@@ -10,6 +10,10 @@ In one run, on the same frames (the Section 4 scenario's NAVIGATE samples) and t
 * realtime: 100 Hz for ``realtime_s`` with the live recording on: send jitter (|interval - period|)
   and reply latency percentiles; and the C sender on the same deadlines, the host's own floor.
 
+The lockstep figures are the medians of ``repeat`` pairs, each the raw exchange and the bench measured one right
+after the other (a VM's speed moves by half within minutes: a ratio of runs minutes apart says as much of
+the host as of the bench); every pair's values are kept in ``pairs``.
+
 Samples per second are samples / host seconds of the NAVIGATE phase. Runs where a SocketCAN bus
 exists (``scripts/with_vcan.sh`` gives one: ``make bench``).
 """
@@ -17,6 +21,7 @@ exists (``scripts/with_vcan.sh`` gives one: ``make bench``).
 from __future__ import annotations
 
 import json
+import statistics
 import subprocess
 import tempfile
 import time
@@ -75,8 +80,10 @@ def _raw(channel: str, unit: Path, stim: emulator.Stimulus, window: int, work: P
         return send(n0, n1)
 
 
-def _bench(channel: str, unit: Path, scn: scenario.Scenario, work: Path, **options: Any) -> dict[str, Any]:
-    stim = emulator.stimulus(scn)
+def _bench(
+    channel: str, unit: Path, scn: scenario.Scenario, work: Path, stim: emulator.Stimulus | None = None, **options: Any
+) -> dict[str, Any]:
+    stim = stim if stim is not None else emulator.stimulus(scn)
     with unit_process(str(unit), channel) as proc, _bus(channel) as bus:
         opts = session.Options(stem=work / f"run-{time.monotonic_ns()}", channel=channel, interface="socketcan")
         for key, value in options.items():
@@ -88,30 +95,56 @@ def _bench(channel: str, unit: Path, scn: scenario.Scenario, work: Path, **optio
     return {"samples_per_s": d["phase_samples_s"]["NAVIGATE"], "summary": d}
 
 
-def rows(channel: str, unit: Path, duration_s: float = 60.0, realtime_s: float = 30.0) -> dict[str, Any]:
+def _pairs(
+    channel: str, unit: Path, scn: scenario.Scenario, stim: emulator.Stimulus, work: Path, window: int, repeat: int
+) -> tuple[list[float], list[float], dict[str, Any]]:
+    """The raw exchange and the bench's lockstep with ``window`` in flight, one right after the other,
+    ``repeat`` times: (raw samples/s, bench samples/s, the last bench run). A VM's speed moves by half within
+    minutes; each ratio is of a pair measured together."""
+    raws, benches, last = [], [], {}
+    for _ in range(repeat):
+        raws.append(float(_raw(channel, unit, stim, window, work)["samples_per_s"]))
+        last = _bench(channel, unit, scn, work, stim, window=window)
+        benches.append(float(last["samples_per_s"]))
+    return raws, benches, last
+
+
+def rows(
+    channel: str, unit: Path, duration_s: float = 60.0, realtime_s: float = 30.0, repeat: int = 3
+) -> dict[str, Any]:
+    """Every figure: the lockstep ones the median of ``repeat`` interleaved pairs (each pair's values kept)."""
     scn = scenario.with_duration(scenario.load(SCENARIOS / "section4.toml"), duration_s)
     stim = emulator.stimulus(scn)
     with tempfile.TemporaryDirectory(prefix="perf-vcan-") as tmp:
         work = Path(tmp)
-        raw = _raw(channel, unit, stim, LOCKSTEP_WINDOW, work)
-        raw_strict = _raw(channel, unit, stim, 1, work)
-        lockstep = _bench(channel, unit, scn, work)
-        strict = _bench(channel, unit, scn, work, window=1)
-        frames = _bench(channel, unit, scn, work, blocks=False)
+        raw, bench, lockstep = _pairs(channel, unit, scn, stim, work, LOCKSTEP_WINDOW, repeat)
+        raw_strict, strict, _ = _pairs(channel, unit, scn, stim, work, 1, repeat)
+        frames = _bench(channel, unit, scn, work, stim, blocks=False)
         rt_scn = scenario.with_duration(scn, realtime_s)
         raw_rt = _raw(channel, unit, emulator.stimulus(rt_scn), 0, work)
         rt = _bench(channel, unit, rt_scn, work, pacing="realtime")
     s = rt["summary"]
+    ratios = [b / r for b, r in zip(bench, raw, strict=True)]
+    strict_ratios = [b / r for b, r in zip(strict, raw_strict, strict=True)]
     return {
         "channel": channel,
-        "samples": raw["samples"],
+        "samples": stim.phases()[1][2] - stim.phases()[1][1] + 1,  # NAVIGATE's
         "window": LOCKSTEP_WINDOW,
-        "raw_samples_per_s": raw["samples_per_s"],
-        "raw_strict_samples_per_s": raw_strict["samples_per_s"],
-        "lockstep_samples_per_s": lockstep["samples_per_s"],
-        "lockstep_ratio": lockstep["samples_per_s"] / raw["samples_per_s"],
-        "lockstep_strict_samples_per_s": strict["samples_per_s"],
-        "lockstep_strict_ratio": strict["samples_per_s"] / raw_strict["samples_per_s"],
+        "repeat": repeat,
+        "raw_samples_per_s": statistics.median(raw),
+        "raw_strict_samples_per_s": statistics.median(raw_strict),
+        "lockstep_samples_per_s": statistics.median(bench),
+        "lockstep_ratio": statistics.median(ratios),
+        "lockstep_strict_samples_per_s": statistics.median(strict),
+        "lockstep_strict_ratio": statistics.median(strict_ratios),
+        "pairs": {
+            "raw_samples_per_s": raw,
+            "lockstep_samples_per_s": bench,
+            "lockstep_ratio": ratios,
+            "raw_strict_samples_per_s": raw_strict,
+            "lockstep_strict_samples_per_s": strict,
+            "lockstep_strict_ratio": strict_ratios,
+        },
         "frame_by_frame_samples_per_s": frames["samples_per_s"],
         "lockstep_verdict": lockstep["summary"]["verdict"],
         "lockstep_failures": lockstep["summary"].get("failures", []),
@@ -151,5 +184,12 @@ def table(r: dict[str, Any]) -> str:
         f"  p99 {r['raw_realtime_send_jitter_p99_ms']:.3f}  max {r['raw_realtime_send_jitter_max_ms']:.3f}"
         f"  late sends {r['raw_realtime_late_sends']}",
     ]
+    pairs = r.get("pairs")
+    if pairs:
+        for name, key in (("window " + str(r["window"]), "lockstep_ratio"), ("one in flight", "lockstep_strict_ratio")):
+            raws = pairs["raw_strict_samples_per_s" if "strict" in key else "raw_samples_per_s"]
+            benches = pairs["lockstep_strict_samples_per_s" if "strict" in key else "lockstep_samples_per_s"]
+            each = ", ".join(f"{b:.0f}/{a:.0f} = {x:.1%}" for a, b, x in zip(raws, benches, pairs[key], strict=True))
+            lines.append(f"  {name}, each pair (bench/raw, one after the other): {each}")
     lines += [f"  lockstep run {r['lockstep_verdict']}: {why}" for why in r.get("lockstep_failures", [])[:5]]
     return "\n".join(lines)

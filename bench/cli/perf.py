@@ -56,7 +56,7 @@ def perf(args: argparse.Namespace) -> int:
     if args.what == "vcan":
         from bench.apps import perf_vcan
 
-        row = perf_vcan.rows(args.channel, Path(args.unit), args.duration_s, args.realtime_s)
+        row = perf_vcan.rows(args.channel, Path(args.unit), args.duration_s, args.realtime_s, args.repeat)
         print(perf_vcan.table(row))
         if args.json:
             report.write_json(Path(args.json), row)
@@ -79,7 +79,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     f.add_argument("files", nargs="*", metavar="OLD.json NEW.json", help="compare: two bench perf goals files")
     f.add_argument("--json", type=checks.writable_file, default=None)
     f.add_argument("--no-campaign", action="store_true", help="goals: leave the full campaign out")
-    f.add_argument("--repeat", type=checks.whole(1, 20), default=3, help="goals: runs of each figure, the median kept")
+    f.add_argument(
+        "--repeat", type=checks.whole(1, 20), default=3, help="goals, vcan: runs of each figure, the median kept"
+    )
     f.add_argument("--channel", default="vcan0", help="vcan: the SocketCAN channel (default vcan0)")
     f.add_argument("--unit", default=str(BUILD / "hc_unit"), help="vcan: the unit binary (default build/hc_unit)")
     f.add_argument("--duration-s", type=checks.number(1.0, 3600.0), default=60.0, help="vcan: lockstep runs' length")
