@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import re
+import xml.etree.ElementTree as ET
 from typing import Any
 
 import can
@@ -215,7 +216,11 @@ def test_a_correct_unit_s_allan_deviation_sits_on_the_quantization_floor(tmp_pat
         assert floor == pytest.approx(LSB_DEG * 3600.0 / (2.0 * tau))
         if 0.02 <= tau <= 10.0:
             assert h == pytest.approx(floor, rel=0.1) and t == pytest.approx(floor, rel=0.1), (tau, h, t, floor)
-    assert (tmp_path / "run.adev.png").stat().st_size > 10_000
+    plot = ET.parse(tmp_path / "run.adev.svg").getroot()  # the plot: the three series, every tau of each
+    series = plot.findall("{http://www.w3.org/2000/svg}g")
+    assert [g.get("data-name") for g in series] == ["heading error", "tilt error", "quantization floor, LSB / (2 tau)"]
+    assert all(len(g[0].get("points", "").split()) == len(a["tau_s"]) for g in series)
+    assert s.files["allan"] == str(tmp_path / "run.adev.svg")
     assert "allan dev       deg/h at 0.01 s: heading" in report.text(s)
 
 

@@ -65,7 +65,7 @@ class Options:
     window: int = 16  # lockstep: samples in flight
     bitrate: int | None = None  # the bus's configured bitrate (the load is given against it; None: nominal)
     samples: bool = False  # STEM.npz (the per-sample series) also without a recording
-    plots: bool = True  # STEM.adev.png (a campaign's cases leave it out: a quarter of a short case's time)
+    plots: bool = True  # STEM.adev.svg (a campaign's cases leave it out: a quarter of a short case's time)
     unit_clock: str = "own"  # the unit's clock's domain (bench.judge.clocks): "emulated" for firmware in QEMU
     identify: bool = False  # the unit's error model identified whatever the verdict (a failed run's always is)
     diagnose: bool = True  # a failed run's diagnosis (False: a mutant's run, whose verdict alone counts)
@@ -154,8 +154,8 @@ class _Outputs:
             for fmt, path in zip(self.trace.formats, self.trace.paths, strict=True):
                 files[labels[fmt]] = str(path)
         if summary.allan and opts.plots:
-            report.write_allan_png(opts.stem.with_suffix(".adev.png"), summary.allan, scn.name)
-            files["allan"] = str(opts.stem.with_suffix(".adev.png"))
+            report.write_allan_svg(opts.stem.with_suffix(".adev.svg"), summary.allan, scn.name)
+            files["allan"] = str(opts.stem.with_suffix(".adev.svg"))
         summary.files = files
         report.write_json(opts.stem.with_suffix(".json"), summary.to_dict())
         opts.stem.with_suffix(".md").write_text(report.markdown(summary, scn.limits))

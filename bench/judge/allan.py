@@ -79,6 +79,38 @@ def longest_run(ok: Any) -> tuple[int, int]:
     return int(starts[i]), int(ends[i])
 
 
+def stretch(ok: Any) -> tuple[int, int] | None:
+    """[k0, k1): the longest stretch of consecutive True in ``ok`` (the samples with both errors, within the
+    mask asked for), or None if it is shorter than MIN_SAMPLES."""
+    k0, k1 = longest_run(ok)
+    return (k0, k1) if k1 - k0 >= MIN_SAMPLES else None
+
+
+def deviation(
+    error_deg: Any, period_s: float, *, unwrap: bool = False, consume: bool = False
+) -> tuple[list[float], list[float]]:
+    """(taus s, Allan deviation deg/h) of one error series over a stretch (``unwrap``: a heading's, unwrapped
+    first; ``consume``: in place)."""
+    data = unwrap_deg(error_deg, in_place=consume) if unwrap else np.asarray(error_deg, dtype=np.float64)
+    taus, adev = oadev(data, 1.0 / period_s)
+    return taus, [x * 3600.0 for x in adev]
+
+
+def table(
+    t_s: Any, k0: int, k1: int, lsb_deg: float, taus: list[float], heading: list[float], tilt: list[float]
+) -> dict[str, Any]:
+    """The summary's ``allan``: {samples, from_s, to_s, tau_s, heading_deg_h, tilt_deg_h, floor_deg_h}."""
+    return {
+        "samples": k1 - k0,
+        "from_s": float(t_s[k0]),
+        "to_s": float(t_s[k1 - 1]),
+        "tau_s": taus,
+        "heading_deg_h": heading,
+        "tilt_deg_h": tilt,
+        "floor_deg_h": [lsb_deg * 3600.0 / (2.0 * tau) for tau in taus],
+    }
+
+
 def allan(
     t_s: Any,
     heading_error_deg: Any,
@@ -92,23 +124,19 @@ def allan(
     """{tau_s, heading_deg_h, tilt_deg_h, floor_deg_h} over the longest stretch of consecutive replies
     (``t_s`` their scenario times; only samples where ``within`` is True, if given); {} with fewer than
     MIN_SAMPLES. The stretch is taken as a slice: nothing of a 3-hour run is copied but the heading
-    error unwrapped (``consume``: unwrapped in place, the caller's series left unwrapped over the stretch)."""
+    error unwrapped (``consume``: unwrapped in place, the caller's series left unwrapped over the stretch).
+    (The run's summary holds one error series at a time: :func:`stretch`, :func:`deviation`, :func:`table`.)"""
     ok = np.isfinite(heading_error_deg) & np.isfinite(tilt_error_deg)
     if within is not None:
         ok &= within
-    k0, k1 = longest_run(ok)
+    span = stretch(ok)
     del ok
-    if k1 - k0 < MIN_SAMPLES:
+    if span is None:
         return {}
-    rate = 1.0 / period_s
-    out: dict[str, Any] = {"samples": k1 - k0, "from_s": float(t_s[k0]), "to_s": float(t_s[k1 - 1])}
-    heading = unwrap_deg(heading_error_deg[k0:k1], in_place=consume)
-    for name, data in (("heading", heading), ("tilt", np.asarray(tilt_error_deg[k0:k1], dtype=np.float64))):
-        taus, adev = oadev(data, rate)
-        out["tau_s"] = taus
-        out[f"{name}_deg_h"] = [x * 3600.0 for x in adev]
-    out["floor_deg_h"] = [lsb_deg * 3600.0 / (2.0 * tau) for tau in out["tau_s"]]
-    return out
+    k0, k1 = span
+    taus, heading = deviation(heading_error_deg[k0:k1], period_s, unwrap=True, consume=consume)
+    _, tilt = deviation(tilt_error_deg[k0:k1], period_s)
+    return table(t_s, k0, k1, lsb_deg, taus, heading, tilt)
 
 
 def line(a: dict[str, Any]) -> str:

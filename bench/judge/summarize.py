@@ -121,24 +121,36 @@ def _nanmax(values: Any, where: Mask, absolute: bool = False, chunk: int = CHUNK
 
 
 def _errors(monitor: Monitor, replied: Mask, nav: Mask) -> dict[str, Any]:
-    """The attitude errors: over every reply (ALIGN holds the entry), drift over NAVIGATE's."""
-    # (a 3-hour run's series are 8.6 MB each: only those needed, made a chunk at a time; the Allan deviation
-    # last, unwrapping the heading error in place)
-    e = {name: monitor.column(name) for name in ("t_s", "heading_error_deg", "tilt_error_deg")}
-    he, te = e["heading_error_deg"], e["tilt_error_deg"]
-    last = int(np.flatnonzero(replied)[-1]) if replied.any() else -1
-    drift = math.nan
-    if nav.sum() >= 2:  # least-squares slope, deg/h (np.polyfit's, without its n x 2 matrix)
-        drift = slope(e["t_s"], he, nav, x_per=3600.0)
+    """The attitude errors: over every reply (ALIGN holds the entry), drift over NAVIGATE's; their Allan
+    deviation over NAVIGATE's longest stretch of replies with both errors."""
+    # (a 3-hour run's series are 8.6 MB each: one held at a time, made a chunk at a time, the heading's
+    # unwrapped in place for its Allan deviation. The stretch is known before either is made: within NAVIGATE's
+    # replies (whose heading errors are there) the tilt error is there where the unit's pitch and roll are)
+    t_s = monitor.column("t_s")
     scn = monitor.stim.scenario
+    last = replied.shape[0] - 1 - int(np.argmax(replied[::-1])) if replied.any() else -1  # (no index array)
+    both = nav & np.isfinite(monitor.pitch_deg)
+    both &= np.isfinite(monitor.roll_deg)
+    span = allan.stretch(both)
+    del both
+    he = monitor.column("heading_error_deg")
     out = {
         "final_heading_error_deg": float(he[last]) if last >= 0 else math.nan,
         "max_abs_heading_error_deg": _nanmax(he, replied, absolute=True) if nav.any() else math.nan,
-        "final_tilt_error_deg": float(te[last]) if last >= 0 else math.nan,
-        "max_tilt_error_deg": _nanmax(te, replied) if nav.any() else math.nan,
-        "drift_deg_h": drift,
+        # least-squares slope, deg/h (np.polyfit's, without its n x 2 matrix)
+        "drift_deg_h": slope(t_s, he, nav, x_per=3600.0) if nav.sum() >= 2 else math.nan,
     }
-    a = allan.allan(e["t_s"], he, te, scn.lsb_deg, scn.sample_period_s, within=nav, consume=True)
+    if span is not None:
+        taus, heading = allan.deviation(he[span[0] : span[1]], scn.sample_period_s, unwrap=True, consume=True)
+    del he
+    te = monitor.column("tilt_error_deg")
+    out["final_tilt_error_deg"] = float(te[last]) if last >= 0 else math.nan
+    out["max_tilt_error_deg"] = _nanmax(te, replied) if nav.any() else math.nan
+    a: dict[str, Any] = {}
+    if span is not None:
+        _, tilt = allan.deviation(te[span[0] : span[1]], scn.sample_period_s)
+        a = allan.table(t_s, span[0], span[1], scn.lsb_deg, taus, heading, tilt)
+    del te
     return {"allan": a} | out
 
 

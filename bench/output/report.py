@@ -193,25 +193,21 @@ def markdown(s: RunSummary, lim: Limits) -> str:
     return "\n".join(lines)
 
 
-def write_allan_png(path: Path, a: dict[str, Any], title: str) -> None:
-    """The Allan deviation of the heading and tilt errors against tau, log-log, with the quantization floor."""
-    import matplotlib
+def write_allan_svg(path: Path, a: dict[str, Any], title: str) -> None:
+    """The Allan deviation of the heading and tilt errors against tau, log-log, with the quantization floor
+    (SVG: :mod:`bench.output.loglog`)."""
+    from bench.output import loglog
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=100)
-    ax.loglog(a["tau_s"], a["heading_deg_h"], "o-", label="heading error")
-    ax.loglog(a["tau_s"], a["tilt_deg_h"], "s-", label="tilt error")
-    ax.loglog(a["tau_s"], a["floor_deg_h"], "k--", label="quantization floor, LSB / (2 tau)")
-    ax.set_xlabel("tau, s")
-    ax.set_ylabel("Allan deviation, deg/h")
-    ax.set_title(f"{title}: {a['samples']} samples of NAVIGATE")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
-    fig.subplots_adjust(left=0.13, right=0.97, bottom=0.12, top=0.92)  # tight_layout's, without its cost
-    fig.savefig(path)
-    plt.close(fig)
+    tau = a["tau_s"]
+    lines = [
+        loglog.Line(tau, a["heading_deg_h"], "heading error", "#1f77b4"),
+        loglog.Line(tau, a["tilt_deg_h"], "tilt error", "#ff7f0e"),
+        loglog.Line(tau, a["floor_deg_h"], "quantization floor, LSB / (2 tau)", "black", dash="6 4", markers=False),
+    ]
+    text = loglog.svg(
+        lines, title=f"{title}: {a['samples']} samples of NAVIGATE", xlabel="tau, s", ylabel="Allan deviation, deg/h"
+    )
+    path.write_text(text, encoding="utf-8")
 
 
 class Parts(NamedTuple):
