@@ -98,3 +98,23 @@ def test_a_block_shows_what_its_frames_show_one_by_one() -> None:
         one.write_block(_frames(g))
     assert bulk.summary() == one.summary()
     assert "ATTITUDE.MODE=STOP" not in bulk.summary() and "ATTITUDE.MODE=NAVIGATE" in bulk.summary()
+
+
+def test_blocks_that_repeat_what_was_seen_then_one_new_frame_show_it_and_a_damaged_one_not() -> None:
+    """The steady state (every frame's open signals as already seen) is passed over; the first frame with a new
+    value is seen however many such blocks came before it, among repeats; a damaged frame with a value no good
+    frame had, repeated blocks of it, nothing, and the value is seen once a good frame carries it."""
+    calm = {"HEADING": 10.0, "SEQUENCE_ECHO": 0, "MODE": 2, "ATTITUDE_COUNTER": 0, "ATTITUDE_VALID": 1}
+    calm |= {"BIAS_APPLIED": 0, "CONFIG_ERROR": 0, "NUMERIC_FAULT": 0, "GAP_BEFORE": 0}
+    cov = coverage.Coverage()
+    for _ in range(5):
+        cov.write_block(_frames(*[("ATTITUDE", calm | {"HEADING": 10.0 + i}) for i in range(50)]))
+    assert "ATTITUDE.MODE=NAVIGATE" in cov.summary() and "ATTITUDE.NUMERIC_FAULT=1" not in cov.summary()
+    block = [("ATTITUDE", calm)] * 30 + [("ATTITUDE", calm | {"NUMERIC_FAULT": 1})] + [("ATTITUDE", calm)] * 30
+    cov.write_block(_frames(*block))  # one new frame among repeats, not the first
+    assert "ATTITUDE.NUMERIC_FAULT=1" in cov.summary()
+    for _ in range(3):  # a value only damaged frames carry: not seen, and not taken as known
+        cov.write_block(_frames(*[("ATTITUDE", calm | {"GAP_BEFORE": 1})] * 20, bad_crc=True))
+    assert "ATTITUDE.GAP_BEFORE=1" not in cov.summary()
+    cov.write_block(_frames(*[("ATTITUDE", calm | {"GAP_BEFORE": 1})] * 20))  # good now: seen
+    assert "ATTITUDE.GAP_BEFORE=1" in cov.summary()

@@ -270,3 +270,16 @@ def test_a_traced_run_writes_an_mf4_that_asammdf_decodes_with_the_dbc(tmp_path: 
     sent = [m for m in blf if m.arbitration_id == counts_id and not m.is_rx]
     assert len(seq) == len(sent) == live["frames_sent"]
     assert [int(s) for s in seq[:300]] == [k % 256 for k in range(300)]
+
+
+@pytest.mark.parametrize(
+    "k",
+    [[3, 4, 7, 9], [5], [], [3, 3, 4], [4, 2, 4, 2, 9], [-1, -1, 0, 1, 1, 5], [1, 2, 3, 2], [9, 8, 7]],
+)
+def test_the_first_reply_to_each_sample_is_the_first_occurrence_of_its_number(k: list[int]) -> None:
+    """The monitor's first-of-each (rising echoes, as they nearly always come, and any other order)."""
+    from bench.judge.monitor import _first_of_each
+
+    ks = np.array(k, dtype=np.int64)
+    want = [v not in k[:i] for i, v in enumerate(k)]
+    assert _first_of_each(ks).tolist() == want

@@ -97,6 +97,9 @@ class Coverage(can.Listener):
         self._by_id: dict[int, Any] = {m.frame_id: m for m in self.db.messages}
         self._layouts = {m.frame_id: dbc.layout(m) for m in self.db.messages}
         self._open: dict[int, set[str]] = {}
+        # per id: the bits of the signals its open features are told from, and the values those bits had in
+        # frames already observed whose CRC held (a block whose frames all repeat one of them says nothing new)
+        self._known: dict[int, tuple[int, set[int]]] = {}
         self._signal_of: dict[str, tuple[str, ...]] = {}  # feature -> the signals it is told from
         for m in self.db.messages:
             mine = {f for f in self.universe if f == f"frame {m.name}" or f.startswith(m.name + ".")}
@@ -129,9 +132,19 @@ class Coverage(can.Listener):
         if lay is not None:  # only the signals the features still open are told from, of one frame of each of
             # their values (what is seen is a set: the frames with the same bits there say the same)
             wanted = {n for f in left for n in self._signal_of.get(f, ())}
-            reps = _one_good_of_each(lay, data, data.view("<u8").reshape(-1) & np.uint64(lay.bits(wanted)))
+            bits = lay.bits(wanted)
+            word = data.view("<u8").reshape(-1) & np.uint64(bits)
+            known_bits, known = self._known.get(fid, (bits, set()))
+            if known_bits != bits:  # features closed since: the values are of other bits now
+                known = set()
+            first = int(word[0])
+            if first in known and bool((word == word[0]).all()):  # the run's steady state: nothing new
+                return
+            reps = _one_good_of_each(lay, data, word)
             if not reps.shape[0]:
                 return
+            known.update(word[reps].tolist())
+            self._known[fid] = (bits, known)
             cols, _ = lay.decode_many(data[reps], wanted)
         else:  # multiplexed (ALIGN_ENTRY): few frames, cantools
             decoded: list[Any] = []

@@ -313,6 +313,8 @@ class Monitor:
 
 def _first_of_each(k: npt.NDArray[np.int64]) -> npt.NDArray[np.bool_]:
     """True at the first occurrence of each value of ``k`` (in its order)."""
+    if bool((k[1:] > k[:-1]).all()):  # rising, as replies nearly always come: each is its value's first
+        return np.ones(k.shape[0], dtype=bool)
     first = np.zeros(k.shape[0], dtype=bool)
     first[np.unique(k, return_index=True)[1]] = True
     return first
