@@ -35,7 +35,7 @@ if [ -z "$kernel" ] || [ ! -x "$vng" ] || ! command -v qemu-system-x86_64 >/dev/
   exit 1
 fi
 mkdir -p "$here/runs"
-# matplotlib's font cache (the run's Allan plot), built here once: the guest's HOME is its own /tmp, and a
+# matplotlib's font cache (the studies' and the search's plots), built here once: the guest's HOME is its own /tmp, and a
 # cache built there, in software emulation, costs a minute every boot
 MPLCONFIGDIR="$here/runs/.matplotlib" "$here/.venv/bin/python" -c 'import matplotlib.font_manager' 2>/dev/null || true
 # The guest runs this script's inner part; the environment does not cross.

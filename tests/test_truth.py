@@ -160,3 +160,24 @@ def test_rows_of_the_matrix_are_those_of_the_whole_matrix_bit_for_bit() -> None:
     held = truth.Truth(t_s=np.zeros(1000), increment_rad=np.empty((0, 3)), mats=whole)
     sl = slice(10, 500)
     assert np.array_equal(tr.mat_nb_rows_at(sl, (2,)), held.mat_nb_rows_at(sl, (2,)))
+
+
+def test_a_matrix_s_quaternion_is_the_one_it_came_from_whichever_component_is_largest() -> None:
+    """mat_to_quat(quat_to_mat(q)) = +-q (w >= 0), about each axis by every angle and at random; what the
+    recording's 3D view is given (as Rerun's x, y, z, w) is the same rotation as the matrices before."""
+    rng = np.random.default_rng(11)
+    q = rng.normal(size=(2000, 4))
+    angles = np.linspace(-math.pi, math.pi, 9)  # a half turn about one axis: that component is 1, the rest 0
+    for axis in range(3):
+        v = np.zeros((angles.size, 3))
+        v[:, axis] = angles
+        q = np.concatenate((q, truth.rotvec_to_quat(v)))
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    back = truth.mat_to_quat(truth.quat_to_mat(q))
+    assert np.all(back[:, 0] >= 0)
+    same = np.where(q[:, :1] < 0, -q, q)
+    w0 = np.abs(q[:, 0]) < 1e-12  # w = 0: q and -q both have w >= 0
+    assert np.allclose(back[~w0], same[~w0], atol=1e-12)
+    assert np.allclose(truth.quat_to_mat(back), truth.quat_to_mat(q), atol=1e-12)
+    t = truth.Truth(t_s=np.arange(3.0), increment_rad=np.zeros((0, 3)), mats=truth.quat_to_mat(q[:3]))
+    assert np.allclose(truth.quat_to_mat(t.quat_nb_at(slice(None))), t.mats, atol=1e-12)

@@ -59,6 +59,12 @@ def blueprint() -> rrb.Blueprint:
     )
 
 
+def _xyzw(quat_nb: FloatArray) -> FloatArray:
+    """Quaternions (w, x, y, z) as Rerun takes them, (x, y, z, w) (a batch of them is converted at once;
+    one of matrices, matrix by matrix)."""
+    return np.ascontiguousarray(quat_nb[..., [1, 2, 3, 0]])
+
+
 def euler_to_mat(heading_deg: FloatArray, pitch_deg: FloatArray, roll_deg: FloatArray) -> FloatArray:
     """C = Rz(heading) Ry(pitch) Rx(roll) of angles in deg, (n, 3, 3)."""
     return truth.euler_matrix(np.radians(heading_deg), np.radians(pitch_deg), np.radians(roll_deg))
@@ -143,7 +149,7 @@ class Recorder:
             rr.send_columns(
                 "world/truth/vehicle",
                 indexes=[rr.TimeColumn(TIMELINE, duration=ts)],
-                columns=rr.Transform3D.columns(mat3x3=monitor.stim.truth.mat_nb_at(sel).reshape(-1, 9)),
+                columns=rr.Transform3D.columns(quaternion=_xyzw(monitor.stim.truth.quat_nb_at(sel))),
                 recording=self.rec,
             )
             h, p, r = (a[sel] for a in monitor.angles_deg())
@@ -152,7 +158,9 @@ class Recorder:
                 rr.send_columns(
                     "world/unit/vehicle",
                     indexes=[rr.TimeColumn(TIMELINE, duration=ts[ok])],
-                    columns=rr.Transform3D.columns(mat3x3=euler_to_mat(h[ok], p[ok], r[ok]).reshape(-1, 9)),
+                    columns=rr.Transform3D.columns(
+                        quaternion=_xyzw(truth.mat_to_quat(euler_to_mat(h[ok], p[ok], r[ok])))
+                    ),
                     recording=self.rec,
                 )
         self._done = k1

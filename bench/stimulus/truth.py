@@ -69,6 +69,28 @@ def quat_to_mat(q: FloatArray) -> FloatArray:
     return m
 
 
+def mat_to_quat(m: FloatArray) -> FloatArray:
+    """Rotation matrices (..., 3, 3) to unit quaternions (..., 4), w >= 0: Shepperd's method (each from the
+    largest of 4 w^2, 4 x^2, 4 y^2, 4 z^2, so no division is by a small number)."""
+    m00, m11, m22 = m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]
+    d21, d02, d10 = m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]
+    s01, s02, s12 = m[..., 0, 1] + m[..., 1, 0], m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1]
+    four = np.stack((1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22), axis=-1)
+    pick = np.argmax(four, axis=-1)
+    big = np.sqrt(np.maximum(np.take_along_axis(four, pick[..., None], axis=-1)[..., 0], 0.0))  # 2 |q_pick|
+    cand = np.stack(
+        (
+            np.stack((big, d21 / big, d02 / big, d10 / big), axis=-1),
+            np.stack((d21 / big, big, s01 / big, s02 / big), axis=-1),
+            np.stack((d02 / big, s01 / big, big, s12 / big), axis=-1),
+            np.stack((d10 / big, s02 / big, s12 / big, big), axis=-1),
+        ),
+        axis=-2,
+    )
+    q = 0.5 * np.take_along_axis(cand, pick[..., None, None], axis=-2)[..., 0, :]
+    return np.asarray(np.where(q[..., :1] < 0, -q, q))
+
+
 def quat_to_mat_rows(q: FloatArray, rows: tuple[int, ...]) -> FloatArray:
     """Rows ``rows`` of :func:`quat_to_mat` (..., len(rows), 3), the same numbers, the others not made (the
     heading needs the first two, the vertical the third)."""
@@ -149,6 +171,13 @@ class Truth:
             return self.mats[index]
         assert self.quat_nb is not None
         return quat_to_mat(self.quat_nb[index])
+
+    def quat_nb_at(self, index: slice | npt.NDArray[np.intp]) -> FloatArray:
+        """The body -> NAV quaternions (w, x, y, z) at ``index`` (made from the matrices where those are held)."""
+        if self.quat_nb is not None:
+            return self.quat_nb[index]
+        assert self.mats is not None
+        return mat_to_quat(self.mats[index])
 
     def mat_nb_rows_at(self, index: slice | npt.NDArray[np.intp], rows: tuple[int, ...]) -> FloatArray:
         """mat_nb[index][:, rows] (..., len(rows), 3) without making the other rows."""
