@@ -179,5 +179,6 @@ def test_a_matrix_s_quaternion_is_the_one_it_came_from_whichever_component_is_la
     w0 = np.abs(q[:, 0]) < 1e-12  # w = 0: q and -q both have w >= 0
     assert np.allclose(back[~w0], same[~w0], atol=1e-12)
     assert np.allclose(truth.quat_to_mat(back), truth.quat_to_mat(q), atol=1e-12)
-    t = truth.Truth(t_s=np.arange(3.0), increment_rad=np.zeros((0, 3)), mats=truth.quat_to_mat(q[:3]))
-    assert np.allclose(truth.quat_to_mat(t.quat_nb_at(slice(None))), t.mats, atol=1e-12)
+    mats = truth.quat_to_mat(q[:3])
+    t = truth.Truth(t_s=np.arange(3.0), increment_rad=np.zeros((0, 3)), mats=mats)
+    assert np.allclose(truth.quat_to_mat(t.quat_nb_at(slice(None))), mats, atol=1e-12)
