@@ -177,15 +177,20 @@ class Layout:
         for name, start, length, signed, scale, offset in self.fields:
             if names is not None and name not in names:
                 continue
-            bits = (word >> np.uint64(start)) & np.uint64((1 << length) - 1)
             if name in self.floats:
+                bits = (word >> np.uint64(start)) & np.uint64((1 << length) - 1)
                 with np.errstate(invalid="ignore"):  # a signalling NaN's bits stay a NaN
                     out[name] = bits.astype(np.uint32).view(np.float32).astype(np.float64) * scale + offset
                 continue
-            raw = bits.astype(np.int64)
-            if signed:
-                raw = np.where(raw >> (length - 1) != 0, raw - (1 << length), raw)
-            out[name] = (raw * scale + offset).astype(np.float64)
+            if signed:  # the field's top bit to the word's, then back: an arithmetic shift sign-extends it
+                raw = (word << np.uint64(64 - start - length)).view(np.int64) >> np.int64(64 - length)
+            elif length < 64:
+                raw = ((word >> np.uint64(start)) & np.uint64((1 << length) - 1)).view(np.int64)
+            else:
+                raw = word
+            value = np.multiply(raw, scale, dtype=np.float64)
+            value += offset
+            out[name] = value
         return out, np.asarray(ok, dtype=np.bool_)
 
     def crc_ok(self, data: npt.NDArray[np.uint8]) -> npt.NDArray[np.bool_]:
