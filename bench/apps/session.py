@@ -65,7 +65,7 @@ class Options:
     window: int = 16  # lockstep: samples in flight
     bitrate: int | None = None  # the bus's configured bitrate (the load is given against it; None: nominal)
     samples: bool = False  # STEM.npz (the per-sample series) also without a recording
-    plots: bool = True  # STEM.adev.svg (a campaign's cases leave it out: a quarter of a short case's time)
+    plots: bool = True  # STEM.adev.svg (a campaign's cases leave it out: their summaries hold the deviation)
     unit_clock: str = "own"  # the unit's clock's domain (bench.judge.clocks): "emulated" for firmware in QEMU
     identify: bool = False  # the unit's error model identified whatever the verdict (a failed run's always is)
     diagnose: bool = True  # a failed run's diagnosis (False: a mutant's run, whose verdict alone counts)
